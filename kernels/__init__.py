@@ -1,0 +1,24 @@
+"""Every Warp ``@wp.func``/``@wp.kernel`` of warp-kelvin (installed as ``warp_kelvin.kernels``)."""
+
+from .brush import BrushF32, BrushF64
+from .integrators import (
+    euler_step,
+    evaluate_field,
+    implicit_euler_step,
+    launch_evaluate,
+    launch_explicit_step,
+    launch_implicit_euler,
+    rk4_step,
+)
+
+__all__ = [
+    "BrushF32",
+    "BrushF64",
+    "euler_step",
+    "evaluate_field",
+    "implicit_euler_step",
+    "launch_evaluate",
+    "launch_explicit_step",
+    "launch_implicit_euler",
+    "rk4_step",
+]

@@ -1,0 +1,60 @@
+"""The summed velocity (or displacement) field of all packed brushes at one point."""
+
+from typing import Any
+
+import warp as wp
+
+from .brush import KIND_CLASSIC, KIND_KELVINLET_AFFINE, KIND_KELVINLET_GRAB
+from .classic import classic_field
+from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab
+
+
+@wp.func
+def kelvinlet_single(brush: Any, r: Any, eps: Any, a: Any, b: Any):
+    """Single-scale Kelvinlet in the precision of r."""
+    if brush.kind == KIND_KELVINLET_GRAB:
+        return kelvinlet_grab(r, brush.vector, eps, a, b)
+    return kelvinlet_affine(r, brush.matrix, eps, a, b)
+
+
+@wp.func
+def kelvinlet_compound(brush: Any, r: wp.vec3d):
+    """Multi-scale Kelvinlet Σ_i w_i u_εi, evaluated in float64."""
+    if brush.kind == KIND_KELVINLET_GRAB:
+        return compound_grab(r, wp.vec3d(brush.vector), brush.eps, brush.weights, brush.scale_count, brush.a, brush.b)
+    return compound_affine(r, wp.mat33d(brush.matrix), brush.eps, brush.weights, brush.scale_count, brush.a, brush.b)
+
+
+@wp.func
+def brush_field(brush: Any, x: Any, tau: Any):
+    """One brush's field at x, tau seconds after the segment start (its centre moves linearly)."""
+    c = brush.center + tau * brush.center_velocity
+    r = x - c
+    u = r * type(tau)(0.0)
+    if brush.kind == KIND_KELVINLET_GRAB or brush.kind == KIND_KELVINLET_AFFINE:
+        if brush.scale_count == 1:
+            u = kelvinlet_single(brush, r, type(tau)(brush.eps[0]), type(tau)(brush.a), type(tau)(brush.b))
+        else:
+            # Compounds cancel (Σw = 0): the 1 : 1.1 : 1.21 tri-scale sum is ~45× smaller than its
+            # terms, which costs float32 a factor 45 in accuracy. Sum them in float64 instead.
+            u = type(r)(kelvinlet_compound(brush, wp.vec3d(r)))
+    elif brush.kind == KIND_CLASSIC:
+        u = classic_field(r, brush.vector, brush.matrix, brush.inv_radius, brush.falloff)
+    return u
+
+
+@wp.func
+def field_at(
+    brushes: wp.array(dtype=Any),
+    targets: wp.array2d(dtype=wp.uint8),
+    mesh: wp.int32,
+    x: Any,
+    tau: Any,
+):
+    """Σ over the brushes of one segment, skipping brushes that do not target this vertex's mesh."""
+    u = x * type(tau)(0.0)
+    for j in range(brushes.shape[0]):
+        brush = brushes[j]
+        if brush.targeted == 0 or targets[j, mesh] != wp.uint8(0):
+            u = u + brush_field(brush, x, tau)
+    return u

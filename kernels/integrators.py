@@ -1,0 +1,129 @@
+"""Field evaluation and time-integration kernels, one launch per step over all vertices.
+
+Each kernel loops over the active brushes in-kernel (``field_at``); the launchers below are the
+only places that call ``wp.launch``. Generic kernels are overloaded for float32 and float64 here,
+before any launch.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .brush import BrushF32, BrushF64
+from .field import field_at
+
+
+@wp.kernel
+def evaluate_field(
+    brushes: wp.array(dtype=Any),
+    targets: wp.array2d(dtype=wp.uint8),
+    mesh_index: wp.array(dtype=wp.int32),
+    tau: Any,
+    points: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    out[i] = field_at(brushes, targets, mesh_index[i], points[i], tau)
+
+
+@wp.kernel
+def euler_step(
+    brushes: wp.array(dtype=Any),
+    targets: wp.array2d(dtype=wp.uint8),
+    mesh_index: wp.array(dtype=wp.int32),
+    tau: Any,
+    h: Any,
+    x_in: wp.array(dtype=Any),
+    x_out: wp.array(dtype=Any),
+):
+    """Explicit Euler: x' = x + h v(x, t)."""
+    i = wp.tid()
+    x = x_in[i]
+    x_out[i] = x + h * field_at(brushes, targets, mesh_index[i], x, tau)
+
+
+@wp.kernel
+def rk4_step(
+    brushes: wp.array(dtype=Any),
+    targets: wp.array2d(dtype=wp.uint8),
+    mesh_index: wp.array(dtype=wp.int32),
+    tau: Any,
+    h: Any,
+    x_in: wp.array(dtype=Any),
+    x_out: wp.array(dtype=Any),
+):
+    """Classical RK4 with its stages at t, t + h/2, t + h/2, t + h (fused: one launch per step)."""
+    i = wp.tid()
+    m = mesh_index[i]
+    x = x_in[i]
+    half = h * type(h)(0.5)
+    k1 = field_at(brushes, targets, m, x, tau)
+    k2 = field_at(brushes, targets, m, x + half * k1, tau + half)
+    k3 = field_at(brushes, targets, m, x + half * k2, tau + half)
+    k4 = field_at(brushes, targets, m, x + h * k3, tau + h)
+    x_out[i] = x + (h / type(h)(6.0)) * (k1 + type(h)(2.0) * (k2 + k3) + k4)
+
+
+@wp.kernel
+def implicit_euler_step(
+    brushes: wp.array(dtype=Any),
+    targets: wp.array2d(dtype=wp.uint8),
+    mesh_index: wp.array(dtype=wp.int32),
+    tau: Any,
+    h: Any,
+    tolerance: Any,
+    max_iterations: wp.int32,
+    x_in: wp.array(dtype=Any),
+    x_out: wp.array(dtype=Any),
+    iterations: wp.array(dtype=wp.int32),
+):
+    """Implicit Euler x' = x + h v(x', t + h), solved per vertex by fixed-point iteration.
+
+    Stops when an update moves the iterate by at most ``tolerance`` (scene units); writes the
+    iteration count, or max_iterations + 1 when the cap was hit without converging.
+    """
+    i = wp.tid()
+    m = mesh_index[i]
+    x = x_in[i]
+    t1 = tau + h
+    y = x + h * field_at(brushes, targets, m, x, t1)
+    count = max_iterations + 1
+    for k in range(max_iterations):
+        y_next = x + h * field_at(brushes, targets, m, y, t1)
+        change = wp.length(y_next - y)
+        y = y_next
+        if change <= tolerance:
+            count = k + 1
+            break
+    x_out[i] = y
+    iterations[i] = count
+
+
+_PRECISIONS = ((BrushF32, wp.vec3f, wp.float32), (BrushF64, wp.vec3d, wp.float64))
+for _brush, _vec, _scalar in _PRECISIONS:
+    _common = {"brushes": wp.array(dtype=_brush), "tau": _scalar}
+    _io = {"x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec)}
+    wp.overload(evaluate_field, {**_common, "points": wp.array(dtype=_vec), "out": wp.array(dtype=_vec)})
+    wp.overload(euler_step, {**_common, "h": _scalar, **_io})
+    wp.overload(rk4_step, {**_common, "h": _scalar, **_io})
+    wp.overload(implicit_euler_step, {**_common, "h": _scalar, "tolerance": _scalar, **_io})
+
+
+def launch_evaluate(brushes, targets, mesh_index, tau, points, out, *, device):
+    """out[i] = Σ_b u_b(points[i]) at tau seconds into the segment."""
+    wp.launch(evaluate_field, dim=points.shape[0], inputs=[brushes, targets, mesh_index, tau, points],
+              outputs=[out], device=device)
+
+
+def launch_explicit_step(kernel, brushes, targets, mesh_index, tau, h, x_in, x_out, *, device):
+    """One Euler or RK4 step (``kernel`` is ``euler_step`` or ``rk4_step``) over all vertices."""
+    wp.launch(kernel, dim=x_in.shape[0], inputs=[brushes, targets, mesh_index, tau, h, x_in],
+              outputs=[x_out], device=device)
+
+
+def launch_implicit_euler(brushes, targets, mesh_index, tau, h, tolerance, max_iterations, x_in, x_out,
+                          iterations, *, device):
+    """One implicit Euler step; ``iterations`` receives the per-vertex iteration counts."""
+    wp.launch(implicit_euler_step, dim=x_in.shape[0],
+              inputs=[brushes, targets, mesh_index, tau, h, tolerance, max_iterations, x_in],
+              outputs=[x_out, iterations], device=device)

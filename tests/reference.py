@@ -1,0 +1,142 @@
+"""Independent float64 NumPy reference of the static brushes, written straight from MATH.md.
+
+Nothing here imports warp_kelvin: the affine Kelvinlets are built from the separate twist, scale
+and pinch formulas of §1.2 (the kernels use the single general-F form), and the compound weights
+and calibrations are re-derived from §2.
+"""
+
+import math
+
+import numpy as np
+
+
+def coefficients(mu, nu):
+    a = 1.0 / (4.0 * math.pi * mu)
+    return a, a / (4.0 * (1.0 - nu))
+
+
+def ladder(radius, scales, ratio):
+    eps = [radius * ratio**i for i in range(scales)]
+    if scales == 1:
+        return eps, [1.0]
+    if scales == 2:
+        return eps, [1.0, -1.0]
+    e1, e2, e3 = (e * e for e in eps)
+    return eps, [1.0, -(e3 - e1) / (e3 - e2), (e2 - e1) / (e3 - e2)]
+
+
+def grab(r, f, eps, a, b):
+    """§1.1: u = [A I + B r rᵀ] f for points r (N, 3)."""
+    r = np.atleast_2d(r)
+    re = np.sqrt((r * r).sum(1) + eps * eps)
+    A = (a - b) / re + a * eps * eps / (2 * re**3)
+    B = b / re**3
+    return A[:, None] * f + (B * (r @ f))[:, None] * r
+
+
+def twist(r, q, eps, a, b):
+    r = np.atleast_2d(r)
+    re = np.sqrt((r * r).sum(1) + eps * eps)
+    return (-a * (1 / re**3 + 1.5 * eps**2 / re**5))[:, None] * np.cross(q, r)
+
+
+def scale(r, s, eps, a, b):
+    r = np.atleast_2d(r)
+    re = np.sqrt((r * r).sum(1) + eps * eps)
+    return ((2 * b - a) * (1 / re**3 + 1.5 * eps**2 / re**5) * s)[:, None] * r
+
+
+def pinch(r, P, eps, a, b):
+    r = np.atleast_2d(r)
+    re = np.sqrt((r * r).sum(1) + eps * eps)
+    Pr = r @ P.T
+    rPr = (r * Pr).sum(1)
+    return ((2 * b - a) / re**3)[:, None] * Pr - (1.5 / re**5)[:, None] * (2 * b * rPr[:, None] * r + a * eps**2 * Pr)
+
+
+def affine(r, F, eps, a, b):
+    """ũ for a general F = [q]× + sI + P, summed from the three parts."""
+    F = np.asarray(F, float)
+    W = 0.5 * (F - F.T)
+    q = np.array([W[2, 1], W[0, 2], W[1, 0]])
+    s = np.trace(F) / 3
+    P = 0.5 * (F + F.T) - s * np.eye(3)
+    return twist(r, q, eps, a, b) + scale(r, s, eps, a, b) + pinch(r, P, eps, a, b)
+
+
+def compound(part, r, load, eps_list, weights, a, b):
+    return sum(w * part(r, load, e, a, b) for e, w in zip(eps_list, weights))
+
+
+def calibrated_grab_force(delta, eps_list, weights, a, b):
+    """§2: divide by the compound centre value ((3a − 2b)/2) Σ w_i/ε_i."""
+    return np.asarray(delta, float) / ((3 * a - 2 * b) / 2 * sum(w / e for e, w in zip(eps_list, weights)))
+
+
+def calibrated_force_matrix(G, eps_list, weights, a, b):
+    """§1.2: q = −(2ε³/(5a))ω, s = 2ε³/(5(2b−a))σ, P = 2ε³/(4b−5a)Π, with ε³ → 1/Σ w_i/ε_i³."""
+    G = np.asarray(G, float)
+    inv = 1.0 / sum(w / e**3 for e, w in zip(eps_list, weights))
+    W = 0.5 * (G - G.T)
+    sigma = np.trace(G) / 3
+    Pi = 0.5 * (G + G.T) - sigma * np.eye(3)
+    F = -2 * inv / (5 * a) * W + 2 * inv / (4 * b - 5 * a) * Pi
+    if sigma:
+        F = F + 2 * inv / (5 * (2 * b - a)) * sigma * np.eye(3)
+    return F
+
+
+def skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]], float)
+
+
+def falloff(d, kind):
+    d = np.asarray(d, float)
+    if kind == "smooth":
+        w = (1 - d * d) ** 3
+    elif kind == "linear":
+        w = 1 - d
+    elif kind == "constant":
+        w = np.ones_like(d)
+    else:
+        w = (np.exp(-4.5 * d * d) - math.exp(-4.5)) / (1 - math.exp(-4.5))
+    return np.where(d < 1, w, 0.0)
+
+
+def classic(r, radius, kind, translation=np.zeros(3), L=np.zeros((3, 3))):
+    r = np.atleast_2d(r)
+    w = falloff(np.linalg.norm(r, axis=1) / radius, kind)
+    return w[:, None] * (translation + r @ np.asarray(L, float).T)
+
+
+def brush_displacement(d, points, mu, nu):
+    """Generator of one brush given as a [[brush]] dict (static types), at points (N, 3)."""
+    a, b = coefficients(mu, nu)
+    kind = d["type"]
+    r = np.atleast_2d(points) - np.asarray(d["center"], float)
+    if kind.startswith("classic."):
+        R, fall = d["radius"], d.get("falloff", "smooth")
+        if kind == "classic.grab":
+            return classic(r, R, fall, translation=np.asarray(d["displacement"], float))
+        if kind == "classic.twist":
+            L = d["angle"] * skew(np.asarray(d["axis"], float))
+        elif kind == "classic.scale":
+            L = math.log(1 + d["factor"]) * np.eye(3)
+        else:
+            L = np.asarray(d["matrix"], float)
+        return classic(r, R, fall, L=L)
+    eps, w = ladder(d["radius"], d.get("scales", 1), d.get("scale_ratio", 1.1))
+    if kind == "kelvinlet.grab":
+        f = np.asarray(d["force"], float) if "force" in d else calibrated_grab_force(d["displacement"], eps, w, a, b)
+        return compound(grab, r, f, eps, w, a, b)
+    raw = {"torque": lambda v: skew(v), "strength": lambda s: s * np.eye(3), "force_matrix": lambda m: np.asarray(m, float)}
+    calibrated = {"angle": lambda _: d["angle"] * skew(np.asarray(d["axis"], float)),
+                  "factor": lambda f: math.log(1 + f) * np.eye(3),
+                  "matrix": lambda m: np.asarray(m, float), "gradient": lambda m: np.asarray(m, float)}
+    for key, make in raw.items():
+        if key in d:
+            return compound(affine, r, make(d[key]), eps, w, a, b)
+    for key, make in calibrated.items():
+        if key in d:
+            return compound(affine, r, calibrated_force_matrix(make(d[key]), eps, w, a, b), eps, w, a, b)
+    raise KeyError(kind)

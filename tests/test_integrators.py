@@ -1,0 +1,139 @@
+"""Integrators on problems with known solutions: the exact twist flow, a drag stroke, volume."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
+
+import warp_kelvin as wk
+
+from .reference import brush_displacement
+
+MATERIAL = wk.Material(shear_modulus=1.0, poisson_ratio=0.4)
+CENTER = np.array([0.1, 0.2, -0.3])
+AXIS = np.array([0.0, 0.6, 0.8])
+
+
+def twist_table(angle, scales=1):
+    return {"type": "kelvinlet.twist", "center": CENTER.tolist(), "radius": 0.5, "scales": scales,
+            "axis": AXIS.tolist(), "angle": angle, "duration": 1.0}
+
+
+def exact_twist_flow(table, pts):
+    """The twist's flow rotates each point about the axis by angle·s(|r|), |r| conserved."""
+    r = pts - CENTER
+    omega = table["angle"] * AXIS
+    u = brush_displacement(table, pts, 1.0, 0.4)
+    w = np.cross(omega, r)
+    s = (u * w).sum(1) / (w * w).sum(1)  # u = s(|r|)·(ω × r)
+    rot = Rotation.from_rotvec((table["angle"] * s)[:, None] * AXIS)
+    return CENTER + rot.apply(r)
+
+
+def test_rk4_follows_the_exact_twist_flow(device):
+    table = twist_table(1.2, scales=2)
+    pts = CENTER + np.random.default_rng(4).normal(scale=0.4, size=(100, 3))
+    out = wk.integrate(wk.brush_from_dict(table), pts, material=MATERIAL, steps=32, device=device)
+    np.testing.assert_allclose(out, exact_twist_flow(table, pts), rtol=0, atol=1e-8)
+
+
+def measured_order(integrator, steps, table=None, pts=None, exact=None):
+    table = table or twist_table(1.5)
+    if pts is None:
+        pts = CENTER + np.random.default_rng(8).normal(scale=0.3, size=(40, 3))
+    exact = exact_twist_flow(table, pts) if exact is None else exact
+    brush = wk.brush_from_dict(table)
+    errors = [np.abs(wk.integrate(brush, pts, material=MATERIAL, steps=n, integrator=integrator) - exact).max()
+              for n in steps]
+    return -np.polyfit(np.log(steps), np.log(errors), 1)[0], errors
+
+
+@pytest.mark.parametrize(("integrator", "steps", "order"), [
+    ("euler", [32, 64, 128, 256], 1.0),
+    ("implicit-euler", [32, 64, 128, 256], 1.0),
+    ("rk4", [4, 8, 16, 32], 4.0),
+])
+def test_convergence_order(integrator, steps, order):
+    measured, errors = measured_order(integrator, steps)
+    print(f"{integrator}: errors {errors}, order {measured:.3f}")
+    assert abs(measured - order) < 0.15
+
+
+def test_rk4_order_on_a_moving_stroke():
+    """A drag stroke (time-varying centre) against scipy's DOP853 on the reference field."""
+    table = {"type": "kelvinlet.grab", "center": [0, 0, 0], "radius": 0.5, "scales": 2,
+             "displacement": [0.8, 0.3, 0.0], "duration": 1.0}
+    delta = np.array(table["displacement"])
+    pts = np.random.default_rng(9).normal(scale=0.4, size=(20, 3))
+
+    def velocity(t, y):
+        moving = {**table, "center": (t * delta).tolist()}
+        return brush_displacement(moving, y.reshape(-1, 3), 1.0, 0.4).ravel()
+
+    exact = solve_ivp(velocity, (0, 1), pts.ravel(), method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1].reshape(-1, 3)
+    order, _ = measured_order("rk4", [4, 8, 16, 32], table=table, pts=pts, exact=exact)
+    assert abs(order - 4.0) < 0.25
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4", "implicit-euler"])
+def test_grabbed_point_follows_the_stroke(integrator, device):
+    """The tip velocity equals the stroke velocity, so the centre lands on the stroke end."""
+    table = {"type": "kelvinlet.grab", "path": [[0, 0, 0, 0], [0.5, 0.3, 0.2, 0], [1.0, 0.3, 0.6, 0.4]],
+             "radius": 0.4, "scales": 3, "duration": 1.0}
+    out = wk.integrate(wk.brush_from_dict(table), [[0.0, 0.0, 0.0]], material=MATERIAL, steps=7,
+                       integrator=integrator, device=device)
+    np.testing.assert_allclose(out[0], [0.3, 0.6, 0.4], rtol=0, atol=1e-9)
+
+
+def flow_jacobian_det(table, steps, integrator, h=1e-5):
+    pts = np.array([CENTER + s * h * e for e in np.eye(3) for s in (1, -1)])
+    out = wk.integrate(wk.brush_from_dict(table), pts, material=MATERIAL, steps=steps, integrator=integrator)
+    J = np.stack([(out[2 * j] - out[2 * j + 1]) / (2 * h) for j in range(3)], axis=1)
+    return np.linalg.det(J)
+
+
+def test_twist_volume_euler_versus_rk4():
+    """§4: a calibrated 45° twist: one Euler step det = 1 + θ², four RK4 steps within 1e-5 of 1."""
+    table = twist_table(math.pi / 4)
+    assert flow_jacobian_det(table, 1, "euler") == pytest.approx(1 + (math.pi / 4) ** 2, abs=1e-6)
+    assert flow_jacobian_det(table, 1, "euler") == pytest.approx(1.616850, abs=1e-6)
+    assert flow_jacobian_det(table, 1, "rk4") == pytest.approx(0.996991, abs=1e-6)
+    assert abs(flow_jacobian_det(table, 4, "rk4") - 1) < 1e-5
+
+
+def test_implicit_euler_reports_its_iteration_cap():
+    table = twist_table(20.0)
+    with pytest.raises(wk.ConvergenceError, match="did not converge"):
+        wk.integrate(wk.brush_from_dict(table), [CENTER + 0.01], material=MATERIAL, steps=1,
+                     integrator="implicit-euler", max_iterations=5)
+
+
+def test_float32_integration_agrees_with_float64(device):
+    table = twist_table(0.8, scales=3)
+    pts = CENTER + np.random.default_rng(3).normal(scale=0.4, size=(50, 3))
+    brush = wk.brush_from_dict(table)
+    single = wk.integrate(brush, pts, material=MATERIAL, steps=8, precision="float32", device=device)
+    double = wk.integrate(brush, pts, material=MATERIAL, steps=8, precision="float64", device=device)
+    np.testing.assert_allclose(single, double, rtol=0, atol=2e-6)
+
+
+def test_brush_is_inactive_outside_its_event():
+    table = {**twist_table(1.0), "start": 0.5, "duration": 0.25}
+    pts = CENTER + np.random.default_rng(1).normal(scale=0.4, size=(10, 3))
+    brush = wk.brush_from_dict(table)
+    before = wk.integrate(brush, pts, material=MATERIAL, t0=0.0, t1=0.5, steps=3)
+    np.testing.assert_array_equal(before, pts)
+    whole = wk.integrate(brush, pts, material=MATERIAL, t0=0.0, t1=2.0, steps=5)
+    event = wk.integrate(brush, pts, material=MATERIAL, t0=0.5, t1=0.75, steps=1)
+    # Steps of 0.4 s are cut at the event's start and end: the event itself is one step [0.5, 0.75].
+    np.testing.assert_array_equal(whole, event)
+
+
+def test_rerun_is_bit_identical(device):
+    brushes = [wk.brush_from_dict(twist_table(0.9, scales=3)),
+               wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0.2, 0, 0), start=0.2, duration=0.6)]
+    pts = np.random.default_rng(5).normal(scale=0.5, size=(300, 3))
+    runs = [wk.integrate(brushes, pts, material=MATERIAL, steps=9, precision="float32", device=device) for _ in range(2)]
+    assert np.array_equal(runs[0], runs[1])

@@ -1,0 +1,56 @@
+"""warp-kelvin: Kelvinlet sculpting and secondary-motion brushes evaluated in NVIDIA Warp kernels.
+
+``import warp_kelvin as wk`` needs only warp and numpy.
+"""
+
+import warp as wp
+
+# Keep stdout clean for machine-readable output (Warp prints its banner otherwise).
+wp.config.log_level = wp.LOG_WARNING
+
+from .brushes import (  # noqa: E402
+    BRUSH_TYPES,
+    Brush,
+    ClassicGrab,
+    ClassicScale,
+    ClassicShear,
+    ClassicTwist,
+    Falloff,
+    KelvinletAffine,
+    KelvinletGrab,
+    KelvinletPinch,
+    KelvinletScale,
+    KelvinletTwist,
+    brush_from_dict,
+)
+from .errors import BrushError, ConvergenceError, SceneError  # noqa: E402
+from .evaluate import displacement  # noqa: E402
+from .integrate import Integrator, Simulator, integrate  # noqa: E402
+from .material import Material  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BRUSH_TYPES",
+    "Brush",
+    "BrushError",
+    "ClassicGrab",
+    "ClassicScale",
+    "ClassicShear",
+    "ClassicTwist",
+    "ConvergenceError",
+    "Falloff",
+    "Integrator",
+    "KelvinletAffine",
+    "KelvinletGrab",
+    "KelvinletPinch",
+    "KelvinletScale",
+    "KelvinletTwist",
+    "Material",
+    "SceneError",
+    "Simulator",
+    "brush_from_dict",
+    "displacement",
+    "integrate",
+    "__version__",
+]

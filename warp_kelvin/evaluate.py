@@ -1,0 +1,56 @@
+"""``wk.displacement``: the summed field of a list of brushes at given points."""
+
+import numpy as np
+import warp as wp
+
+from warp_kelvin.kernels import launch_evaluate
+
+from .errors import SceneError
+from .packing import PRECISIONS, pack, to_device
+
+
+def _as_points(points, precision):
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise SceneError("points must have shape (N, 3)", key="points", value=pts.shape, allowed="(N, 3)")
+    if not np.all(np.isfinite(pts)):
+        raise SceneError("points must be finite", key="points", allowed="finite numbers")
+    return np.ascontiguousarray(pts, dtype=PRECISIONS[precision][2])
+
+
+def check_precision(precision):
+    if precision not in PRECISIONS:
+        raise SceneError("unknown precision", key="precision", value=precision, allowed="float32, float64")
+
+
+def displacement(brushes, points, *, material, time=None, device="cpu", precision="float64"):
+    """The summed displacement of ``brushes`` at ``points``.
+
+    For a static brush this is its generator (velocity × duration) with the centre at
+    ``center`` (the first path knot); ``time`` is ignored.
+
+    Args:
+        brushes: a brush or a sequence of brushes (``wk.brush_from_dict`` or the classes).
+        points: (N, 3) array-like, scene units.
+        material: ``wk.Material``.
+        time: seconds (for dynamic brushes; ignored by static ones).
+        device: Warp device, ``"cpu"`` or ``"cuda:N"``.
+        precision: ``"float64"`` (default) or ``"float32"``.
+
+    Returns:
+        (N, 3) NumPy array of the given precision, scene units.
+    """
+    check_precision(precision)
+    if not isinstance(brushes, (list, tuple)):
+        brushes = [brushes]
+    pts = _as_points(points, precision)
+    _, vec, dtype, scalar = PRECISIONS[precision]
+    device = wp.get_device(device)
+    packed = [pack(b, material, time=b.start, velocity=False) for b in brushes]
+    records = to_device(packed, precision=precision, device=device)
+    targets = wp.zeros((len(packed), 1), dtype=wp.uint8, device=device)
+    mesh_index = wp.zeros(len(pts), dtype=wp.int32, device=device)
+    points_d = wp.array(pts, dtype=vec, device=device)
+    out = wp.zeros(len(pts), dtype=vec, device=device)
+    launch_evaluate(records, targets, mesh_index, scalar(0.0), points_d, out, device=device)
+    return out.numpy().astype(dtype, copy=False).reshape(-1, 3)

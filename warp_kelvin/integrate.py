@@ -1,0 +1,176 @@
+"""Time integration of the vertices through the brushes' velocity fields.
+
+The timeline is cut into *segments* at every time where a field is discontinuous (event start
+and end, path knots). Inside a segment the set of active brushes is fixed and every centre moves
+linearly, so the brushes are packed once per segment (cached) and a step is one kernel launch.
+"""
+
+from enum import Enum
+
+import numpy as np
+import warp as wp
+
+from warp_kelvin.kernels import euler_step, launch_explicit_step, launch_implicit_euler, rk4_step
+
+from .errors import ConvergenceError, SceneError
+from .evaluate import _as_points, check_precision
+from .packing import PRECISIONS, pack, to_device
+
+
+class Integrator(str, Enum):
+    """Time integrators of dx/dt = Σ v(x, t)."""
+
+    EULER = "euler"
+    RK4 = "rk4"
+    IMPLICIT_EULER = "implicit-euler"
+
+
+# Implicit Euler stops when a fixed-point update moves a vertex by at most this fraction of the
+# scene's size (max |coordinate| of the rest pose, at least 1).
+IMPLICIT_RELATIVE_TOLERANCE = {"float32": 1e-6, "float64": 1e-12}
+
+
+class Segment:
+    """Active brushes of one time segment, packed on the device."""
+
+    def __init__(self, start, records, targets):
+        self.start = start  # absolute time of the segment start, seconds
+        self.records = records  # wp.array of BrushF32/BrushF64
+        self.targets = targets  # wp.array2d uint8 (brushes, meshes)
+
+
+class Simulator:
+    """Advances vertex positions through the velocity fields of a list of static brushes.
+
+    Args:
+        brushes: sequence of brushes.
+        material: ``wk.Material``.
+        mesh_index: (N,) int array, the mesh each vertex belongs to (default: all mesh 0).
+        mesh_names: names of the meshes, in index order, to resolve brush ``targets``.
+        integrator: ``"euler"``, ``"rk4"`` (default) or ``"implicit-euler"``.
+        precision: ``"float32"`` (default) or ``"float64"``.
+        device: Warp device.
+        max_iterations: iteration cap of implicit Euler; hitting it raises ConvergenceError.
+    """
+
+    def __init__(self, brushes, *, material, vertex_count, mesh_index=None, mesh_names=("mesh",),
+                 integrator="rk4", precision="float32", device="cpu", scene_size=1.0, max_iterations=100):
+        check_precision(precision)
+        try:
+            self.integrator = Integrator(integrator)
+        except ValueError:
+            raise SceneError("unknown integrator", key="integrator", value=integrator,
+                             allowed=", ".join(i.value for i in Integrator)) from None
+        self.brushes = list(brushes)
+        self.material = material
+        self.precision = precision
+        self.device = wp.get_device(device)
+        self.mesh_names = list(mesh_names)
+        self.vertex_count = vertex_count
+        if mesh_index is None:
+            mesh_index = np.zeros(vertex_count, dtype=np.int32)
+        self.mesh_index = wp.array(np.asarray(mesh_index, dtype=np.int32), dtype=wp.int32, device=self.device)
+        self.tolerance = IMPLICIT_RELATIVE_TOLERANCE[precision] * max(1.0, float(scene_size))
+        self.max_iterations = max_iterations
+        self.max_iterations_used = 0
+        self._vec = PRECISIONS[precision][1]
+        self._scalar = PRECISIONS[precision][3]
+        self._iterations = None
+        self._segments = {}
+        times = {t for b in self.brushes for t in b.breakpoints()}
+        self.breakpoints = np.array(sorted(times), dtype=np.float64)
+
+    # -- states ---------------------------------------------------------------------------------
+
+    def state(self, points):
+        """A device array (N,) of vec3 holding ``points`` ((N, 3), scene units)."""
+        pts = _as_points(points, self.precision)
+        return wp.array(pts, dtype=self._vec, device=self.device)
+
+    # -- segments ---------------------------------------------------------------------------------
+
+    def _segment(self, t_mid):
+        k = int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
+        if k not in self._segments:
+            start = float(self.breakpoints[k]) if k >= 0 else 0.0
+            active = [b for b in self.brushes if b.start <= t_mid < b.end]
+            packed = [pack(b, self.material, time=start, velocity=True, targeted=b.targets is not None)
+                      for b in active]
+            table = np.ones((len(active), len(self.mesh_names)), dtype=np.uint8)
+            for row, b in zip(table, active):
+                if b.targets is not None:
+                    row[:] = [name in b.targets for name in self.mesh_names]
+            self._segments[k] = Segment(
+                start,
+                to_device(packed, precision=self.precision, device=self.device),
+                wp.array(table.reshape(len(active), len(self.mesh_names)), dtype=wp.uint8, device=self.device),
+            )
+        return self._segments[k]
+
+    def is_idle(self, t0, t1):
+        """True when no brush is active anywhere in [t0, t1)."""
+        return not any(b.start < t1 and b.end > t0 for b in self.brushes)
+
+    # -- stepping ---------------------------------------------------------------------------------
+
+    def step(self, state_in, state_out, t, h):
+        """One step from absolute time t to t + h, written to ``state_out`` (the caller swaps).
+
+        The step must not straddle a breakpoint (``advance`` splits steps so that none does).
+        """
+        segment = self._segment(t + 0.5 * h)
+        tau = self._scalar(t - segment.start)
+        hh = self._scalar(h)
+        args = (segment.records, segment.targets, self.mesh_index, tau, hh)
+        if self.integrator is Integrator.IMPLICIT_EULER:
+            if self._iterations is None:
+                self._iterations = wp.zeros(self.vertex_count, dtype=wp.int32, device=self.device)
+            launch_implicit_euler(*args, self._scalar(self.tolerance), self.max_iterations, state_in,
+                                  state_out, self._iterations, device=self.device)
+            used = int(self._iterations.numpy().max()) if self.vertex_count else 0
+            if used > self.max_iterations:
+                stuck = int((self._iterations.numpy() > self.max_iterations).sum())
+                raise ConvergenceError(
+                    f"implicit Euler did not converge for {stuck} vertices in {self.max_iterations} "
+                    f"iterations at t = {t:.6g} s (h = {h:.3g} s): use more substeps or rk4")
+            self.max_iterations_used = max(self.max_iterations_used, used)
+        else:
+            kernel = rk4_step if self.integrator is Integrator.RK4 else euler_step
+            launch_explicit_step(kernel, *args, state_in, state_out, device=self.device)
+
+    def substeps(self, t0, t1, steps):
+        """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint."""
+        edges = np.linspace(t0, t1, steps + 1)
+        inside = self.breakpoints[(self.breakpoints > t0) & (self.breakpoints < t1)]
+        cuts = np.union1d(edges, inside)
+        out = []
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if b - a > 1e-12 * max(1.0, abs(b)) and not self.is_idle(a, b):
+                out.append((float(a), float(b - a)))
+        return out
+
+    def advance(self, state, scratch, t0, t1, *, steps):
+        """Integrate from t0 to t1 in ``steps`` substeps; returns (state, scratch) after swapping."""
+        for t, h in self.substeps(t0, t1, steps):
+            self.step(state, scratch, t, h)
+            state, scratch = scratch, state
+        return state, scratch
+
+
+def integrate(brushes, points, *, material, t0=0.0, t1=None, steps=1, integrator="rk4",
+              precision="float64", device="cpu", max_iterations=100):
+    """Move ``points`` through the brushes' velocity fields from t0 to t1 (default: the last event end).
+
+    Returns:
+        (N, 3) NumPy array of the final positions, in ``precision``.
+    """
+    brushes = list(brushes) if isinstance(brushes, (list, tuple)) else [brushes]
+    pts = np.asarray(points)
+    if t1 is None:
+        t1 = max((b.end for b in brushes), default=t0)
+    sim = Simulator(brushes, material=material, vertex_count=len(pts), integrator=integrator,
+                    precision=precision, device=device, scene_size=float(np.abs(pts).max(initial=0.0)),
+                    max_iterations=max_iterations)
+    state, scratch = sim.state(pts), sim.state(pts)
+    state, _ = sim.advance(state, scratch, t0, t1, steps=steps)
+    return state.numpy().reshape(-1, 3).copy()

@@ -1,0 +1,89 @@
+"""Packing brushes into the device records the kernels read (``BrushF32``/``BrushF64``)."""
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+import warp as wp
+
+from warp_kelvin.kernels import BrushF32, BrushF64
+
+# precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)
+PRECISIONS = {
+    "float32": (BrushF32, wp.vec3f, np.float32, wp.float32),
+    "float64": (BrushF64, wp.vec3d, np.float64, wp.float64),
+}
+
+
+class BrushKind(IntEnum):
+    """Field families evaluated by the kernels (mirrors ``KIND_*`` in ``kernels/brush.py``)."""
+
+    KELVINLET_GRAB = 0
+    KELVINLET_AFFINE = 1
+    CLASSIC = 2
+
+
+@dataclass
+class Packed:
+    """Host-side float64 image of one packed brush record (see ``kernels/brush.py``)."""
+
+    kind: BrushKind
+    vector: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    matrix: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    eps: np.ndarray = field(default_factory=lambda: np.ones(3))
+    weights: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    scale_count: int = 1
+    a: float = 0.0
+    b: float = 0.0
+    falloff: int = 0
+    inv_radius: float = 0.0
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    center_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    targeted: bool = False
+
+    def scaled(self, factor):
+        """The record with its field multiplied by ``factor`` (1/duration turns it into a velocity)."""
+        self.vector = self.vector * factor
+        self.matrix = self.matrix * factor
+        return self
+
+
+def pack(brush, material, *, time, velocity, targeted=False):
+    """Pack one brush for a segment starting at absolute ``time``.
+
+    Args:
+        velocity: True for the velocity field (generator / duration, moving centre); False for
+            the generator itself at a fixed centre (what ``wk.displacement`` returns).
+    """
+    packed = brush.generator(material, time=time)
+    packed.center = brush.center_at(time)
+    packed.targeted = targeted
+    if velocity:
+        packed.center_velocity = brush.center_velocity(time)
+        packed.scaled(1.0 / brush.duration)
+    return packed
+
+
+def to_device(packed_list, *, precision, device):
+    """A ``wp.array`` of brush records (one per packed brush) on ``device``."""
+    struct, vec, _, scalar = PRECISIONS[precision]
+    if not packed_list:
+        return wp.zeros(0, dtype=struct, device=device)
+    records = []
+    for p in packed_list:
+        s = struct()
+        s.kind = int(p.kind)
+        s.falloff = int(p.falloff)
+        s.scale_count = int(p.scale_count)
+        s.targeted = int(p.targeted)
+        s.center = vec(*p.center)
+        s.center_velocity = vec(*p.center_velocity)
+        s.vector = vec(*p.vector)
+        s.matrix = type(s.matrix)(*np.asarray(p.matrix, dtype=np.float64).ravel())
+        s.eps = wp.vec3d(*p.eps)
+        s.weights = wp.vec3d(*p.weights)
+        s.a = wp.float64(p.a)
+        s.b = wp.float64(p.b)
+        s.inv_radius = scalar(p.inv_radius)
+        records.append(s)
+    return wp.array(records, dtype=struct, device=device)
