@@ -140,3 +140,17 @@ def brush_displacement(d, points, mu, nu):
         if key in d:
             return compound(affine, r, calibrated_force_matrix(make(d[key]), eps, w, a, b), eps, w, a, b)
     raise KeyError(kind)
+
+
+def twist_flow(table, pts, mu, nu):
+    """Exact flow of a calibrated twist over its event: a rotation about the axis through the
+    centre by angle·s(|r|), where u = s(|r|)·(ω × r) is the twist's generator (|r| is conserved)."""
+    from scipy.spatial.transform import Rotation
+
+    center = np.asarray(table["center"], float)
+    axis = np.asarray(table["axis"], float)
+    r = np.atleast_2d(pts) - center
+    u = brush_displacement(table, pts, mu, nu)
+    w = np.cross(table["angle"] * axis, r)
+    s = (u * w).sum(1) / np.maximum((w * w).sum(1), 1e-300)
+    return center + Rotation.from_rotvec((table["angle"] * s)[:, None] * axis).apply(r)

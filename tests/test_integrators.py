@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.spatial.transform import Rotation
 
 import warp_kelvin as wk
 
-from .reference import brush_displacement
+from .reference import brush_displacement, twist_flow
 
 MATERIAL = wk.Material(shear_modulus=1.0, poisson_ratio=0.4)
 CENTER = np.array([0.1, 0.2, -0.3])
@@ -21,29 +20,18 @@ def twist_table(angle, scales=1):
             "axis": AXIS.tolist(), "angle": angle, "duration": 1.0}
 
 
-def exact_twist_flow(table, pts):
-    """The twist's flow rotates each point about the axis by angle·s(|r|), |r| conserved."""
-    r = pts - CENTER
-    omega = table["angle"] * AXIS
-    u = brush_displacement(table, pts, 1.0, 0.4)
-    w = np.cross(omega, r)
-    s = (u * w).sum(1) / (w * w).sum(1)  # u = s(|r|)·(ω × r)
-    rot = Rotation.from_rotvec((table["angle"] * s)[:, None] * AXIS)
-    return CENTER + rot.apply(r)
-
-
 def test_rk4_follows_the_exact_twist_flow(device):
     table = twist_table(1.2, scales=2)
     pts = CENTER + np.random.default_rng(4).normal(scale=0.4, size=(100, 3))
     out = wk.integrate(wk.brush_from_dict(table), pts, material=MATERIAL, steps=32, device=device)
-    np.testing.assert_allclose(out, exact_twist_flow(table, pts), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(out, twist_flow(table, pts, 1.0, 0.4), rtol=0, atol=1e-8)
 
 
 def measured_order(integrator, steps, table=None, pts=None, exact=None):
     table = table or twist_table(1.5)
     if pts is None:
         pts = CENTER + np.random.default_rng(8).normal(scale=0.3, size=(40, 3))
-    exact = exact_twist_flow(table, pts) if exact is None else exact
+    exact = twist_flow(table, pts, 1.0, 0.4) if exact is None else exact
     brush = wk.brush_from_dict(table)
     errors = [np.abs(wk.integrate(brush, pts, material=MATERIAL, steps=n, integrator=integrator) - exact).max()
               for n in steps]

@@ -30,6 +30,26 @@ from .material import Material  # noqa: E402
 
 __version__ = "0.1.0"
 
+# Imported on first use: they pull in pydantic, pxr or trimesh.
+_LAZY = {
+    "Scene": ("scene", "Scene"),
+    "load_scene": ("scene", "load_scene"),
+    "simulate": ("timeline", "simulate"),
+    "bake": ("baking", "bake"),
+    "WriterUSD": ("writers", "WriterUSD"),
+    "WriterNull": ("writers", "WriterNull"),
+    "json_schema": ("schema", "json_schema"),
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(f".{module}", __name__), attr)
+    raise AttributeError(f"module 'warp_kelvin' has no attribute {name!r}")
+
 __all__ = [
     "BRUSH_TYPES",
     "Brush",
@@ -47,10 +67,17 @@ __all__ = [
     "KelvinletScale",
     "KelvinletTwist",
     "Material",
+    "Scene",
     "SceneError",
     "Simulator",
+    "WriterNull",
+    "WriterUSD",
+    "bake",
     "brush_from_dict",
     "displacement",
     "integrate",
+    "json_schema",
+    "load_scene",
+    "simulate",
     "__version__",
 ]

@@ -58,8 +58,24 @@ def _to_tuple(key, value, element, length=None):
     return tuple(_convert(f"{key}[{i}]", v, element) for i, v in enumerate(value))
 
 
+def _to_dataclass(key, value, cls):
+    if not isinstance(value, dict):
+        _fail(key, value, f"a table with keys {', '.join(f.name for f in dataclasses.fields(cls))}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for k in value:
+        if k not in names:
+            raise BrushError("unknown key", key=f"{key}.{k}", allowed=", ".join(names))
+    for k in names:
+        if k not in value:
+            raise BrushError("missing", key=f"{key}.{k}")
+    return cls(**{k: _convert(f"{key}.{k}", value[k], hints[k]) for k in names})
+
+
 def _convert(key, value, annotation):
-    """Check ``value`` against ``annotation`` (float, int, str, bool, tuples, Optional)."""
+    """Check ``value`` against ``annotation`` (float, int, str, bool, tuples, dataclasses, Optional)."""
+    if dataclasses.is_dataclass(annotation):
+        return value if isinstance(value, annotation) else _to_dataclass(key, value, annotation)
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
@@ -118,18 +134,27 @@ def _skew(v):
 # The brush families
 
 
+@dataclass(frozen=True)
+class Anchor:
+    """A centre given as a mesh vertex: its position when the event starts."""
+
+    mesh: str
+    vertex: int
+
+
 @dataclass(frozen=True, kw_only=True)
 class Brush:
     """Fields shared by every static brush.
 
     Attributes:
         name: used in messages.
-        center: world-space centre (scene units). Exactly one of ``center`` and ``path``.
+        center: world-space centre (scene units). Exactly one of ``center``, ``path`` and ``anchor``.
         path: ``[[t, x, y, z], …]`` stroke keys, t relative to ``start`` (first 0, last ``duration``),
             piecewise linear; replaces ``center``.
         start: event start, seconds (≥ 0).
         duration: event length, seconds (> 0); the brush is active on [start, start + duration).
         targets: names of the meshes it deforms (default: all).
+        anchor: ``{mesh, vertex}``: the centre is that vertex's position when the event starts.
     """
 
     type: ClassVar[str] = ""
@@ -140,6 +165,7 @@ class Brush:
     start: float = 0.0
     duration: float = 1.0
     targets: tuple[str, ...] | None = None
+    anchor: Anchor | None = None
 
     def __post_init__(self):
         hints = typing.get_type_hints(type(self))
@@ -149,10 +175,20 @@ class Brush:
         _check(self.duration > 0.0, "duration", self.duration, "a time > 0 seconds")
         if self.path is not None:
             self._validate_path()
+        if self.anchor is not None:
+            _check(self.anchor.vertex >= 0, "anchor.vertex", self.anchor.vertex, "a vertex index ≥ 0")
         self._validate()
 
     def _validate(self):
-        _exactly_one(self, ("center", "path"))
+        _exactly_one(self, ("center", "path", "anchor"))
+
+    def _require_centre(self):
+        """For strokes given by a displacement or a raw load: a ``center`` or an ``anchor``."""
+        _exactly_one(self, ("center", "anchor"))
+
+    def anchored(self, position):
+        """This brush with its anchor resolved to a fixed ``center`` (the vertex position at start)."""
+        return dataclasses.replace(self, center=tuple(float(c) for c in position), anchor=None)
 
     def _validate_path(self):
         path = self.path
@@ -264,9 +300,8 @@ class KelvinletGrab(KelvinletBrush):
     def _validate(self):
         super()._validate()
         _check(self.kernel == "regularized", "kernel", self.kernel, "regularized")
-        group = _exactly_one(self, ("displacement", "path", "force"))
-        if group != "path":
-            _check(self.center is not None, "center", None, "a centre [x, y, z]", "missing")
+        if _exactly_one(self, ("displacement", "path", "force")) != "path":
+            self._require_centre()
 
     def _stroke_translation(self):
         if self.displacement is None:
@@ -413,7 +448,7 @@ class ClassicGrab(ClassicBrush):
     def _validate(self):
         super()._validate()
         if _exactly_one(self, ("displacement", "path")) == "displacement":
-            _check(self.center is not None, "center", None, "a centre [x, y, z]", "missing")
+            self._require_centre()
 
     def _stroke_translation(self):
         return np.asarray(self.displacement, dtype=np.float64)

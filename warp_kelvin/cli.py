@@ -1,9 +1,97 @@
-"""The ``warp-kelvin`` command line."""
+"""The ``warp-kelvin`` command line (exit status 0 success, 2 bad input, 1 internal error)."""
 
 import argparse
+import json
 import sys
+from importlib import resources
+from pathlib import Path
 
-from .errors import SceneError
+from .errors import ConvergenceError, SceneError
+
+
+def showcase_path():
+    """The built-in showcase scene, packaged with the wheel."""
+    return resources.files("warp_kelvin") / "scenes" / "showcase.toml"
+
+
+def _load(path):
+    from .scene import load_scene
+
+    if path is None:
+        with resources.as_file(showcase_path()) as p:
+            return load_scene(p)
+    return load_scene(path)
+
+
+class _Progress:
+    """A rich progress bar on a terminal, plain ``frame n/N`` lines otherwise, nothing when quiet."""
+
+    def __init__(self, *, quiet, label):
+        self.quiet = quiet
+        self.label = label
+        self.bar = None
+        self.task = None
+
+    def __enter__(self):
+        if not self.quiet and sys.stderr.isatty():
+            from rich.progress import Progress
+
+            self.bar = Progress(transient=True)
+            self.bar.start()
+        return self
+
+    def __call__(self, done, total):
+        if self.quiet:
+            return
+        if self.bar is not None:
+            if self.task is None:
+                self.task = self.bar.add_task(self.label, total=total)
+            self.bar.update(self.task, completed=done)
+        else:
+            print(f"frame {done}/{total}", file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _bake(args):
+    from .baking import bake, parse_frames
+
+    scene = _load(args.scene)
+    output = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.usdc"
+    frames = parse_frames(args.frames, scene) if args.frames else None
+    with _Progress(quiet=args.quiet, label=f"baking {scene.name}") as progress:
+        summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
+                       velocities=args.velocities, progress=progress)
+    if not args.quiet:
+        first, last = summary["frames"]
+        print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}, "
+              f"{summary['seconds']:.1f} s on {summary['device']})")
+    return 0
+
+
+def _check(args):
+    scene = _load(args.scene)
+    s = scene.settings
+    print(f"scene {scene.name!r}: frames {s['frame_start']}–{s['frame_end']} at {s['fps']:g} fps, "
+          f"{s['substeps']} substeps, {s['integrator']}, {s['precision']}, device {s['device']}")
+    m = scene.material
+    print(f"material: shear_modulus {m.shear_modulus:g}, poisson_ratio {m.poisson_ratio:g}, density {m.density:g}")
+    for mesh in scene.meshes:
+        print(f"mesh {mesh.name!r}: {mesh.vertex_count} vertices, {len(mesh.face_vertex_counts)} faces")
+    for i, b in enumerate(scene.brushes):
+        label = f" ({b.name!r})" if b.name else ""
+        print(f"brush {i}{label}: {b.type}, t = {b.start:g}–{b.end:g} s")
+    print(f"would bake to {Path.cwd() / (scene.name + '.usdc')} (scene hash {scene.hash[:16]})")
+    return 0
+
+
+def _schema(args):
+    from .schema import json_schema
+
+    print(json.dumps(json_schema(), indent=2))
+    return 0
 
 
 def _demo(args):
@@ -16,6 +104,20 @@ def _demo(args):
 def build_parser():
     parser = argparse.ArgumentParser(prog="warp-kelvin", description="Kelvinlet brushes in Warp, baked to USD.")
     sub = parser.add_subparsers(dest="command", required=True)
+    bake = sub.add_parser("bake", help="simulate a scene and write USD time samples")
+    bake.add_argument("scene", nargs="?", help="scene file (TOML); default: the built-in showcase")
+    bake.add_argument("-o", "--output", help="output .usdc/.usda/.usd (default: ./<scene name>.usdc)")
+    bake.add_argument("--device", help="cpu, cuda, cuda:N or auto (overrides the scene)")
+    bake.add_argument("--frames", help="A:B, inclusive: write only these frames")
+    bake.add_argument("--overlay", action="store_true", help="write a layer over the USD source")
+    bake.add_argument("--velocities", action="store_true", help="also write velocities (units/s)")
+    bake.add_argument("--quiet", action="store_true", help="print nothing on success")
+    bake.set_defaults(run=_bake)
+    check = sub.add_parser("check", help="validate a scene and print what would be baked")
+    check.add_argument("scene")
+    check.set_defaults(run=_check)
+    schema = sub.add_parser("schema", help="print the JSON Schema of the scene format")
+    schema.set_defaults(run=_schema)
     demo = sub.add_parser("demo", help="twist and drag a bar; print a summary")
     demo.set_defaults(run=_demo)
     return parser
@@ -23,13 +125,18 @@ def build_parser():
 
 def main(argv=None):
     """Entry point; exit status 0 on success, 2 on bad input, 1 on an internal error."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         return args.run(args)
     except SceneError as err:
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
         return 2
+    except ConvergenceError as err:
+        print(f"warp-kelvin: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:
+        print(f"warp-kelvin: error: {err}; no output was written", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print("warp-kelvin: interrupted", file=sys.stderr)
+        print("warp-kelvin: interrupted; no output was written", file=sys.stderr)
         return 130

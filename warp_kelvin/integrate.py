@@ -10,7 +10,7 @@ from enum import Enum
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import euler_step, launch_explicit_step, launch_implicit_euler, rk4_step
+from warp_kelvin.kernels import euler_step, launch_evaluate, launch_explicit_step, launch_implicit_euler, rk4_step
 
 from .errors import ConvergenceError, SceneError
 from .evaluate import _as_points, check_precision
@@ -46,7 +46,9 @@ class Simulator:
         brushes: sequence of brushes.
         material: ``wk.Material``.
         mesh_index: (N,) int array, the mesh each vertex belongs to (default: all mesh 0).
+        vertex_count: number of vertices N.
         mesh_names: names of the meshes, in index order, to resolve brush ``targets``.
+        mesh_offsets: mesh name -> index of its first vertex, to resolve brush ``anchor``s.
         integrator: ``"euler"``, ``"rk4"`` (default) or ``"implicit-euler"``.
         precision: ``"float32"`` (default) or ``"float64"``.
         device: Warp device.
@@ -54,7 +56,8 @@ class Simulator:
     """
 
     def __init__(self, brushes, *, material, vertex_count, mesh_index=None, mesh_names=("mesh",),
-                 integrator="rk4", precision="float32", device="cpu", scene_size=1.0, max_iterations=100):
+                 mesh_offsets=None, integrator="rk4", precision="float32", device="cpu", scene_size=1.0,
+                 max_iterations=100):
         check_precision(precision)
         try:
             self.integrator = Integrator(integrator)
@@ -66,6 +69,7 @@ class Simulator:
         self.precision = precision
         self.device = wp.get_device(device)
         self.mesh_names = list(mesh_names)
+        self.mesh_offsets = dict(mesh_offsets or {name: 0 for name in self.mesh_names})
         self.vertex_count = vertex_count
         if mesh_index is None:
             mesh_index = np.zeros(vertex_count, dtype=np.int32)
@@ -113,11 +117,23 @@ class Simulator:
 
     # -- stepping ---------------------------------------------------------------------------------
 
+    def _resolve_anchors(self, state, t):
+        """Fix the centre of every anchored brush starting by time t to its vertex's position now."""
+        due = [i for i, b in enumerate(self.brushes) if b.anchor is not None and b.start <= t]
+        if not due:
+            return
+        points = state.numpy()
+        for i in due:
+            anchor = self.brushes[i].anchor
+            self.brushes[i] = self.brushes[i].anchored(points[self.mesh_offsets[anchor.mesh] + anchor.vertex])
+        self._segments.clear()
+
     def step(self, state_in, state_out, t, h):
         """One step from absolute time t to t + h, written to ``state_out`` (the caller swaps).
 
         The step must not straddle a breakpoint (``advance`` splits steps so that none does).
         """
+        self._resolve_anchors(state_in, t + 0.5 * h)
         segment = self._segment(t + 0.5 * h)
         tau = self._scalar(t - segment.start)
         hh = self._scalar(h)
@@ -137,6 +153,13 @@ class Simulator:
         else:
             kernel = rk4_step if self.integrator is Integrator.RK4 else euler_step
             launch_explicit_step(kernel, *args, state_in, state_out, device=self.device)
+
+    def velocity(self, state, t, out):
+        """Write Σ v(x, t) (units/s) at the positions in ``state`` to ``out`` (right-continuous in t)."""
+        self._resolve_anchors(state, t)
+        segment = self._segment(t)
+        launch_evaluate(segment.records, segment.targets, self.mesh_index, self._scalar(t - segment.start),
+                        state, out, device=self.device)
 
     def substeps(self, t0, t1, steps):
         """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint."""

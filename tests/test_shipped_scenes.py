@@ -1,0 +1,37 @@
+"""Every shipped scene (scenes/ and the built-in showcase) bakes headless over a short frame range."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import UsdGeom
+
+import warp_kelvin as wk
+from warp_kelvin.cli import showcase_path
+
+from .helpers import open_stage
+
+SCENES = sorted((Path(__file__).parent.parent / "scenes").glob("*.toml")) + [Path(str(showcase_path()))]
+
+
+def test_scenes_are_shipped():
+    assert len(SCENES) >= 6
+
+
+@pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+def test_scene_bakes_without_nan(path, tmp_path):
+    scene = wk.load_scene(path)
+    last = min(scene.frames.stop - 1, scene.frames.start + 12)
+    out = tmp_path / f"{scene.name}.usdc"
+    wk.bake(scene, out, frames=range(scene.frames.start, last + 1))
+    stage = open_stage(out)
+    moved = False
+    for mesh in scene.meshes:
+        attr = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/{mesh.name}"))
+        for frame in (scene.frames.start, last):
+            pts = np.asarray(attr.GetPointsAttr().Get(frame))
+            extent = np.asarray(attr.GetExtentAttr().Get(frame))
+            assert pts.shape == (mesh.vertex_count, 3) and np.all(np.isfinite(pts))
+            np.testing.assert_array_equal(extent, [pts.min(0), pts.max(0)])
+        moved |= not np.array_equal(attr.GetPointsAttr().Get(last), attr.GetPointsAttr().Get(scene.frames.start))
+    assert moved

@@ -1,0 +1,111 @@
+"""Baking a scene to USD, atomically: a temporary file beside the target, renamed when complete."""
+
+import os
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from .errors import SceneError
+from .timeline import Run
+from .writers import WriterUSD
+
+USD_OUTPUT_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+def parse_frames(text, scene):
+    """``A:B`` (inclusive) within the scene's frame range -> range."""
+    first, last = scene.frames.start, scene.frames.stop - 1
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise SceneError("must be A:B with integer frames", key="--frames", value=text,
+                         allowed=f"A:B with {first} ≤ A ≤ B ≤ {last}") from None
+    if not first <= a <= b <= last:
+        raise SceneError("outside the scene's frames", key="--frames", value=text,
+                         allowed=f"A:B with {first} ≤ A ≤ B ≤ {last}")
+    return range(a, b + 1)
+
+
+def _check_output(output, scene, overlay):
+    output = Path(output)
+    if output.suffix.lower() not in USD_OUTPUT_SUFFIXES:
+        raise SceneError("the output must be a USD file", key="output", value=str(output),
+                         allowed=", ".join(USD_OUTPUT_SUFFIXES))
+    if not output.parent.is_dir():
+        raise SceneError("the output's folder does not exist", key="output", value=str(output))
+    if output.is_dir():
+        raise SceneError("the output is a folder", key="output", value=str(output))
+    if overlay:
+        transformed = [m for m in scene.resolved["mesh"]
+                       if m.get("translate", (0, 0, 0)) != [0, 0, 0] or m.get("rotate", (0, 0, 0)) != [0, 0, 0]
+                       or m.get("scale", 1.0) != 1.0]
+        if len(scene.meshes) != 1 or scene.meshes[0].source is None or transformed:
+            raise SceneError("--overlay needs exactly one mesh, read from a USD file, with no object transform",
+                             key="--overlay", value=[m.name for m in scene.meshes])
+        if Path(scene.meshes[0].source[0]) == output.resolve():
+            raise SceneError("the overlay cannot replace its own source", key="output", value=str(output))
+    return output
+
+
+def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32):
+    """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file.
+
+    Args:
+        scene: a ``Scene``.
+        output: target path (``.usdc`` recommended).
+        device: overrides the scene's device (``cpu``, ``cuda``, ``cuda:N``, ``auto``).
+        frames: ``range`` of frames to write (default: all); the simulation starts at frame_start.
+        overlay: write an overlay layer over the single USD source (DESIGN.md).
+        velocities: also sample ``velocities`` (units per second).
+        progress: optional ``callable(done, total)`` called after each written frame.
+        save_every: save the stage every this many frames.
+
+    Returns:
+        dict summary: output, scene, scene_hash, frames, vertices, seconds, device, precision.
+    """
+    output = _check_output(output, scene, overlay)
+    frames = scene.frames if frames is None else frames
+    run = Run(scene, device=device)
+    precision = scene.settings["precision"]
+    tmp = output.with_name(f".{output.stem}.{uuid.uuid4().hex[:12]}.tmp{output.suffix}")
+    started = time.perf_counter()
+    velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
+    try:
+        writer = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
+                           provenance=scene.provenance(device=run.device, precision=precision))
+        for frame, t, state in run:
+            if frame not in frames:
+                continue
+            points = state.numpy().reshape(-1, 3)
+            if velocity is not None:
+                run.simulator.velocity(state, t, velocity)
+            v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
+            writer.begin_frame(frame, t)
+            for mesh in scene.meshes:
+                s = scene.vertex_slices[mesh.name]
+                writer.log_mesh(mesh, points[s], velocities=None if v is None else v[s])
+            writer.end_frame()
+            if progress is not None:
+                progress(frame - frames.start + 1, len(frames))
+            if frame == frames.stop - 1:
+                break
+        writer.close()
+        del writer
+        os.replace(tmp, output)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    wp.synchronize_device(run.device)
+    return {
+        "output": str(output),
+        "scene": scene.name,
+        "scene_hash": scene.hash,
+        "frames": [frames.start, frames.stop - 1],
+        "vertices": scene.vertex_count,
+        "seconds": time.perf_counter() - started,
+        "device": str(run.device),
+        "precision": precision,
+    }

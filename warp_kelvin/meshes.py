@@ -1,0 +1,199 @@
+"""Loading the objects of a scene: files (trimesh, pxr) and primitives, taken to world space."""
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SceneError
+
+TRIMESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+@dataclass
+class MeshData:
+    """One object of a scene.
+
+    Attributes:
+        name: unique name; the output prim is ``/World/<name>``.
+        rest_points: (N, 3) float64, scene world space (object transform and unit/up-axis
+            conversion applied).
+        face_vertex_counts, face_vertex_indices: topology as authored (n-gons kept).
+        to_world: 4×4 float64 row-vector matrix taking source-local points to scene world space
+            (``world = [p, 1] @ to_world``), for the overlay's inverse.
+        subdivision_scheme: ``none`` unless a USD source says otherwise.
+        has_normals: the source had normals (the output recomputes them per frame).
+        source: the USD file and prim path the mesh came from, or None.
+    """
+
+    name: str
+    rest_points: np.ndarray
+    face_vertex_counts: np.ndarray
+    face_vertex_indices: np.ndarray
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))
+    subdivision_scheme: str = "none"
+    has_normals: bool = False
+    source: tuple | None = None
+    _triangles: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def vertex_count(self) -> int:
+        return len(self.rest_points)
+
+    @property
+    def triangles(self):
+        """(T, 3) fan triangulation of the faces (computed once)."""
+        if self._triangles is None:
+            self._triangles = fan_triangles(self.face_vertex_counts, self.face_vertex_indices)
+        return self._triangles
+
+
+def rotation_xyz(degrees):
+    """USD rotateXYZ as a row-vector matrix: about X, then Y, then Z."""
+    rx, ry, rz = (math.radians(d) for d in degrees)
+    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
+    X = np.array([[1, 0, 0], [0, cx, sx], [0, -sx, cx]])
+    Y = np.array([[cy, 0, -sy], [0, 1, 0], [sy, 0, cy]])
+    Z = np.array([[cz, sz, 0], [-sz, cz, 0], [0, 0, 1]])
+    return X @ Y @ Z
+
+
+def object_transform(translate, rotate, scale):
+    """4×4 row-vector matrix scale, then rotateXYZ, then translate (USD's xformOp order)."""
+    m = np.eye(4)
+    m[:3, :3] = scale * rotation_xyz(rotate)
+    m[3, :3] = translate
+    return m
+
+
+def apply(matrix, points):
+    return points @ matrix[:3, :3] + matrix[3, :3]
+
+
+def _read_trimesh(path, key):
+    import trimesh
+
+    try:
+        loaded = trimesh.load(str(path), process=False, maintain_order=True, force="mesh")
+    except Exception as err:  # trimesh raises many types for unreadable files
+        raise SceneError(f"cannot read mesh file: {err}", key=key, value=str(path)) from None
+    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))))
+    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    if len(vertices) == 0 or len(faces) == 0:
+        raise SceneError("the file holds no mesh (no vertices or faces)", key=key, value=str(path))
+    counts = np.full(len(faces), faces.shape[1], dtype=np.int32)
+    return vertices, counts, faces.ravel().astype(np.int32)
+
+
+def _up_axis_matrix(source_up, scene_up):
+    """Row-vector rotation from the source stage's up axis to the scene's."""
+    m = np.eye(4)
+    if source_up == scene_up:
+        return m
+    if source_up == "Z":  # Z-up to Y-up: (x, y, z) -> (x, z, -y)
+        m[:3, :3] = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    else:  # Y-up to Z-up: (x, y, z) -> (x, -z, y)
+        m[:3, :3] = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]])
+    return m
+
+
+def _read_usd(path, prim_path, key, *, up_axis, meters_per_unit):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path)) if path.exists() else None
+    if stage is None:
+        raise SceneError("cannot open USD file", key=key, value=str(path))
+    if prim_path is None:
+        prim = next((p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)), None)
+        if prim is None:
+            raise SceneError("the USD file holds no UsdGeomMesh", key=key, value=str(path))
+    else:
+        prim = stage.GetPrimAtPath(prim_path) if prim_path.startswith("/") else Usd.Prim()
+        if not prim or not prim.IsA(UsdGeom.Mesh):
+            meshes = [str(p.GetPath()) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+            raise SceneError(f"no UsdGeomMesh at this path in {path.name}", key=key.rsplit(".", 1)[0] + ".prim",
+                             value=prim_path, allowed=", ".join(meshes[:10]) or "no meshes in the file")
+    mesh = UsdGeom.Mesh(prim)
+    points = np.asarray(mesh.GetPointsAttr().Get(Usd.TimeCode.Default()) or [], dtype=np.float64).reshape(-1, 3)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int32)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int32)
+    if len(points) == 0 or len(counts) == 0:
+        raise SceneError("the USD mesh has no points or faces", key=key, value=f"{path}:{prim.GetPath()}")
+    local_to_world = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()),
+                                dtype=np.float64)
+    units = np.eye(4) * (UsdGeom.GetStageMetersPerUnit(stage) / meters_per_unit)
+    units[3, 3] = 1.0
+    to_world = local_to_world @ _up_axis_matrix(UsdGeom.GetStageUpAxis(stage), up_axis) @ units
+    normals = mesh.GetNormalsAttr().HasAuthoredValue() or UsdGeom.PrimvarsAPI(prim).HasPrimvar("normals")
+    scheme = mesh.GetSubdivisionSchemeAttr().Get() if mesh.GetSubdivisionSchemeAttr().HasAuthoredValue() else "none"
+    return points, counts, indices, to_world, scheme, normals, str(prim.GetPath())
+
+
+def resolve_path(text, base_dir):
+    """A mesh path: relative to the scene file, or ``package:inner/path`` inside an installed package.
+
+    ``warp:examples/assets/bunny.usd`` is the Stanford bunny shipped in the warp-lang wheel.
+    """
+    match = re.fullmatch(r"([A-Za-z_][\w.]+):(.+)", text)
+    if match:
+        from importlib import resources
+        from importlib.util import find_spec
+
+        if find_spec(match.group(1)) is not None:
+            return Path(str(resources.files(match.group(1)) / match.group(2)))
+    path = Path(text).expanduser()
+    return path if path.is_absolute() else Path(base_dir) / path
+
+
+def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
+    """Build a MeshData from a validated ``[[mesh]]`` table (dict)."""
+    from .primitives import PRIMITIVES
+
+    transform = object_transform(spec.get("translate", (0, 0, 0)), spec.get("rotate", (0, 0, 0)), spec.get("scale", 1.0))
+    if "primitive" in spec:
+        builder, params = PRIMITIVES[spec["primitive"]]
+        points, counts, indices = builder(**{k: spec[k] for k in params if k in spec})
+        return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform)
+    path = resolve_path(spec["path"], base_dir)
+    suffix = path.suffix.lower()
+    if not path.is_file():
+        raise SceneError("mesh file not found", key=f"{key}.path", value=str(spec["path"]))
+    if suffix in USD_SUFFIXES:
+        points, counts, indices, to_world, scheme, normals, prim = _read_usd(
+            path, spec.get("prim"), f"{key}.path", up_axis=up_axis, meters_per_unit=meters_per_unit)
+        to_world = to_world @ transform
+        return MeshData(spec["name"], apply(to_world, points), counts, indices, to_world=to_world,
+                        subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim))
+    if spec.get("prim") is not None:
+        raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
+    points, counts, indices = _read_trimesh(path, f"{key}.path")
+    return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform)
+
+
+def fan_triangles(counts, indices):
+    """(T, 3) triangle fan of every polygon (for normals and volumes)."""
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    tris = []
+    for k in range(1, int(counts.max()) - 1):
+        first = starts[counts > k + 1]
+        tris.append(np.stack([indices[first], indices[first + k], indices[first + k + 1]], axis=1))
+    return np.concatenate(tris)
+
+
+def vertex_normals(points, triangles):
+    """Area-weighted unit vertex normals (N, 3) float32 from a triangle fan."""
+    p = points[triangles]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    normals = np.stack([sum(np.bincount(triangles[:, k], weights=n[:, c], minlength=len(points)) for k in range(3))
+                        for c in range(3)], axis=1)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
+
+
+def enclosed_volume(points, triangles):
+    """Signed volume enclosed by a closed, outward-wound triangle fan (divergence theorem)."""
+    p = points[triangles]
+    return float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)

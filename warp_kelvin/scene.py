@@ -1,0 +1,279 @@
+"""Scenes: a validated timeline of brush events over one or more meshes.
+
+``load_scene(path)`` reads TOML; ``Scene.from_dict(d)`` validates a dict of the same shape. Every
+input error is a :class:`SceneError` naming the file, the brush (index and name), the key, the
+value and what is allowed.
+"""
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .brushes import brush_from_dict
+from .errors import BrushError, SceneError
+from .material import Material
+from .meshes import load_mesh, resolve_path
+from .primitives import PRIMITIVES
+
+SIZE_KEYS = ("size", "radius", "height", "major_radius", "minor_radius", "resolution", "subdivisions")
+
+
+def _pydantic_error(err, raw, file):
+    """The first pydantic error as a SceneError with a dotted key and the offending value."""
+    first = err.errors(include_url=False)[0]
+    loc = [str(p) for p in first["loc"]]
+    brush = None
+    if len(loc) >= 2 and loc[0] == "brush" and loc[1].isdigit():
+        index = int(loc[1])
+        table = raw.get("brush", [])[index] if isinstance(raw.get("brush"), list) else {}
+        name = table.get("name") if isinstance(table, dict) and isinstance(table.get("name"), str) else None
+        brush = (index, name)
+        loc = loc[3:] if len(loc) > 2 and loc[2] in _brush_types() else loc[2:]
+    key = ".".join(loc) or None
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        return SceneError("unknown key", file=file, brush=brush, key=key)
+    if kind == "missing":
+        return SceneError("missing key", file=file, brush=brush, key=key)
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        return SceneError("unknown or missing brush type", file=file, brush=brush, key="type",
+                          value=first.get("input", {}).get("type") if isinstance(first.get("input"), dict) else None,
+                          allowed=", ".join(_brush_types()))
+    allowed = first["msg"].removeprefix("Value error, ")
+    if first.get("ctx", {}).get("expected"):
+        allowed = f"one of {first['ctx']['expected']}"
+    return SceneError("invalid value", file=file, brush=brush, key=key, value=first.get("input"), allowed=allowed)
+
+
+def _brush_types():
+    from .brushes import BRUSH_TYPES
+
+    return tuple(BRUSH_TYPES)
+
+
+@dataclass
+class Scene:
+    """A validated scene.
+
+    Attributes:
+        settings: the ``[scene]`` table with defaults filled in (dict).
+        material: ``wk.Material``.
+        meshes: list of ``MeshData`` in scene order.
+        brushes: the brush events, in file order.
+        vertex_slices: mesh name -> slice of the scene's vertex array.
+        resolved: the resolved scene (dict; JSON-serialisable), recorded as provenance.
+        file: the scene file, or None.
+    """
+
+    settings: dict
+    material: Material
+    meshes: list
+    brushes: list
+    vertex_slices: dict
+    resolved: dict
+    file: Path | None = None
+
+    # -- construction ------------------------------------------------------------------------------
+
+    @classmethod
+    def from_dict(cls, d, *, file=None, base_dir=None):
+        """Validate a dict shaped like the TOML file; raises SceneError."""
+        from pydantic import ValidationError
+
+        from .schema import SceneFile
+
+        where = str(file) if file is not None else None
+        if not isinstance(d, dict):
+            raise SceneError("a scene must be a table", file=where)
+        try:
+            model = SceneFile.model_validate(d)
+        except ValidationError as err:
+            raise _pydantic_error(err, d, where) from None
+        settings = model.scene.model_dump()
+        if settings["name"] is None:
+            settings["name"] = Path(file).stem if file is not None else "scene"
+        if settings["frame_end"] < settings["frame_start"]:
+            raise SceneError("frame_end is before frame_start", file=where, key="scene.frame_end",
+                             value=settings["frame_end"], allowed=f"≥ frame_start ({settings['frame_start']})")
+        from .timeline import resolve_device
+
+        try:
+            resolve_device(settings["device"])
+        except SceneError as err:
+            raise err.located(file=where) from None
+        material = Material(**model.material.model_dump())
+        base = Path(base_dir) if base_dir is not None else (Path(file).parent if file is not None else Path.cwd())
+        mesh_tables = model.mesh if isinstance(model.mesh, list) else [model.mesh]
+        specs = _mesh_specs(mesh_tables, where, settings)
+        meshes = []
+        for i, spec in enumerate(specs):
+            try:
+                meshes.append(load_mesh(spec, base_dir=base, key=f"mesh.{i}", up_axis=settings["up_axis"],
+                                        meters_per_unit=settings["meters_per_unit"]))
+            except SceneError as err:
+                raise err.located(file=where) from None
+        slices, offset = {}, 0
+        for m in meshes:
+            slices[m.name] = slice(offset, offset + m.vertex_count)
+            offset += m.vertex_count
+        brushes = []
+        for i, bm in enumerate(model.brush):
+            table = bm.model_dump(exclude_unset=True)
+            table["type"] = bm.type
+            try:
+                brush = brush_from_dict(table)
+                _check_references(brush, meshes)
+                if brush.anchor is None:  # surface material errors (a scale brush at ν = ½) now
+                    brush.generator(material, time=brush.start)
+            except BrushError as err:
+                raise err.located(file=where, brush=(i, table.get("name"))) from None
+            brushes.append(brush)
+        resolved = {
+            "scene": settings,
+            "material": model.material.model_dump(),
+            "mesh": [_resolved_mesh(spec, base) for spec in specs],
+            "brush": [_jsonable(bm.model_dump(exclude_unset=True) | {"type": bm.type}) for bm in model.brush],
+        }
+        return cls(settings, material, meshes, brushes, slices, resolved, Path(file) if file is not None else None)
+
+    # -- properties ----------------------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return self.settings["name"]
+
+    @property
+    def vertex_count(self) -> int:
+        return sum(m.vertex_count for m in self.meshes)
+
+    @property
+    def frames(self) -> range:
+        return range(self.settings["frame_start"], self.settings["frame_end"] + 1)
+
+    def time_of(self, frame) -> float:
+        """t = (frame − frame_start)/fps, seconds."""
+        return (frame - self.settings["frame_start"]) / self.settings["fps"]
+
+    def rest_points(self):
+        """(N, 3) float64 rest positions of every mesh, in scene order."""
+        return np.concatenate([m.rest_points for m in self.meshes])
+
+    def mesh_index(self):
+        """(N,) int32: the mesh each vertex belongs to."""
+        return np.concatenate([np.full(m.vertex_count, i, np.int32) for i, m in enumerate(self.meshes)])
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of the canonical JSON of the resolved scene."""
+        return hashlib.sha256(canonical_json(self.resolved).encode()).hexdigest()
+
+    def provenance(self, *, device, precision):
+        import warp
+
+        return {"package": "warp-kelvin", "version": __version__, "warp": warp.config.version, "device": str(device),
+                "precision": precision, "scene": canonical_json(self.resolved), "scene_hash": self.hash}
+
+
+def canonical_json(obj):
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def _mesh_specs(tables, where, settings):
+    """Check the source and size keys of each ``[[mesh]]`` and give every mesh a unique name."""
+    specs, names = [], set()
+    for i, mt in enumerate(tables):
+        spec = {k: v for k, v in mt.model_dump().items() if v is not None}
+        key = f"mesh.{i}"
+        sources = [k for k in ("path", "primitive") if k in spec]
+        if len(sources) != 1:
+            raise SceneError("give exactly one of path or primitive", file=where, key=key,
+                             allowed="path = \"file.obj\" or primitive = \"box\"")
+        if "primitive" in spec:
+            _, params = PRIMITIVES[spec["primitive"]]
+            for k in SIZE_KEYS:
+                if k in spec and k not in params:
+                    raise SceneError(f"not a size key of {spec['primitive']}", file=where, key=f"{key}.{k}",
+                                     value=spec[k], allowed=", ".join(params) or "none")
+            for k, (default, kind) in params.items():
+                if k in spec:
+                    spec[k] = _size_value(spec[k], kind, where, f"{key}.{k}")
+            default_name = spec["primitive"]
+        else:
+            for k in SIZE_KEYS:
+                if k in spec:
+                    raise SceneError("size keys are for primitives only", file=where, key=f"{key}.{k}", value=spec[k])
+            default_name = Path(spec["path"]).stem
+        spec.setdefault("name", default_name)
+        if spec["name"] in names or not spec["name"] or "/" in spec["name"]:
+            raise SceneError("mesh names must be unique, non-empty, without '/'", file=where, key=f"{key}.name",
+                             value=spec["name"])
+        names.add(spec["name"])
+        specs.append(spec)
+    return specs
+
+
+def _size_value(value, kind, where, key):
+    """Normalise a primitive size key to what the builder takes."""
+    counts = {"vec2": 2, "vec3": 3, "res2": 2, "res3": 3}
+    if kind in ("length", "count"):
+        if isinstance(value, tuple):
+            raise SceneError("must be a single number", file=where, key=key, value=list(value))
+        return value
+    n = counts[kind]
+    if not isinstance(value, tuple):
+        value = (value,) * n
+    if len(value) != n:
+        raise SceneError(f"must have {n} values", file=where, key=key, value=list(value))
+    return value
+
+
+def _resolved_mesh(spec, base):
+    """The mesh table as recorded in provenance, with the file's SHA-256 for file sources."""
+    out = _jsonable(dict(spec))
+    if "path" in spec:
+        path = resolve_path(spec["path"], base)
+        out["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return out
+
+
+def _check_references(brush, meshes):
+    names = [m.name for m in meshes]
+    for t in brush.targets or ():
+        if t not in names:
+            raise BrushError("no mesh of that name", key="targets", value=t, allowed=", ".join(names))
+    if brush.anchor is not None:
+        if brush.anchor.mesh not in names:
+            raise BrushError("no mesh of that name", key="anchor.mesh", value=brush.anchor.mesh, allowed=", ".join(names))
+        count = meshes[names.index(brush.anchor.mesh)].vertex_count
+        if brush.anchor.vertex >= count:
+            raise BrushError("vertex index out of range", key="anchor.vertex", value=brush.anchor.vertex,
+                             allowed=f"0 … {count - 1}")
+
+
+def load_scene(path):
+    """Read and validate a TOML scene file; raises SceneError (a ValueError)."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise SceneError("scene file not found", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"cannot read the scene file: {err}", file=str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"not valid TOML: {err}", file=str(path)) from None
+    return Scene.from_dict(data, file=path)

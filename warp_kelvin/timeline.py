@@ -1,0 +1,65 @@
+"""Running a scene's timeline: frames, substeps, the device chosen once."""
+
+import numpy as np
+import warp as wp
+
+from .errors import SceneError
+from .integrate import Simulator
+
+
+def resolve_device(name):
+    """A Warp device for ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA if present, else CPU)."""
+    if name == "auto":
+        return wp.get_device("cuda:0" if wp.is_cuda_available() else "cpu")
+    if name == "cpu":
+        return wp.get_device("cpu")
+    if name.startswith("cuda"):
+        if not wp.is_cuda_available():
+            raise SceneError("no CUDA device is available on this machine", key="scene.device", value=name,
+                             allowed="cpu or auto")
+        ordinal = 0 if name == "cuda" else int(name.split(":")[1])
+        if ordinal >= wp.get_cuda_device_count():
+            raise SceneError("no such CUDA device", key="scene.device", value=name,
+                             allowed=f"cuda:0 … cuda:{wp.get_cuda_device_count() - 1}")
+        return wp.get_device(f"cuda:{ordinal}")
+    raise SceneError("unknown device", key="scene.device", value=name, allowed="cpu, cuda, cuda:N, auto")
+
+
+def simulator_for(scene, device):
+    rest = scene.rest_points()
+    return Simulator(scene.brushes, material=scene.material, vertex_count=len(rest), mesh_index=scene.mesh_index(),
+                     mesh_names=[m.name for m in scene.meshes],
+                     mesh_offsets={name: s.start for name, s in scene.vertex_slices.items()},
+                     integrator=scene.settings["integrator"], precision=scene.settings["precision"], device=device,
+                     scene_size=float(np.abs(rest).max(initial=0.0)))
+
+
+class Run:
+    """One pass over a scene's frames; iterate it for ``(frame, time, state)`` with state on the device."""
+
+    def __init__(self, scene, *, device=None):
+        self.scene = scene
+        self.device = resolve_device(device or scene.settings["device"])
+        self.simulator = simulator_for(scene, self.device)
+        self.state = self.simulator.state(scene.rest_points())
+        self._scratch = self.simulator.state(scene.rest_points())
+
+    def __iter__(self):
+        scene, sim = self.scene, self.simulator
+        substeps = scene.settings["substeps"]
+        previous = None
+        for frame in scene.frames:
+            t = scene.time_of(frame)
+            if previous is not None:
+                self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps)
+            previous = t
+            yield frame, t, self.state
+
+
+def simulate(scene, *, device=None):
+    """Yield ``(frame, time, points)`` for every frame; points is an (N, 3) NumPy copy, all meshes in scene order.
+
+    frame_start is the rest pose; ``scene.vertex_slices[name]`` picks one mesh.
+    """
+    for frame, t, state in Run(scene, device=device):
+        yield frame, t, state.numpy().reshape(-1, 3).copy()

@@ -1,0 +1,147 @@
+"""Writers: where simulated frames go. One interface: begin_frame, log_mesh, end_frame, close."""
+
+import numpy as np
+
+from .meshes import apply, vertex_normals
+
+
+class WriterNull:
+    """Discards every frame (benchmarks, dry runs)."""
+
+    def begin_frame(self, frame, time):
+        pass
+
+    def log_mesh(self, mesh, points, *, velocities=None):
+        pass
+
+    def end_frame(self):
+        pass
+
+    def close(self):
+        pass
+
+
+class WriterUSD:
+    """Writes a scene's frames as USD time samples (time code = frame number).
+
+    Topology is authored once as default values; ``points`` and ``extent`` (and ``normals`` when
+    the input had them, ``velocities`` in units/s when given) are sampled per frame. With
+    ``overlay`` the layer sublayers the single USD source and holds only the animated attributes
+    over the source prim, in its local space.
+
+    Args:
+        path: file to create (must not exist; ``.usd``, ``.usda`` or ``.usdc``).
+        scene: the ``Scene``.
+        frames: the frames that will be written (``range``), for the stage's time range.
+        provenance: dict stored in the root layer's ``customLayerData["warp_kelvin"]``.
+        overlay: write an overlay over the source instead of a standalone stage.
+        save_every: save the stage every this many frames (bounds memory on long bakes).
+    """
+
+    def __init__(self, path, scene, *, frames, provenance, overlay=False, save_every=32):
+        from pxr import Sdf, Usd, UsdGeom
+
+        self._Usd, self._UsdGeom, self._Sdf = Usd, UsdGeom, Sdf
+        self.scene = scene
+        self.overlay = overlay
+        self.save_every = save_every
+        self.stage = Usd.Stage.CreateNew(str(path))
+        if self.stage is None:
+            raise OSError(f"cannot create {path}")
+        self._frames_since_save = 0
+        self._time = None
+        layer = self.stage.GetRootLayer()
+        data = dict(layer.customLayerData)
+        data["warp_kelvin"] = provenance
+        layer.customLayerData = data
+        self.stage.SetStartTimeCode(frames.start)
+        self.stage.SetEndTimeCode(frames.stop - 1)
+        self.stage.SetTimeCodesPerSecond(scene.settings["fps"])
+        self.stage.SetFramesPerSecond(scene.settings["fps"])
+        self._meshes = {}
+        if overlay:
+            self._open_overlay(path)
+        else:
+            UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y if scene.settings["up_axis"] == "Y" else UsdGeom.Tokens.z)
+            UsdGeom.SetStageMetersPerUnit(self.stage, scene.settings["meters_per_unit"])
+            world = UsdGeom.Xform.Define(self.stage, "/World")
+            self.stage.SetDefaultPrim(world.GetPrim())
+            for mesh in scene.meshes:
+                self._define_mesh(mesh)
+
+    # -- set-up ------------------------------------------------------------------------------------
+
+    def _define_mesh(self, mesh):
+        from pxr import Vt
+
+        UsdGeom = self._UsdGeom
+        usd_mesh = UsdGeom.Mesh.Define(self.stage, f"/World/{mesh.name}")
+        usd_mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_counts.astype(np.int32)))
+        usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_indices.astype(np.int32)))
+        usd_mesh.CreateSubdivisionSchemeAttr(mesh.subdivision_scheme)
+        if mesh.source is not None:
+            from .usd_carry import carry_from_source
+
+            carry_from_source(mesh.source, usd_mesh, self.stage)
+        self._meshes[mesh.name] = (usd_mesh, None)
+
+    def _open_overlay(self, path):
+        import os
+
+        from pxr import Usd, UsdGeom
+
+        (mesh,) = self.scene.meshes
+        source_file, prim_path = mesh.source
+        relative = os.path.relpath(source_file, os.path.dirname(os.path.abspath(path)))
+        self.stage.GetRootLayer().subLayerPaths.append(relative)
+        source = Usd.Stage.Open(source_file)
+        UsdGeom.SetStageUpAxis(self.stage, UsdGeom.GetStageUpAxis(source))
+        UsdGeom.SetStageMetersPerUnit(self.stage, UsdGeom.GetStageMetersPerUnit(source))
+        if source.GetDefaultPrim():
+            self.stage.SetDefaultPrim(self.stage.GetPrimAtPath(source.GetDefaultPrim().GetPath()))
+        prim = self.stage.OverridePrim(prim_path)
+        if prim.HasAttribute("primvars:normals") and mesh.has_normals:
+            prim.GetAttribute("primvars:normals").Block()  # would shadow the recomputed normals
+        self._meshes[mesh.name] = (UsdGeom.Mesh(prim), np.linalg.inv(mesh.to_world))
+
+    # -- frames ------------------------------------------------------------------------------------
+
+    def begin_frame(self, frame, time):
+        self._time = self._Usd.TimeCode(frame)
+
+    def log_mesh(self, mesh, points, *, velocities=None):
+        """Sample one mesh at the current frame.
+
+        Args:
+            mesh: its ``MeshData``.
+            points: (n, 3) world-space positions of its vertices.
+            velocities: optional (n, 3) velocities, units per second.
+        """
+        from pxr import Vt
+
+        usd_mesh, to_local = self._meshes[mesh.name]
+        pts = np.asarray(points, dtype=np.float64)
+        if to_local is not None:
+            pts = apply(to_local, pts)
+            if velocities is not None:
+                velocities = np.asarray(velocities, np.float64) @ to_local[:3, :3]
+        vt_points = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pts, dtype=np.float32))
+        usd_mesh.GetPointsAttr().Set(vt_points, self._time)
+        usd_mesh.GetExtentAttr().Set(self._UsdGeom.PointBased.ComputeExtent(vt_points), self._time)
+        if mesh.has_normals:
+            normals = vertex_normals(pts, mesh.triangles)
+            attr = usd_mesh.GetNormalsAttr()
+            attr.Set(Vt.Vec3fArray.FromNumpy(normals), self._time)
+            usd_mesh.SetNormalsInterpolation(self._UsdGeom.Tokens.vertex)
+        if velocities is not None:
+            usd_mesh.GetVelocitiesAttr().Set(
+                Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(velocities, dtype=np.float32)), self._time)
+
+    def end_frame(self):
+        self._frames_since_save += 1
+        if self._frames_since_save >= self.save_every:
+            self.stage.Save()
+            self._frames_since_save = 0
+
+    def close(self):
+        self.stage.Save()
