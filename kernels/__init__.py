@@ -5,9 +5,10 @@ from .integrators import (
     euler_step,
     evaluate_field,
     implicit_euler_step,
+    launch_euler,
     launch_evaluate,
-    launch_explicit_step,
     launch_implicit_euler,
+    launch_rk4,
     rk4_step,
 )
 
@@ -17,8 +18,9 @@ __all__ = [
     "euler_step",
     "evaluate_field",
     "implicit_euler_step",
+    "launch_euler",
     "launch_evaluate",
-    "launch_explicit_step",
     "launch_implicit_euler",
+    "launch_rk4",
     "rk4_step",
 ]

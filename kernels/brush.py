@@ -11,6 +11,8 @@ import warp as wp
 KIND_KELVINLET_GRAB = wp.constant(0)
 KIND_KELVINLET_AFFINE = wp.constant(1)
 KIND_CLASSIC = wp.constant(2)
+KIND_FIELD_TRANSLATE = wp.constant(3)
+KIND_FIELD_ROTATE = wp.constant(4)
 
 # Classic falloffs (mirrors warp_kelvin.brushes.Falloff).
 FALLOFF_SMOOTH = wp.constant(0)
@@ -23,14 +25,16 @@ FALLOFF_GAUSSIAN = wp.constant(3)
 class BrushF32:
     kind: wp.int32
     falloff: wp.int32  # classic brushes
+    kernel: wp.int32  # Kelvinlet grab: 0 regularized, 1 laplacian, 2 bilaplacian, 3 cusp, 4 cusp-bilaplacian
     scale_count: wp.int32  # Kelvinlets: 1, 2 or 3
     targeted: wp.int32  # 1: consult the target table, 0: acts on every mesh
     center: wp.vec3f  # at the segment start
     center_velocity: wp.vec3f  # constant inside the segment
     vector: wp.vec3f  # grab force f (Kelvinlet) or translation (classic), per second
     matrix: wp.mat33f  # force matrix F (Kelvinlet affine) or generator L (classic), per second
+    direction: wp.vec3f  # vector fields: w (translate) or the unit axis a (rotate)
     # The ladder is float64 in both records: compounds are summed in float64 (see field.py).
-    eps: wp.vec3d  # scale ladder ε_i
+    eps: wp.vec3d  # scale ladder ε_i (vector fields: inner, outer radius)
     weights: wp.vec3d  # compound weights w_i
     a: wp.float64  # 1/(4πμ)
     b: wp.float64  # a/(4(1−ν))
@@ -41,12 +45,14 @@ class BrushF32:
 class BrushF64:
     kind: wp.int32
     falloff: wp.int32
+    kernel: wp.int32
     scale_count: wp.int32
     targeted: wp.int32
     center: wp.vec3d
     center_velocity: wp.vec3d
     vector: wp.vec3d
     matrix: wp.mat33d
+    direction: wp.vec3d
     eps: wp.vec3d
     weights: wp.vec3d
     a: wp.float64

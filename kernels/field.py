@@ -4,9 +4,10 @@ from typing import Any
 
 import warp as wp
 
-from .brush import KIND_CLASSIC, KIND_KELVINLET_AFFINE, KIND_KELVINLET_GRAB
+from .brush import KIND_CLASSIC, KIND_FIELD_ROTATE, KIND_FIELD_TRANSLATE, KIND_KELVINLET_AFFINE, KIND_KELVINLET_GRAB
 from .classic import classic_field
-from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab
+from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab, sharp_grab
+from .vector_field import field_brush
 
 
 @wp.func
@@ -19,7 +20,9 @@ def kelvinlet_single(brush: Any, r: Any, eps: Any, a: Any, b: Any):
 
 @wp.func
 def kelvinlet_compound(brush: Any, r: wp.vec3d):
-    """Multi-scale Kelvinlet Σ_i w_i u_εi, evaluated in float64."""
+    """Multi-scale Kelvinlet Σ_i w_i u_εi, or a sharp Kelvinlet, evaluated in float64."""
+    if brush.kernel != 0:
+        return sharp_grab(r, wp.vec3d(brush.vector), brush.eps[0], brush.a, brush.b, brush.kernel)
     if brush.kind == KIND_KELVINLET_GRAB:
         return compound_grab(r, wp.vec3d(brush.vector), brush.eps, brush.weights, brush.scale_count, brush.a, brush.b)
     return compound_affine(r, wp.mat33d(brush.matrix), brush.eps, brush.weights, brush.scale_count, brush.a, brush.b)
@@ -32,14 +35,18 @@ def brush_field(brush: Any, x: Any, tau: Any):
     r = x - c
     u = r * type(tau)(0.0)
     if brush.kind == KIND_KELVINLET_GRAB or brush.kind == KIND_KELVINLET_AFFINE:
-        if brush.scale_count == 1:
+        if brush.scale_count == 1 and brush.kernel == 0:
             u = kelvinlet_single(brush, r, type(tau)(brush.eps[0]), type(tau)(brush.a), type(tau)(brush.b))
         else:
             # Compounds cancel (Σw = 0): the 1 : 1.1 : 1.21 tri-scale sum is ~45× smaller than its
-            # terms, which costs float32 a factor 45 in accuracy. Sum them in float64 instead.
+            # terms, which costs float32 a factor 45 in accuracy. Sum them in float64 instead
+            # (sharp kernels too: the bi-Laplacian family reaches r_e¹¹, beyond float32's range).
             u = type(r)(kelvinlet_compound(brush, wp.vec3d(r)))
     elif brush.kind == KIND_CLASSIC:
         u = classic_field(r, brush.vector, brush.matrix, brush.inv_radius, brush.falloff)
+    elif brush.kind == KIND_FIELD_TRANSLATE or brush.kind == KIND_FIELD_ROTATE:
+        rotate = wp.where(brush.kind == KIND_FIELD_ROTATE, 1, 0)
+        u = field_brush(r, brush.vector, brush.direction, rotate, type(tau)(brush.eps[0]), type(tau)(brush.eps[1]))
     return u
 
 

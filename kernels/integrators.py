@@ -26,12 +26,17 @@ def evaluate_field(
     out[i] = field_at(brushes, targets, mesh_index[i], points[i], tau)
 
 
+# The step kernels take one brush array per stage time: a (t), b (t + h/2), c (t + h), each with
+# tau, its time since that array's reference time. Usually all three are one cached array; a
+# pinned moving stroke solves its pins at each stage time, so it packs three.
+
+
 @wp.kernel
 def euler_step(
-    brushes: wp.array(dtype=Any),
+    brushes_a: wp.array(dtype=Any),
+    tau_a: Any,
     targets: wp.array2d(dtype=wp.uint8),
     mesh_index: wp.array(dtype=wp.int32),
-    tau: Any,
     h: Any,
     x_in: wp.array(dtype=Any),
     x_out: wp.array(dtype=Any),
@@ -39,15 +44,19 @@ def euler_step(
     """Explicit Euler: x' = x + h v(x, t)."""
     i = wp.tid()
     x = x_in[i]
-    x_out[i] = x + h * field_at(brushes, targets, mesh_index[i], x, tau)
+    x_out[i] = x + h * field_at(brushes_a, targets, mesh_index[i], x, tau_a)
 
 
 @wp.kernel
 def rk4_step(
-    brushes: wp.array(dtype=Any),
+    brushes_a: wp.array(dtype=Any),
+    tau_a: Any,
+    brushes_b: wp.array(dtype=Any),
+    tau_b: Any,
+    brushes_c: wp.array(dtype=Any),
+    tau_c: Any,
     targets: wp.array2d(dtype=wp.uint8),
     mesh_index: wp.array(dtype=wp.int32),
-    tau: Any,
     h: Any,
     x_in: wp.array(dtype=Any),
     x_out: wp.array(dtype=Any),
@@ -57,19 +66,19 @@ def rk4_step(
     m = mesh_index[i]
     x = x_in[i]
     half = h * type(h)(0.5)
-    k1 = field_at(brushes, targets, m, x, tau)
-    k2 = field_at(brushes, targets, m, x + half * k1, tau + half)
-    k3 = field_at(brushes, targets, m, x + half * k2, tau + half)
-    k4 = field_at(brushes, targets, m, x + h * k3, tau + h)
+    k1 = field_at(brushes_a, targets, m, x, tau_a)
+    k2 = field_at(brushes_b, targets, m, x + half * k1, tau_b)
+    k3 = field_at(brushes_b, targets, m, x + half * k2, tau_b)
+    k4 = field_at(brushes_c, targets, m, x + h * k3, tau_c)
     x_out[i] = x + (h / type(h)(6.0)) * (k1 + type(h)(2.0) * (k2 + k3) + k4)
 
 
 @wp.kernel
 def implicit_euler_step(
-    brushes: wp.array(dtype=Any),
+    brushes_c: wp.array(dtype=Any),
+    tau_c: Any,
     targets: wp.array2d(dtype=wp.uint8),
     mesh_index: wp.array(dtype=wp.int32),
-    tau: Any,
     h: Any,
     tolerance: Any,
     max_iterations: wp.int32,
@@ -85,11 +94,10 @@ def implicit_euler_step(
     i = wp.tid()
     m = mesh_index[i]
     x = x_in[i]
-    t1 = tau + h
-    y = x + h * field_at(brushes, targets, m, x, t1)
+    y = x + h * field_at(brushes_c, targets, m, x, tau_c)
     count = max_iterations + 1
     for k in range(max_iterations):
-        y_next = x + h * field_at(brushes, targets, m, y, t1)
+        y_next = x + h * field_at(brushes_c, targets, m, y, tau_c)
         change = wp.length(y_next - y)
         y = y_next
         if change <= tolerance:
@@ -101,12 +109,14 @@ def implicit_euler_step(
 
 _PRECISIONS = ((BrushF32, wp.vec3f, wp.float32), (BrushF64, wp.vec3d, wp.float64))
 for _brush, _vec, _scalar in _PRECISIONS:
-    _common = {"brushes": wp.array(dtype=_brush), "tau": _scalar}
-    _io = {"x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec)}
-    wp.overload(evaluate_field, {**_common, "points": wp.array(dtype=_vec), "out": wp.array(dtype=_vec)})
-    wp.overload(euler_step, {**_common, "h": _scalar, **_io})
-    wp.overload(rk4_step, {**_common, "h": _scalar, **_io})
-    wp.overload(implicit_euler_step, {**_common, "h": _scalar, "tolerance": _scalar, **_io})
+    _arr = wp.array(dtype=_brush)
+    _io = {"x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec), "h": _scalar}
+    wp.overload(evaluate_field, {"brushes": _arr, "tau": _scalar, "points": wp.array(dtype=_vec),
+                                 "out": wp.array(dtype=_vec)})
+    wp.overload(euler_step, {"brushes_a": _arr, "tau_a": _scalar, **_io})
+    wp.overload(rk4_step, {"brushes_a": _arr, "tau_a": _scalar, "brushes_b": _arr, "tau_b": _scalar,
+                           "brushes_c": _arr, "tau_c": _scalar, **_io})
+    wp.overload(implicit_euler_step, {"brushes_c": _arr, "tau_c": _scalar, "tolerance": _scalar, **_io})
 
 
 def launch_evaluate(brushes, targets, mesh_index, tau, points, out, *, device):
@@ -115,15 +125,21 @@ def launch_evaluate(brushes, targets, mesh_index, tau, points, out, *, device):
               outputs=[out], device=device)
 
 
-def launch_explicit_step(kernel, brushes, targets, mesh_index, tau, h, x_in, x_out, *, device):
-    """One Euler or RK4 step (``kernel`` is ``euler_step`` or ``rk4_step``) over all vertices."""
-    wp.launch(kernel, dim=x_in.shape[0], inputs=[brushes, targets, mesh_index, tau, h, x_in],
+def launch_euler(stages, targets, mesh_index, h, x_in, x_out, *, device):
+    """One explicit Euler step; ``stages`` = ((brushes, tau) at t, at t + h/2, at t + h)."""
+    wp.launch(euler_step, dim=x_in.shape[0], inputs=[*stages[0], targets, mesh_index, h, x_in], outputs=[x_out],
+              device=device)
+
+
+def launch_rk4(stages, targets, mesh_index, h, x_in, x_out, *, device):
+    """One fused RK4 step over all vertices."""
+    wp.launch(rk4_step, dim=x_in.shape[0], inputs=[*stages[0], *stages[1], *stages[2], targets, mesh_index, h, x_in],
               outputs=[x_out], device=device)
 
 
-def launch_implicit_euler(brushes, targets, mesh_index, tau, h, tolerance, max_iterations, x_in, x_out,
-                          iterations, *, device):
+def launch_implicit_euler(stages, targets, mesh_index, h, tolerance, max_iterations, x_in, x_out, iterations, *,
+                          device):
     """One implicit Euler step; ``iterations`` receives the per-vertex iteration counts."""
     wp.launch(implicit_euler_step, dim=x_in.shape[0],
-              inputs=[brushes, targets, mesh_index, tau, h, tolerance, max_iterations, x_in],
+              inputs=[*stages[2], targets, mesh_index, h, tolerance, max_iterations, x_in],
               outputs=[x_out, iterations], device=device)

@@ -154,3 +154,56 @@ def twist_flow(table, pts, mu, nu):
     w = np.cross(table["angle"] * axis, r)
     s = (u * w).sum(1) / np.maximum((w * w).sum(1), 1e-300)
     return center + Rotation.from_rotvec((table["angle"] * s)[:, None] * axis).apply(r)
+
+
+def sharp_AB(kind, r, eps, a, b):
+    """MATH.md §6 A(r), B(r) exactly as printed (accurate near the centre; the cusp B diverges at 0)."""
+    r = np.asarray(r, float)
+    re = np.sqrt(r * r + eps * eps)
+    if kind == "laplacian":
+        return (b * re**2 * (5 * eps**2 + 2 * r**2) - 7.5 * a * eps**4) / re**7, -3 * b * (7 * eps**2 + 2 * r**2) / re**7
+    if kind == "bilaplacian":
+        return 52.5 * eps**4 * (3 * a * (eps**2 - 2 * r**2) - 2 * b * re**2) / re**11, 945 * b * eps**4 / re**11
+    if kind == "cusp":
+        return (a / eps**2) * (r**2 / re + 3 * re - 4 * r) + (2 * b / eps**2) * (r - re), (2 * b / eps**2) * (1 / r - 1 / re)
+    R = r / eps
+    R1 = np.sqrt(R * R + 1)
+    A = 9 * (a * ((((((512 * R**2 + 2304) * R**2 + 4032) * R**2 + 3360) * R**2 + 1260) * R**2 + 105) * R1 - 512 * R * R1**10)
+             + 2 * b * (128 * R * R1**10 - ((((128 * R**2 + 448) * R**2 + 560) * R**2 + 280) * R**2 + 35) * R1**3)) / (eps**5 * R1**10)
+    B = 18 * b * (128 * R1**9 - ((((128 * R**2 + 576) * R**2 + 1008) * R**2 + 840) * R**2 + 315) * R) / (eps**7 * R * R1**9)
+    return A, B
+
+
+def sharp_grab(kind, r, f, eps, a, b):
+    r = np.atleast_2d(r)
+    A, B = sharp_AB(kind, np.linalg.norm(r, axis=1), eps, a, b)
+    return A[:, None] * f + (B * (r @ f))[:, None] * r
+
+
+def field_velocity(kind, x, center, inner, outer, load, axis=None, h=1e-6):
+    """MATH.md §8: v = ∇p × ∇q, the gradients of p and q taken by central differences (float64).
+
+    translate: load = d (e = |d| u·r, f = w·r with u × w = d/|d|); rotate: load = ω, axis = a.
+    """
+    x = np.atleast_2d(x)
+    if kind == "translate":
+        n = np.asarray(load, float) / np.linalg.norm(load)
+        u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        w = np.cross(n, u)
+        e = lambda r: np.linalg.norm(load) * (r @ u)  # noqa: E731
+        f = lambda r: r @ w  # noqa: E731
+    else:
+        a = np.asarray(axis, float)
+        e = lambda r: load * (r @ a)  # noqa: E731
+        f = lambda r: 0.5 * (np.cross(a, r) ** 2).sum(-1)  # noqa: E731
+
+    def blend(r):
+        t = np.clip((np.linalg.norm(r, axis=-1) - inner) / (outer - inner), 0, 1)
+        return 6 * t**5 - 15 * t**4 + 10 * t**3
+
+    p = lambda r: (1 - blend(r)) * e(r)  # noqa: E731
+    q = lambda r: (1 - blend(r)) * f(r)  # noqa: E731
+    r = x - center
+    grad = lambda g: np.stack([(g(r + h * d) - g(r - h * d)) / (2 * h) for d in np.eye(3)], axis=-1)  # noqa: E731
+    return np.cross(grad(p), grad(q))

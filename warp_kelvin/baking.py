@@ -108,4 +108,5 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
         "seconds": time.perf_counter() - started,
         "device": str(run.device),
         "precision": precision,
+        "pin_residuals": dict(run.simulator.pin_residuals),
     }

@@ -53,3 +53,18 @@ def affine_force_matrix(gradient, a, b, eps, weights):
         F = F + 2.0 / (5.0 * dilation_gain) * sigma * np.eye(3)
     used = eps > 0
     return F / float(np.sum(weights[used] / eps[used] ** 3))
+
+
+# Sharp Kelvinlets (MATH.md §6): kernel name -> (id in the kernels, A(0)·ε^k/(3a − 2b), k).
+SHARP_KERNELS = {
+    "laplacian": (1, -2.5, 3),
+    "bilaplacian": (2, 52.5, 5),
+    "cusp": (3, 1.0, 1),
+    "cusp-bilaplacian": (4, 315.0, 5),
+}
+
+
+def sharp_center_coefficient(kernel, a, b, eps):
+    """A(0) of a sharp grab: the centre moves by A(0)·f."""
+    _, c, k = SHARP_KERNELS[kernel]
+    return c * (3.0 * a - 2.0 * b) / eps**k

@@ -68,6 +68,8 @@ def _bake(args):
         first, last = summary["frames"]
         print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}, "
               f"{summary['seconds']:.1f} s on {summary['device']})")
+        for name, residual in summary["pin_residuals"].items():
+            print(f"  {name}: pinned region residual max |u|/|load| = {residual:.3g}")
     return 0
 
 

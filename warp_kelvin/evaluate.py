@@ -46,7 +46,11 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     pts = _as_points(points, precision)
     _, vec, dtype, scalar = PRECISIONS[precision]
     device = wp.get_device(device)
-    packed = [pack(b, material, time=b.start, velocity=False) for b in brushes]
+    for b in brushes:
+        if getattr(b, "pins_from", None) is not None or b.anchor is not None:
+            raise SceneError("anchor and pins_from refer to a mesh: simulate the brush in a scene",
+                             key="anchor" if b.anchor is not None else "pins_from")
+    packed = [record for b in brushes for record in pack(b, material, time=b.start, velocity=False)]
     records = to_device(packed, precision=precision, device=device)
     targets = wp.zeros((len(packed), 1), dtype=wp.uint8, device=device)
     mesh_index = wp.zeros(len(pts), dtype=wp.int32, device=device)

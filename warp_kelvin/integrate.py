@@ -10,7 +10,7 @@ from enum import Enum
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import euler_step, launch_evaluate, launch_explicit_step, launch_implicit_euler, rk4_step
+from warp_kelvin.kernels import launch_euler, launch_evaluate, launch_implicit_euler, launch_rk4
 
 from .errors import ConvergenceError, SceneError
 from .evaluate import _as_points, check_precision
@@ -33,10 +33,11 @@ IMPLICIT_RELATIVE_TOLERANCE = {"float32": 1e-6, "float64": 1e-12}
 class Segment:
     """Active brushes of one time segment, packed on the device."""
 
-    def __init__(self, start, records, targets):
+    def __init__(self, start, records, targets, active=None):
         self.start = start  # absolute time of the segment start, seconds
         self.records = records  # wp.array of BrushF32/BrushF64
-        self.targets = targets  # wp.array2d uint8 (brushes, meshes)
+        self.targets = targets  # wp.array2d uint8 (records, meshes)
+        self.active = active  # the active brushes, when they must be packed per stage time
 
 
 class Simulator:
@@ -49,6 +50,7 @@ class Simulator:
         vertex_count: number of vertices N.
         mesh_names: names of the meshes, in index order, to resolve brush ``targets``.
         mesh_offsets: mesh name -> index of its first vertex, to resolve brush ``anchor``s.
+        pin_regions: brush index -> global vertex indices of its ``pins_from`` region.
         integrator: ``"euler"``, ``"rk4"`` (default) or ``"implicit-euler"``.
         precision: ``"float32"`` (default) or ``"float64"``.
         device: Warp device.
@@ -56,8 +58,8 @@ class Simulator:
     """
 
     def __init__(self, brushes, *, material, vertex_count, mesh_index=None, mesh_names=("mesh",),
-                 mesh_offsets=None, integrator="rk4", precision="float32", device="cpu", scene_size=1.0,
-                 max_iterations=100):
+                 mesh_offsets=None, pin_regions=None, integrator="rk4", precision="float32", device="cpu",
+                 scene_size=1.0, max_iterations=100):
         check_precision(precision)
         try:
             self.integrator = Integrator(integrator)
@@ -70,6 +72,8 @@ class Simulator:
         self.device = wp.get_device(device)
         self.mesh_names = list(mesh_names)
         self.mesh_offsets = dict(mesh_offsets or {name: 0 for name in self.mesh_names})
+        self.pin_regions = dict(pin_regions or {})
+        self.pin_residuals = {}
         self.vertex_count = vertex_count
         if mesh_index is None:
             mesh_index = np.zeros(vertex_count, dtype=np.int32)
@@ -93,23 +97,43 @@ class Simulator:
 
     # -- segments ---------------------------------------------------------------------------------
 
+    def _pack(self, active, *, time, inside):
+        """Device records of the active brushes, and the brush each record belongs to."""
+        records, owners = [], []
+        for b in active:
+            mine = pack(b, self.material, time=time, inside=inside, velocity=True, targeted=b.targets is not None)
+            records += mine
+            owners += [b] * len(mine)
+        return to_device(records, precision=self.precision, device=self.device), owners
+
     def _segment(self, t_mid):
         k = int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
         if k not in self._segments:
             start = float(self.breakpoints[k]) if k >= 0 else 0.0
             active = [b for b in self.brushes if b.start <= t_mid < b.end]
-            packed = [pack(b, self.material, time=start, velocity=True, targeted=b.targets is not None)
-                      for b in active]
-            table = np.ones((len(active), len(self.mesh_names)), dtype=np.uint8)
-            for row, b in zip(table, active):
+            device_records, owners = self._pack(active, time=start, inside=t_mid)
+            # One target row per record: a pinned brush packs several records.
+            table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
+            for row, b in zip(table, owners):
                 if b.targets is not None:
                     row[:] = [name in b.targets for name in self.mesh_names]
-            self._segments[k] = Segment(
-                start,
-                to_device(packed, precision=self.precision, device=self.device),
-                wp.array(table.reshape(len(active), len(self.mesh_names)), dtype=wp.uint8, device=self.device),
-            )
+            # A pinned stroke with a moving centre re-solves its pins at every stage time.
+            moving = [b for b in active if getattr(b, "pins", None) and np.any(b.center_velocity(t_mid) != 0)]
+            self._segments[k] = Segment(start, device_records,
+                                        wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8,
+                                                 device=self.device),
+                                        active=active if moving else None)
         return self._segments[k]
+
+    def _stages(self, t, h):
+        """((records, tau) at t, at t + h/2, at t + h) and the target table for one step."""
+        mid = t + 0.5 * h
+        segment = self._segment(mid)
+        if segment.active is None:
+            stages = [(segment.records, self._scalar(s - segment.start)) for s in (t, mid, t + h)]
+        else:
+            stages = [(self._pack(segment.active, time=s, inside=mid)[0], self._scalar(0.0)) for s in (t, mid, t + h)]
+        return stages, segment.targets
 
     def is_idle(self, t0, t1):
         """True when no brush is active anywhere in [t0, t1)."""
@@ -117,15 +141,26 @@ class Simulator:
 
     # -- stepping ---------------------------------------------------------------------------------
 
-    def _resolve_anchors(self, state, t):
-        """Fix the centre of every anchored brush starting by time t to its vertex's position now."""
-        due = [i for i, b in enumerate(self.brushes) if b.anchor is not None and b.start <= t]
+    def _resolve_pending(self, state, t):
+        """Brushes starting by time t: fix anchored centres and ``pins_from`` regions to where the
+        vertices are now (pins thinned to about the radius; the residual over the region is kept)."""
+        due = [i for i, b in enumerate(self.brushes)
+               if b.start <= t and (b.anchor is not None or getattr(b, "pins_from", None) is not None)]
         if not due:
             return
-        points = state.numpy()
+        points = state.numpy().astype(np.float64)
         for i in due:
-            anchor = self.brushes[i].anchor
-            self.brushes[i] = self.brushes[i].anchored(points[self.mesh_offsets[anchor.mesh] + anchor.vertex])
+            brush = self.brushes[i]
+            if brush.anchor is not None:
+                brush = brush.anchored(points[self.mesh_offsets[brush.anchor.mesh] + brush.anchor.vertex])
+            if getattr(brush, "pins_from", None) is not None:
+                from .pins import thin
+
+                region = points[self.pin_regions[i]]
+                brush = brush.with_pins(thin(region, 0.5 * brush.radius))
+                self.pin_residuals[brush.name or f"brush {i}"] = brush.pin_residual(self.material, region,
+                                                                                    time=brush.start)
+            self.brushes[i] = brush
         self._segments.clear()
 
     def step(self, state_in, state_out, t, h):
@@ -133,16 +168,14 @@ class Simulator:
 
         The step must not straddle a breakpoint (``advance`` splits steps so that none does).
         """
-        self._resolve_anchors(state_in, t + 0.5 * h)
-        segment = self._segment(t + 0.5 * h)
-        tau = self._scalar(t - segment.start)
+        self._resolve_pending(state_in, t + 0.5 * h)
+        stages, targets = self._stages(t, h)
         hh = self._scalar(h)
-        args = (segment.records, segment.targets, self.mesh_index, tau, hh)
         if self.integrator is Integrator.IMPLICIT_EULER:
             if self._iterations is None:
                 self._iterations = wp.zeros(self.vertex_count, dtype=wp.int32, device=self.device)
-            launch_implicit_euler(*args, self._scalar(self.tolerance), self.max_iterations, state_in,
-                                  state_out, self._iterations, device=self.device)
+            launch_implicit_euler(stages, targets, self.mesh_index, hh, self._scalar(self.tolerance),
+                                  self.max_iterations, state_in, state_out, self._iterations, device=self.device)
             used = int(self._iterations.numpy().max()) if self.vertex_count else 0
             if used > self.max_iterations:
                 stuck = int((self._iterations.numpy() > self.max_iterations).sum())
@@ -150,16 +183,17 @@ class Simulator:
                     f"implicit Euler did not converge for {stuck} vertices in {self.max_iterations} "
                     f"iterations at t = {t:.6g} s (h = {h:.3g} s): use more substeps or rk4")
             self.max_iterations_used = max(self.max_iterations_used, used)
+        elif self.integrator is Integrator.RK4:
+            launch_rk4(stages, targets, self.mesh_index, hh, state_in, state_out, device=self.device)
         else:
-            kernel = rk4_step if self.integrator is Integrator.RK4 else euler_step
-            launch_explicit_step(kernel, *args, state_in, state_out, device=self.device)
+            launch_euler(stages, targets, self.mesh_index, hh, state_in, state_out, device=self.device)
 
     def velocity(self, state, t, out):
         """Write Σ v(x, t) (units/s) at the positions in ``state`` to ``out`` (right-continuous in t)."""
-        self._resolve_anchors(state, t)
-        segment = self._segment(t)
-        launch_evaluate(segment.records, segment.targets, self.mesh_index, self._scalar(t - segment.start),
-                        state, out, device=self.device)
+        self._resolve_pending(state, t)
+        stages, targets = self._stages(t, 0.0)
+        records, tau = stages[0]
+        launch_evaluate(records, targets, self.mesh_index, tau, state, out, device=self.device)
 
     def substeps(self, t0, t1, steps):
         """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint."""

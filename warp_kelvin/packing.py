@@ -21,6 +21,8 @@ class BrushKind(IntEnum):
     KELVINLET_GRAB = 0
     KELVINLET_AFFINE = 1
     CLASSIC = 2
+    FIELD_TRANSLATE = 3
+    FIELD_ROTATE = 4
 
 
 @dataclass
@@ -30,6 +32,8 @@ class Packed:
     kind: BrushKind
     vector: np.ndarray = field(default_factory=lambda: np.zeros(3))
     matrix: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    direction: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    kernel: int = 0
     eps: np.ndarray = field(default_factory=lambda: np.ones(3))
     weights: np.ndarray = field(default_factory=lambda: np.zeros(3))
     scale_count: int = 1
@@ -40,6 +44,7 @@ class Packed:
     center: np.ndarray = field(default_factory=lambda: np.zeros(3))
     center_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     targeted: bool = False
+    fixed: np.ndarray | None = None  # a pin's Kelvinlet: its own fixed centre
 
     def scaled(self, factor):
         """The record with its field multiplied by ``factor`` (1/duration turns it into a velocity)."""
@@ -48,20 +53,26 @@ class Packed:
         return self
 
 
-def pack(brush, material, *, time, velocity, targeted=False):
-    """Pack one brush for a segment starting at absolute ``time``.
+def pack(brush, material, *, time, velocity, inside=None, targeted=False):
+    """Pack one brush (one or more records) with its centre where it is at absolute ``time``.
 
     Args:
         velocity: True for the velocity field (generator / duration, moving centre); False for
             the generator itself at a fixed centre (what ``wk.displacement`` returns).
+        inside: a time inside the segment, for the stroke velocity (default ``time``; a stage
+            at a segment's end passes its midpoint).
     """
-    packed = brush.generator(material, time=time)
-    packed.center = brush.center_at(time)
-    packed.targeted = targeted
-    if velocity:
-        packed.center_velocity = brush.center_velocity(time)
-        packed.scaled(1.0 / brush.duration)
-    return packed
+    inside = time if inside is None else inside
+    center = brush.center_at(time)
+    records = brush.records(material, center=center, time=inside)
+    for packed in records:
+        packed.targeted = targeted
+        packed.center = center if packed.fixed is None else packed.fixed
+        if velocity:
+            if packed.fixed is None:
+                packed.center_velocity = brush.center_velocity(inside)
+            packed.scaled(1.0 / brush.duration)
+    return records
 
 
 def to_device(packed_list, *, precision, device):
@@ -74,6 +85,8 @@ def to_device(packed_list, *, precision, device):
         s = struct()
         s.kind = int(p.kind)
         s.falloff = int(p.falloff)
+        s.kernel = int(p.kernel)
+        s.direction = vec(*p.direction)
         s.scale_count = int(p.scale_count)
         s.targeted = int(p.targeted)
         s.center = vec(*p.center)

@@ -68,6 +68,7 @@ class Scene:
         vertex_slices: mesh name -> slice of the scene's vertex array.
         resolved: the resolved scene (dict; JSON-serialisable), recorded as provenance.
         file: the scene file, or None.
+        pin_regions: brush index -> global vertex indices of its ``pins_from`` region.
     """
 
     settings: dict
@@ -77,6 +78,7 @@ class Scene:
     vertex_slices: dict
     resolved: dict
     file: Path | None = None
+    pin_regions: dict | None = None
 
     # -- construction ------------------------------------------------------------------------------
 
@@ -121,15 +123,17 @@ class Scene:
         for m in meshes:
             slices[m.name] = slice(offset, offset + m.vertex_count)
             offset += m.vertex_count
-        brushes = []
+        brushes, pin_regions = [], {}
         for i, bm in enumerate(model.brush):
             table = bm.model_dump(exclude_unset=True)
             table["type"] = bm.type
             try:
                 brush = brush_from_dict(table)
                 _check_references(brush, meshes)
-                if brush.anchor is None:  # surface material errors (a scale brush at ν = ½) now
-                    brush.generator(material, time=brush.start)
+                if getattr(brush, "pins_from", None) is not None:
+                    pin_regions[i] = _pin_region(brush.pins_from, meshes, slices)
+                if brush.anchor is None:  # surface errors (a scale brush at ν = ½, singular pins) now
+                    brush.records(material, center=brush.center_at(brush.start), time=brush.start)
             except BrushError as err:
                 raise err.located(file=where, brush=(i, table.get("name"))) from None
             brushes.append(brush)
@@ -139,7 +143,8 @@ class Scene:
             "mesh": [_resolved_mesh(spec, base) for spec in specs],
             "brush": [_jsonable(bm.model_dump(exclude_unset=True) | {"type": bm.type}) for bm in model.brush],
         }
-        return cls(settings, material, meshes, brushes, slices, resolved, Path(file) if file is not None else None)
+        return cls(settings, material, meshes, brushes, slices, resolved, Path(file) if file is not None else None,
+                   pin_regions)
 
     # -- properties ----------------------------------------------------------------------------------
 
@@ -254,6 +259,9 @@ def _check_references(brush, meshes):
     for t in brush.targets or ():
         if t not in names:
             raise BrushError("no mesh of that name", key="targets", value=t, allowed=", ".join(names))
+    pins_from = getattr(brush, "pins_from", None)
+    if pins_from is not None and pins_from.mesh not in names:
+        raise BrushError("no mesh of that name", key="pins_from.mesh", value=pins_from.mesh, allowed=", ".join(names))
     if brush.anchor is not None:
         if brush.anchor.mesh not in names:
             raise BrushError("no mesh of that name", key="anchor.mesh", value=brush.anchor.mesh, allowed=", ".join(names))
@@ -261,6 +269,42 @@ def _check_references(brush, meshes):
         if brush.anchor.vertex >= count:
             raise BrushError("vertex index out of range", key="anchor.vertex", value=brush.anchor.vertex,
                              allowed=f"0 … {count - 1}")
+
+
+def _pin_region(spec, meshes, slices):
+    """Global vertex indices of a ``pins_from`` region: rest points in a box, or a USD GeomSubset."""
+    mesh = next(m for m in meshes if m.name == spec.mesh)
+    offset = slices[mesh.name].start
+    if spec.box is not None:
+        lo, hi = np.asarray(spec.box)
+        local = np.nonzero(np.all((mesh.rest_points >= lo) & (mesh.rest_points <= hi), axis=1))[0]
+        key, value = "pins_from.box", [list(lo), list(hi)]
+    else:
+        local = _subset_vertices(mesh, spec.group)
+        key, value = "pins_from.group", spec.group
+    if len(local) == 0:
+        raise BrushError("the region holds no vertex of the mesh", key=key, value=value)
+    return offset + local
+
+
+def _subset_vertices(mesh, group):
+    """Vertices of the GeomSubset ``group`` of a USD source (face subsets give their faces' vertices)."""
+    from pxr import Usd, UsdGeom
+
+    subsets = []
+    if mesh.source is not None:
+        prim = Usd.Stage.Open(mesh.source[0]).GetPrimAtPath(mesh.source[1])
+        subsets = UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Imageable(prim))
+    names = [s.GetPrim().GetName() for s in subsets]
+    if group not in names:
+        raise BrushError(f"mesh {mesh.name!r} has no GeomSubset of that name", key="pins_from.group", value=group,
+                         allowed=", ".join(names) or "no subsets (USD sources only)")
+    subset = subsets[names.index(group)]
+    indices = np.asarray(subset.GetIndicesAttr().Get(), dtype=np.int64)
+    if subset.GetElementTypeAttr().Get() == UsdGeom.Tokens.point:
+        return np.unique(indices)
+    starts = np.concatenate([[0], np.cumsum(mesh.face_vertex_counts)])
+    return np.unique(np.concatenate([mesh.face_vertex_indices[starts[f]:starts[f + 1]] for f in indices]))
 
 
 def load_scene(path):

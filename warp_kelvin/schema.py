@@ -33,7 +33,8 @@ def _field_type(annotation):
     if dataclasses.is_dataclass(annotation):
         hints = typing.get_type_hints(annotation)
         return create_model(annotation.__name__, __config__=STRICT,
-                            **{f.name: (_field_type(hints[f.name]), ...) for f in dataclasses.fields(annotation)})
+                            **{f.name: (_field_type(hints[f.name]), ... if f.default is dataclasses.MISSING else f.default)
+                               for f in dataclasses.fields(annotation)})
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
         (inner,) = [a for a in args if a is not type(None)]

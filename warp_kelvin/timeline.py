@@ -30,6 +30,7 @@ def simulator_for(scene, device):
     return Simulator(scene.brushes, material=scene.material, vertex_count=len(rest), mesh_index=scene.mesh_index(),
                      mesh_names=[m.name for m in scene.meshes],
                      mesh_offsets={name: s.start for name, s in scene.vertex_slices.items()},
+                     pin_regions=scene.pin_regions,
                      integrator=scene.settings["integrator"], precision=scene.settings["precision"], device=device,
                      scene_size=float(np.abs(rest).max(initial=0.0)))
 

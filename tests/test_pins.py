@@ -1,0 +1,142 @@
+"""Pinned Kelvinlets (MATH.md §3): pins held, gradients held, calibration kept, the worked example."""
+
+import numpy as np
+import pytest
+
+import warp_kelvin as wk
+from warp_kelvin import pins as pin_solver
+
+from .helpers import open_stage, stage_points
+
+MATERIAL = wk.Material(shear_modulus=1.0, poisson_ratio=0.4)
+PIN = (0.8, 0.0, 0.0)
+
+
+def gradient_at(brush, x, h=1e-5):
+    pts = np.array([np.asarray(x) + s * h * e for e in np.eye(3) for s in (1, -1)])
+    u = wk.displacement(brush, pts, material=MATERIAL)
+    return np.stack([(u[2 * j] - u[2 * j + 1]) / (2 * h) for j in range(3)], axis=1)
+
+
+def test_worked_example_displacement_pin():
+    ladder = (np.array([0.5]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
+    s = pin_solver.solve(center=np.zeros(3), pins=[PIN], gradients=False, load_kind="displacement",
+                         load=np.array([0, 1.0, 0]), ladder=ladder, radius=0.5)
+    np.testing.assert_allclose(s.force, [0, 6.631325805019, 0], atol=1e-11)
+    np.testing.assert_allclose(s.pin_forces[0], [0, -2.348126564822, 0], atol=1e-11)
+    brush = wk.KelvinletGrab(center=(0, 0, 0), radius=0.5, displacement=(0, 1.0, 0), pins=(PIN,))
+    u = wk.displacement(brush, [[0.3, 0.2, -0.1]], material=MATERIAL)[0]
+    np.testing.assert_allclose(u, [0.073254673785, 0.587989037048, -0.014238053203], atol=1e-11)
+
+
+def test_worked_example_gradient_pin():
+    ladder = (np.array([0.5]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
+    s = pin_solver.solve(center=np.zeros(3), pins=[PIN], gradients=True, load_kind="displacement",
+                         load=np.array([0, 1.0, 0]), ladder=ladder, radius=0.5)
+    np.testing.assert_allclose(s.force, [0, 6.839291960637, 0], atol=1e-11)
+    np.testing.assert_allclose(s.pin_forces[0], [0, -2.421766568186, 0], atol=1e-11)
+    np.testing.assert_allclose(s.pin_matrices[0], [[0, 0.087863269533, 0], [-0.37524938032, 0, 0], [0, 0, 0]],
+                               atol=1e-11)
+    brush = wk.KelvinletGrab(center=(0, 0, 0), radius=0.5, displacement=(0, 1.0, 0), pins=(PIN,), pin_gradients=True)
+    u = wk.displacement(brush, [[0.3, 0.2, -0.1]], material=MATERIAL)[0]
+    np.testing.assert_allclose(u, [0.071485205255, 0.553998941817, -0.013410311879], atol=1e-11)
+
+
+PINS = ((0.9, 0.1, 0.0), (-0.2, -0.8, 0.3), (0.1, 0.5, -0.9))
+TABLES = [
+    {"type": "kelvinlet.grab", "displacement": [0.1, 0.4, -0.2]},
+    {"type": "kelvinlet.grab", "force": [0.2, 0.1, 0.3]},
+    {"type": "kelvinlet.twist", "axis": [0.0, 0.6, 0.8], "angle": 0.7},
+    {"type": "kelvinlet.scale", "factor": 0.2},
+    {"type": "kelvinlet.pinch", "matrix": [[0.2, 0.1, 0], [0.1, -0.3, 0], [0, 0, 0.1]]},
+    {"type": "kelvinlet.affine", "gradient": [[0.1, 0.5, -0.2], [0.0, 0.3, 0.4], [0.2, -0.1, -0.2]]},
+    {"type": "kelvinlet.affine", "force_matrix": [[0.01, 0.0, 0.02], [0.0, -0.01, 0.0], [0.03, 0.0, 0.0]]},
+]
+
+
+def _id(t):
+    return t["type"] + "-" + [k for k in t if k != "type"][0]
+
+
+@pytest.mark.parametrize("gradients", [False, True], ids=["values", "gradients"])
+@pytest.mark.parametrize("scales", [1, 2, 3])
+@pytest.mark.parametrize("table", TABLES, ids=_id)
+def test_pins_hold_and_calibration_stays_exact(table, scales, gradients):
+    brush = wk.brush_from_dict({**table, "center": [0, 0, 0], "radius": 0.3, "scales": scales, "pins": PINS,
+                                "pin_gradients": gradients})
+    u_pins = wk.displacement(brush, PINS, material=MATERIAL)
+    plain = wk.brush_from_dict({**table, "center": [0, 0, 0], "radius": 0.3, "scales": scales})
+    scale = np.abs(wk.displacement(plain, np.array(PINS) * 0.3, material=MATERIAL)).max()
+    assert np.abs(u_pins).max() <= 1e-9 * scale
+    if gradients:
+        for p in PINS:
+            assert np.abs(gradient_at(brush, p)).max() < 1e-7 * scale / 0.3
+    centre = wk.displacement(brush, [[0, 0, 0]], material=MATERIAL)[0]
+    if "displacement" in table:
+        np.testing.assert_allclose(centre, table["displacement"], atol=1e-12)
+    elif "gradient" in table or "matrix" in table or "angle" in table or "factor" in table:
+        np.testing.assert_allclose(centre, 0, atol=1e-12)
+        np.testing.assert_allclose(gradient_at(brush, [0, 0, 0]), gradient_at(plain, [0, 0, 0]), atol=1e-7)
+
+
+@pytest.mark.parametrize(("pins", "fragment"), [
+    (((0.0, 0.0, 0.0),), "pin 0 is at the brush centre"),
+    (((1.0, 0, 0), (0.5, 0.5, 0), (1.0, 0, 0)), "pins 0 and 2 coincide"),
+])
+def test_singular_pins_are_named(pins, fragment):
+    brush = wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0, 1.0, 0), pins=pins)
+    with pytest.raises(wk.BrushError, match=fragment):
+        wk.displacement(brush, [[0, 0, 0]], material=MATERIAL)
+
+
+def test_singular_pins_are_an_input_error_in_a_scene():
+    d = {"mesh": [{"primitive": "box"}], "brush": [{"type": "kelvinlet.grab", "name": "tug", "center": [0, 0, 0],
+                                                    "radius": 0.3, "displacement": [0, 1, 0], "pins": [[0, 0, 0]]}]}
+    with pytest.raises(wk.SceneError, match="brush 0 .'tug'.*pin 0 is at the brush centre"):
+        wk.Scene.from_dict(d)
+
+
+def bar_scene(brush, **extra):
+    return {"scene": {"fps": 24.0, "frame_end": 13, "substeps": 2, **extra},
+            "mesh": [{"name": "bar", "primitive": "box", "size": [2.0, 0.2, 0.2], "resolution": [20, 2, 2]}],
+            "material": {"poisson_ratio": 0.4}, "brush": [brush]}
+
+
+def test_pinned_drag_stroke_keeps_its_pins_still_through_a_bake():
+    scene = wk.Scene.from_dict(bar_scene({}, precision="float64") | {"brush": []})
+    rest = scene.rest_points()
+    pinned = np.nonzero(rest[:, 0] > 0.85)[0][:6]
+    brush = {"type": "kelvinlet.grab", "center": [-0.9, 0.0, 0.0], "radius": 0.4, "scales": 2,
+             "displacement": [0.0, 0.5, 0.2], "duration": 0.5, "pins": rest[pinned].tolist()}
+    scene = wk.Scene.from_dict(bar_scene(brush, precision="float64"))
+    frames = list(wk.simulate(scene))
+    for _, _, points in frames:
+        assert np.abs(points[pinned] - rest[pinned]).max() < 1e-12
+    tip = np.argmin(np.linalg.norm(rest - [-0.9, 0, 0], axis=1))
+    assert np.linalg.norm(frames[-1][2][tip] - rest[tip]) > 0.3  # the stroke itself moved
+
+
+def test_pins_from_a_box_hold_the_region(tmp_path):
+    brush = {"type": "kelvinlet.grab", "name": "lift", "center": [-0.9, 0.0, 0.0], "radius": 0.3,
+             "displacement": [0.0, 0.4, 0.0], "duration": 0.5,
+             "pins_from": {"mesh": "bar", "box": [[0.6, -1, -1], [1.1, 1, 1]]}}
+    scene = wk.Scene.from_dict(bar_scene(brush, precision="float64"))
+    region = scene.pin_regions[0]
+    assert len(region) == 41
+    summary = wk.bake(scene, tmp_path / "b.usdc")
+    reported = summary["pin_residuals"]["lift"]
+    # Thinned to half the radius: the vertices between pins move a little, and the report says how much.
+    moved = np.linalg.norm(stage_points(open_stage(tmp_path / "b.usdc"), "/World/bar", 13) - scene.rest_points(),
+                           axis=1)[region].max()
+    assert reported < 1e-2
+    assert moved / 0.4 == pytest.approx(reported, rel=0.3)
+
+
+def test_pins_from_needs_a_known_mesh_and_a_nonempty_region():
+    brush = {"type": "kelvinlet.grab", "center": [0, 0, 0], "radius": 0.3, "displacement": [0, 1, 0],
+             "pins_from": {"mesh": "bar", "box": [[5, 5, 5], [6, 6, 6]]}}
+    with pytest.raises(wk.SceneError, match="pins_from.box.*no vertex"):
+        wk.Scene.from_dict(bar_scene(brush))
+    brush["pins_from"] = {"mesh": "nose", "box": [[0, 0, 0], [1, 1, 1]]}
+    with pytest.raises(wk.SceneError, match="pins_from.mesh"):
+        wk.Scene.from_dict(bar_scene(brush))

@@ -1,0 +1,247 @@
+"""The brush base class and the value checks every brush field goes through.
+
+Each brush class is one ``type`` of ``[[brush]]`` table (DESIGN.md), a frozen dataclass
+validated once at construction. Values given as lists are normalised to tuples; every check
+raises :class:`BrushError` naming the key, the value and what is allowed.
+"""
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import ClassVar
+
+import numpy as np
+
+from .errors import BrushError
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+Knot = tuple[float, float, float, float]
+
+
+class Falloff(IntEnum):
+    """Classic falloffs of d = |x − c|/radius (mirrored by ``FALLOFF_*`` in the kernels)."""
+
+    SMOOTH = 0  # (1 − d²)³
+    LINEAR = 1  # 1 − d
+    CONSTANT = 2  # 1
+    GAUSSIAN = 3  # (e^(−4.5d²) − e^(−4.5))/(1 − e^(−4.5))
+
+
+# ---------------------------------------------------------------------------------------------
+# Conversion of one value to its annotated type
+
+
+def fail(key, value, allowed, reason="wrong type"):
+    raise BrushError(reason, key=key, value=value, allowed=allowed)
+
+
+def _to_float(key, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        fail(key, value, "a number")
+    value = float(value)
+    if not math.isfinite(value):
+        fail(key, value, "a finite number", "not finite")
+    return value
+
+
+def _to_tuple(key, value, element, length=None):
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)):
+        fail(key, value, f"a list of {length or 'any number of'} values")
+    if length is not None and len(value) != length:
+        fail(key, value, f"a list of {length} values", f"has {len(value)} values")
+    return tuple(_convert(f"{key}[{i}]", v, element) for i, v in enumerate(value))
+
+
+def _to_dataclass(key, value, cls):
+    if not isinstance(value, dict):
+        fail(key, value, f"a table with keys {', '.join(f.name for f in dataclasses.fields(cls))}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for k in value:
+        if k not in names:
+            raise BrushError("unknown key", key=f"{key}.{k}", allowed=", ".join(names))
+    for f in dataclasses.fields(cls):
+        if f.name not in value and f.default is dataclasses.MISSING:
+            raise BrushError("missing", key=f"{key}.{f.name}")
+    return cls(**{k: _convert(f"{key}.{k}", v, hints[k]) for k, v in value.items()})
+
+
+def _convert(key, value, annotation):
+    """Check ``value`` against ``annotation`` (float, int, str, bool, tuples, dataclasses, Optional)."""
+    if dataclasses.is_dataclass(annotation):
+        return value if isinstance(value, annotation) else _to_dataclass(key, value, annotation)
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _convert(key, value, inner)
+    if annotation is float:
+        return _to_float(key, value)
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            fail(key, value, "an integer")
+        return int(value)
+    if annotation is bool:
+        if not isinstance(value, bool):
+            fail(key, value, "true or false")
+        return value
+    if annotation is str:
+        if not isinstance(value, str):
+            fail(key, value, "a string")
+        return value
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return _to_tuple(key, value, args[0])
+        return _to_tuple(key, value, args[0], len(args))
+    raise TypeError(f"unsupported annotation {annotation!r}")  # a programming error
+
+
+def exactly_one(brush, keys, *, required=True):
+    given = [k for k in keys if getattr(brush, k) is not None]
+    if len(given) > 1 or (required and not given):
+        names = " or ".join(keys)
+        reason = f"give exactly one of {names}" + (f" (got {', '.join(given)})" if given else "")
+        raise BrushError(reason, key=given[-1] if given else keys[0], allowed=f"exactly one of {names}")
+    return given[0] if given else None
+
+
+def check(condition, key, value, allowed, reason="out of range"):
+    if not condition:
+        raise BrushError(reason, key=key, value=value, allowed=allowed)
+
+
+def unit_axis(key, axis):
+    norm = math.sqrt(sum(c * c for c in axis))
+    check(abs(norm - 1.0) <= 1e-6, key, list(axis), "a unit vector (|axis| = 1 within 1e-6)",
+           "zero axis" if norm == 0.0 else f"not a unit vector (|axis| = {norm:.6g})")
+    return np.asarray(axis, dtype=np.float64)
+
+
+def skew(v):
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+# ---------------------------------------------------------------------------------------------
+# The brush families
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """A centre given as a mesh vertex: its position when the event starts."""
+
+    mesh: str
+    vertex: int
+
+
+@dataclass(frozen=True, kw_only=True)
+class Brush:
+    """Fields shared by every static brush.
+
+    Attributes:
+        name: used in messages.
+        center: world-space centre (scene units). Exactly one of ``center``, ``path`` and ``anchor``.
+        path: ``[[t, x, y, z], …]`` stroke keys, t relative to ``start`` (first 0, last ``duration``),
+            piecewise linear; replaces ``center``.
+        start: event start, seconds (≥ 0).
+        duration: event length, seconds (> 0); the brush is active on [start, start + duration).
+        targets: names of the meshes it deforms (default: all).
+        anchor: ``{mesh, vertex}``: the centre is that vertex's position when the event starts.
+    """
+
+    type: ClassVar[str] = ""
+
+    name: str | None = None
+    center: Vec3 | None = None
+    path: tuple[Knot, ...] | None = None
+    start: float = 0.0
+    duration: float = 1.0
+    targets: tuple[str, ...] | None = None
+    anchor: Anchor | None = None
+
+    def __post_init__(self):
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _convert(f.name, getattr(self, f.name), hints[f.name]))
+        check(self.start >= 0.0, "start", self.start, "a time ≥ 0 seconds")
+        check(self.duration > 0.0, "duration", self.duration, "a time > 0 seconds")
+        if self.path is not None:
+            self._validate_path()
+        if self.anchor is not None:
+            check(self.anchor.vertex >= 0, "anchor.vertex", self.anchor.vertex, "a vertex index ≥ 0")
+        self._validate()
+
+    def _validate(self):
+        exactly_one(self, ("center", "path", "anchor"))
+
+    def _require_centre(self):
+        """For strokes given by a displacement or a raw load: a ``center`` or an ``anchor``."""
+        exactly_one(self, ("center", "anchor"))
+
+    def anchored(self, position):
+        """This brush with its anchor resolved to a fixed ``center`` (the vertex position at start)."""
+        return dataclasses.replace(self, center=tuple(float(c) for c in position), anchor=None)
+
+    def _validate_path(self):
+        path = self.path
+        check(len(path) >= 2, "path", [list(k) for k in path], "at least two knots [t, x, y, z]")
+        times = [k[0] for k in path]
+        check(times[0] == 0.0, "path[0][0]", times[0], "0 (knot times are relative to start)")
+        check(abs(times[-1] - self.duration) <= 1e-9 * max(1.0, self.duration), f"path[{len(path) - 1}][0]",
+               times[-1], f"the duration ({self.duration})")
+        for i in range(1, len(times)):
+            check(times[i] > times[i - 1], f"path[{i}][0]", times[i], "knot times strictly increasing")
+
+    # -- the stroke: where the centre is and how fast it moves --------------------------------
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+    def breakpoints(self):
+        """Absolute times where this brush's field is discontinuous (start, end, path knots)."""
+        if self.path is None:
+            return [self.start, self.end]
+        return [self.start + k[0] for k in self.path[:-1]] + [self.end]
+
+    def _knots(self):
+        """Stroke keys as (times, positions), absolute times; a fixed centre has one segment."""
+        if self.path is not None:
+            p = np.asarray(self.path, dtype=np.float64)
+            return self.start + p[:, 0], p[:, 1:]
+        c = np.asarray(self.center, dtype=np.float64)
+        return np.array([self.start, self.end]), np.stack([c, c + self._stroke_translation()])
+
+    def _stroke_translation(self):
+        """How far a ``center``-based stroke travels over the event (zero: a fixed centre)."""
+        return np.zeros(3)
+
+    def center_at(self, t):
+        """Stroke centre (3,) float64 at absolute time t, clamped to the event."""
+        times, points = self._knots()
+        return np.array([np.interp(t, times, points[:, i]) for i in range(3)])
+
+    def center_velocity(self, t):
+        """Stroke velocity (3,) float64, units/s, on the segment holding time t."""
+        times, points = self._knots()
+        k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+        return (points[k + 1] - points[k]) / (times[k + 1] - times[k])
+
+    def records(self, material, *, center, time):
+        """Packed records of the generator at ``time`` with the centre at ``center`` (one for most brushes)."""
+        return [self.generator(material, time=time)]
+
+    def generator(self, material, *, time):
+        """The displacement field of the whole event at ``time`` (velocity × duration), packed.
+
+        Returns a :class:`warp_kelvin.packing.Packed` (float64, host side).
+        """
+        raise NotImplementedError

@@ -1,0 +1,273 @@
+"""Regularized (and sharp) Kelvinlet brushes, with optional pins (MATH.md §1–3, §6)."""
+
+import math
+from dataclasses import dataclass, replace
+from typing import ClassVar
+
+import numpy as np
+
+from .brush_base import Brush, Mat3, Vec3, check, exactly_one, skew, unit_axis
+
+SHARP = ("laplacian", "bilaplacian", "cusp", "cusp-bilaplacian")
+
+
+@dataclass(frozen=True)
+class PinsFrom:
+    """Pin a region of a mesh: its vertices inside ``box`` ([[x0, y0, z0], [x1, y1, z1]], rest pose) or
+    in the USD GeomSubset ``group``. Thinned to about the brush radius apart."""
+
+    mesh: str
+    box: tuple[Vec3, Vec3] | None = None
+    group: str | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class KelvinletBrush(Brush):
+    """Regularized Kelvinlet fields shared by the ``kelvinlet.*`` types.
+
+    Attributes:
+        radius: ε > 0, the regularization radius (scene units).
+        scales: 1, 2 or 3 (single-, bi-, tri-scale compound; falloff 1/r, 1/r³, 1/r⁵).
+        scale_ratio: ε_i = radius·scale_ratio^(i−1); > 1.
+        pins: world positions where the displacement is held at zero.
+        pin_gradients: also hold ∇u = 0 at the pins.
+        pins_from: pin a mesh region (resolved to ``pins`` when the event starts).
+    """
+
+    radius: float
+    scales: int = 1
+    scale_ratio: float = 1.1
+    pins: tuple[Vec3, ...] | None = None
+    pin_gradients: bool = False
+    pins_from: PinsFrom | None = None
+
+    def _validate(self):
+        super()._validate()
+        check(self.radius > 0.0, "radius", self.radius, "a length > 0")
+        check(self.scales in (1, 2, 3), "scales", self.scales, "1, 2 or 3")
+        check(self.scale_ratio > 1.0, "scale_ratio", self.scale_ratio, "a number > 1")
+        check(not self.pin_gradients or self.pinned, "pin_gradients", True, "pins or pins_from as well",
+              "needs pins")
+        if self.pins_from is not None:
+            exactly_one(self.pins_from, ("box", "group"))
+            if self.pins_from.box is not None:
+                lo, hi = np.asarray(self.pins_from.box)
+                check(np.all(lo <= hi), "pins_from.box", [list(lo), list(hi)], "[[x0, y0, z0], [x1, y1, z1]], x0 ≤ x1 …")
+
+    @property
+    def pinned(self) -> bool:
+        return bool(self.pins) or self.pins_from is not None
+
+    def with_pins(self, positions):
+        """This brush with ``pins_from`` resolved to explicit pins (added to any given ones)."""
+        pins = tuple(self.pins or ()) + tuple(tuple(float(c) for c in p) for p in positions)
+        return replace(self, pins=pins, pins_from=None)
+
+    def _ladder(self):
+        from .calibration import scale_ladder
+
+        return scale_ladder(self.radius, self.scales, self.scale_ratio)
+
+    def _load(self, *, time):
+        """(kind, value): ``displacement`` Δ, ``force`` f, ``gradient`` G or ``force_matrix`` F."""
+        raise NotImplementedError
+
+    def center_coefficient(self, material):
+        """A_c(0): a raw grab force f moves the centre by A_c(0)·f (compound-aware)."""
+        from .calibration import grab_center_coefficient
+
+        return grab_center_coefficient(material.a, material.b, *self._ladder())
+
+    def generator(self, material, *, time):
+        """The unpinned brush as one packed record (see ``records`` for pins)."""
+        from .calibration import affine_force_matrix
+        from .packing import BrushKind, Packed
+
+        eps, weights = self._ladder()
+        kind, load = self._load(time=time)
+        common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
+        if kind in ("displacement", "force"):
+            f = load / self.center_coefficient(material) if kind == "displacement" else load
+            return Packed(kind=BrushKind.KELVINLET_GRAB, vector=f, kernel=self._kernel_id(), **common)
+        F = affine_force_matrix(load, material.a, material.b, eps, weights) if kind == "gradient" else load
+        return Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=F, **common)
+
+    def _kernel_id(self):
+        return 0
+
+    def records(self, material, *, center, time):
+        """Packed records at ``time`` with the centre at ``center``: the brush, and one (or two, with
+        gradients) Kelvinlets per pin, solved so that the pins stay put and the calibration holds."""
+        if not self.pins:
+            return [self.generator(material, time=time)]
+        from . import pins as pin_solver
+        from .packing import BrushKind, Packed
+
+        eps, weights = self._ladder()
+        used = eps > 0
+        ladder = (eps[used], weights[used], material.a, material.b)
+        kind, load = self._load(time=time)
+        solution = pin_solver.solve(center=center, pins=self.pins, gradients=self.pin_gradients, load_kind=kind,
+                                    load=load, ladder=ladder, radius=self.radius)
+        common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
+        records = [Packed(kind=BrushKind.KELVINLET_GRAB, vector=solution.force, **common)]
+        if kind in ("gradient", "force_matrix"):
+            records.append(Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=solution.force_matrix, **common))
+        for i, p in enumerate(np.asarray(self.pins)):
+            records.append(Packed(kind=BrushKind.KELVINLET_GRAB, vector=solution.pin_forces[i], fixed=p, **common))
+            if solution.pin_matrices is not None:
+                records.append(Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=solution.pin_matrices[i], fixed=p,
+                                      **common))
+        return records
+
+    def pin_residual(self, material, points, *, time):
+        """max |u| over ``points`` relative to the brush's scale (|Δ|, or |G|·radius), in float64."""
+        from . import pins as pin_solver
+
+        eps, weights = self._ladder()
+        used = eps > 0
+        ladder = (eps[used], weights[used], material.a, material.b)
+        kind, load = self._load(time=time)
+        center = self.center_at(time)
+        solution = pin_solver.solve(center=center, pins=self.pins, gradients=self.pin_gradients, load_kind=kind,
+                                    load=load, ladder=ladder, radius=self.radius)
+        u = pin_solver.field_at(points, solution, center=center, pins=np.asarray(self.pins), ladder=ladder)
+        scale = np.linalg.norm(load) * (1.0 if kind in ("displacement", "force") else self.radius)
+        return float(np.linalg.norm(u, axis=1).max() / max(scale, 1e-300))
+
+
+@dataclass(frozen=True, kw_only=True)
+class KelvinletGrab(KelvinletBrush):
+    """``kelvinlet.grab``: a drag stroke (``displacement`` or ``path``) or a raw ``force``.
+
+    Attributes:
+        kernel: ``regularized`` (default), or a sharp Kelvinlet (single-scale, no pins):
+            ``laplacian``, ``bilaplacian``, ``cusp``, ``cusp-bilaplacian``.
+        displacement: the tip's travel Δ; the centre moves from ``center`` to ``center + Δ``.
+        force: the paper's raw f (fixed centre); the generator is u(f).
+    """
+
+    type: ClassVar[str] = "kelvinlet.grab"
+    kernel: str = "regularized"
+    displacement: Vec3 | None = None
+    force: Vec3 | None = None
+
+    def _validate(self):
+        super()._validate()
+        check(self.kernel in ("regularized",) + SHARP, "kernel", self.kernel, ", ".join(("regularized",) + SHARP))
+        if self.kernel != "regularized":
+            check(self.scales == 1, "scales", self.scales, "1 for sharp kernels", "sharp kernels are single-scale")
+            check(not self.pinned, "pins", self.pins, "no pins with sharp kernels",
+                  "pins superpose regularized Kelvinlets")
+        if exactly_one(self, ("displacement", "path", "force")) != "path":
+            self._require_centre()
+
+    def _stroke_translation(self):
+        if self.displacement is None:
+            return np.zeros(3)
+        return np.asarray(self.displacement, dtype=np.float64)
+
+    def _load(self, *, time):
+        if self.force is not None:
+            return "force", np.asarray(self.force, dtype=np.float64)
+        # The tip velocity equals the stroke velocity.
+        return "displacement", self.center_velocity(time) * self.duration
+
+    def center_coefficient(self, material):
+        from .calibration import sharp_center_coefficient
+
+        if self.kernel != "regularized":
+            return sharp_center_coefficient(self.kernel, material.a, material.b, self.radius)
+        return super().center_coefficient(material)
+
+    def _kernel_id(self):
+        from .calibration import SHARP_KERNELS
+
+        return SHARP_KERNELS[self.kernel][0] if self.kernel != "regularized" else 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class KelvinletTwist(KelvinletBrush):
+    """``kelvinlet.twist``: rotation by ``angle`` (radians) about a unit ``axis`` at the centre, or a raw ``torque`` q."""
+
+    type: ClassVar[str] = "kelvinlet.twist"
+    axis: Vec3 | None = None
+    angle: float | None = None
+    torque: Vec3 | None = None
+
+    def _validate(self):
+        super()._validate()
+        if exactly_one(self, ("angle", "torque")) == "angle":
+            check(self.axis is not None, "axis", None, "a unit vector [x, y, z]", "missing")
+            unit_axis("axis", self.axis)
+        else:
+            check(self.axis is None, "axis", self.axis, "no axis with a raw torque", "contradicts torque")
+
+    def _load(self, *, time):
+        if self.torque is not None:
+            return "force_matrix", skew(self.torque)
+        return "gradient", skew(np.asarray(self.axis) * self.angle)
+
+
+@dataclass(frozen=True, kw_only=True)
+class KelvinletScale(KelvinletBrush):
+    """``kelvinlet.scale``: final linear stretch ``factor`` at the centre (0.1: +10 %), or raw ``strength`` s."""
+
+    type: ClassVar[str] = "kelvinlet.scale"
+    factor: float | None = None
+    strength: float | None = None
+
+    def _validate(self):
+        super()._validate()
+        if exactly_one(self, ("factor", "strength")) == "factor":
+            check(self.factor > -1.0, "factor", self.factor, "a number > -1 (the final stretch is 1 + factor)")
+
+    def _load(self, *, time):
+        if self.strength is not None:
+            return "force_matrix", self.strength * np.eye(3)
+        # The flow realizes exp(G) at the centre: G = ln(1 + factor)·I.
+        return "gradient", math.log1p(self.factor) * np.eye(3)
+
+
+def _check_symmetric_trace_free(key, matrix):
+    M = np.asarray(matrix, dtype=np.float64)
+    scale = max(1.0, float(np.abs(M).max()))
+    ok = np.abs(M - M.T).max() <= 1e-9 * scale and abs(np.trace(M)) <= 1e-9 * scale
+    check(ok, key, [list(r) for r in matrix], "a symmetric trace-free 3×3 matrix", "not symmetric trace-free")
+
+
+@dataclass(frozen=True, kw_only=True)
+class KelvinletPinch(KelvinletBrush):
+    """``kelvinlet.pinch``: centre gradient ``matrix`` Π (symmetric trace-free), or raw ``force_matrix``."""
+
+    type: ClassVar[str] = "kelvinlet.pinch"
+    matrix: Mat3 | None = None
+    force_matrix: Mat3 | None = None
+
+    def _validate(self):
+        super()._validate()
+        key = exactly_one(self, ("matrix", "force_matrix"))
+        _check_symmetric_trace_free(key, getattr(self, key))
+
+    def _load(self, *, time):
+        if self.force_matrix is not None:
+            return "force_matrix", np.asarray(self.force_matrix, np.float64)
+        return "gradient", np.asarray(self.matrix, np.float64)
+
+
+@dataclass(frozen=True, kw_only=True)
+class KelvinletAffine(KelvinletBrush):
+    """``kelvinlet.affine``: centre gradient ``gradient`` G (any 3×3), or raw ``force_matrix`` F."""
+
+    type: ClassVar[str] = "kelvinlet.affine"
+    gradient: Mat3 | None = None
+    force_matrix: Mat3 | None = None
+
+    def _validate(self):
+        super()._validate()
+        exactly_one(self, ("gradient", "force_matrix"))
+
+    def _load(self, *, time):
+        if self.force_matrix is not None:
+            return "force_matrix", np.asarray(self.force_matrix, np.float64)
+        return "gradient", np.asarray(self.gradient, np.float64)

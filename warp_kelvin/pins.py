@@ -1,0 +1,188 @@
+"""Pinned Kelvinlets (MATH.md §3): extra Kelvinlets at the pins, solved in float64 on the host.
+
+    u(x) = K(x − x0) f [+ ũ(x − x0; F)] + Σ_i K(x − p_i) g_i [+ Σ_i ũ(x − p_i; G_i)]
+
+Equations: the brush's own calibration at the centre (u(x0) = Δ for a grab; u(x0) = 0 and
+∇u(x0) = G for an affine brush), u(p_i) = 0, and with ``pin_gradients`` ∇u(p_i) = 0. Raw brushes
+keep their load and solve only for the pins. Every Kelvinlet uses the brush's own scale ladder.
+The unit responses are evaluated for all (point, source) pairs at once; gradients are taken by
+complex-step differentiation (exact to rounding: the Kelvinlets are analytic in r).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import BrushError
+
+_STEP = 1e-30  # complex step
+
+
+def grab_tensor(r, eps, weights, a, b):
+    """K(r) (..., 3, 3) of the compound regularized grab; r (..., 3), real or complex."""
+    r2 = (r * r).sum(-1)
+    eye = np.eye(3)
+    out = 0.0
+    for e, w in zip(eps, weights):
+        re2 = r2 + e * e
+        re = np.sqrt(re2)
+        A = (a - b) / re + 0.5 * a * e * e / (re * re2)
+        B = b / (re * re2)
+        out = out + w * (A[..., None, None] * eye + B[..., None, None] * r[..., :, None] * r[..., None, :])
+    return out
+
+
+def affine_tensor(r, eps, weights, a, b):
+    """(..., 3, 9): ũ_i(r; E_kl) at column 3k + l, for the compound affine Kelvinlet (Eq. 12)."""
+    r2 = (r * r).sum(-1)
+    eye = np.eye(3)
+    out = 0.0
+    for e, w in zip(eps, weights):
+        re2 = r2 + e * e
+        inv3 = 1.0 / (np.sqrt(re2) * re2)
+        inv5 = inv3 / re2
+        c1 = -a * (inv3 + 1.5 * e * e * inv5)
+        # F = E_kl: F r = e_k r_l, Fᵀ r = e_l r_k, tr F = δ_kl, rᵀ F r = r_k r_l.
+        d_ik_rl = eye[:, :, None] * r[..., None, None, :]
+        d_il_rk = np.swapaxes(d_ik_rl, -1, -2)
+        d_kl_ri = eye * r[..., :, None, None]
+        rk_rl_ri = r[..., :, None, None] * (r[..., None, :, None] * r[..., None, None, :])
+        t = (c1 + b * inv3)[..., None, None, None] * d_ik_rl + (b * inv3)[..., None, None, None] * (d_il_rk + d_kl_ri)
+        t = t - (3 * b * inv5)[..., None, None, None] * rk_rl_ri
+        out = out + w * t.reshape(*t.shape[:-2], 9)
+    return out
+
+
+def _responses(points, sources, tensor, ladder):
+    """Value (P, 3, Q, m) and gradient (P, 9, Q, m) rows of unit loads at ``sources``."""
+    r = points[:, None, :] - sources[None, :, :]
+    value = tensor(r, *ladder).transpose(0, 2, 1, 3)
+    grads = []
+    for j in range(3):
+        rc = r.astype(np.complex128)
+        rc[..., j] += 1j * _STEP
+        grads.append(tensor(rc, *ladder).imag / _STEP)  # ∂u_i/∂x_j: (P, Q, 3, m)
+    grad = np.stack(grads, axis=3)  # (P, Q, i, j, m)
+    P, Q = r.shape[:2]
+    return value, grad.reshape(P, Q, 9, -1).transpose(0, 2, 1, 3)
+
+
+@dataclass
+class PinSolution:
+    """Solved loads: the centre's grab force f, affine force matrix F, and per-pin g_i, G_i."""
+
+    force: np.ndarray  # (3,) at the centre (zeros when unused)
+    force_matrix: np.ndarray  # (3, 3) at the centre
+    pin_forces: np.ndarray  # (n, 3)
+    pin_matrices: np.ndarray | None  # (n, 3, 3) with gradient pins
+    residual: float  # relative residual of the linear solve
+
+
+def check_pin_geometry(center, pins, radius):
+    """Coincident pins, or a pin at the centre, make the system singular: an input error."""
+    tol = 1e-6 * radius
+    for i, p in enumerate(pins):
+        if np.linalg.norm(p - center) < tol:
+            raise BrushError(f"pin {i} is at the brush centre: the system is singular", key=f"pins[{i}]",
+                             value=p.tolist(), allowed="pins away from the centre")
+    if len(pins) > 1:
+        d = np.linalg.norm(pins[:, None] - pins[None], axis=-1) + np.eye(len(pins)) * 1e30
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        if d[i, j] < tol:
+            i, j = sorted((int(i), int(j)))
+            raise BrushError(f"pins {i} and {j} coincide: the system is singular", key=f"pins[{j}]",
+                             value=pins[j].tolist(), allowed="distinct pins")
+
+
+def solve(*, center, pins, gradients, load_kind, load, ladder, radius):
+    """Solve the superposition for one evaluation time.
+
+    Args:
+        center: (3,) brush centre x0.
+        pins: (n, 3) pin positions.
+        gradients: also pin ∇u.
+        load_kind: ``displacement`` (Δ), ``force`` (raw f), ``gradient`` (G) or ``force_matrix`` (raw F).
+        load: the load value.
+        ladder: (eps, weights, a, b) with unused scales dropped.
+    """
+    pins = np.asarray(pins, np.float64).reshape(-1, 3)
+    center = np.asarray(center, np.float64)
+    check_pin_geometry(center, pins, radius)
+    n = len(pins)
+    here = np.vstack([center[None], pins])
+    gv, gg = _responses(here, pins, grab_tensor, ladder)
+    rows_value = [gv[1:].reshape(3 * n, 3 * n)]  # u(p_i) from g
+    rows_grad = [gg[1:].reshape(9 * n, 3 * n)]
+    centre_value = [gv[0].reshape(3, 3 * n)]
+    centre_grad = [gg[0].reshape(9, 3 * n)]
+    if gradients:
+        av, ag = _responses(here, pins, affine_tensor, ladder)
+        rows_value.append(av[1:].reshape(3 * n, 9 * n))
+        rows_grad.append(ag[1:].reshape(9 * n, 9 * n))
+        centre_value.append(av[0].reshape(3, 9 * n))
+        centre_grad.append(ag[0].reshape(9, 9 * n))
+    pin_block = np.vstack([np.hstack(rows_value)] + ([np.hstack(rows_grad)] if gradients else []))
+    c_value = np.hstack(centre_value)
+    c_grad = np.hstack(centre_grad)
+    # The centre's own Kelvinlets, responding at the centre and at the pins.
+    cv, cg = _responses(here, center[None], grab_tensor, ladder)
+    own_grab_pins = np.vstack([cv[1:].reshape(3 * n, 3)] + ([cg[1:].reshape(9 * n, 3)] if gradients else []))
+    av0, ag0 = _responses(here, center[None], affine_tensor, ladder)
+    own_aff_pins = np.vstack([av0[1:].reshape(3 * n, 9)] + ([ag0[1:].reshape(9 * n, 9)] if gradients else []))
+    m_pins = pin_block.shape[1]
+    force, force_matrix = np.zeros(3), np.zeros((3, 3))
+    if load_kind in ("force", "force_matrix"):
+        known = own_grab_pins @ load if load_kind == "force" else own_aff_pins @ np.asarray(load).ravel()
+        matrix, rhs = pin_block, -known
+    elif load_kind == "displacement":
+        top = np.hstack([cv[0].reshape(3, 3), c_value])
+        matrix = np.vstack([top, np.hstack([own_grab_pins, pin_block])])
+        rhs = np.concatenate([load, np.zeros(m_pins)])
+    else:  # gradient: unknown f and F at the centre, u(x0) = 0 and ∇u(x0) = G
+        top = np.hstack([cv[0].reshape(3, 3), av0[0].reshape(3, 9), c_value])
+        mid = np.hstack([cg[0].reshape(9, 3), ag0[0].reshape(9, 9), c_grad])
+        matrix = np.vstack([top, mid, np.hstack([own_grab_pins, own_aff_pins, pin_block])])
+        rhs = np.concatenate([np.zeros(3), np.asarray(load).ravel(), np.zeros(m_pins)])
+    condition = np.linalg.cond(matrix)
+    if not np.isfinite(condition) or condition > 1e13:
+        raise BrushError(f"the pin system is singular (condition number {condition:.3g}): pins too close "
+                         "to each other or to the centre; space them about a radius apart", key="pins",
+                         value=pins.tolist())
+    x = np.linalg.solve(matrix, rhs)
+    residual = np.abs(matrix @ x - rhs).max() / max(np.abs(rhs).max(), 1e-300)
+    if load_kind == "force":
+        force = np.asarray(load, np.float64)
+    elif load_kind == "force_matrix":
+        force_matrix = np.asarray(load, np.float64)
+    elif load_kind == "displacement":
+        force, x = x[:3], x[3:]
+    else:
+        force, force_matrix, x = x[:3], x[3:12].reshape(3, 3), x[12:]
+    pin_forces = x[: 3 * n].reshape(n, 3)
+    pin_matrices = x[3 * n:].reshape(n, 3, 3) if gradients else None
+    return PinSolution(force, force_matrix, pin_forces, pin_matrices, float(residual))
+
+
+def field_at(points, solution, *, center, pins, ladder):
+    """The pinned brush's displacement at ``points`` (N, 3), float64 (for residual reports)."""
+    points = np.atleast_2d(points)
+    u = np.einsum("pij,j->pi", grab_tensor(points - center, *ladder), solution.force)
+    u += np.einsum("pij,j->pi", affine_tensor(points - center, *ladder), solution.force_matrix.ravel())
+    r = points[:, None, :] - np.asarray(pins)[None]
+    u += np.einsum("pqij,qj->pi", grab_tensor(r, *ladder), solution.pin_forces)
+    if solution.pin_matrices is not None:
+        u += np.einsum("pqij,qj->pi", affine_tensor(r, *ladder), solution.pin_matrices.reshape(len(pins), 9))
+    return u
+
+
+def thin(points, spacing):
+    """Greedy subset of ``points`` (N, 3) with no two closer than ``spacing`` (grid hashing)."""
+    keep, cells = [], {}
+    for i, p in enumerate(points):
+        key = tuple(np.floor(p / spacing).astype(int))
+        near = [j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
+                for j in cells.get((key[0] + dx, key[1] + dy, key[2] + dz), ())]
+        if all(np.linalg.norm(points[j] - p) >= spacing for j in near):
+            keep.append(i)
+            cells.setdefault(key, []).append(i)
+    return points[keep]
