@@ -13,6 +13,8 @@ KIND_KELVINLET_AFFINE = wp.constant(1)
 KIND_CLASSIC = wp.constant(2)
 KIND_FIELD_TRANSLATE = wp.constant(3)
 KIND_FIELD_ROTATE = wp.constant(4)
+KIND_DYNAMIC_GRAB = wp.constant(5)
+KIND_DYNAMIC_AFFINE = wp.constant(6)
 
 # Classic falloffs (mirrors warp_kelvin.brushes.Falloff).
 FALLOFF_SMOOTH = wp.constant(0)
@@ -39,6 +41,13 @@ class BrushF32:
     a: wp.float64  # 1/(4πμ)
     b: wp.float64  # a/(4(1−ν))
     inv_radius: wp.float32  # classic brushes
+    # Dynamic Kelvinlets (float64 in both records: evaluated in float64)
+    response: wp.int32  # 0 pulse, 1 push, 2 ∂t pulse
+    pressure: wp.int32  # 0 at ν = ½ (no pressure wave)
+    onset: wp.float64  # when this load term starts, seconds after the segment start
+    alpha: wp.float64  # pressure wave speed
+    beta: wp.float64  # shear wave speed
+    density: wp.float64
 
 
 @wp.struct
@@ -58,3 +67,9 @@ class BrushF64:
     a: wp.float64
     b: wp.float64
     inv_radius: wp.float64
+    response: wp.int32
+    pressure: wp.int32
+    onset: wp.float64
+    alpha: wp.float64
+    beta: wp.float64
+    density: wp.float64

@@ -4,7 +4,16 @@ from typing import Any
 
 import warp as wp
 
-from .brush import KIND_CLASSIC, KIND_FIELD_ROTATE, KIND_FIELD_TRANSLATE, KIND_KELVINLET_AFFINE, KIND_KELVINLET_GRAB
+from .brush import (
+    KIND_CLASSIC,
+    KIND_DYNAMIC_AFFINE,
+    KIND_DYNAMIC_GRAB,
+    KIND_FIELD_ROTATE,
+    KIND_FIELD_TRANSLATE,
+    KIND_KELVINLET_AFFINE,
+    KIND_KELVINLET_GRAB,
+)
+from .dynamic import dynamic_affine, dynamic_grab
 from .classic import classic_field
 from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab, sharp_grab
 from .vector_field import field_brush
@@ -29,6 +38,16 @@ def kelvinlet_compound(brush: Any, r: wp.vec3d):
 
 
 @wp.func
+def dynamic_field(brush: Any, r: wp.vec3d, t: wp.float64):
+    """A dynamic Kelvinlet load term, t seconds after its onset (float64)."""
+    if brush.kind == KIND_DYNAMIC_GRAB:
+        return dynamic_grab(r, wp.vec3d(brush.vector), t, brush.eps[0], brush.alpha, brush.beta, brush.density,
+                            brush.pressure, brush.response)
+    return dynamic_affine(r, wp.mat33d(brush.matrix), t, brush.eps[0], brush.alpha, brush.beta, brush.density,
+                          brush.pressure, brush.response)
+
+
+@wp.func
 def brush_field(brush: Any, x: Any, tau: Any):
     """One brush's field at x, tau seconds after the segment start (its centre moves linearly)."""
     c = brush.center + tau * brush.center_velocity
@@ -44,6 +63,8 @@ def brush_field(brush: Any, x: Any, tau: Any):
             u = type(r)(kelvinlet_compound(brush, wp.vec3d(r)))
     elif brush.kind == KIND_CLASSIC:
         u = classic_field(r, brush.vector, brush.matrix, brush.inv_radius, brush.falloff)
+    elif brush.kind == KIND_DYNAMIC_GRAB or brush.kind == KIND_DYNAMIC_AFFINE:
+        u = type(r)(dynamic_field(brush, wp.vec3d(r), wp.float64(tau) - brush.onset))
     elif brush.kind == KIND_FIELD_TRANSLATE or brush.kind == KIND_FIELD_ROTATE:
         rotate = wp.where(brush.kind == KIND_FIELD_ROTATE, 1, 0)
         u = field_brush(r, brush.vector, brush.direction, rotate, type(tau)(brush.eps[0]), type(tau)(brush.eps[1]))

@@ -26,6 +26,13 @@ def evaluate_field(
     out[i] = field_at(brushes, targets, mesh_index[i], points[i], tau)
 
 
+@wp.kernel
+def add_displacement(points: wp.array(dtype=Any), u: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """out = points + u (rest-mode dynamic displacement added to the simulated positions)."""
+    i = wp.tid()
+    out[i] = points[i] + u[i]
+
+
 # The step kernels take one brush array per stage time: a (t), b (t + h/2), c (t + h), each with
 # tau, its time since that array's reference time. Usually all three are one cached array; a
 # pinned moving stroke solves its pins at each stage time, so it packs three.
@@ -113,6 +120,8 @@ for _brush, _vec, _scalar in _PRECISIONS:
     _io = {"x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec), "h": _scalar}
     wp.overload(evaluate_field, {"brushes": _arr, "tau": _scalar, "points": wp.array(dtype=_vec),
                                  "out": wp.array(dtype=_vec)})
+    wp.overload(add_displacement, {"points": wp.array(dtype=_vec), "u": wp.array(dtype=_vec),
+                                   "out": wp.array(dtype=_vec)})
     wp.overload(euler_step, {"brushes_a": _arr, "tau_a": _scalar, **_io})
     wp.overload(rk4_step, {"brushes_a": _arr, "tau_a": _scalar, "brushes_b": _arr, "tau_b": _scalar,
                            "brushes_c": _arr, "tau_c": _scalar, **_io})
@@ -123,6 +132,10 @@ def launch_evaluate(brushes, targets, mesh_index, tau, points, out, *, device):
     """out[i] = Σ_b u_b(points[i]) at tau seconds into the segment."""
     wp.launch(evaluate_field, dim=points.shape[0], inputs=[brushes, targets, mesh_index, tau, points],
               outputs=[out], device=device)
+
+
+def launch_add_displacement(points, u, out, *, device):
+    wp.launch(add_displacement, dim=points.shape[0], inputs=[points, u], outputs=[out], device=device)
 
 
 def launch_euler(stages, targets, mesh_index, h, x_in, x_out, *, device):

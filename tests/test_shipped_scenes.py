@@ -35,3 +35,23 @@ def test_scene_bakes_without_nan(path, tmp_path):
             np.testing.assert_array_equal(extent, [pts.min(0), pts.max(0)])
         moved |= not np.array_equal(attr.GetPointsAttr().Get(last), attr.GetPointsAttr().Get(scene.frames.start))
     assert moved
+
+
+DYNAMIC = [p for p in SCENES if any(b.dynamic for b in wk.load_scene(p).brushes)]
+
+
+def test_dynamic_scenes_are_shipped():
+    assert {p.stem for p in DYNAMIC} >= {"poke_wave", "bunny_jiggle", "dynamic_twist", "sculpt_follow_through"}
+
+
+@pytest.mark.parametrize("path", DYNAMIC, ids=lambda p: p.stem)
+def test_dynamic_scene_bakes_whole_without_nan(path, tmp_path):
+    scene = wk.load_scene(path)
+    out = tmp_path / "whole.usdc"
+    wk.bake(scene, out, velocities=True)
+    stage = open_stage(out)
+    for mesh in scene.meshes:
+        attr = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/{mesh.name}"))
+        for frame in scene.frames:
+            assert np.all(np.isfinite(np.asarray(attr.GetPointsAttr().Get(frame))))
+            assert np.all(np.isfinite(np.asarray(attr.GetVelocitiesAttr().Get(frame))))

@@ -81,7 +81,7 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
                 continue
             points = state.numpy().reshape(-1, 3)
             if velocity is not None:
-                run.simulator.velocity(state, t, velocity)
+                run.velocity(t, velocity)
             v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
             writer.begin_frame(frame, t)
             for mesh in scene.meshes:

@@ -143,27 +143,23 @@ class Anchor:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Brush:
-    """Fields shared by every static brush.
+class BrushBase:
+    """Fields shared by every brush.
 
     Attributes:
         name: used in messages.
-        center: world-space centre (scene units). Exactly one of ``center``, ``path`` and ``anchor``.
-        path: ``[[t, x, y, z], …]`` stroke keys, t relative to ``start`` (first 0, last ``duration``),
-            piecewise linear; replaces ``center``.
+        center: world-space centre (scene units); or ``anchor`` (static brushes: or ``path``).
         start: event start, seconds (≥ 0).
-        duration: event length, seconds (> 0); the brush is active on [start, start + duration).
         targets: names of the meshes it deforms (default: all).
         anchor: ``{mesh, vertex}``: the centre is that vertex's position when the event starts.
     """
 
     type: ClassVar[str] = ""
+    dynamic: ClassVar[bool] = False
 
     name: str | None = None
     center: Vec3 | None = None
-    path: tuple[Knot, ...] | None = None
     start: float = 0.0
-    duration: float = 1.0
     targets: tuple[str, ...] | None = None
     anchor: Anchor | None = None
 
@@ -172,15 +168,12 @@ class Brush:
         for f in dataclasses.fields(self):
             object.__setattr__(self, f.name, _convert(f.name, getattr(self, f.name), hints[f.name]))
         check(self.start >= 0.0, "start", self.start, "a time ≥ 0 seconds")
-        check(self.duration > 0.0, "duration", self.duration, "a time > 0 seconds")
-        if self.path is not None:
-            self._validate_path()
         if self.anchor is not None:
             check(self.anchor.vertex >= 0, "anchor.vertex", self.anchor.vertex, "a vertex index ≥ 0")
         self._validate()
 
     def _validate(self):
-        exactly_one(self, ("center", "path", "anchor"))
+        self._require_centre()
 
     def _require_centre(self):
         """For strokes given by a displacement or a raw load: a ``center`` or an ``anchor``."""
@@ -189,6 +182,26 @@ class Brush:
     def anchored(self, position):
         """This brush with its anchor resolved to a fixed ``center`` (the vertex position at start)."""
         return dataclasses.replace(self, center=tuple(float(c) for c in position), anchor=None)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Brush(BrushBase):
+    """Fields shared by every static brush (its field acts over [start, start + duration)).
+
+    Attributes:
+        path: ``[[t, x, y, z], …]`` stroke keys, t relative to ``start`` (first 0, last ``duration``),
+            piecewise linear; replaces ``center``. Exactly one of ``center``, ``path`` and ``anchor``.
+        duration: event length, seconds (> 0).
+    """
+
+    path: tuple[Knot, ...] | None = None
+    duration: float = 1.0
+
+    def _validate(self):
+        check(self.duration > 0.0, "duration", self.duration, "a time > 0 seconds")
+        if self.path is not None:
+            self._validate_path()
+        exactly_one(self, ("center", "path", "anchor"))
 
     def _validate_path(self):
         path = self.path

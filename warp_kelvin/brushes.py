@@ -3,18 +3,21 @@
 import dataclasses
 
 from .brush_base import Anchor, Brush, Falloff  # noqa: F401  (re-exported)
+from .dynamics import DynamicAffine, DynamicGrab, DynamicPinch, DynamicScale, DynamicTwist
 from .errors import BrushError
 from .falloff_brushes import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist, FieldRotate, FieldTranslate
 from .kelvinlets import KelvinletAffine, KelvinletGrab, KelvinletPinch, KelvinletScale, KelvinletTwist, PinsFrom
 
-__all__ = ["Anchor", "BRUSH_TYPES", "Brush", "ClassicGrab", "ClassicScale", "ClassicShear", "ClassicTwist", "Falloff",
+__all__ = ["Anchor", "BRUSH_TYPES", "Brush", "DynamicAffine", "DynamicGrab", "DynamicPinch", "DynamicScale",
+           "DynamicTwist", "ClassicGrab", "ClassicScale", "ClassicShear", "ClassicTwist", "Falloff",
            "FieldRotate", "FieldTranslate", "KelvinletAffine", "KelvinletGrab", "KelvinletPinch", "KelvinletScale",
            "KelvinletTwist", "PinsFrom", "brush_from_dict"]
 
 BRUSH_TYPES = {
     cls.type: cls
     for cls in (KelvinletGrab, KelvinletTwist, KelvinletScale, KelvinletPinch, KelvinletAffine,
-                ClassicGrab, ClassicTwist, ClassicScale, ClassicShear, FieldTranslate, FieldRotate)
+                ClassicGrab, ClassicTwist, ClassicScale, ClassicShear, FieldTranslate, FieldRotate,
+                DynamicGrab, DynamicTwist, DynamicScale, DynamicPinch, DynamicAffine)
 }
 
 

@@ -84,7 +84,9 @@ def _check(args):
         print(f"mesh {mesh.name!r}: {mesh.vertex_count} vertices, {len(mesh.face_vertex_counts)} faces")
     for i, b in enumerate(scene.brushes):
         label = f" ({b.name!r})" if b.name else ""
-        print(f"brush {i}{label}: {b.type}, t = {b.start:g}–{b.end:g} s")
+        when = (f"{b.profile} from t = {b.start:g} s, {b.evaluation}" if b.dynamic
+                else f"t = {b.start:g}–{b.end:g} s")
+        print(f"brush {i}{label}: {b.type}, {when}")
     print(f"would bake to {Path.cwd() / (scene.name + '.usdc')} (scene hash {scene.hash[:16]})")
     return 0
 

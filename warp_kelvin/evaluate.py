@@ -27,7 +27,8 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     """The summed displacement of ``brushes`` at ``points``.
 
     For a static brush this is its generator (velocity × duration) with the centre at
-    ``center`` (the first path knot); ``time`` is ignored.
+    ``center`` (the first path knot); ``time`` is ignored. For a dynamic brush it is
+    u(x, time − start), every load term of its profile included.
 
     Args:
         brushes: a brush or a sequence of brushes (``wk.brush_from_dict`` or the classes).
@@ -46,6 +47,8 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     pts = _as_points(points, precision)
     _, vec, dtype, scalar = PRECISIONS[precision]
     device = wp.get_device(device)
+    if time is None and any(b.dynamic for b in brushes):
+        raise SceneError("a dynamic brush needs time= (seconds)", key="time", value=None, allowed="a number ≥ 0")
     for b in brushes:
         if getattr(b, "pins_from", None) is not None or b.anchor is not None:
             raise SceneError("anchor and pins_from refer to a mesh: simulate the brush in a scene",
@@ -56,5 +59,5 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     mesh_index = wp.zeros(len(pts), dtype=wp.int32, device=device)
     points_d = wp.array(pts, dtype=vec, device=device)
     out = wp.zeros(len(pts), dtype=vec, device=device)
-    launch_evaluate(records, targets, mesh_index, scalar(0.0), points_d, out, device=device)
+    launch_evaluate(records, targets, mesh_index, scalar(0.0 if time is None else time), points_d, out, device=device)
     return out.numpy().astype(dtype, copy=False).reshape(-1, 3)

@@ -10,7 +10,7 @@ from enum import Enum
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_euler, launch_evaluate, launch_implicit_euler, launch_rk4
+from warp_kelvin.kernels import launch_add_displacement, launch_euler, launch_evaluate, launch_implicit_euler, launch_rk4
 
 from .errors import ConvergenceError, SceneError
 from .evaluate import _as_points, check_precision
@@ -104,7 +104,7 @@ class Simulator:
             mine = pack(b, self.material, time=time, inside=inside, velocity=True, targeted=b.targets is not None)
             records += mine
             owners += [b] * len(mine)
-        return to_device(records, precision=self.precision, device=self.device), owners
+        return to_device(records, precision=self.precision, device=self.device, segment_start=time), owners
 
     def _segment(self, t_mid):
         k = int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
@@ -187,6 +187,40 @@ class Simulator:
             launch_rk4(stages, targets, self.mesh_index, hh, state_in, state_out, device=self.device)
         else:
             launch_euler(stages, targets, self.mesh_index, hh, state_in, state_out, device=self.device)
+
+    # -- rest-mode dynamic brushes ------------------------------------------------------------------
+
+    @property
+    def has_rest_dynamics(self) -> bool:
+        return any(b.dynamic and b.evaluation == "rest" for b in self.brushes)
+
+    def _rest_records(self, *, velocity):
+        key = ("rest", velocity)
+        if key not in self._segments:
+            rest = [b for b in self.brushes if b.dynamic and b.evaluation == "rest"]
+            records, owners = [], []
+            for b in rest:
+                mine = pack(b, self.material, time=b.start, velocity=velocity, targeted=b.targets is not None)
+                records += mine
+                owners += [b] * len(mine)
+            table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
+            for row, b in zip(table, owners):
+                if b.targets is not None:
+                    row[:] = [name in b.targets for name in self.mesh_names]
+            self._segments[key] = (to_device(records, precision=self.precision, device=self.device),
+                                   wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8,
+                                            device=self.device))
+        return self._segments[key]
+
+    def rest_field(self, state, rest, t, out, *, velocity=False):
+        """Σ u_k(X, t) (or its time derivative) of the rest-mode dynamic brushes at the rest positions."""
+        self._resolve_pending(state, t)
+        records, targets = self._rest_records(velocity=velocity)
+        launch_evaluate(records, targets, self.mesh_index, self._scalar(t), rest, out, device=self.device)
+
+    def add(self, points, u, out):
+        """out = points + u on the device."""
+        launch_add_displacement(points, u, out, device=self.device)
 
     def velocity(self, state, t, out):
         """Write Σ v(x, t) (units/s) at the positions in ``state`` to ``out`` (right-continuous in t)."""

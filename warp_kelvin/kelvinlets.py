@@ -1,12 +1,12 @@
 """Regularized (and sharp) Kelvinlet brushes, with optional pins (MATH.md §1–3, §6)."""
 
-import math
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
 
-from .brush_base import Brush, Mat3, Vec3, check, exactly_one, skew, unit_axis
+from .brush_base import Brush, Vec3, check, exactly_one
+from .loads import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
 
 SHARP = ("laplacian", "bilaplacian", "cusp", "cusp-bilaplacian")
 
@@ -187,87 +187,44 @@ class KelvinletGrab(KelvinletBrush):
 
 
 @dataclass(frozen=True, kw_only=True)
-class KelvinletTwist(KelvinletBrush):
+class KelvinletTwist(TwistLoad, KelvinletBrush):
     """``kelvinlet.twist``: rotation by ``angle`` (radians) about a unit ``axis`` at the centre, or a raw ``torque`` q."""
 
     type: ClassVar[str] = "kelvinlet.twist"
-    axis: Vec3 | None = None
-    angle: float | None = None
-    torque: Vec3 | None = None
 
     def _validate(self):
-        super()._validate()
-        if exactly_one(self, ("angle", "torque")) == "angle":
-            check(self.axis is not None, "axis", None, "a unit vector [x, y, z]", "missing")
-            unit_axis("axis", self.axis)
-        else:
-            check(self.axis is None, "axis", self.axis, "no axis with a raw torque", "contradicts torque")
-
-    def _load(self, *, time):
-        if self.torque is not None:
-            return "force_matrix", skew(self.torque)
-        return "gradient", skew(np.asarray(self.axis) * self.angle)
+        KelvinletBrush._validate(self)
+        self._validate_load()
 
 
 @dataclass(frozen=True, kw_only=True)
-class KelvinletScale(KelvinletBrush):
+class KelvinletScale(ScaleLoad, KelvinletBrush):
     """``kelvinlet.scale``: final linear stretch ``factor`` at the centre (0.1: +10 %), or raw ``strength`` s."""
 
     type: ClassVar[str] = "kelvinlet.scale"
-    factor: float | None = None
-    strength: float | None = None
 
     def _validate(self):
-        super()._validate()
-        if exactly_one(self, ("factor", "strength")) == "factor":
-            check(self.factor > -1.0, "factor", self.factor, "a number > -1 (the final stretch is 1 + factor)")
-
-    def _load(self, *, time):
-        if self.strength is not None:
-            return "force_matrix", self.strength * np.eye(3)
-        # The flow realizes exp(G) at the centre: G = ln(1 + factor)·I.
-        return "gradient", math.log1p(self.factor) * np.eye(3)
-
-
-def _check_symmetric_trace_free(key, matrix):
-    M = np.asarray(matrix, dtype=np.float64)
-    scale = max(1.0, float(np.abs(M).max()))
-    ok = np.abs(M - M.T).max() <= 1e-9 * scale and abs(np.trace(M)) <= 1e-9 * scale
-    check(ok, key, [list(r) for r in matrix], "a symmetric trace-free 3×3 matrix", "not symmetric trace-free")
+        KelvinletBrush._validate(self)
+        self._validate_load()
 
 
 @dataclass(frozen=True, kw_only=True)
-class KelvinletPinch(KelvinletBrush):
+class KelvinletPinch(PinchLoad, KelvinletBrush):
     """``kelvinlet.pinch``: centre gradient ``matrix`` Π (symmetric trace-free), or raw ``force_matrix``."""
 
     type: ClassVar[str] = "kelvinlet.pinch"
-    matrix: Mat3 | None = None
-    force_matrix: Mat3 | None = None
 
     def _validate(self):
-        super()._validate()
-        key = exactly_one(self, ("matrix", "force_matrix"))
-        _check_symmetric_trace_free(key, getattr(self, key))
-
-    def _load(self, *, time):
-        if self.force_matrix is not None:
-            return "force_matrix", np.asarray(self.force_matrix, np.float64)
-        return "gradient", np.asarray(self.matrix, np.float64)
+        KelvinletBrush._validate(self)
+        self._validate_load()
 
 
 @dataclass(frozen=True, kw_only=True)
-class KelvinletAffine(KelvinletBrush):
+class KelvinletAffine(AffineLoad, KelvinletBrush):
     """``kelvinlet.affine``: centre gradient ``gradient`` G (any 3×3), or raw ``force_matrix`` F."""
 
     type: ClassVar[str] = "kelvinlet.affine"
-    gradient: Mat3 | None = None
-    force_matrix: Mat3 | None = None
 
     def _validate(self):
-        super()._validate()
-        exactly_one(self, ("gradient", "force_matrix"))
-
-    def _load(self, *, time):
-        if self.force_matrix is not None:
-            return "force_matrix", np.asarray(self.force_matrix, np.float64)
-        return "gradient", np.asarray(self.gradient, np.float64)
+        KelvinletBrush._validate(self)
+        self._validate_load()

@@ -23,6 +23,16 @@ class BrushKind(IntEnum):
     CLASSIC = 2
     FIELD_TRANSLATE = 3
     FIELD_ROTATE = 4
+    DYNAMIC_GRAB = 5
+    DYNAMIC_AFFINE = 6
+
+
+class Response(IntEnum):
+    """Dynamic Kelvinlet responses (mirrors ``RESPONSE_*`` in ``kernels/dynamic.py``)."""
+
+    PULSE = 0
+    PUSH = 1
+    PULSE_RATE = 2
 
 
 @dataclass
@@ -45,6 +55,12 @@ class Packed:
     center_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     targeted: bool = False
     fixed: np.ndarray | None = None  # a pin's Kelvinlet: its own fixed centre
+    response: int = 0
+    pressure: bool = True
+    onset: float = 0.0  # absolute time of a dynamic load term's onset (made relative when packed)
+    alpha: float = 0.0
+    beta: float = 0.0
+    density: float = 1.0
 
     def scaled(self, factor):
         """The record with its field multiplied by ``factor`` (1/duration turns it into a velocity)."""
@@ -64,6 +80,12 @@ def pack(brush, material, *, time, velocity, inside=None, targeted=False):
     """
     inside = time if inside is None else inside
     center = brush.center_at(time)
+    if brush.dynamic:  # load terms at a fixed centre, already velocities when asked for
+        records = brush.records(material, velocity=velocity)
+        for packed in records:
+            packed.targeted = targeted
+            packed.center = center
+        return records
     records = brush.records(material, center=center, time=inside)
     for packed in records:
         packed.targeted = targeted
@@ -75,8 +97,9 @@ def pack(brush, material, *, time, velocity, inside=None, targeted=False):
     return records
 
 
-def to_device(packed_list, *, precision, device):
-    """A ``wp.array`` of brush records (one per packed brush) on ``device``."""
+def to_device(packed_list, *, precision, device, segment_start=0.0):
+    """A ``wp.array`` of brush records (one per packed brush) on ``device``; dynamic onsets are
+    stored relative to ``segment_start`` (the time the kernels' tau counts from)."""
     struct, vec, _, scalar = PRECISIONS[precision]
     if not packed_list:
         return wp.zeros(0, dtype=struct, device=device)
@@ -98,5 +121,11 @@ def to_device(packed_list, *, precision, device):
         s.a = wp.float64(p.a)
         s.b = wp.float64(p.b)
         s.inv_radius = scalar(p.inv_radius)
+        s.response = int(p.response)
+        s.pressure = int(p.pressure)
+        s.onset = wp.float64(p.onset - segment_start)
+        s.alpha = wp.float64(p.alpha)
+        s.beta = wp.float64(p.beta)
+        s.density = wp.float64(p.density)
         records.append(s)
     return wp.array(records, dtype=struct, device=device)

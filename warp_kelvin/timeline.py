@@ -36,14 +36,22 @@ def simulator_for(scene, device):
 
 
 class Run:
-    """One pass over a scene's frames; iterate it for ``(frame, time, state)`` with state on the device."""
+    """One pass over a scene's frames; iterate it for ``(frame, time, points)`` with points on the device.
+
+    The points are the integrated state, plus the rest-mode dynamic displacement when the scene
+    has rest-mode dynamic brushes.
+    """
 
     def __init__(self, scene, *, device=None):
         self.scene = scene
         self.device = resolve_device(device or scene.settings["device"])
         self.simulator = simulator_for(scene, self.device)
-        self.state = self.simulator.state(scene.rest_points())
-        self._scratch = self.simulator.state(scene.rest_points())
+        rest = scene.rest_points()
+        self.state = self.simulator.state(rest)
+        self._scratch = self.simulator.state(rest)
+        self._rest = self.simulator.state(rest) if self.simulator.has_rest_dynamics else None
+        self._offset = self.simulator.state(rest) if self._rest is not None else None
+        self._output = self.simulator.state(rest) if self._rest is not None else None
 
     def __iter__(self):
         scene, sim = self.scene, self.simulator
@@ -54,7 +62,20 @@ class Run:
             if previous is not None:
                 self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps)
             previous = t
-            yield frame, t, self.state
+            if self._rest is None:
+                yield frame, t, self.state
+            else:
+                sim.rest_field(self.state, self._rest, t, self._offset)
+                sim.add(self.state, self._offset, self._output)
+                yield frame, t, self._output
+
+    def velocity(self, t, out):
+        """Σ v (units/s) at frame time t: the velocity field at the current positions, plus the
+        rate of the rest-mode dynamic displacement."""
+        self.simulator.velocity(self.state, t, out)
+        if self._rest is not None:
+            self.simulator.rest_field(self.state, self._rest, t, self._offset, velocity=True)
+            self.simulator.add(out, self._offset, out)
 
 
 def simulate(scene, *, device=None):
