@@ -41,6 +41,7 @@ class BrushF32:
     a: wp.float64  # 1/(4πμ)
     b: wp.float64  # a/(4(1−ν))
     inv_radius: wp.float32  # classic brushes
+    grab_terms: wp.vec4f  # single-scale regularized grab: (ε², a − b, aε²/2, b), the hot path
     # Dynamic Kelvinlets (float64 in both records: evaluated in float64)
     response: wp.int32  # 0 pulse, 1 push, 2 ∂t pulse
     pressure: wp.int32  # 0 at ν = ½ (no pressure wave)
@@ -67,6 +68,7 @@ class BrushF64:
     a: wp.float64
     b: wp.float64
     inv_radius: wp.float64
+    grab_terms: wp.vec4d
     response: wp.int32
     pressure: wp.int32
     onset: wp.float64

@@ -72,6 +72,16 @@ def brush_field(brush: Any, x: Any, tau: Any):
 
 
 @wp.func
+def fast_grab(brush: Any, x: Any, tau: Any):
+    """Single-scale regularized grab (Eq. 6) from precomputed (ε², a − b, aε²/2, b): the common case."""
+    r = x - (brush.center + tau * brush.center_velocity)
+    k = brush.grab_terms
+    inv = type(tau)(1.0) / wp.sqrt(wp.dot(r, r) + k[0])
+    inv3 = inv * inv * inv
+    return (k[1] * inv + k[2] * inv3) * brush.vector + (k[3] * inv3 * wp.dot(r, brush.vector)) * r
+
+
+@wp.func
 def field_at(
     brushes: wp.array(dtype=Any),
     targets: wp.array2d(dtype=wp.uint8),
@@ -84,5 +94,8 @@ def field_at(
     for j in range(brushes.shape[0]):
         brush = brushes[j]
         if brush.targeted == 0 or targets[j, mesh] != wp.uint8(0):
-            u = u + brush_field(brush, x, tau)
+            if brush.kind == KIND_KELVINLET_GRAB and brush.scale_count == 1 and brush.kernel == 0:
+                u = u + fast_grab(brush, x, tau)
+            else:
+                u = u + brush_field(brush, x, tau)
     return u

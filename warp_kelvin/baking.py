@@ -50,7 +50,8 @@ def _check_output(output, scene, overlay):
     return output
 
 
-def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32):
+def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32,
+         timings=None):
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file.
 
     Args:
@@ -62,6 +63,8 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
         velocities: also sample ``velocities`` (units per second).
         progress: optional ``callable(done, total)`` called after each written frame.
         save_every: save the stage every this many frames.
+        timings: optional dict that receives seconds spent in ``kernels`` (stepping, including the
+            device sync) and in ``usd`` (the writer).
 
     Returns:
         dict summary: output, scene, scene_hash, frames, vertices, seconds, device, precision.
@@ -73,32 +76,49 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
     tmp = output.with_name(f".{output.stem}.{uuid.uuid4().hex[:12]}.tmp{output.suffix}")
     started = time.perf_counter()
     velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
+    clock = {"kernels": 0.0, "usd": 0.0}
     try:
+        t0 = time.perf_counter()
         writer = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
                            provenance=scene.provenance(device=run.device, precision=precision))
-        for frame, t, state in run:
+        clock["usd"] += time.perf_counter() - t0
+        frames_iter = iter(run)
+        while True:
+            t0 = time.perf_counter()
+            step = next(frames_iter, None)
+            if step is None:
+                break
+            frame, t, state = step
             if frame not in frames:
+                clock["kernels"] += time.perf_counter() - t0
                 continue
             points = state.numpy().reshape(-1, 3)
             if velocity is not None:
                 run.velocity(t, velocity)
             v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
+            t1 = time.perf_counter()
+            clock["kernels"] += t1 - t0
             writer.begin_frame(frame, t)
             for mesh in scene.meshes:
                 s = scene.vertex_slices[mesh.name]
                 writer.log_mesh(mesh, points[s], velocities=None if v is None else v[s])
             writer.end_frame()
+            clock["usd"] += time.perf_counter() - t1
             if progress is not None:
                 progress(frame - frames.start + 1, len(frames))
             if frame == frames.stop - 1:
                 break
+        t0 = time.perf_counter()
         writer.close()
         del writer
         os.replace(tmp, output)
+        clock["usd"] += time.perf_counter() - t0
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     wp.synchronize_device(run.device)
+    if timings is not None:
+        timings.update(clock)
     return {
         "output": str(output),
         "scene": scene.name,

@@ -98,6 +98,23 @@ def _schema(args):
     return 0
 
 
+def _bench(args):
+    from . import bench
+
+    if args.bake_child:
+        bench.bake_child(int(args.bake_child[0]), int(args.bake_child[1]))
+        return 0
+    workloads = tuple(args.workload.split(",")) if args.workload else ("field", "dynamic", "bake")
+    for w in workloads:
+        if w not in ("field", "dynamic", "bake"):
+            raise SceneError("unknown workload", key="--workload", value=w, allowed="field, dynamic, bake")
+    backends = tuple(args.backend.split(",")) if args.backend else None
+    report = bench.run(quick=args.quick, workloads=workloads, backends=backends)
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2))
+    return 0
+
+
 def _demo(args):
     from .demo import run
 
@@ -122,6 +139,13 @@ def build_parser():
     check.set_defaults(run=_check)
     schema = sub.add_parser("schema", help="print the JSON Schema of the scene format")
     schema.set_defaults(run=_schema)
+    bench = sub.add_parser("bench", help="benchmarks: field, dynamic and bake workloads on every backend")
+    bench.add_argument("--quick", action="store_true", help="CI-sized runs")
+    bench.add_argument("--json", help="also write the results as JSON")
+    bench.add_argument("--workload", help="comma-separated: field, dynamic, bake (default: all)")
+    bench.add_argument("--backend", help="comma-separated: numpy, libigl, warp-cpu, warp-cpu-threads, warp-cuda")
+    bench.add_argument("--bake-child", nargs=2, metavar=("VERTICES", "FRAMES"), help=argparse.SUPPRESS)
+    bench.set_defaults(run=_bench)
     demo = sub.add_parser("demo", help="twist and drag a bar; print a summary")
     demo.set_defaults(run=_demo)
     return parser

@@ -55,11 +55,12 @@ class Simulator:
         precision: ``"float32"`` (default) or ``"float64"``.
         device: Warp device.
         max_iterations: iteration cap of implicit Euler; hitting it raises ConvergenceError.
+        threads: CPU launches split over this many Python threads (disjoint vertex slices).
     """
 
     def __init__(self, brushes, *, material, vertex_count, mesh_index=None, mesh_names=("mesh",),
                  mesh_offsets=None, pin_regions=None, integrator="rk4", precision="float32", device="cpu",
-                 scene_size=1.0, max_iterations=100):
+                 scene_size=1.0, max_iterations=100, threads=1):
         check_precision(precision)
         try:
             self.integrator = Integrator(integrator)
@@ -81,6 +82,8 @@ class Simulator:
         self.tolerance = IMPLICIT_RELATIVE_TOLERANCE[precision] * max(1.0, float(scene_size))
         self.max_iterations = max_iterations
         self.max_iterations_used = 0
+        self.threads = int(threads)
+        self._pool = None
         self._vec = PRECISIONS[precision][1]
         self._scalar = PRECISIONS[precision][3]
         self._iterations = None
@@ -174,8 +177,9 @@ class Simulator:
         if self.integrator is Integrator.IMPLICIT_EULER:
             if self._iterations is None:
                 self._iterations = wp.zeros(self.vertex_count, dtype=wp.int32, device=self.device)
-            launch_implicit_euler(stages, targets, self.mesh_index, hh, self._scalar(self.tolerance),
-                                  self.max_iterations, state_in, state_out, self._iterations, device=self.device)
+            self._over_slices(lambda sl: launch_implicit_euler(
+                stages, targets, self.mesh_index[sl], hh, self._scalar(self.tolerance), self.max_iterations,
+                state_in[sl], state_out[sl], self._iterations[sl], device=self.device))
             used = int(self._iterations.numpy().max()) if self.vertex_count else 0
             if used > self.max_iterations:
                 stuck = int((self._iterations.numpy() > self.max_iterations).sum())
@@ -183,10 +187,26 @@ class Simulator:
                     f"implicit Euler did not converge for {stuck} vertices in {self.max_iterations} "
                     f"iterations at t = {t:.6g} s (h = {h:.3g} s): use more substeps or rk4")
             self.max_iterations_used = max(self.max_iterations_used, used)
-        elif self.integrator is Integrator.RK4:
-            launch_rk4(stages, targets, self.mesh_index, hh, state_in, state_out, device=self.device)
         else:
-            launch_euler(stages, targets, self.mesh_index, hh, state_in, state_out, device=self.device)
+            launch = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
+            self._over_slices(lambda sl: launch(stages, targets, self.mesh_index[sl], hh, state_in[sl], state_out[sl],
+                                                device=self.device))
+
+    def _over_slices(self, launch):
+        """Run ``launch(slice)`` over the vertex array: whole, or on the CPU in ``threads`` disjoint
+        slices from Python threads (Warp releases the GIL during CPU launches; every vertex is
+        independent, so the result is bitwise the same)."""
+        if self.threads <= 1 or self.device.is_cuda or self.vertex_count < 2 * self.threads:
+            launch(slice(0, self.vertex_count))
+            return
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warp-kelvin")
+        edges = np.linspace(0, self.vertex_count, self.threads + 1).astype(int)
+        futures = [self._pool.submit(launch, slice(int(a), int(b))) for a, b in zip(edges[:-1], edges[1:])]
+        for f in futures:
+            f.result()
 
     # -- rest-mode dynamic brushes ------------------------------------------------------------------
 

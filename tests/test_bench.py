@@ -1,0 +1,33 @@
+"""`warp-kelvin bench --quick` smoke run (timings are not asserted: benchmarks are separate)."""
+
+import json
+
+from warp_kelvin.bench import numpy_rk4_step, run_workload
+from warp_kelvin.cli import main
+
+import numpy as np
+
+
+def test_quick_bench_writes_the_documented_json(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--workload", "field,dynamic", "--backend", "numpy,warp-cpu,warp-cpu-threads",
+                 "--json", str(path)]) == 0
+    report = json.loads(path.read_text())
+    assert set(report) == {"machine", "versions", "results"}
+    backends = {r["backend"] for r in report["results"]}
+    assert backends == {"numpy", "warp-cpu", "warp-cpu-threads"}
+    for r in report["results"]:
+        assert r["median_s"] > 0 and r["evals_per_s"] == 4 * r["vertices"] * r["brushes"] / r["median_s"]
+    assert all(r["bitwise_identical"] for r in report["results"] if r["backend"] == "warp-cpu-threads")
+
+
+def test_numpy_baseline_agrees_with_the_warp_step():
+    """The baseline computes the same maths (so the comparison is of like with like)."""
+    from warp_kelvin.bench import MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
+
+    x, centers, forces = _problem(500, 3)
+    run, read = _warp_step(_field_brushes(centers, forces), x, device="cpu", precision="float64", threads=1, t=0.0)
+    run()
+    expected = numpy_rk4_step(x, centers, forces, RADIUS, MATERIAL.a, MATERIAL.b, H)
+    np.testing.assert_allclose(read(), expected, rtol=0, atol=1e-12)
+    assert run_workload("field", "warp-cpu", 100, 1, repeats=1)["evals_per_s"] > 0

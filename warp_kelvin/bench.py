@@ -1,0 +1,292 @@
+"""``warp-kelvin bench``: the field, dynamic and bake workloads, every available backend in one run.
+
+Backends: ``numpy`` (float64, vectorized over vertices, a loop over brushes: what a user writes
+instead), ``libigl`` (``igl.kelvinlets``: a real peer; its own integrator and calibration, so it is
+timed, not compared for values), ``warp-cpu`` (one thread), ``warp-cpu-threads`` (disjoint vertex
+slices launched from Python threads) and ``warp-cuda``. Medians of repeated runs after a warm-up,
+with the kernel cache warm.
+"""
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+from .brushes import DynamicAffine, DynamicGrab, KelvinletGrab
+from .integrate import Simulator
+from .material import Material
+
+MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
+H = 1.0 / 96.0
+RADIUS = 0.1
+
+FULL = {
+    "field": {"numpy": [(100_000, 16), (1_000_000, 16)], "libigl": [(100, 1), (1000, 1)],
+              "warp-cpu": [(100_000, 16), (1_000_000, 16), (1_000_000, 64), (10_000_000, 1)],
+              "warp-cpu-threads": [(1_000_000, 16), (1_000_000, 64), (10_000_000, 1)],
+              "warp-cuda": [(1_000_000, 16), (16_000_000, 1), (16_000_000, 16), (16_000_000, 256)]},
+    "dynamic": {"warp-cpu": [(100_000, 16), (1_000_000, 16)], "warp-cpu-threads": [(1_000_000, 16)],
+                "warp-cuda": [(1_000_000, 16), (16_000_000, 16)]},
+}
+QUICK = {
+    "field": {"numpy": [(20_000, 4)], "libigl": [(100, 1)], "warp-cpu": [(20_000, 4)],
+              "warp-cpu-threads": [(20_000, 4)], "warp-cuda": [(20_000, 4)]},
+    "dynamic": {"warp-cpu": [(20_000, 4)], "warp-cpu-threads": [(20_000, 4)], "warp-cuda": [(20_000, 4)]},
+}
+
+
+def _median_time(fn, repeats):
+    fn()  # warm-up (compiles or loads the kernels)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _problem(n, b, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.random((n, 3)), rng.random((b, 3)), rng.normal(size=(b, 3))
+
+
+# -- the NumPy baseline, written as a user would -------------------------------------------------------
+
+
+def numpy_field(x, centers, forces, eps, a, b):
+    """Σ of regularized grabs at x (N, 3), float64."""
+    u = np.zeros_like(x)
+    for c, f in zip(centers, forces):
+        r = x - c
+        re2 = np.einsum("ij,ij->i", r, r) + eps * eps
+        re = np.sqrt(re2)
+        A = (a - b) / re + 0.5 * a * eps * eps / (re * re2)
+        B = b / (re * re2)
+        u += A[:, None] * f + (B * (r @ f))[:, None] * r
+    return u
+
+
+def numpy_rk4_step(x, centers, forces, eps, a, b, h):
+    k1 = numpy_field(x, centers, forces, eps, a, b)
+    k2 = numpy_field(x + 0.5 * h * k1, centers, forces, eps, a, b)
+    k3 = numpy_field(x + 0.5 * h * k2, centers, forces, eps, a, b)
+    k4 = numpy_field(x + h * k3, centers, forces, eps, a, b)
+    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+LIBIGL_TIMEOUT_S = 60
+
+
+def _igl_median(n, b, repeats, *, timeout):
+    """Median seconds of igl.kelvinlets over b brushes, in a subprocess (it can stall; see README)."""
+    code = f"""
+import statistics, time, numpy as np, igl
+from warp_kelvin.bench import _problem, RADIUS
+x, centers, forces = _problem({n}, {b})
+zero = np.zeros((3, 3))
+def run():
+    v = x
+    for c, f in zip(centers, forces):
+        v = igl.kelvinlets(v, c, f, zero, RADIUS, 1.0, igl.BrushType.GRAB)
+run()
+times = []
+for _ in range({repeats}):
+    t0 = time.perf_counter(); run(); times.append(time.perf_counter() - t0)
+print(statistics.median(times))
+"""
+    try:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, check=True)
+    except (subprocess.TimeoutExpired, subprocess.CalledProcessError):
+        return None
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+# -- workloads -------------------------------------------------------------------------------------------
+
+
+def _field_brushes(centers, forces):
+    return [KelvinletGrab(center=tuple(c), radius=RADIUS, force=tuple(f)) for c, f in zip(centers, forces)]
+
+
+def _dynamic_brushes(centers, forces):
+    out = []
+    for i, (c, f) in enumerate(zip(centers, forces)):
+        if i % 2 == 0:
+            out.append(DynamicGrab(center=tuple(c), radius=RADIUS, force=tuple(f)))
+        else:
+            out.append(DynamicAffine(center=tuple(c), radius=RADIUS, force_matrix=np.outer(f, f).tolist()))
+    return out
+
+
+def _warp_step(brushes, x, *, device, precision, threads, t):
+    sim = Simulator(brushes, material=MATERIAL, vertex_count=len(x), precision=precision, device=device,
+                    threads=threads)
+    a, b = sim.state(x), sim.state(x)
+
+    def run():
+        sim.step(a, b, t, H)
+        wp.synchronize_device(sim.device)
+
+    return run, lambda: b.numpy().reshape(-1, 3)
+
+
+def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
+    """One (workload, backend, size) measurement -> result dict (None when the backend is absent)."""
+    x, centers, forces = _problem(n, b)
+    result = {"workload": workload, "backend": backend, "vertices": n, "brushes": b, "precision": precision}
+    if backend == "numpy":
+        result["precision"] = "float64"
+        median = _median_time(lambda: numpy_rk4_step(x, centers, forces, RADIUS, MATERIAL.a, MATERIAL.b, H), repeats)
+    elif backend == "libigl":
+        try:
+            import igl  # noqa: F401
+        except ImportError:
+            return None
+        result["precision"] = "float64"
+        result["note"] = "igl.kelvinlets per brush (its own integrator and calibration)"
+        median = _igl_median(n, b, repeats, timeout=LIBIGL_TIMEOUT_S)
+        if median is None:
+            result.update(median_s=None, evals_per_s=None,
+                          note=f"igl.kelvinlets did not return within {LIBIGL_TIMEOUT_S} s")
+            return result
+    else:
+        device = "cuda:0" if backend == "warp-cuda" else "cpu"
+        if backend == "warp-cuda" and not wp.is_cuda_available():
+            return None
+        threads = os.cpu_count() if backend == "warp-cpu-threads" else 1
+        brushes = (_field_brushes if workload == "field" else _dynamic_brushes)(centers, forces)
+        run, read = _warp_step(brushes, x, device=device, precision=precision, threads=threads,
+                               t=0.0 if workload == "field" else 0.5)
+        median = _median_time(run, repeats)
+        result["threads"] = threads
+        result["device"] = str(wp.get_device(device).name) if backend == "warp-cuda" else platform.processor()
+        if backend == "warp-cpu-threads":
+            single, read_single = _warp_step(brushes, x, device="cpu", precision=precision, threads=1,
+                                             t=0.0 if workload == "field" else 0.5)
+            single()
+            run()
+            result["bitwise_identical"] = bool(np.array_equal(read(), read_single()))
+    result["median_s"] = median
+    result["evals_per_s"] = 4.0 * n * b / median  # four field evaluations per RK4 step
+    return result
+
+
+# -- bake ----------------------------------------------------------------------------------------------
+
+
+def _dense_showcase(vertex_target, frames, workdir):
+    """The showcase scene on the bunny subdivided to about ``vertex_target`` vertices (midpoint
+    subdivision keeps the original vertices first, so the showcase's anchors stay valid)."""
+    import tomllib
+
+    import trimesh
+
+    from .cli import showcase_path
+    from .meshes import resolve_path
+    from .scene import Scene
+
+    data = tomllib.loads(showcase_path().read_text())
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(resolve_path(data["mesh"][0]["path"], ".")))
+    usd_mesh = UsdGeom.Mesh(next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)))
+    v = np.asarray(usd_mesh.GetPointsAttr().Get(), np.float64)
+    f = np.asarray(usd_mesh.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)
+    while len(v) < 0.9 * vertex_target:
+        v, f = trimesh.remesh.subdivide(v, f)
+    path = os.path.join(workdir, f"bunny_{len(v)}.ply")
+    trimesh.Trimesh(v, f, process=False).export(path)
+    data["mesh"][0] = {"name": "bunny", "path": path}
+    data["scene"]["frame_end"] = data["scene"]["frame_start"] + frames - 1
+    return Scene.from_dict(data, base_dir=workdir)
+
+
+def bake_child(vertex_target, frames):
+    """Run in a fresh process: bake, and print timings and the peak resident memory as JSON."""
+    import resource
+    import tempfile
+
+    from .baking import bake
+
+    with tempfile.TemporaryDirectory() as workdir:
+        scene = _dense_showcase(vertex_target, frames, workdir)
+        timings = {}
+        summary = bake(scene, os.path.join(workdir, "out.usdc"), timings=timings)
+        size = os.path.getsize(os.path.join(workdir, "out.usdc"))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    total = summary["seconds"]
+    print(json.dumps({"workload": "bake", "backend": "warp-cpu", "vertices": scene.vertex_count,
+                      "frames": frames, "median_s": total, "kernel_share": timings["kernels"] / total,
+                      "usd_share": timings["usd"] / total,
+                      "python_share": max(0.0, 1 - (timings["kernels"] + timings["usd"]) / total),
+                      "peak_rss_bytes": peak, "output_bytes": size}))
+
+
+def run_bake(vertex_target, frames):
+    out = subprocess.run([sys.executable, "-m", "warp_kelvin", "bench", "--bake-child", str(vertex_target),
+                          str(frames)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# -- driver ----------------------------------------------------------------------------------------------
+
+
+def machine_info():
+    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(), "python": platform.python_version()}
+    if wp.is_cuda_available():
+        info["gpu"] = wp.get_device("cuda:0").name
+    return info
+
+
+def versions():
+    from . import __version__
+
+    out = {"warp-kelvin": __version__, "warp": wp.config.version, "numpy": np.__version__}
+    try:
+        import igl  # noqa: F401
+        from importlib.metadata import version
+
+        out["libigl"] = version("libigl")
+    except Exception:  # libigl is optional
+        pass
+    return out
+
+
+def run(*, quick=False, workloads=("field", "dynamic", "bake"), backends=None, out=print):
+    """Run the benchmarks; returns the JSON-ready report."""
+    plan = QUICK if quick else FULL
+    repeats = 3 if quick else 5
+    results = []
+    for workload in workloads:
+        if workload == "bake":
+            sizes = [(20_000, 24)] if quick else [(100_000, 240), (100_000, 960), (1_000_000, 240)]
+            for n, frames in sizes:
+                r = run_bake(n, frames)
+                results.append(r)
+                out(f"bake      {r['vertices']:>10,} vertices × {frames} frames: {r['median_s']:.2f} s "
+                    f"(kernels {r['kernel_share']:.0%}, USD {r['usd_share']:.0%}, Python {r['python_share']:.0%}), "
+                    f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB")
+            continue
+        for backend, sizes in plan[workload].items():
+            if backends and backend not in backends:
+                continue
+            for n, b in sizes:
+                precisions = ["float32", "float64"] if backend == "warp-cpu" and workload == "field" else ["float32"]
+                for precision in precisions:
+                    r = run_workload(workload, backend, n, b, precision=precision, repeats=repeats)
+                    if r is None:
+                        continue
+                    results.append(r)
+                    if r["median_s"] is None:
+                        out(f"{workload:9s} {backend:17s} {r['precision']:7s} {n:>10,} × {b:<3d} {r['note']}")
+                        continue
+                    out(f"{workload:9s} {backend:17s} {r['precision']:7s} {n:>10,} × {b:<3d} "
+                        f"{r['median_s'] * 1e3:10.2f} ms  {r['evals_per_s'] / 1e9:8.3f} G evals/s")
+    return {"machine": machine_info(), "versions": versions(), "results": results}
