@@ -115,6 +115,45 @@ def _bench(args):
     return 0
 
 
+def _preview(args):
+    from .preview import Player, SceneFrames, USDFrames
+
+    target = Path(args.target)
+    if target.suffix.lower() in (".usd", ".usda", ".usdc"):
+        if not target.is_file():
+            raise SceneError("USD file not found", file=str(target))
+        source = USDFrames(target)
+        if args.quantity == "volume":
+            raise SceneError("the volume map needs the scene (a baked file has no probes)", key="--quantity",
+                             value="volume", allowed="displacement for USD input")
+    else:
+        source = SceneFrames(_load(args.target), device=args.device, probes=args.quantity == "volume")
+    if args.frame is not None and args.frame not in source.frames:
+        raise SceneError("no such frame", key="--frame", value=args.frame,
+                         allowed=f"{source.frames[0]} … {source.frames[-1]}")
+    headless = bool(args.screenshot or args.movie)
+    player = Player(source, quantity=args.quantity, window_size=tuple(args.window_size), off_screen=headless)
+    if args.screenshot:
+        player.screenshot(args.screenshot, args.frame if args.frame is not None else source.frames[-1])
+    if args.movie:
+        player.movie(args.movie)
+    if not headless:
+        player.bind().show_frame(source.frames[0])
+        player.interact()
+    return 0
+
+
+def _figures(args):
+    from .figures import FIGURES, make_all
+
+    only = tuple(args.only.split(",")) if args.only else None
+    for name in only or ():
+        if name not in FIGURES:
+            raise SceneError("unknown figure", key="--only", value=name, allowed=", ".join(FIGURES))
+    make_all(args.outdir, only=only)
+    return 0
+
+
 def _demo(args):
     from .demo import run
 
@@ -139,6 +178,20 @@ def build_parser():
     check.set_defaults(run=_check)
     schema = sub.add_parser("schema", help="print the JSON Schema of the scene format")
     schema.set_defaults(run=_schema)
+    preview = sub.add_parser("preview", help="play a scene (or a baked USD file) in a pyvista window")
+    preview.add_argument("target", metavar="SCENE|OUT.usdc")
+    preview.add_argument("--screenshot", metavar="PNG", help="render one frame off-screen to this file")
+    preview.add_argument("--movie", metavar="OUT.mp4|OUT.gif", help="render every frame off-screen")
+    preview.add_argument("--frame", type=int, help="the frame for --screenshot (default: the last)")
+    preview.add_argument("--window-size", nargs=2, type=int, default=[960, 720], metavar=("W", "H"))
+    preview.add_argument("--quantity", choices=["displacement", "volume"], default="displacement",
+                         help="colour map: |x − X|, or the local volume ratio det ∂x/∂X")
+    preview.add_argument("--device", help="cpu, cuda, cuda:N or auto (overrides the scene)")
+    preview.set_defaults(run=_preview)
+    figures = sub.add_parser("figures", help="render the README's pictures and plots into OUTDIR")
+    figures.add_argument("outdir")
+    figures.add_argument("--only", help="comma-separated figure names")
+    figures.set_defaults(run=_figures)
     bench = sub.add_parser("bench", help="benchmarks: field, dynamic and bake workloads on every backend")
     bench.add_argument("--quick", action="store_true", help="CI-sized runs")
     bench.add_argument("--json", help="also write the results as JSON")

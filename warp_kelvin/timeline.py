@@ -25,9 +25,10 @@ def resolve_device(name):
     raise SceneError("unknown device", key="scene.device", value=name, allowed="cpu, cuda, cuda:N, auto")
 
 
-def simulator_for(scene, device):
-    rest = scene.rest_points()
-    return Simulator(scene.brushes, material=scene.material, vertex_count=len(rest), mesh_index=scene.mesh_index(),
+def simulator_for(scene, device, *, rest=None, mesh_index=None):
+    rest = scene.rest_points() if rest is None else rest
+    mesh_index = scene.mesh_index() if mesh_index is None else mesh_index
+    return Simulator(scene.brushes, material=scene.material, vertex_count=len(rest), mesh_index=mesh_index,
                      mesh_names=[m.name for m in scene.meshes],
                      mesh_offsets={name: s.start for name, s in scene.vertex_slices.items()},
                      pin_regions=scene.pin_regions,
@@ -39,14 +40,20 @@ class Run:
     """One pass over a scene's frames; iterate it for ``(frame, time, points)`` with points on the device.
 
     The points are the integrated state, plus the rest-mode dynamic displacement when the scene
-    has rest-mode dynamic brushes.
+    has rest-mode dynamic brushes. With ``probe_spacing`` h, six points at ±h along the axes
+    follow each vertex (appended after the vertices, in the order +x, −x, +y, −y, +z, −z).
     """
 
-    def __init__(self, scene, *, device=None):
+    def __init__(self, scene, *, device=None, probe_spacing=None):
         self.scene = scene
         self.device = resolve_device(device or scene.settings["device"])
-        self.simulator = simulator_for(scene, self.device)
         rest = scene.rest_points()
+        mesh_index = scene.mesh_index()
+        if probe_spacing is not None:
+            offsets = probe_spacing * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+            rest = np.concatenate([rest, (rest[:, None, :] + offsets[None]).reshape(-1, 3)])
+            mesh_index = np.concatenate([mesh_index, np.repeat(mesh_index, 6)])
+        self.simulator = simulator_for(scene, self.device, rest=rest, mesh_index=mesh_index)
         self.state = self.simulator.state(rest)
         self._scratch = self.simulator.state(rest)
         self._rest = self.simulator.state(rest) if self.simulator.has_rest_dynamics else None

@@ -1,0 +1,117 @@
+"""Off-screen preview: screenshots, movies, the interactive bindings, the figures."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pyvista", reason="the preview extra is not installed")
+
+import warp_kelvin as wk  # noqa: E402
+from warp_kelvin.cli import main  # noqa: E402
+from warp_kelvin.preview import Player, SceneFrames, USDFrames  # noqa: E402
+
+from .helpers import write_scene  # noqa: E402
+
+SCENE = {"scene": {"fps": 24.0, "frame_end": 8, "substeps": 2},
+         "mesh": [{"name": "bar", "primitive": "box", "size": [1.0, 0.25, 0.25], "resolution": [16, 4, 4]}],
+         "material": {"poisson_ratio": 0.5},
+         "brush": [{"type": "kelvinlet.twist", "center": [0.25, 0, 0], "radius": 0.2, "axis": [1, 0, 0],
+                    "angle": 1.2, "duration": 0.3}]}
+
+
+def image(path):
+    import imageio.v3 as iio
+
+    return iio.imread(path)
+
+
+def test_screenshot_has_the_size_is_not_blank_and_changes_with_the_frame(tmp_path, capsys):
+    scene = write_scene(tmp_path / "bar.toml", SCENE)
+    shots = []
+    for frame in (1, 8):
+        out = tmp_path / f"f{frame}.png"
+        assert main(["preview", str(scene), "--screenshot", str(out), "--frame", str(frame),
+                     "--window-size", "320", "240"]) == 0
+        shots.append(image(out))
+    for shot in shots:
+        assert shot.shape[:2] == (240, 320)
+        assert shot.std() > 10  # not a blank frame
+    assert np.abs(shots[0].astype(int) - shots[1].astype(int)).mean() > 0.5
+
+
+def test_volume_colour_map_renders(tmp_path):
+    scene = write_scene(tmp_path / "bar.toml", SCENE)
+    out = tmp_path / "v.png"
+    assert main(["preview", str(scene), "--screenshot", str(out), "--quantity", "volume",
+                 "--window-size", "256", "192"]) == 0
+    assert image(out).shape[:2] == (192, 256)
+
+
+def test_volume_probes_measure_the_flow_jacobian():
+    """ν = ½ twist with RK4: det ∂x/∂X stays 1; the probes are differences of the simulated flow."""
+    source = SceneFrames(wk.Scene.from_dict(SCENE), probes=True)
+    _, meshes = source.get(8)
+    points, volume = meshes["bar"]
+    assert np.abs(volume - 1).max() < 1e-3
+
+
+def test_gif_has_one_frame_per_scene_frame(tmp_path):
+    import imageio.v3 as iio
+
+    scene = write_scene(tmp_path / "bar.toml", SCENE)
+    out = tmp_path / "bar.gif"
+    assert main(["preview", str(scene), "--movie", str(out), "--window-size", "160", "128"]) == 0
+    assert iio.improps(out, index=None).shape[0] == 8
+
+
+def test_baked_usd_plays_back(tmp_path):
+    scene = wk.Scene.from_dict(SCENE)
+    wk.bake(scene, tmp_path / "bar.usdc")
+    source = USDFrames(tmp_path / "bar.usdc")
+    assert source.frames == list(range(1, 9))
+    _, meshes = source.get(8)
+    np.testing.assert_allclose(meshes["bar"][0], list(wk.simulate(scene))[-1][2], atol=1e-6)
+    out = tmp_path / "usd.png"
+    assert main(["preview", str(tmp_path / "bar.usdc"), "--screenshot", str(out), "--window-size", "200", "160"]) == 0
+
+
+def test_interactive_bindings_and_slider_exist_without_a_display():
+    player = Player(SceneFrames(wk.Scene.from_dict(SCENE)), off_screen=True, window_size=(200, 160)).bind()
+    pl = player.view.plotter
+    assert {"space", "Right", "Left"} <= set(pl.iren._key_press_event_callbacks)
+    assert player.slider is not None and len(pl.slider_widgets) == 1
+    keys = pl.iren._key_press_event_callbacks
+
+    def press(key):
+        for callback in keys[key]:
+            callback()
+
+    player.show_frame(1)
+    press("Right")
+    assert player.index == 1
+    press("space")
+    player._tick()
+    assert player.playing and player.index == 2  # a timer tick while playing advances one frame
+    press("Left")
+    assert player.index == 1
+    assert player.slider.GetRepresentation().GetValue() == 2  # the slider follows the frame
+    player.view.close()
+
+
+def test_bad_frame_is_an_input_error(tmp_path, capsys):
+    scene = write_scene(tmp_path / "bar.toml", SCENE)
+    assert main(["preview", str(scene), "--screenshot", str(tmp_path / "x.png"), "--frame", "99"]) == 2
+    assert "--frame" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+
+
+def test_committed_figures_are_small():
+    gallery = Path(__file__).parent.parent / "gallery"
+    names = {p.stem for p in gallery.glob("*.png")}
+    assert names == {"grab_comparison", "twist_volume", "convergence", "volume_drift", "dynamic_wave"}
+    assert all(p.stat().st_size < 300 * 1024 for p in gallery.glob("*.png"))
+
+
+def test_figures_command_writes_a_plot(tmp_path, capsys):
+    assert main(["figures", str(tmp_path), "--only", "convergence"]) == 0
+    assert (tmp_path / "convergence.png").stat().st_size > 10_000
