@@ -66,7 +66,7 @@ def open_stage(path):
     from pxr import Sdf, Usd
 
     layer = Sdf.Layer.Find(str(path))
-    if layer is not None:
+    if layer:  # an expired handle is falsy
         layer.Reload(force=True)
     return Usd.Stage.Open(str(path))
 

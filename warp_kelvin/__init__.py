@@ -46,6 +46,7 @@ _LAZY = {
     "WriterUSD": ("writers", "WriterUSD"),
     "WriterNull": ("writers", "WriterNull"),
     "json_schema": ("schema", "json_schema"),
+    "bake_many": ("farm", "bake_many"),
 }
 
 
@@ -87,6 +88,7 @@ __all__ = [
     "WriterNull",
     "WriterUSD",
     "bake",
+    "bake_many",
     "brush_from_dict",
     "displacement",
     "integrate",

@@ -3,6 +3,7 @@
 import argparse
 import json
 import sys
+import time
 from importlib import resources
 from pathlib import Path
 
@@ -154,6 +155,43 @@ def _figures(args):
     return 0
 
 
+def _farm(args):
+    from .farm import bake_many, parse_sweep
+
+    try:
+        import distributed
+    except ImportError:
+        from .farm import INSTALL_HINT
+
+        print(f"warp-kelvin: error: {INSTALL_HINT}", file=sys.stderr)
+        return 2
+    sweeps = [parse_sweep(text) for text in args.sweep or ()]
+    client = distributed.Client(args.scheduler) if args.scheduler else None
+
+    def progress(row):
+        if not args.quiet:
+            detail = row["error"] if row["status"] == "failed" else f"{row['seconds']:.1f} s"
+            print(f"shot {row['shot']}: {row['status']} ({detail})", file=sys.stderr, flush=True)
+
+    started = time.perf_counter()
+    try:
+        rows = bake_many(args.scenes, out_dir=args.out_dir, client=client, force=args.force, workers=args.workers,
+                         sweeps=sweeps, progress=progress)
+    finally:
+        if client is not None:
+            client.close()
+    wall = time.perf_counter() - started
+    if not args.quiet:
+        print(f"{'shot':40s} {'status':8s} {'vertices':>9s} {'frames':>6s} {'seconds':>8s}  output")
+        for r in rows:
+            print(f"{r['shot']:40s} {r['status']:8s} {r['vertices'] or '-':>9} {r['frames'] or '-':>6} "
+                  f"{r['seconds']:8.2f}  {r['output'] if r['status'] != 'failed' else r['error']}")
+        print(f"{len(rows)} shots in {wall:.1f} s wall time")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"wall_s": wall, "shots": rows}, indent=2))
+    return 0 if all(r["status"] in ("baked", "skipped") for r in rows) else 1
+
+
 def _demo(args):
     from .demo import run
 
@@ -192,6 +230,18 @@ def build_parser():
     figures.add_argument("outdir")
     figures.add_argument("--only", help="comma-separated figure names")
     figures.set_defaults(run=_figures)
+    farm = sub.add_parser("farm", help="bake many shots on a Dask cluster (one task per shot)")
+    farm.add_argument("scenes", nargs="+", metavar="SCENE")
+    where = farm.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    farm.add_argument("--out-dir", default=".", help="where <shot>.usdc files go (default: .)")
+    farm.add_argument("--force", action="store_true", help="rebake shots whose output is up to date")
+    farm.add_argument("--sweep", action="append", metavar="KEY=V1,V2,...",
+                      help="dotted scene key and values; repeat for a cartesian product")
+    farm.add_argument("--json", help="also write the summary as JSON")
+    farm.add_argument("--quiet", action="store_true")
+    farm.set_defaults(run=_farm)
     bench = sub.add_parser("bench", help="benchmarks: field, dynamic and bake workloads on every backend")
     bench.add_argument("--quick", action="store_true", help="CI-sized runs")
     bench.add_argument("--json", help="also write the results as JSON")

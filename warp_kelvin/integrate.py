@@ -84,6 +84,8 @@ class Simulator:
         self.max_iterations_used = 0
         self.threads = int(threads)
         self._pool = None
+        if self.threads > 1 and not self.device.is_cuda:
+            wp.load_module("warp_kelvin.kernels", device=self.device, recursive=True)  # before any thread
         self._vec = PRECISIONS[precision][1]
         self._scalar = PRECISIONS[precision][3]
         self._iterations = None
