@@ -1,6 +1,6 @@
 """Every Warp ``@wp.func``/``@wp.kernel`` of warp-kelvin (installed as ``warp_kelvin.kernels``)."""
 
-from .brush import BrushF32, BrushF64
+from .brush import BrushF32, BrushF64, GrabF32, GrabF64
 from .integrators import (
     euler_step,
     evaluate_field,
@@ -10,12 +10,15 @@ from .integrators import (
     launch_evaluate,
     launch_implicit_euler,
     launch_rk4,
+    launch_rk4_grabs,
     rk4_step,
 )
 
 __all__ = [
     "BrushF32",
     "BrushF64",
+    "GrabF32",
+    "GrabF64",
     "euler_step",
     "evaluate_field",
     "implicit_euler_step",
@@ -24,5 +27,6 @@ __all__ = [
     "launch_evaluate",
     "launch_implicit_euler",
     "launch_rk4",
+    "launch_rk4_grabs",
     "rk4_step",
 ]

@@ -9,8 +9,8 @@ from typing import Any
 
 import warp as wp
 
-from .brush import BrushF32, BrushF64
-from .field import field_at
+from .brush import BrushF32, BrushF64, GrabF32, GrabF64
+from .field import field_at, grab_field_at
 
 
 @wp.kernel
@@ -81,6 +81,30 @@ def rk4_step(
 
 
 @wp.kernel
+def rk4_grab_step(
+    grabs_a: wp.array(dtype=Any),
+    tau_a: Any,
+    grabs_b: wp.array(dtype=Any),
+    tau_b: Any,
+    grabs_c: wp.array(dtype=Any),
+    tau_c: Any,
+    h: Any,
+    x_in: wp.array(dtype=Any),
+    x_out: wp.array(dtype=Any),
+):
+    """RK4 for a segment of plain grabs only: the same stages as rk4_step over compact records,
+    without the general kernel's dispatch and register pressure."""
+    i = wp.tid()
+    x = x_in[i]
+    half = h * type(h)(0.5)
+    k1 = grab_field_at(grabs_a, x, tau_a)
+    k2 = grab_field_at(grabs_b, x + half * k1, tau_b)
+    k3 = grab_field_at(grabs_b, x + half * k2, tau_b)
+    k4 = grab_field_at(grabs_c, x + h * k3, tau_c)
+    x_out[i] = x + (h / type(h)(6.0)) * (k1 + type(h)(2.0) * (k2 + k3) + k4)
+
+
+@wp.kernel
 def implicit_euler_step(
     brushes_c: wp.array(dtype=Any),
     tau_c: Any,
@@ -114,9 +138,10 @@ def implicit_euler_step(
     iterations[i] = count
 
 
-_PRECISIONS = ((BrushF32, wp.vec3f, wp.float32), (BrushF64, wp.vec3d, wp.float64))
-for _brush, _vec, _scalar in _PRECISIONS:
+_PRECISIONS = ((BrushF32, GrabF32, wp.vec3f, wp.float32), (BrushF64, GrabF64, wp.vec3d, wp.float64))
+for _brush, _grab, _vec, _scalar in _PRECISIONS:
     _arr = wp.array(dtype=_brush)
+    _grabs = wp.array(dtype=_grab)
     _io = {"x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec), "h": _scalar}
     wp.overload(evaluate_field, {"brushes": _arr, "tau": _scalar, "points": wp.array(dtype=_vec),
                                  "out": wp.array(dtype=_vec)})
@@ -125,6 +150,8 @@ for _brush, _vec, _scalar in _PRECISIONS:
     wp.overload(euler_step, {"brushes_a": _arr, "tau_a": _scalar, **_io})
     wp.overload(rk4_step, {"brushes_a": _arr, "tau_a": _scalar, "brushes_b": _arr, "tau_b": _scalar,
                            "brushes_c": _arr, "tau_c": _scalar, **_io})
+    wp.overload(rk4_grab_step, {"grabs_a": _grabs, "tau_a": _scalar, "grabs_b": _grabs, "tau_b": _scalar,
+                                "grabs_c": _grabs, "tau_c": _scalar, **_io})
     wp.overload(implicit_euler_step, {"brushes_c": _arr, "tau_c": _scalar, "tolerance": _scalar, **_io})
 
 
@@ -147,6 +174,12 @@ def launch_euler(stages, targets, mesh_index, h, x_in, x_out, *, device):
 def launch_rk4(stages, targets, mesh_index, h, x_in, x_out, *, device):
     """One fused RK4 step over all vertices."""
     wp.launch(rk4_step, dim=x_in.shape[0], inputs=[*stages[0], *stages[1], *stages[2], targets, mesh_index, h, x_in],
+              outputs=[x_out], device=device)
+
+
+def launch_rk4_grabs(stages, h, x_in, x_out, *, device):
+    """One RK4 step over compact grab records (``stages`` as for launch_rk4, of GrabF32/GrabF64)."""
+    wp.launch(rk4_grab_step, dim=x_in.shape[0], inputs=[*stages[0], *stages[1], *stages[2], h, x_in],
               outputs=[x_out], device=device)
 
 

@@ -125,3 +125,16 @@ def test_rerun_is_bit_identical(device):
     pts = np.random.default_rng(5).normal(scale=0.5, size=(300, 3))
     runs = [wk.integrate(brushes, pts, material=MATERIAL, steps=9, precision="float32", device=device) for _ in range(2)]
     assert np.array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_compact_grab_kernel_matches_the_general_kernel(precision, device):
+    """Plain grabs on every mesh take the compact RK4 kernel; a targets list forces the general one."""
+    rng = np.random.default_rng(12)
+    pts = rng.normal(scale=0.5, size=(500, 3))
+    common = [dict(center=tuple(rng.normal(size=3) * 0.3), radius=0.3, force=tuple(rng.normal(size=3))) for _ in range(5)]
+    plain = [wk.KelvinletGrab(**c) for c in common]
+    targeted = [wk.KelvinletGrab(**c, targets=("mesh",)) for c in common]
+    a = wk.integrate(plain, pts, material=MATERIAL, steps=3, precision=precision, device=device)
+    b = wk.integrate(targeted, pts, material=MATERIAL, steps=3, precision=precision, device=device)
+    assert np.array_equal(a, b)

@@ -174,7 +174,24 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
             result["bitwise_identical"] = bool(np.array_equal(read(), read_single()))
     result["median_s"] = median
     result["evals_per_s"] = 4.0 * n * b / median  # four field evaluations per RK4 step
+    if backend.startswith("warp"):
+        # An RK4 step reads the points and the mesh index and writes the points once.
+        vec_bytes = 12 if precision == "float32" else 24
+        result["bytes_per_s"] = n * (2 * vec_bytes + 4) / median
     return result
+
+
+def copy_bandwidth(n=16_000_000, *, device="cuda:0", repeats=10):
+    """Device-to-device copy of n vec3f: (read + write) bytes per second."""
+    src = wp.zeros(n, dtype=wp.vec3f, device=device)
+    dst = wp.zeros(n, dtype=wp.vec3f, device=device)
+
+    def run():
+        wp.copy(dst, src)
+        wp.synchronize_device(device)
+
+    return {"workload": "copy", "backend": "warp-cuda", "vertices": n, "median_s": _median_time(run, repeats),
+            "bytes_per_s": 2 * 12 * n / _median_time(run, repeats)}
 
 
 # -- bake ----------------------------------------------------------------------------------------------
@@ -274,6 +291,10 @@ def run(*, quick=False, workloads=("field", "dynamic", "bake"), backends=None, o
                     f"(kernels {r['kernel_share']:.0%}, USD {r['usd_share']:.0%}, Python {r['python_share']:.0%}), "
                     f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB")
             continue
+        if workload == "field" and wp.is_cuda_available() and (not backends or "warp-cuda" in backends):
+            r = copy_bandwidth(16_000_000 if not quick else 1_000_000)
+            results.append(r)
+            out(f"copy      warp-cuda          float32 {r['vertices']:>10,}       {r['bytes_per_s'] / 1e9:8.1f} GB/s")
         for backend, sizes in plan[workload].items():
             if backends and backend not in backends:
                 continue

@@ -10,11 +10,18 @@ from enum import Enum
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_add_displacement, launch_euler, launch_evaluate, launch_implicit_euler, launch_rk4
+from warp_kelvin.kernels import (
+    launch_add_displacement,
+    launch_euler,
+    launch_evaluate,
+    launch_implicit_euler,
+    launch_rk4,
+    launch_rk4_grabs,
+)
 
 from .errors import ConvergenceError, SceneError
 from .evaluate import _as_points, check_precision
-from .packing import PRECISIONS, pack, to_device
+from .packing import PRECISIONS, grabs_to_device, is_plain_grab, pack, to_device
 
 
 class Integrator(str, Enum):
@@ -33,11 +40,12 @@ IMPLICIT_RELATIVE_TOLERANCE = {"float32": 1e-6, "float64": 1e-12}
 class Segment:
     """Active brushes of one time segment, packed on the device."""
 
-    def __init__(self, start, records, targets, active=None):
+    def __init__(self, start, records, targets, active=None, grabs=None):
         self.start = start  # absolute time of the segment start, seconds
         self.records = records  # wp.array of BrushF32/BrushF64
         self.targets = targets  # wp.array2d uint8 (records, meshes)
         self.active = active  # the active brushes, when they must be packed per stage time
+        self.grabs = grabs  # compact GrabF32/GrabF64 records when every record is a plain grab
 
 
 class Simulator:
@@ -103,20 +111,24 @@ class Simulator:
     # -- segments ---------------------------------------------------------------------------------
 
     def _pack(self, active, *, time, inside):
-        """Device records of the active brushes, and the brush each record belongs to."""
+        """Device records of the active brushes, the brush each record belongs to, and the compact
+        grab records when every record is a plain grab (None otherwise)."""
         records, owners = [], []
         for b in active:
             mine = pack(b, self.material, time=time, inside=inside, velocity=True, targeted=b.targets is not None)
             records += mine
             owners += [b] * len(mine)
-        return to_device(records, precision=self.precision, device=self.device, segment_start=time), owners
+        grabs = None
+        if records and all(is_plain_grab(p) for p in records):
+            grabs = grabs_to_device(records, precision=self.precision, device=self.device)
+        return to_device(records, precision=self.precision, device=self.device, segment_start=time), owners, grabs
 
     def _segment(self, t_mid):
         k = int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
         if k not in self._segments:
             start = float(self.breakpoints[k]) if k >= 0 else 0.0
             active = [b for b in self.brushes if b.start <= t_mid < b.end]
-            device_records, owners = self._pack(active, time=start, inside=t_mid)
+            device_records, owners, grabs = self._pack(active, time=start, inside=t_mid)
             # One target row per record: a pinned brush packs several records.
             table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
             for row, b in zip(table, owners):
@@ -127,7 +139,7 @@ class Simulator:
             self._segments[k] = Segment(start, device_records,
                                         wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8,
                                                  device=self.device),
-                                        active=active if moving else None)
+                                        active=active if moving else None, grabs=grabs)
         return self._segments[k]
 
     def _stages(self, t, h):
@@ -139,6 +151,14 @@ class Simulator:
         else:
             stages = [(self._pack(segment.active, time=s, inside=mid)[0], self._scalar(0.0)) for s in (t, mid, t + h)]
         return stages, segment.targets
+
+    def _grab_stages(self, t, h):
+        """The compact grab stages of a cached all-plain-grab segment, or None."""
+        mid = t + 0.5 * h
+        segment = self._segment(mid)
+        if segment.grabs is None or segment.active is not None:
+            return None
+        return [(segment.grabs, self._scalar(s - segment.start)) for s in (t, mid, t + h)]
 
     def is_idle(self, t0, t1):
         """True when no brush is active anywhere in [t0, t1)."""
@@ -189,6 +209,9 @@ class Simulator:
                     f"implicit Euler did not converge for {stuck} vertices in {self.max_iterations} "
                     f"iterations at t = {t:.6g} s (h = {h:.3g} s): use more substeps or rk4")
             self.max_iterations_used = max(self.max_iterations_used, used)
+        elif self.integrator is Integrator.RK4 and (grab_stages := self._grab_stages(t, h)) is not None:
+            self._over_slices(lambda sl: launch_rk4_grabs(grab_stages, hh, state_in[sl], state_out[sl],
+                                                          device=self.device))
         else:
             launch = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
             self._over_slices(lambda sl: launch(stages, targets, self.mesh_index[sl], hh, state_in[sl], state_out[sl],

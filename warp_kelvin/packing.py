@@ -6,7 +6,7 @@ from enum import IntEnum
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import BrushF32, BrushF64
+from warp_kelvin.kernels import BrushF32, BrushF64, GrabF32, GrabF64
 
 # precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)
 PRECISIONS = {
@@ -95,6 +95,29 @@ def pack(brush, material, *, time, velocity, inside=None, targeted=False):
                 packed.center_velocity = brush.center_velocity(inside)
             packed.scaled(1.0 / brush.duration)
     return records
+
+
+def is_plain_grab(p):
+    """A record the compact grab kernel can take: single-scale regularized grab on every mesh."""
+    return p.kind == BrushKind.KELVINLET_GRAB and p.scale_count == 1 and p.kernel == 0 and not p.targeted
+
+
+def grabs_to_device(packed_list, *, precision, device):
+    """A ``wp.array`` of compact ``GrabF32``/``GrabF64`` records (all must be plain grabs)."""
+    struct = GrabF32 if precision == "float32" else GrabF64
+    vec = PRECISIONS[precision][1]
+    records = []
+    for p in packed_list:
+        g = struct()
+        g.center = vec(*p.center)
+        g.center_velocity = vec(*p.center_velocity)
+        g.force = vec(*p.vector)
+        e2 = float(p.eps[0]) ** 2
+        g.terms = type(g.terms)(e2, p.a - p.b, 0.5 * p.a * e2, p.b)
+        records.append(g)
+    if not records:
+        return wp.zeros(0, dtype=struct, device=device)
+    return wp.array(records, dtype=struct, device=device)
 
 
 def to_device(packed_list, *, precision, device, segment_start=0.0):
