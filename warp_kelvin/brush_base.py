@@ -258,3 +258,19 @@ class Brush(BrushBase):
         Returns a :class:`warp_kelvin.packing.Packed` (float64, host side).
         """
         raise NotImplementedError
+
+
+
+@dataclass(frozen=True, kw_only=True)
+class DragStroke:
+    """A ``displacement`` drag stroke: the centre travels from ``center`` (or ``anchor``) to
+    ``center + displacement`` over the event; or the stroke follows ``path``."""
+
+    displacement: Vec3 | None = None
+
+    def _validate_stroke(self):
+        if exactly_one(self, ("displacement", "path")) == "displacement":
+            self._require_centre()
+
+    def _stroke_translation(self):
+        return np.asarray(self.displacement, dtype=np.float64)

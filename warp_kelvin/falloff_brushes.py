@@ -6,7 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .brush_base import Brush, Falloff, Vec3, Mat3, check, exactly_one, skew, unit_axis
+from .brush_base import Brush, DragStroke, Falloff, Mat3, Vec3, check, skew, unit_axis
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -37,19 +37,14 @@ class ClassicBrush(Brush):
 
 
 @dataclass(frozen=True, kw_only=True)
-class ClassicGrab(ClassicBrush):
+class ClassicGrab(DragStroke, ClassicBrush):
     """``classic.grab``: w·Δ, a drag stroke (``displacement`` from ``center``, or ``path``)."""
 
     type: ClassVar[str] = "classic.grab"
-    displacement: Vec3 | None = None
 
     def _validate(self):
-        super()._validate()
-        if exactly_one(self, ("displacement", "path")) == "displacement":
-            self._require_centre()
-
-    def _stroke_translation(self):
-        return np.asarray(self.displacement, dtype=np.float64)
+        ClassicBrush._validate(self)
+        self._validate_stroke()
 
     def generator(self, material, *, time):
         return self._classic(translation=self.center_velocity(time) * self.duration)
@@ -123,19 +118,14 @@ class FieldBrush(Brush):
 
 
 @dataclass(frozen=True, kw_only=True)
-class FieldTranslate(FieldBrush):
+class FieldTranslate(DragStroke, FieldBrush):
     """``field.translate``: a drag stroke by ``displacement`` (from ``center``, or along ``path``)."""
 
     type: ClassVar[str] = "field.translate"
-    displacement: Vec3 | None = None
 
     def _validate(self):
-        super()._validate()
-        if exactly_one(self, ("displacement", "path")) == "displacement":
-            self._require_centre()
-
-    def _stroke_translation(self):
-        return np.asarray(self.displacement, dtype=np.float64)
+        FieldBrush._validate(self)
+        self._validate_stroke()
 
     def generator(self, material, *, time):
         from .packing import BrushKind

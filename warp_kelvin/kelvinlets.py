@@ -100,15 +100,10 @@ class KelvinletBrush(Brush):
         gradients) Kelvinlets per pin, solved so that the pins stay put and the calibration holds."""
         if not self.pins:
             return [self.generator(material, time=time)]
-        from . import pins as pin_solver
         from .packing import BrushKind, Packed
 
         eps, weights = self._ladder()
-        used = eps > 0
-        ladder = (eps[used], weights[used], material.a, material.b)
-        kind, load = self._load(time=time)
-        solution = pin_solver.solve(center=center, pins=self.pins, gradients=self.pin_gradients, load_kind=kind,
-                                    load=load, ladder=ladder, radius=self.radius)
+        kind, solution, _ = self._solve_pins(material, center=center, time=time)
         common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
         records = [Packed(kind=BrushKind.KELVINLET_GRAB, vector=solution.force, **common)]
         if kind in ("gradient", "force_matrix"):
@@ -120,18 +115,26 @@ class KelvinletBrush(Brush):
                                       **common))
         return records
 
-    def pin_residual(self, material, points, *, time):
-        """max |u| over ``points`` relative to the brush's scale (|Δ|, or |G|·radius), in float64."""
+    def _solve_pins(self, material, *, center, time):
+        """(load kind, PinSolution, ladder) for the centre at ``center`` and the load at ``time``."""
         from . import pins as pin_solver
 
         eps, weights = self._ladder()
         used = eps > 0
         ladder = (eps[used], weights[used], material.a, material.b)
         kind, load = self._load(time=time)
-        center = self.center_at(time)
         solution = pin_solver.solve(center=center, pins=self.pins, gradients=self.pin_gradients, load_kind=kind,
                                     load=load, ladder=ladder, radius=self.radius)
+        return kind, solution, ladder
+
+    def pin_residual(self, material, points, *, time):
+        """max |u| over ``points`` relative to the brush's scale (|Δ|, or |G|·radius), in float64."""
+        from . import pins as pin_solver
+
+        center = self.center_at(time)
+        kind, solution, ladder = self._solve_pins(material, center=center, time=time)
         u = pin_solver.field_at(points, solution, center=center, pins=np.asarray(self.pins), ladder=ladder)
+        _, load = self._load(time=time)
         scale = np.linalg.norm(load) * (1.0 if kind in ("displacement", "force") else self.radius)
         return float(np.linalg.norm(u, axis=1).max() / max(scale, 1e-300))
 
