@@ -123,22 +123,24 @@ class Simulator:
             grabs = grabs_to_device(records, precision=self.precision, device=self.device)
         return to_device(records, precision=self.precision, device=self.device, segment_start=time), owners, grabs
 
+    def _target_table(self, owners):
+        """(records, meshes) uint8 on the device: 1 where the record's brush acts on the mesh (one row
+        per record: a pinned or keyed brush packs several)."""
+        table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
+        for row, b in zip(table, owners):
+            if b.targets is not None:
+                row[:] = [name in b.targets for name in self.mesh_names]
+        return wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8, device=self.device)
+
     def _segment(self, t_mid):
         k = int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
         if k not in self._segments:
             start = float(self.breakpoints[k]) if k >= 0 else 0.0
             active = [b for b in self.brushes if b.start <= t_mid < b.end]
             device_records, owners, grabs = self._pack(active, time=start, inside=t_mid)
-            # One target row per record: a pinned brush packs several records.
-            table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
-            for row, b in zip(table, owners):
-                if b.targets is not None:
-                    row[:] = [name in b.targets for name in self.mesh_names]
             # A pinned stroke with a moving centre re-solves its pins at every stage time.
             moving = [b for b in active if getattr(b, "pins", None) and np.any(b.center_velocity(t_mid) != 0)]
-            self._segments[k] = Segment(start, device_records,
-                                        wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8,
-                                                 device=self.device),
+            self._segments[k] = Segment(start, device_records, self._target_table(owners),
                                         active=active if moving else None, grabs=grabs)
         return self._segments[k]
 
@@ -248,13 +250,8 @@ class Simulator:
                 mine = pack(b, self.material, time=b.start, velocity=velocity, targeted=b.targets is not None)
                 records += mine
                 owners += [b] * len(mine)
-            table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
-            for row, b in zip(table, owners):
-                if b.targets is not None:
-                    row[:] = [name in b.targets for name in self.mesh_names]
             self._segments[key] = (to_device(records, precision=self.precision, device=self.device),
-                                   wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8,
-                                            device=self.device))
+                                   self._target_table(owners))
         return self._segments[key]
 
     def rest_field(self, state, rest, t, out, *, velocity=False):
