@@ -10,9 +10,9 @@ from .integrators import (
     launch_evaluate,
     launch_implicit_euler,
     launch_rk4,
-    launch_rk4_grabs,
     rk4_step,
 )
+from .grab import launch_evaluate_grabs, launch_rk4_grabs, rk4_grab_step
 
 __all__ = [
     "BrushF32",
@@ -25,8 +25,10 @@ __all__ = [
     "launch_add_displacement",
     "launch_euler",
     "launch_evaluate",
+    "launch_evaluate_grabs",
     "launch_implicit_euler",
     "launch_rk4",
     "launch_rk4_grabs",
+    "rk4_grab_step",
     "rk4_step",
 ]

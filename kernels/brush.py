@@ -78,7 +78,7 @@ class BrushF64:
 
 
 # A compact record for the common case, a segment of single-scale regularized grabs acting on
-# every mesh: 52 bytes instead of the general record's 200+ (see integrators.rk4_grab_step).
+# every mesh: 52 bytes instead of the general record's 200+ (see kernels/grab.py).
 @wp.struct
 class GrabF32:
     center: wp.vec3f

@@ -15,6 +15,7 @@ from .brush import (
 )
 from .dynamic import dynamic_affine, dynamic_grab
 from .classic import classic_field
+from .grab import plain_grab
 from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab, sharp_grab
 from .vector_field import field_brush
 
@@ -72,28 +73,9 @@ def brush_field(brush: Any, x: Any, tau: Any):
 
 
 @wp.func
-def plain_grab(center: Any, force: Any, k: Any, x: Any):
-    """Single-scale regularized grab (Eq. 6) from precomputed k = (ε², a − b, aε²/2, b)."""
-    r = x - center
-    inv = type(k[0])(1.0) / wp.sqrt(wp.dot(r, r) + k[0])
-    inv3 = inv * inv * inv
-    return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
-
-
-@wp.func
 def fast_grab(brush: Any, x: Any, tau: Any):
     """The general record's hot path: a single-scale regularized grab."""
     return plain_grab(brush.center + tau * brush.center_velocity, brush.vector, brush.grab_terms, x)
-
-
-@wp.func
-def grab_field_at(grabs: wp.array(dtype=Any), x: Any, tau: Any):
-    """Σ of compact grab records (every mesh; see kernels/brush.py GrabF32)."""
-    u = x * type(tau)(0.0)
-    for j in range(grabs.shape[0]):
-        g = grabs[j]
-        u = u + plain_grab(g.center + tau * g.center_velocity, g.force, g.terms, x)
-    return u
 
 
 @wp.func

@@ -1,16 +1,19 @@
 """Field evaluation and time-integration kernels, one launch per step over all vertices.
 
-Each kernel loops over the active brushes in-kernel (``field_at``); the launchers below are the
-only places that call ``wp.launch``. Generic kernels are overloaded for float32 and float64 here,
-before any launch.
+Each kernel loops over the active brushes in-kernel (``field_at``); the launchers below and those
+of kernels/grab.py (the plain-grab fast path) are the only places that call ``wp.launch``. Generic
+kernels are overloaded for float32 and float64 here, before any launch.
 """
 
 from typing import Any
 
 import warp as wp
 
-from .brush import BrushF32, BrushF64, GrabF32, GrabF64
-from .field import field_at, grab_field_at
+from .brush import BrushF32, BrushF64
+from .field import field_at
+
+# Nothing differentiates through these kernels: no adjoints to generate and compile.
+wp.set_module_options({"enable_backward": False})
 
 
 @wp.kernel
@@ -33,23 +36,29 @@ def add_displacement(points: wp.array(dtype=Any), u: wp.array(dtype=Any), out: w
     out[i] = points[i] + u[i]
 
 
-# The step kernels take one brush array per stage time: a (t), b (t + h/2), c (t + h), each with
-# tau, its time since that array's reference time. Usually all three are one cached array; a
-# pinned moving stroke solves its pins at each stage time, so it packs three.
+# The step kernels take one brush array per stage time: a (t), b (t + h/2), c (t + h). Usually all
+# three are one cached array; a pinned moving stroke solves its pins at each stage time, so it
+# packs three. They read the step's times from a device "clock": clock[slot : slot + 4] =
+# (tau_a, tau_b, tau_c, h), each tau the stage's time since its array's reference time. With the
+# times in device memory, a frame's launches can be captured once as a CUDA graph and replayed
+# with new times (Simulator.advance).
+CLOCK_STRIDE = wp.constant(4)
 
 
 @wp.kernel
 def euler_step(
     brushes_a: wp.array(dtype=Any),
-    tau_a: Any,
     targets: wp.array2d(dtype=wp.uint8),
     mesh_index: wp.array(dtype=wp.int32),
-    h: Any,
+    clock: wp.array(dtype=Any),
+    slot: wp.int32,
     x_in: wp.array(dtype=Any),
     x_out: wp.array(dtype=Any),
 ):
     """Explicit Euler: x' = x + h v(x, t)."""
     i = wp.tid()
+    tau_a = clock[slot]
+    h = clock[slot + 3]
     x = x_in[i]
     x_out[i] = x + h * field_at(brushes_a, targets, mesh_index[i], x, tau_a)
 
@@ -57,19 +66,21 @@ def euler_step(
 @wp.kernel
 def rk4_step(
     brushes_a: wp.array(dtype=Any),
-    tau_a: Any,
     brushes_b: wp.array(dtype=Any),
-    tau_b: Any,
     brushes_c: wp.array(dtype=Any),
-    tau_c: Any,
     targets: wp.array2d(dtype=wp.uint8),
     mesh_index: wp.array(dtype=wp.int32),
-    h: Any,
+    clock: wp.array(dtype=Any),
+    slot: wp.int32,
     x_in: wp.array(dtype=Any),
     x_out: wp.array(dtype=Any),
 ):
     """Classical RK4 with its stages at t, t + h/2, t + h/2, t + h (fused: one launch per step)."""
     i = wp.tid()
+    tau_a = clock[slot]
+    tau_b = clock[slot + 1]
+    tau_c = clock[slot + 2]
+    h = clock[slot + 3]
     m = mesh_index[i]
     x = x_in[i]
     half = h * type(h)(0.5)
@@ -81,36 +92,12 @@ def rk4_step(
 
 
 @wp.kernel
-def rk4_grab_step(
-    grabs_a: wp.array(dtype=Any),
-    tau_a: Any,
-    grabs_b: wp.array(dtype=Any),
-    tau_b: Any,
-    grabs_c: wp.array(dtype=Any),
-    tau_c: Any,
-    h: Any,
-    x_in: wp.array(dtype=Any),
-    x_out: wp.array(dtype=Any),
-):
-    """RK4 for a segment of plain grabs only: the same stages as rk4_step over compact records,
-    without the general kernel's dispatch and register pressure."""
-    i = wp.tid()
-    x = x_in[i]
-    half = h * type(h)(0.5)
-    k1 = grab_field_at(grabs_a, x, tau_a)
-    k2 = grab_field_at(grabs_b, x + half * k1, tau_b)
-    k3 = grab_field_at(grabs_b, x + half * k2, tau_b)
-    k4 = grab_field_at(grabs_c, x + h * k3, tau_c)
-    x_out[i] = x + (h / type(h)(6.0)) * (k1 + type(h)(2.0) * (k2 + k3) + k4)
-
-
-@wp.kernel
 def implicit_euler_step(
     brushes_c: wp.array(dtype=Any),
-    tau_c: Any,
     targets: wp.array2d(dtype=wp.uint8),
     mesh_index: wp.array(dtype=wp.int32),
-    h: Any,
+    clock: wp.array(dtype=Any),
+    slot: wp.int32,
     tolerance: Any,
     max_iterations: wp.int32,
     x_in: wp.array(dtype=Any),
@@ -123,6 +110,8 @@ def implicit_euler_step(
     iteration count, or max_iterations + 1 when the cap was hit without converging.
     """
     i = wp.tid()
+    tau_c = clock[slot + 2]
+    h = clock[slot + 3]
     m = mesh_index[i]
     x = x_in[i]
     y = x + h * field_at(brushes_c, targets, m, x, tau_c)
@@ -138,21 +127,17 @@ def implicit_euler_step(
     iterations[i] = count
 
 
-_PRECISIONS = ((BrushF32, GrabF32, wp.vec3f, wp.float32), (BrushF64, GrabF64, wp.vec3d, wp.float64))
-for _brush, _grab, _vec, _scalar in _PRECISIONS:
+_PRECISIONS = ((BrushF32, wp.vec3f, wp.float32), (BrushF64, wp.vec3d, wp.float64))
+for _brush, _vec, _scalar in _PRECISIONS:
     _arr = wp.array(dtype=_brush)
-    _grabs = wp.array(dtype=_grab)
-    _io = {"x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec), "h": _scalar}
+    _io = {"clock": wp.array(dtype=_scalar), "x_in": wp.array(dtype=_vec), "x_out": wp.array(dtype=_vec)}
     wp.overload(evaluate_field, {"brushes": _arr, "tau": _scalar, "points": wp.array(dtype=_vec),
                                  "out": wp.array(dtype=_vec)})
     wp.overload(add_displacement, {"points": wp.array(dtype=_vec), "u": wp.array(dtype=_vec),
                                    "out": wp.array(dtype=_vec)})
-    wp.overload(euler_step, {"brushes_a": _arr, "tau_a": _scalar, **_io})
-    wp.overload(rk4_step, {"brushes_a": _arr, "tau_a": _scalar, "brushes_b": _arr, "tau_b": _scalar,
-                           "brushes_c": _arr, "tau_c": _scalar, **_io})
-    wp.overload(rk4_grab_step, {"grabs_a": _grabs, "tau_a": _scalar, "grabs_b": _grabs, "tau_b": _scalar,
-                                "grabs_c": _grabs, "tau_c": _scalar, **_io})
-    wp.overload(implicit_euler_step, {"brushes_c": _arr, "tau_c": _scalar, "tolerance": _scalar, **_io})
+    wp.overload(euler_step, {"brushes_a": _arr, **_io})
+    wp.overload(rk4_step, {"brushes_a": _arr, "brushes_b": _arr, "brushes_c": _arr, **_io})
+    wp.overload(implicit_euler_step, {"brushes_c": _arr, "tolerance": _scalar, **_io})
 
 
 def launch_evaluate(brushes, targets, mesh_index, tau, points, out, *, device):
@@ -165,27 +150,22 @@ def launch_add_displacement(points, u, out, *, device):
     wp.launch(add_displacement, dim=points.shape[0], inputs=[points, u], outputs=[out], device=device)
 
 
-def launch_euler(stages, targets, mesh_index, h, x_in, x_out, *, device):
-    """One explicit Euler step; ``stages`` = ((brushes, tau) at t, at t + h/2, at t + h)."""
-    wp.launch(euler_step, dim=x_in.shape[0], inputs=[*stages[0], targets, mesh_index, h, x_in], outputs=[x_out],
-              device=device)
-
-
-def launch_rk4(stages, targets, mesh_index, h, x_in, x_out, *, device):
-    """One fused RK4 step over all vertices."""
-    wp.launch(rk4_step, dim=x_in.shape[0], inputs=[*stages[0], *stages[1], *stages[2], targets, mesh_index, h, x_in],
+def launch_euler(records, targets, mesh_index, clock, slot, x_in, x_out, *, device):
+    """One explicit Euler step; ``records`` = the brush arrays at t, t + h/2, t + h; the step's
+    times at clock[slot : slot + 4]."""
+    wp.launch(euler_step, dim=x_in.shape[0], inputs=[records[0], targets, mesh_index, clock, slot, x_in],
               outputs=[x_out], device=device)
 
 
-def launch_rk4_grabs(stages, h, x_in, x_out, *, device):
-    """One RK4 step over compact grab records (``stages`` as for launch_rk4, of GrabF32/GrabF64)."""
-    wp.launch(rk4_grab_step, dim=x_in.shape[0], inputs=[*stages[0], *stages[1], *stages[2], h, x_in],
+def launch_rk4(records, targets, mesh_index, clock, slot, x_in, x_out, *, device):
+    """One fused RK4 step over all vertices (arguments as for launch_euler)."""
+    wp.launch(rk4_step, dim=x_in.shape[0], inputs=[*records, targets, mesh_index, clock, slot, x_in],
               outputs=[x_out], device=device)
 
 
-def launch_implicit_euler(stages, targets, mesh_index, h, tolerance, max_iterations, x_in, x_out, iterations, *,
-                          device):
+def launch_implicit_euler(records, targets, mesh_index, clock, slot, tolerance, max_iterations, x_in, x_out,
+                          iterations, *, device):
     """One implicit Euler step; ``iterations`` receives the per-vertex iteration counts."""
     wp.launch(implicit_euler_step, dim=x_in.shape[0],
-              inputs=[*stages[2], targets, mesh_index, h, tolerance, max_iterations, x_in],
+              inputs=[records[2], targets, mesh_index, clock, slot, tolerance, max_iterations, x_in],
               outputs=[x_out, iterations], device=device)

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import warp as wp
 from scipy.integrate import solve_ivp
 
 import warp_kelvin as wk
@@ -129,7 +130,8 @@ def test_rerun_is_bit_identical(device):
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_compact_grab_kernel_matches_the_general_kernel(precision, device):
-    """Plain grabs on every mesh take the compact RK4 kernel; a targets list forces the general one."""
+    """Plain grabs on every mesh take the compact RK4 kernel; a targets list forces the general one.
+    They agree to rounding (the CUDA build of the compact kernel uses fast math)."""
     rng = np.random.default_rng(12)
     pts = rng.normal(scale=0.5, size=(500, 3))
     common = [dict(center=tuple(rng.normal(size=3) * 0.3), radius=0.3, force=tuple(rng.normal(size=3))) for _ in range(5)]
@@ -137,4 +139,87 @@ def test_compact_grab_kernel_matches_the_general_kernel(precision, device):
     targeted = [wk.KelvinletGrab(**c, targets=("mesh",)) for c in common]
     a = wk.integrate(plain, pts, material=MATERIAL, steps=3, precision=precision, device=device)
     b = wk.integrate(targeted, pts, material=MATERIAL, steps=3, precision=precision, device=device)
-    assert np.array_equal(a, b)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-6 if precision == "float32" else 1e-14)
+    assert not np.allclose(a, pts, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("precision, atol", [("float32", 2e-6), ("float64", 1e-13)])
+@pytest.mark.parametrize("n", [1, 15, 16, 17, 250, 1003])
+def test_lane_blocked_grab_step_on_every_vertex_count(n, precision, atol, device):
+    """The CPU plain-grab kernel works 16 vertices per thread: full blocks, a partial last block and
+    fewer vertices than one block all match an independent float64 NumPy RK4 step."""
+    from warp_kelvin.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
+    from warp_kelvin.bench import numpy_rk4_step
+
+    x, centers, forces = _problem(n, 7, seed=n)
+    run, read = _warp_step(_field_brushes(centers, forces), x, device=device, precision=precision, threads=1, t=0.0)
+    run()
+    expected = numpy_rk4_step(x, centers, forces, RADIUS, BENCH_MATERIAL.a, BENCH_MATERIAL.b, H)
+    np.testing.assert_allclose(read(), expected, rtol=0, atol=atol)
+
+
+@pytest.mark.parametrize("n", [40, 1003, 4099])
+def test_threaded_grab_steps_are_bitwise_identical(n):
+    """Python-thread slices (edges on lane-block multiples) give bit for bit the one-thread result."""
+    from warp_kelvin.bench import _field_brushes, _problem, _warp_step
+
+    x, centers, forces = _problem(n, 5, seed=3)
+    brushes = _field_brushes(centers, forces)
+    results = []
+    for threads in (1, 2, 3):
+        run, read = _warp_step(brushes, x, device="cpu", precision="float32", threads=threads, t=0.0)
+        run()
+        results.append(read())
+    assert all(np.array_equal(results[0], r) for r in results[1:])
+
+
+def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
+    """advance() over many frames (a moving stroke, a static grab, a twist, breakpoints inside
+    frames) gives bit for bit the result of launching every substep by hand. On CUDA the frames
+    inside one segment replay captured graphs, so the comparison covers the graph path."""
+    brushes = [
+        wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0.2, 0, 0), start=0.05, duration=0.5),
+        wk.KelvinletGrab(center=(0.2, 0.1, 0), radius=0.2, force=(0, 0.5, 0), start=0.0, duration=1.0),
+        wk.brush_from_dict(twist_table(0.7)),
+    ]
+    pts = np.random.default_rng(9).normal(scale=0.4, size=(2000, 3))
+    frames = np.linspace(0.0, 1.0, 25)
+
+    def run(graphs, by_hand):
+        sim = wk.Simulator(brushes, material=MATERIAL, vertex_count=len(pts), precision="float32", device=device,
+                           graphs=graphs)
+        state, scratch = sim.state(pts), sim.state(pts)
+        for t0, t1 in zip(frames[:-1], frames[1:]):
+            if by_hand:
+                for t, h in sim.substeps(t0, t1, 3):
+                    sim.step(state, scratch, t, h)
+                    state, scratch = scratch, state
+            else:
+                state, scratch = sim.advance(state, scratch, t0, t1, steps=3)
+        return state.numpy(), sim
+
+    graphed, sim = run(True, False)
+    by_hand, _ = run(False, True)
+    assert np.array_equal(graphed, by_hand)
+    assert not np.array_equal(graphed, pts.astype(np.float32))
+    if wp.get_device(device).is_cuda:
+        assert sum(g is not None for g in sim._graphs.values()) >= 2  # replayed, not only launched
+
+
+@pytest.mark.parametrize("lanes, chunks", [(1, 1), (2, 2), (4, 1), (4, 3), (16, 1), (16, 2)])
+@pytest.mark.parametrize("n", [1, 17, 1003])
+def test_every_lane_and_chunk_shape_of_the_grab_kernel(lanes, chunks, n, device):
+    """Every (vertices per block, blocks per thread) shape of the plain-grab kernel, with partial
+    blocks and threads past the last block, matches the float64 NumPy RK4 step."""
+    from warp_kelvin.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem
+    from warp_kelvin.bench import numpy_rk4_step
+    from warp_kelvin.kernels import launch_rk4_grabs
+
+    x, centers, forces = _problem(n, 3, seed=lanes + n)
+    sim = wk.Simulator(_field_brushes(centers, forces), material=BENCH_MATERIAL, vertex_count=n, device=device)
+    a, b = sim.state(x), sim.state(np.zeros_like(x))
+    segment, _, entry = sim._stages(0.0, H)
+    sim._write_clock([entry])
+    launch_rk4_grabs((segment.grabs,) * 3, sim._clock, 0, a, b, device=device, lanes=lanes, chunks=chunks)
+    expected = numpy_rk4_step(x, centers, forces, RADIUS, BENCH_MATERIAL.a, BENCH_MATERIAL.b, H)
+    np.testing.assert_allclose(b.numpy(), expected, rtol=0, atol=2e-6)

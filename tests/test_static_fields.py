@@ -108,3 +108,18 @@ def test_float32_agrees_with_float64(table):
     u64 = wk.displacement(brush, pts, material=MATERIAL, precision="float64")
     assert u32.dtype == np.float32 and u64.dtype == np.float64
     assert relative_error(u32, u64) < 1e-5
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("n", [5, 1003])
+def test_several_plain_grabs_sum_on_the_fast_path(n, precision, device):
+    """Single-scale grabs on every mesh take the compact lane kernel in wk.displacement: the sum of
+    three matches the sum of the references, with partial blocks of vertices."""
+    rng = np.random.default_rng(n)
+    tables = [{"type": "kelvinlet.grab", "center": list(rng.normal(size=3) * 0.2), "radius": 0.4,
+               "displacement": list(rng.normal(size=3) * 0.1)} for _ in range(3)]
+    pts = random_points(rng, [0, 0, 0], 0.6)[:n] if n <= 100 else rng.normal(scale=0.4, size=(n, 3))
+    u = wk.displacement([wk.brush_from_dict(t) for t in tables], pts, material=MATERIAL, device=device,
+                        precision=precision)
+    expected = sum(brush_displacement(t, pts, MU, NU) for t in tables)
+    assert relative_error(u, expected) < TOLERANCE[precision]

@@ -3,10 +3,10 @@
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_evaluate
+from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
 
 from .errors import SceneError
-from .packing import PRECISIONS, pack, to_device
+from .packing import PRECISIONS, grabs_to_device, is_plain_grab, pack, to_device
 
 
 def _as_points(points, precision):
@@ -54,10 +54,15 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
             raise SceneError("anchor and pins_from refer to a mesh: simulate the brush in a scene",
                              key="anchor" if b.anchor is not None else "pins_from")
     packed = [record for b in brushes for record in pack(b, material, time=b.start, velocity=False)]
-    records = to_device(packed, precision=precision, device=device)
-    targets = wp.zeros((len(packed), 1), dtype=wp.uint8, device=device)
-    mesh_index = wp.zeros(len(pts), dtype=wp.int32, device=device)
     points_d = wp.array(pts, dtype=vec, device=device)
     out = wp.zeros(len(pts), dtype=vec, device=device)
-    launch_evaluate(records, targets, mesh_index, scalar(0.0 if time is None else time), points_d, out, device=device)
+    if packed and all(is_plain_grab(p) for p in packed):  # static: the time does not enter
+        launch_evaluate_grabs(grabs_to_device(packed, precision=precision, device=device), 0.0, points_d, out,
+                              device=device)
+    else:
+        records = to_device(packed, precision=precision, device=device)
+        targets = wp.zeros((len(packed), 1), dtype=wp.uint8, device=device)
+        mesh_index = wp.zeros(len(pts), dtype=wp.int32, device=device)
+        launch_evaluate(records, targets, mesh_index, scalar(0.0 if time is None else time), points_d, out,
+                        device=device)
     return out.numpy().astype(dtype, copy=False).reshape(-1, 3)

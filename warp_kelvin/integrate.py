@@ -18,6 +18,8 @@ from warp_kelvin.kernels import (
     launch_rk4,
     launch_rk4_grabs,
 )
+from warp_kelvin.kernels.grab import CPU_LANES as LANES
+from warp_kelvin.kernels.integrators import CLOCK_STRIDE
 
 from .errors import ConvergenceError, SceneError
 from .evaluate import _as_points, check_precision
@@ -64,11 +66,12 @@ class Simulator:
         device: Warp device.
         max_iterations: iteration cap of implicit Euler; hitting it raises ConvergenceError.
         threads: CPU launches split over this many Python threads (disjoint vertex slices).
+        graphs: on CUDA, replay each frame's substeps as one captured CUDA graph (see ``advance``).
     """
 
     def __init__(self, brushes, *, material, vertex_count, mesh_index=None, mesh_names=("mesh",),
                  mesh_offsets=None, pin_regions=None, integrator="rk4", precision="float32", device="cpu",
-                 scene_size=1.0, max_iterations=100, threads=1):
+                 scene_size=1.0, max_iterations=100, threads=1, graphs=True):
         check_precision(precision)
         try:
             self.integrator = Integrator(integrator)
@@ -98,6 +101,9 @@ class Simulator:
         self._scalar = PRECISIONS[precision][3]
         self._iterations = None
         self._segments = {}
+        self._clock = None  # device scalars (tau_a, tau_b, tau_c, h) per step of a launch sequence
+        self.graphs = bool(graphs)
+        self._graphs = {}  # (segment, steps, state ptr, scratch ptr) -> wp.Graph, or None once seen
         times = {t for b in self.brushes for t in b.breakpoints()}
         self.breakpoints = np.array(sorted(times), dtype=np.float64)
 
@@ -132,8 +138,11 @@ class Simulator:
                 row[:] = [name in b.targets for name in self.mesh_names]
         return wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8, device=self.device)
 
+    def _segment_index(self, t_mid):
+        return int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
+
     def _segment(self, t_mid):
-        k = int(np.searchsorted(self.breakpoints, t_mid, side="right")) - 1
+        k = self._segment_index(t_mid)
         if k not in self._segments:
             start = float(self.breakpoints[k]) if k >= 0 else 0.0
             active = [b for b in self.brushes if b.start <= t_mid < b.end]
@@ -145,22 +154,43 @@ class Simulator:
         return self._segments[k]
 
     def _stages(self, t, h):
-        """((records, tau) at t, at t + h/2, at t + h) and the target table for one step."""
+        """The segment of one step, its brush arrays at t, t + h/2, t + h, and the step's clock
+        entry (tau_a, tau_b, tau_c, h)."""
         mid = t + 0.5 * h
         segment = self._segment(mid)
         if segment.active is None:
-            stages = [(segment.records, self._scalar(s - segment.start)) for s in (t, mid, t + h)]
-        else:
-            stages = [(self._pack(segment.active, time=s, inside=mid)[0], self._scalar(0.0)) for s in (t, mid, t + h)]
-        return stages, segment.targets
+            return segment, (segment.records,) * 3, self._entry(segment, t, h)
+        records = tuple(self._pack(segment.active, time=s, inside=mid)[0] for s in (t, mid, t + h))
+        return segment, records, (0.0, 0.0, 0.0, h)
 
-    def _grab_stages(self, t, h):
-        """The compact grab stages of a cached all-plain-grab segment, or None."""
-        mid = t + 0.5 * h
-        segment = self._segment(mid)
-        if segment.grabs is None or segment.active is not None:
-            return None
-        return [(segment.grabs, self._scalar(s - segment.start)) for s in (t, mid, t + h)]
+    @staticmethod
+    def _entry(segment, t, h):
+        """The clock entry of a step inside a segment packed once: its stage times since the
+        segment start, and h."""
+        return t - segment.start, t + 0.5 * h - segment.start, t + h - segment.start, h
+
+    def _write_clock(self, entries):
+        """clock[4 s : 4 s + 4] = entries[s] (grown as needed; growing drops the captured graphs).
+
+        On CUDA the values go through a pinned host buffer with an asynchronous upload; before the
+        buffer is rewritten, the previous upload is waited for (it has long finished in practice).
+        """
+        values = np.asarray(entries, dtype=np.float64).reshape(-1)
+        if self._clock is None or self._clock.shape[0] < len(values):
+            size = max(len(values), 4 * CLOCK_STRIDE)
+            self._clock = wp.zeros(size, dtype=self._scalar, device=self.device)
+            self._clock_host = wp.zeros(size, dtype=self._scalar, device="cpu", pinned=self.device.is_cuda)
+            self._clock_view = self._clock.numpy() if not self.device.is_cuda else self._clock_host.numpy()
+            self._clock_uploaded = None
+            self._graphs.clear()
+        if not self.device.is_cuda:
+            self._clock_view[: len(values)] = values
+            return
+        if self._clock_uploaded is not None:
+            wp.synchronize_event(self._clock_uploaded)
+        self._clock_view[: len(values)] = values
+        wp.copy(self._clock, self._clock_host, count=len(values))
+        self._clock_uploaded = self.device.stream.record_event()
 
     def is_idle(self, t0, t1):
         """True when no brush is active anywhere in [t0, t1)."""
@@ -189,6 +219,7 @@ class Simulator:
                                                                                     time=brush.start)
             self.brushes[i] = brush
         self._segments.clear()
+        self._graphs.clear()
 
     def step(self, state_in, state_out, t, h):
         """One step from absolute time t to t + h, written to ``state_out`` (the caller swaps).
@@ -196,14 +227,10 @@ class Simulator:
         The step must not straddle a breakpoint (``advance`` splits steps so that none does).
         """
         self._resolve_pending(state_in, t + 0.5 * h)
-        stages, targets = self._stages(t, h)
-        hh = self._scalar(h)
+        launch, entry, _ = self._step_launch(t, h)
+        self._write_clock([entry])
+        launch(state_in, state_out, 0)
         if self.integrator is Integrator.IMPLICIT_EULER:
-            if self._iterations is None:
-                self._iterations = wp.zeros(self.vertex_count, dtype=wp.int32, device=self.device)
-            self._over_slices(lambda sl: launch_implicit_euler(
-                stages, targets, self.mesh_index[sl], hh, self._scalar(self.tolerance), self.max_iterations,
-                state_in[sl], state_out[sl], self._iterations[sl], device=self.device))
             used = int(self._iterations.numpy().max()) if self.vertex_count else 0
             if used > self.max_iterations:
                 stuck = int((self._iterations.numpy() > self.max_iterations).sum())
@@ -211,26 +238,48 @@ class Simulator:
                     f"implicit Euler did not converge for {stuck} vertices in {self.max_iterations} "
                     f"iterations at t = {t:.6g} s (h = {h:.3g} s): use more substeps or rk4")
             self.max_iterations_used = max(self.max_iterations_used, used)
-        elif self.integrator is Integrator.RK4 and (grab_stages := self._grab_stages(t, h)) is not None:
-            self._over_slices(lambda sl: launch_rk4_grabs(grab_stages, hh, state_in[sl], state_out[sl],
-                                                          device=self.device))
+
+    def _step_launch(self, t, h):
+        """(launch(state_in, state_out, slot), clock entry, segment) for the step from t to t + h;
+        the launch reads its times from clock[slot : slot + 4]."""
+        segment, records, entry = self._stages(t, h)
+        targets, device = segment.targets, self.device
+        if self.integrator is Integrator.IMPLICIT_EULER:
+            if self._iterations is None:
+                self._iterations = wp.zeros(self.vertex_count, dtype=wp.int32, device=device)
+            tolerance = self._scalar(self.tolerance)
+
+            def launch(a, b, slot):
+                self._over_slices(lambda sl: launch_implicit_euler(
+                    records, targets, self.mesh_index[sl], self._clock, slot, tolerance, self.max_iterations,
+                    a[sl], b[sl], self._iterations[sl], device=device))
+        elif self.integrator is Integrator.RK4 and segment.grabs is not None and segment.active is None:
+            grabs = (segment.grabs,) * 3
+
+            def launch(a, b, slot):
+                self._over_slices(lambda sl: launch_rk4_grabs(grabs, self._clock, slot, a[sl], b[sl], device=device))
         else:
-            launch = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
-            self._over_slices(lambda sl: launch(stages, targets, self.mesh_index[sl], hh, state_in[sl], state_out[sl],
-                                                device=self.device))
+            kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
+
+            def launch(a, b, slot):
+                self._over_slices(lambda sl: kernel(records, targets, self.mesh_index[sl], self._clock, slot, a[sl],
+                                                    b[sl], device=device))
+        return launch, entry, segment
 
     def _over_slices(self, launch):
         """Run ``launch(slice)`` over the vertex array: whole, or on the CPU in ``threads`` disjoint
         slices from Python threads (Warp releases the GIL during CPU launches; every vertex is
         independent, so the result is bitwise the same)."""
-        if self.threads <= 1 or self.device.is_cuda or self.vertex_count < 2 * self.threads:
+        if self.threads <= 1 or self.device.is_cuda or self.vertex_count < self.threads * LANES:
             launch(slice(0, self.vertex_count))
             return
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warp-kelvin")
-        edges = np.linspace(0, self.vertex_count, self.threads + 1).astype(int)
+        # Slice edges on multiples of the CPU kernels' lane blocks: every vertex keeps its SIMD lane.
+        edges = np.linspace(0, self.vertex_count // LANES, self.threads + 1).astype(int) * LANES
+        edges[-1] = self.vertex_count
         futures = [self._pool.submit(launch, slice(int(a), int(b))) for a, b in zip(edges[:-1], edges[1:])]
         for f in futures:
             f.result()
@@ -267,9 +316,9 @@ class Simulator:
     def velocity(self, state, t, out):
         """Write Σ v(x, t) (units/s) at the positions in ``state`` to ``out`` (right-continuous in t)."""
         self._resolve_pending(state, t)
-        stages, targets = self._stages(t, 0.0)
-        records, tau = stages[0]
-        launch_evaluate(records, targets, self.mesh_index, tau, state, out, device=self.device)
+        segment, records, entry = self._stages(t, 0.0)
+        launch_evaluate(records[0], segment.targets, self.mesh_index, self._scalar(entry[0]), state, out,
+                        device=self.device)
 
     def substeps(self, t0, t1, steps):
         """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint."""
@@ -283,11 +332,52 @@ class Simulator:
         return out
 
     def advance(self, state, scratch, t0, t1, *, steps):
-        """Integrate from t0 to t1 in ``steps`` substeps; returns (state, scratch) after swapping."""
-        for t, h in self.substeps(t0, t1, steps):
+        """Integrate from t0 to t1 in ``steps`` substeps; returns (state, scratch) after swapping.
+
+        On CUDA (with ``graphs``), a span whose substeps all lie in one segment whose brushes are
+        packed once (no per-stage pin solves) is launched as a CUDA graph: the second time such a
+        span comes (same segment, substep count and buffers) its launches are captured, and from
+        then on every such span is one clock upload and one graph launch. Same kernels, same
+        clock values: the result is bitwise that of the step-by-step launches.
+        """
+        plan = self.substeps(t0, t1, steps)
+        if self.graphs and self.device.is_cuda and plan and self.integrator is not Integrator.IMPLICIT_EULER:
+            done = self._advance_graph(state, scratch, plan)
+            if done is not None:
+                return done
+        for t, h in plan:
             self.step(state, scratch, t, h)
             state, scratch = scratch, state
         return state, scratch
+
+    def _advance_graph(self, state, scratch, plan):
+        """advance() as a CUDA graph, or None when the span does not qualify."""
+        t, h = plan[0]
+        self._resolve_pending(state, t + 0.5 * h)
+        segments = {self._segment_index(t + 0.5 * h) for t, h in plan}
+        segment = self._segment(t + 0.5 * h)
+        if len(segments) != 1 or segment.active is not None:
+            return None
+        self._write_clock([self._entry(segment, t, h) for t, h in plan])
+        key = (segments.pop(), len(plan), state.ptr, scratch.ptr)
+        graph = self._graphs.get(key, False)
+        if graph is False:  # the first time, launch eagerly (loads the modules, packs)
+            self._graphs[key] = None
+            self._launch_all([self._step_launch(t, h) for t, h in plan], state, scratch)
+        else:
+            if graph is None:
+                launches = [self._step_launch(t, h) for t, h in plan]
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    self._launch_all(launches, state, scratch)
+                graph = self._graphs[key] = capture.graph
+            wp.capture_launch(graph)
+        return (state, scratch) if len(plan) % 2 == 0 else (scratch, state)
+
+    @staticmethod
+    def _launch_all(launches, state, scratch):
+        for s, (launch, _, _) in enumerate(launches):
+            launch(state, scratch, s * CLOCK_STRIDE)
+            state, scratch = scratch, state
 
 
 def integrate(brushes, points, *, material, t0=0.0, t1=None, steps=1, integrator="rk4",

@@ -1,0 +1,246 @@
+"""RK4 over segments of plain grabs: compact records, several vertices per thread.
+
+A Warp module of its own, so that a CUDA run of the common case compiles only these few kernels
+(not the general kernel with every brush family), and so that its CPU build can use its own
+compiler flags.
+
+Each thread of the lane kernels integrates ``lanes`` vertices held as the columns of a 3 × lanes
+matrix, and loads each brush record (and moves its centre) once for all of them:
+- on the CPU, 16 consecutive vertices per thread; the per-lane maths is unrolled, and LLVM's SLP
+  vectorizer turns it into full-width SIMD (one AVX-512 register of float32 lanes);
+- on CUDA, blocks of 4 vertices, a coalesced load per lane, and 4 blocks per thread, each
+  block's points loaded while the previous block computes; amortizing the record loads over
+  four vertices is what lifts the kernel from load-bound to arithmetic-bound (measured on an
+  H100 over 2, 4 and 8 lanes and 1, 2 and 4 blocks per thread: 4 × 4 was fastest at 1M and
+  16M vertices, 1 and 16 brushes).
+The CUDA build uses fast math (approximate square root and division): its float32 error is the
+same as the IEEE build's (tested against float64 NumPy on every device).
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .brush import GrabF32, GrabF64
+
+# LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
+# stops the lane loops below from vectorizing (measured: 4.2× slower at 16 lanes).
+wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
+
+
+@wp.func
+def plain_grab(center: Any, force: Any, k: Any, x: Any):
+    """Single-scale regularized grab (Eq. 6) from precomputed k = (ε², a − b, aε²/2, b)."""
+    r = x - center
+    inv = type(k[0])(1.0) / wp.sqrt(wp.dot(r, r) + k[0])
+    inv3 = inv * inv * inv
+    return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
+
+
+@wp.func
+def grab_field_at(grabs: wp.array(dtype=Any), x: Any, tau: Any):
+    """Σ of compact grab records (every mesh; see kernels/brush.py GrabF32)."""
+    u = x * type(tau)(0.0)
+    for j in range(grabs.shape[0]):
+        g = grabs[j]
+        u = u + plain_grab(g.center + tau * g.center_velocity, g.force, g.terms, x)
+    return u
+
+
+@wp.kernel
+def rk4_grab_step(
+    grabs_a: wp.array(dtype=Any),
+    grabs_b: wp.array(dtype=Any),
+    grabs_c: wp.array(dtype=Any),
+    clock: wp.array(dtype=Any),
+    slot: wp.int32,
+    x_in: wp.array(dtype=Any),
+    x_out: wp.array(dtype=Any),
+):
+    """RK4 for a segment of plain grabs only: the same stages as rk4_step over compact records,
+    without the general kernel's dispatch and register pressure (times from the clock, as there)."""
+    i = wp.tid()
+    tau_a = clock[slot]
+    tau_b = clock[slot + 1]
+    tau_c = clock[slot + 2]
+    h = clock[slot + 3]
+    x = x_in[i]
+    half = h * type(h)(0.5)
+    k1 = grab_field_at(grabs_a, x, tau_a)
+    k2 = grab_field_at(grabs_b, x + half * k1, tau_b)
+    k3 = grab_field_at(grabs_b, x + half * k2, tau_b)
+    k4 = grab_field_at(grabs_c, x + h * k3, tau_c)
+    x_out[i] = x + (h / type(h)(6.0)) * (k1 + type(h)(2.0) * (k2 + k3) + k4)
+
+
+def _lane_kernel(lanes, chunks=1):
+    """rk4_grab_step with ``lanes`` vertices per block, held as the columns of a 3 × lanes matrix,
+    and ``chunks`` blocks per thread.
+
+    Vertex ``lane`` of block ``b`` is ``b * block_step + lane * lane_step``: contiguous blocks on
+    the CPU (block_step = lanes, lane_step = 1, so a block is one SIMD register), and on CUDA a
+    warp-wide coalesced load per lane (block_step = 1, lane_step = number of blocks). Thread
+    ``t`` takes blocks t, t + thread_step, ...; it loads the next block's points before it works
+    on the current one, so that a thread's memory traffic overlaps its arithmetic. Each record is
+    loaded and its centre moved once per block for all its lanes. Indices past the last vertex
+    load the last vertex and store nothing. ``zero`` is a zero 3 × lanes matrix that fixes the
+    overload's precision.
+    """
+
+    @wp.func
+    def field_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
+        u = p * type(tau)(0.0)
+        one = type(tau)(1.0)
+        for j in range(grabs.shape[0]):
+            g = grabs[j]
+            c = g.center + tau * g.center_velocity
+            f = g.force
+            k = g.terms
+            for lane in range(lanes):
+                rx = p[0, lane] - c[0]
+                ry = p[1, lane] - c[1]
+                rz = p[2, lane] - c[2]
+                inv = one / wp.sqrt(rx * rx + ry * ry + rz * rz + k[0])
+                inv3 = inv * inv * inv
+                a = k[1] * inv + k[2] * inv3
+                b = k[3] * inv3 * (rx * f[0] + ry * f[1] + rz * f[2])
+                u[0, lane] = u[0, lane] + (a * f[0] + b * rx)
+                u[1, lane] = u[1, lane] + (a * f[1] + b * ry)
+                u[2, lane] = u[2, lane] + (a * f[2] + b * rz)
+        return u
+
+    @wp.func
+    def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
+        n = x_in.shape[0]
+        for lane in range(lanes):
+            x = x_in[wp.min(block * block_step + lane * lane_step, n - 1)]
+            p[0, lane] = x[0]
+            p[1, lane] = x[1]
+            p[2, lane] = x[2]
+        return p
+
+    @wp.kernel
+    def step(
+        grabs_a: wp.array(dtype=Any),
+        grabs_b: wp.array(dtype=Any),
+        grabs_c: wp.array(dtype=Any),
+        clock: wp.array(dtype=Any),
+        slot: wp.int32,
+        zero: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        x_in: wp.array(dtype=Any),
+        x_out: wp.array(dtype=Any),
+    ):
+        first = wp.tid()
+        tau_a = clock[slot]
+        tau_b = clock[slot + 1]
+        tau_c = clock[slot + 2]
+        h = clock[slot + 3]
+        half = h * type(h)(0.5)
+        sixth = h / type(h)(6.0)
+        n = x_in.shape[0]
+        blocks = (n + lanes - 1) // lanes
+        p_next = load_lanes(x_in, first, block_step, lane_step, zero)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = p_next
+            if chunk + 1 < chunks:
+                p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
+            k1 = field_lanes(grabs_a, p, tau_a)
+            k2 = field_lanes(grabs_b, p + half * k1, tau_b)
+            k3 = field_lanes(grabs_b, p + half * k2, tau_b)
+            k4 = field_lanes(grabs_c, p + h * k3, tau_c)
+            q = p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4)
+            for lane in range(lanes):
+                i = block * block_step + lane * lane_step
+                if block < blocks and i < n:
+                    x_out[i] = type(x_out[0])(q[0, lane], q[1, lane], q[2, lane])
+
+    @wp.kernel
+    def evaluate(
+        grabs: wp.array(dtype=Any),
+        tau: Any,
+        zero: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        points: wp.array(dtype=Any),
+        out: wp.array(dtype=Any),
+    ):
+        """out = Σ of the grabs at the points, tau seconds into the segment (blocks as in step)."""
+        first = wp.tid()
+        n = points.shape[0]
+        blocks = (n + lanes - 1) // lanes
+        p_next = load_lanes(points, first, block_step, lane_step, zero)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = p_next
+            if chunk + 1 < chunks:
+                p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
+            u = field_lanes(grabs, p, tau)
+            for lane in range(lanes):
+                i = block * block_step + lane * lane_step
+                if block < blocks and i < n:
+                    out[i] = type(out[0])(u[0, lane], u[1, lane], u[2, lane])
+
+    for grab, vec, scalar in ((GrabF32, wp.vec3f, wp.float32), (GrabF64, wp.vec3d, wp.float64)):
+        zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
+        wp.overload(step, {**_step_types(grab, vec, scalar), "zero": zero})
+        wp.overload(evaluate, {"grabs": wp.array(dtype=grab), "tau": scalar, "zero": zero,
+                               "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
+    return step, evaluate
+
+
+def _step_types(grab, vec, scalar):
+    grabs = wp.array(dtype=grab)
+    return {"grabs_a": grabs, "grabs_b": grabs, "grabs_c": grabs, "clock": wp.array(dtype=scalar),
+            "x_in": wp.array(dtype=vec), "x_out": wp.array(dtype=vec)}
+
+
+for _grab, _vec, _scalar in ((GrabF32, wp.vec3f, wp.float32), (GrabF64, wp.vec3d, wp.float64)):
+    wp.overload(rk4_grab_step, _step_types(_grab, _vec, _scalar))
+
+CPU_LANES, CPU_CHUNKS = 16, 1
+CUDA_LANES, CUDA_CHUNKS = 4, 4
+_LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
+
+
+def _lane_launch(n, lanes, chunks, scalar, device):
+    """(step and evaluate kernels, thread count, their layout arguments) of one lane shape."""
+    kernels = _LANE_KERNELS.get((lanes, chunks)) or _LANE_KERNELS.setdefault((lanes, chunks),
+                                                                             _lane_kernel(lanes, chunks))
+    blocks = (n + lanes - 1) // lanes
+    threads = (blocks + chunks - 1) // chunks
+    zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
+    block_step, lane_step = (1, blocks) if device.is_cuda else (lanes, 1)
+    return kernels, threads, [zero, block_step, lane_step, threads]
+
+
+def _shape(device, lanes, chunks):
+    lanes = lanes or (CUDA_LANES if device.is_cuda else CPU_LANES)
+    return lanes, chunks or (CUDA_CHUNKS if device.is_cuda else CPU_CHUNKS)
+
+
+def launch_rk4_grabs(records, clock, slot, x_in, x_out, *, device, lanes=None, chunks=None):
+    """One RK4 step over compact grab records (arguments as for launch_rk4, of GrabF32/GrabF64),
+    ``lanes`` vertices per block and ``chunks`` blocks per thread (defaults: CPU_* on the CPU,
+    CUDA_* on CUDA; lanes = 1 is the one-vertex-per-thread rk4_grab_step)."""
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, lanes, chunks)
+    inputs = [*records, clock, slot]
+    if lanes == 1:
+        wp.launch(rk4_grab_step, dim=x_in.shape[0], inputs=[*inputs, x_in], outputs=[x_out], device=device)
+        return
+    (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device)
+    wp.launch(step, dim=threads, inputs=[*inputs, *layout, x_in], outputs=[x_out], device=device)
+
+
+def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks=None):
+    """out[i] = Σ of the compact grab records at points[i], tau seconds into the segment."""
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, lanes, chunks)
+    scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
+    (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device)
+    wp.launch(evaluate, dim=threads, inputs=[grabs, scalar(tau), *layout, points], outputs=[out], device=device)
