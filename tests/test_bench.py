@@ -10,14 +10,17 @@ import numpy as np
 
 def test_quick_bench_writes_the_documented_json(tmp_path, capsys):
     path = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--workload", "field,dynamic", "--backend", "numpy,warp-cpu,warp-cpu-threads",
+    assert main(["bench", "--quick", "--workload", "field,displacement,dynamic", "--backend",
+                 "numpy,warp-cpu,warp-cpu-threads",
                  "--json", str(path)]) == 0
     report = json.loads(path.read_text())
     assert set(report) == {"machine", "versions", "results"}
     backends = {r["backend"] for r in report["results"]}
     assert backends == {"numpy", "warp-cpu", "warp-cpu-threads"}
+    assert {r["workload"] for r in report["results"]} == {"field", "displacement", "dynamic"}
     for r in report["results"]:
-        assert r["median_s"] > 0 and r["evals_per_s"] == 4 * r["vertices"] * r["brushes"] / r["median_s"]
+        per_pair = 1 if r["workload"] == "displacement" else 4  # one evaluation, or an RK4 step
+        assert r["median_s"] > 0 and r["evals_per_s"] == per_pair * r["vertices"] * r["brushes"] / r["median_s"]
     assert all(r["bitwise_identical"] for r in report["results"] if r["backend"] == "warp-cpu-threads")
 
 

@@ -1,4 +1,5 @@
-"""``warp-kelvin bench``: the field, dynamic and bake workloads, every available backend in one run.
+"""``warp-kelvin bench``: the field, displacement, dynamic and bake workloads, every available
+backend in one run.
 
 Backends: ``numpy`` (float64, vectorized over vertices, a loop over brushes: what a user writes
 instead), ``libigl`` (``igl.kelvinlets``: a real peer; its own integrator and calibration, so it is
@@ -21,22 +22,27 @@ import warp as wp
 from .brushes import DynamicAffine, DynamicGrab, KelvinletGrab
 from .integrate import Simulator
 from .material import Material
+from .packing import PRECISIONS, grabs_to_device, pack
+from warp_kelvin.kernels import launch_evaluate_grabs
 
 MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
 H = 1.0 / 96.0
 RADIUS = 0.1
 
+WORKLOADS = ("field", "displacement", "dynamic", "bake")
 FULL = {
     "field": {"numpy": [(100_000, 16), (1_000_000, 16)], "libigl": [(100, 1), (1000, 1)],
               "warp-cpu": [(100_000, 16), (1_000_000, 16), (1_000_000, 64), (10_000_000, 1)],
               "warp-cpu-threads": [(1_000_000, 16), (1_000_000, 64), (10_000_000, 1)],
               "warp-cuda": [(1_000_000, 16), (16_000_000, 1), (16_000_000, 16), (16_000_000, 256)]},
+    "displacement": {"warp-cpu": [(10_000_000, 1)], "warp-cuda": [(16_000_000, 1)]},
     "dynamic": {"warp-cpu": [(100_000, 16), (1_000_000, 16)], "warp-cpu-threads": [(1_000_000, 16)],
                 "warp-cuda": [(1_000_000, 16), (16_000_000, 16)]},
 }
 QUICK = {
     "field": {"numpy": [(20_000, 4)], "libigl": [(100, 1)], "warp-cpu": [(20_000, 4)],
               "warp-cpu-threads": [(20_000, 4)], "warp-cuda": [(20_000, 4)]},
+    "displacement": {"warp-cpu": [(20_000, 1)], "warp-cuda": [(20_000, 1)]},
     "dynamic": {"warp-cpu": [(20_000, 4)], "warp-cpu-threads": [(20_000, 4)], "warp-cuda": [(20_000, 4)]},
 }
 
@@ -136,8 +142,68 @@ def _warp_step(brushes, x, *, device, precision, threads, t):
     return run, lambda: b.numpy().reshape(-1, 3)
 
 
+GRAPH_STEPS = 10
+
+
+def _warp_graph_frame(brushes, x, *, precision, t, graphs=True):
+    """A frame of GRAPH_STEPS substeps through ``Simulator.advance`` on CUDA (replayed as a CUDA
+    graph once captured; ``graphs=False`` launches every substep from Python)."""
+    sim = Simulator(brushes, material=MATERIAL, vertex_count=len(x), precision=precision, device="cuda:0",
+                    graphs=graphs)
+    a, b = sim.state(x), sim.state(x)
+    result = {}
+
+    def run():
+        result["state"], _ = sim.advance(a, b, t, t + GRAPH_STEPS * H, steps=GRAPH_STEPS)
+        wp.synchronize_device(sim.device)
+
+    return run, lambda: result["state"].numpy().reshape(-1, 3)
+
+
+def run_displacement(backend, n, b, *, precision="float32", repeats=5):
+    """One pass of the summed displacement of b plain grabs over n points (the kernel behind
+    ``wk.displacement``; one evaluation per vertex and brush), device arrays in and out. On CUDA,
+    timed per pass of GRAPH_STEPS passes replayed as a CUDA graph."""
+    device = wp.get_device("cuda:0" if backend == "warp-cuda" else "cpu")
+    x, centers, forces = _problem(n, b)
+    _, vec, dtype, _ = PRECISIONS[precision]
+    packed = [r for brush in _field_brushes(centers, forces) for r in pack(brush, MATERIAL, time=0.0, velocity=False)]
+    grabs = grabs_to_device(packed, precision=precision, device=device)
+    points = wp.array(x.astype(dtype), dtype=vec, device=device)
+    out = wp.zeros_like(points)
+
+    def one():
+        launch_evaluate_grabs(grabs, 0.0, points, out, device=device)
+
+    if device.is_cuda:
+        one()
+        with wp.ScopedCapture(device=device, force_module_load=False) as capture:
+            for _ in range(GRAPH_STEPS):
+                one()
+
+        def run():
+            wp.capture_launch(capture.graph)
+            wp.synchronize_device(device)
+
+        median = _median_time(run, repeats) / GRAPH_STEPS
+    else:
+        def run():
+            one()
+            wp.synchronize_device(device)
+
+        median = _median_time(run, repeats)
+    vec_bytes = 12 if precision == "float32" else 24
+    return {"workload": "displacement", "backend": backend, "vertices": n, "brushes": b, "precision": precision,
+            "threads": 1, "device": device.name if device.is_cuda else platform.processor(), "median_s": median,
+            "evals_per_s": n * b / median, "bytes_per_s": 2 * vec_bytes * n / median}
+
+
 def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
     """One (workload, backend, size) measurement -> result dict (None when the backend is absent)."""
+    if backend == "warp-cuda" and not wp.is_cuda_available():
+        return None
+    if workload == "displacement":
+        return run_displacement(backend, n, b, precision=precision, repeats=repeats)
     x, centers, forces = _problem(n, b)
     result = {"workload": workload, "backend": backend, "vertices": n, "brushes": b, "precision": precision}
     if backend == "numpy":
@@ -164,6 +230,24 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
         run, read = _warp_step(brushes, x, device=device, precision=precision, threads=threads,
                                t=0.0 if workload == "field" else 0.5)
         median = _median_time(run, repeats)
+        if backend == "warp-cuda":
+            # The step above is launched from Python (and synchronized) one at a time; a baked
+            # frame runs its substeps as a CUDA graph. Report that per-step time as the result.
+            t = 0.0 if workload == "field" else 0.5
+            frame, _ = _warp_graph_frame(brushes, x, precision=precision, t=t)
+            frame()  # the first frame launches eagerly, the second is captured
+            result["python_launch_median_s"] = median
+            median = _median_time(frame, repeats) / GRAPH_STEPS
+            result["timing"] = f"per step of a {GRAPH_STEPS}-step frame replayed as a CUDA graph"
+            # Bitwise check on fresh states: three frames (eager, captured, replayed) against three
+            # frames launched step by step.
+            results = []
+            for graphs in (True, False):
+                check, read_check = _warp_graph_frame(brushes, x, precision=precision, t=t, graphs=graphs)
+                for _ in range(3):
+                    check()
+                results.append(read_check())
+            result["graph_bitwise_identical"] = bool(np.array_equal(*results))
         result["threads"] = threads
         result["device"] = str(wp.get_device(device).name) if backend == "warp-cuda" else platform.processor()
         if backend == "warp-cpu-threads":
@@ -175,23 +259,30 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
     result["median_s"] = median
     result["evals_per_s"] = 4.0 * n * b / median  # four field evaluations per RK4 step
     if backend.startswith("warp"):
-        # An RK4 step reads the points and the mesh index and writes the points once.
+        # An RK4 step reads and writes the points once (the general kernel of the dynamic
+        # workload also reads the mesh index); brush records stay in cache.
         vec_bytes = 12 if precision == "float32" else 24
-        result["bytes_per_s"] = n * (2 * vec_bytes + 4) / median
+        result["bytes_per_s"] = n * (2 * vec_bytes + (4 if workload == "dynamic" else 0)) / median
     return result
 
 
 def copy_bandwidth(n=16_000_000, *, device="cuda:0", repeats=10):
-    """Device-to-device copy of n vec3f: (read + write) bytes per second."""
+    """Device-to-device copy of n vec3f: (read + write) bytes per second, timed like the CUDA
+    field steps (GRAPH_STEPS copies replayed as a CUDA graph, per copy)."""
     src = wp.zeros(n, dtype=wp.vec3f, device=device)
     dst = wp.zeros(n, dtype=wp.vec3f, device=device)
+    wp.copy(dst, src)
+    with wp.ScopedCapture(device=device, force_module_load=False) as capture:
+        for _ in range(GRAPH_STEPS):
+            wp.copy(dst, src)
 
     def run():
-        wp.copy(dst, src)
+        wp.capture_launch(capture.graph)
         wp.synchronize_device(device)
 
-    return {"workload": "copy", "backend": "warp-cuda", "vertices": n, "median_s": _median_time(run, repeats),
-            "bytes_per_s": 2 * 12 * n / _median_time(run, repeats)}
+    median = _median_time(run, repeats) / GRAPH_STEPS
+    return {"workload": "copy", "backend": "warp-cuda", "vertices": n, "median_s": median,
+            "bytes_per_s": 2 * 12 * n / median, "timing": f"per copy of {GRAPH_STEPS} replayed as a CUDA graph"}
 
 
 # -- bake ----------------------------------------------------------------------------------------------
@@ -224,9 +315,23 @@ def _dense_showcase(vertex_target, frames, workdir):
     return Scene.from_dict(data, base_dir=workdir)
 
 
+def _peak_rss_bytes():
+    """This process's peak resident memory. VmHWM, not getrusage: Linux carries ru_maxrss across
+    fork and exec, so a child of a large parent would report the parent's size."""
+    import resource
+
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def bake_child(vertex_target, frames):
     """Run in a fresh process: bake, and print timings and the peak resident memory as JSON."""
-    import resource
     import tempfile
 
     from .baking import bake
@@ -236,7 +341,7 @@ def bake_child(vertex_target, frames):
         timings = {}
         summary = bake(scene, os.path.join(workdir, "out.usdc"), timings=timings)
         size = os.path.getsize(os.path.join(workdir, "out.usdc"))
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = _peak_rss_bytes()
     total = summary["seconds"]
     print(json.dumps({"workload": "bake", "backend": "warp-cpu", "vertices": scene.vertex_count,
                       "frames": frames, "median_s": total, "kernel_share": timings["kernels"] / total,
@@ -276,7 +381,7 @@ def versions():
     return out
 
 
-def run(*, quick=False, workloads=("field", "dynamic", "bake"), backends=None, out=print):
+def run(*, quick=False, workloads=WORKLOADS, backends=None, out=print):
     """Run the benchmarks; returns the JSON-ready report."""
     plan = QUICK if quick else FULL
     repeats = 3 if quick else 5
@@ -284,6 +389,7 @@ def run(*, quick=False, workloads=("field", "dynamic", "bake"), backends=None, o
     for workload in workloads:
         if workload == "bake":
             sizes = [(20_000, 24)] if quick else [(100_000, 240), (100_000, 960), (1_000_000, 240)]
+            run_bake(1_000, 2)  # fills the kernel cache: no child's peak memory includes a compile
             for n, frames in sizes:
                 r = run_bake(n, frames)
                 results.append(r)

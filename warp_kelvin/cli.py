@@ -105,10 +105,10 @@ def _bench(args):
     if args.bake_child:
         bench.bake_child(int(args.bake_child[0]), int(args.bake_child[1]))
         return 0
-    workloads = tuple(args.workload.split(",")) if args.workload else ("field", "dynamic", "bake")
+    workloads = tuple(args.workload.split(",")) if args.workload else bench.WORKLOADS
     for w in workloads:
-        if w not in ("field", "dynamic", "bake"):
-            raise SceneError("unknown workload", key="--workload", value=w, allowed="field, dynamic, bake")
+        if w not in bench.WORKLOADS:
+            raise SceneError("unknown workload", key="--workload", value=w, allowed=", ".join(bench.WORKLOADS))
     backends = tuple(args.backend.split(",")) if args.backend else None
     report = bench.run(quick=args.quick, workloads=workloads, backends=backends)
     if args.json:
@@ -242,10 +242,10 @@ def build_parser():
     farm.add_argument("--json", help="also write the summary as JSON")
     farm.add_argument("--quiet", action="store_true")
     farm.set_defaults(run=_farm)
-    bench = sub.add_parser("bench", help="benchmarks: field, dynamic and bake workloads on every backend")
+    bench = sub.add_parser("bench", help="benchmarks: field, displacement, dynamic and bake workloads on every backend")
     bench.add_argument("--quick", action="store_true", help="CI-sized runs")
     bench.add_argument("--json", help="also write the results as JSON")
-    bench.add_argument("--workload", help="comma-separated: field, dynamic, bake (default: all)")
+    bench.add_argument("--workload", help="comma-separated: field, displacement, dynamic, bake (default: all)")
     bench.add_argument("--backend", help="comma-separated: numpy, libigl, warp-cpu, warp-cpu-threads, warp-cuda")
     bench.add_argument("--bake-child", nargs=2, metavar=("VERTICES", "FRAMES"), help=argparse.SUPPRESS)
     bench.set_defaults(run=_bench)
