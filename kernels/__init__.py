@@ -12,7 +12,7 @@ from .integrators import (
     launch_rk4,
     rk4_step,
 )
-from .grab import launch_evaluate_grabs, launch_rk4_grabs, rk4_grab_step
+from .grab import launch_evaluate_grabs, launch_rk4_grabs
 
 __all__ = [
     "BrushF32",
@@ -29,6 +29,5 @@ __all__ = [
     "launch_implicit_euler",
     "launch_rk4",
     "launch_rk4_grabs",
-    "rk4_grab_step",
     "rk4_step",
 ]

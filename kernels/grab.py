@@ -1,4 +1,5 @@
-"""RK4 over segments of plain grabs: compact records, several vertices per thread.
+"""RK4 steps and displacements for segments of plain grabs: compact records, several vertices
+per thread.
 
 A Warp module of its own, so that a CUDA run of the common case compiles only these few kernels
 (not the general kernel with every brush family), and so that its CPU build can use its own
@@ -37,45 +38,10 @@ def plain_grab(center: Any, force: Any, k: Any, x: Any):
     return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
 
 
-@wp.func
-def grab_field_at(grabs: wp.array(dtype=Any), x: Any, tau: Any):
-    """Σ of compact grab records (every mesh; see kernels/brush.py GrabF32)."""
-    u = x * type(tau)(0.0)
-    for j in range(grabs.shape[0]):
-        g = grabs[j]
-        u = u + plain_grab(g.center + tau * g.center_velocity, g.force, g.terms, x)
-    return u
-
-
-@wp.kernel
-def rk4_grab_step(
-    grabs_a: wp.array(dtype=Any),
-    grabs_b: wp.array(dtype=Any),
-    grabs_c: wp.array(dtype=Any),
-    clock: wp.array(dtype=Any),
-    slot: wp.int32,
-    x_in: wp.array(dtype=Any),
-    x_out: wp.array(dtype=Any),
-):
-    """RK4 for a segment of plain grabs only: the same stages as rk4_step over compact records,
-    without the general kernel's dispatch and register pressure (times from the clock, as there)."""
-    i = wp.tid()
-    tau_a = clock[slot]
-    tau_b = clock[slot + 1]
-    tau_c = clock[slot + 2]
-    h = clock[slot + 3]
-    x = x_in[i]
-    half = h * type(h)(0.5)
-    k1 = grab_field_at(grabs_a, x, tau_a)
-    k2 = grab_field_at(grabs_b, x + half * k1, tau_b)
-    k3 = grab_field_at(grabs_b, x + half * k2, tau_b)
-    k4 = grab_field_at(grabs_c, x + h * k3, tau_c)
-    x_out[i] = x + (h / type(h)(6.0)) * (k1 + type(h)(2.0) * (k2 + k3) + k4)
-
-
 def _lane_kernel(lanes, chunks=1):
-    """rk4_grab_step with ``lanes`` vertices per block, held as the columns of a 3 × lanes matrix,
-    and ``chunks`` blocks per thread.
+    """The RK4 step (rk4_step over compact records) and the displacement kernels of plain grabs,
+    with ``lanes`` vertices per block, held as the columns of a 3 × lanes matrix, and ``chunks``
+    blocks per thread.
 
     Vertex ``lane`` of block ``b`` is ``b * block_step + lane * lane_step``: contiguous blocks on
     the CPU (block_step = lanes, lane_step = 1, so a block is one SIMD register), and on CUDA a
@@ -119,6 +85,15 @@ def _lane_kernel(lanes, chunks=1):
             p[2, lane] = x[2]
         return p
 
+    @wp.func
+    def store_lanes(out: wp.array(dtype=Any), q: Any, block: wp.int32, block_step: wp.int32, lane_step: wp.int32):
+        n = out.shape[0]
+        if block < (n + lanes - 1) // lanes:
+            for lane in range(lanes):
+                i = block * block_step + lane * lane_step
+                if i < n:
+                    out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
+
     @wp.kernel
     def step(
         grabs_a: wp.array(dtype=Any),
@@ -140,8 +115,6 @@ def _lane_kernel(lanes, chunks=1):
         h = clock[slot + 3]
         half = h * type(h)(0.5)
         sixth = h / type(h)(6.0)
-        n = x_in.shape[0]
-        blocks = (n + lanes - 1) // lanes
         p_next = load_lanes(x_in, first, block_step, lane_step, zero)
         for chunk in range(chunks):
             block = first + chunk * thread_step
@@ -152,11 +125,7 @@ def _lane_kernel(lanes, chunks=1):
             k2 = field_lanes(grabs_b, p + half * k1, tau_b)
             k3 = field_lanes(grabs_b, p + half * k2, tau_b)
             k4 = field_lanes(grabs_c, p + h * k3, tau_c)
-            q = p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4)
-            for lane in range(lanes):
-                i = block * block_step + lane * lane_step
-                if block < blocks and i < n:
-                    x_out[i] = type(x_out[0])(q[0, lane], q[1, lane], q[2, lane])
+            store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
 
     @wp.kernel
     def evaluate(
@@ -171,19 +140,13 @@ def _lane_kernel(lanes, chunks=1):
     ):
         """out = Σ of the grabs at the points, tau seconds into the segment (blocks as in step)."""
         first = wp.tid()
-        n = points.shape[0]
-        blocks = (n + lanes - 1) // lanes
         p_next = load_lanes(points, first, block_step, lane_step, zero)
         for chunk in range(chunks):
             block = first + chunk * thread_step
             p = p_next
             if chunk + 1 < chunks:
                 p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
-            u = field_lanes(grabs, p, tau)
-            for lane in range(lanes):
-                i = block * block_step + lane * lane_step
-                if block < blocks and i < n:
-                    out[i] = type(out[0])(u[0, lane], u[1, lane], u[2, lane])
+            store_lanes(out, field_lanes(grabs, p, tau), block, block_step, lane_step)
 
     for grab, vec, scalar in ((GrabF32, wp.vec3f, wp.float32), (GrabF64, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
@@ -198,9 +161,6 @@ def _step_types(grab, vec, scalar):
     return {"grabs_a": grabs, "grabs_b": grabs, "grabs_c": grabs, "clock": wp.array(dtype=scalar),
             "x_in": wp.array(dtype=vec), "x_out": wp.array(dtype=vec)}
 
-
-for _grab, _vec, _scalar in ((GrabF32, wp.vec3f, wp.float32), (GrabF64, wp.vec3d, wp.float64)):
-    wp.overload(rk4_grab_step, _step_types(_grab, _vec, _scalar))
 
 CPU_LANES, CPU_CHUNKS = 16, 1
 CUDA_LANES, CUDA_CHUNKS = 4, 4
@@ -226,15 +186,11 @@ def _shape(device, lanes, chunks):
 def launch_rk4_grabs(records, clock, slot, x_in, x_out, *, device, lanes=None, chunks=None):
     """One RK4 step over compact grab records (arguments as for launch_rk4, of GrabF32/GrabF64),
     ``lanes`` vertices per block and ``chunks`` blocks per thread (defaults: CPU_* on the CPU,
-    CUDA_* on CUDA; lanes = 1 is the one-vertex-per-thread rk4_grab_step)."""
+    CUDA_* on CUDA)."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
-    inputs = [*records, clock, slot]
-    if lanes == 1:
-        wp.launch(rk4_grab_step, dim=x_in.shape[0], inputs=[*inputs, x_in], outputs=[x_out], device=device)
-        return
     (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device)
-    wp.launch(step, dim=threads, inputs=[*inputs, *layout, x_in], outputs=[x_out], device=device)
+    wp.launch(step, dim=threads, inputs=[*records, clock, slot, *layout, x_in], outputs=[x_out], device=device)
 
 
 def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks=None):
