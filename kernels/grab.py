@@ -25,7 +25,7 @@ import warp as wp
 from .brush import GrabF32, GrabF64
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
-# stops the lane loops below from vectorizing (measured: 4.2× slower at 16 lanes).
+# keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes).
 wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
 
 
