@@ -28,6 +28,7 @@ from warp_kelvin.kernels import launch_evaluate_grabs
 MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
 H = 1.0 / 96.0
 RADIUS = 0.1
+GRAPH_STEPS = 10  # CUDA timings: per call of this many replayed as one CUDA graph
 
 WORKLOADS = ("field", "displacement", "dynamic", "bake")
 FULL = {
@@ -55,6 +56,21 @@ def _median_time(fn, repeats):
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def _graph_median(one, device, repeats):
+    """Median seconds of ``one()`` (CUDA work, no host syncs) as one of GRAPH_STEPS calls captured
+    once and replayed as a CUDA graph."""
+    one()  # loads the modules before the capture
+    with wp.ScopedCapture(device=device, force_module_load=False) as capture:
+        for _ in range(GRAPH_STEPS):
+            one()
+
+    def run():
+        wp.capture_launch(capture.graph)
+        wp.synchronize_device(device)
+
+    return _median_time(run, repeats) / GRAPH_STEPS
 
 
 def _problem(n, b, seed=0):
@@ -142,8 +158,6 @@ def _warp_step(brushes, x, *, device, precision, threads, t):
     return run, lambda: b.numpy().reshape(-1, 3)
 
 
-GRAPH_STEPS = 10
-
 
 def _warp_graph_frame(brushes, x, *, precision, t, graphs=True):
     """A frame of GRAPH_STEPS substeps through ``Simulator.advance`` on CUDA (replayed as a CUDA
@@ -176,16 +190,7 @@ def run_displacement(backend, n, b, *, precision="float32", repeats=5):
         launch_evaluate_grabs(grabs, 0.0, points, out, device=device)
 
     if device.is_cuda:
-        one()
-        with wp.ScopedCapture(device=device, force_module_load=False) as capture:
-            for _ in range(GRAPH_STEPS):
-                one()
-
-        def run():
-            wp.capture_launch(capture.graph)
-            wp.synchronize_device(device)
-
-        median = _median_time(run, repeats) / GRAPH_STEPS
+        median = _graph_median(one, device, repeats)
     else:
         def run():
             one()
@@ -227,13 +232,12 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
             return None
         threads = os.cpu_count() if backend == "warp-cpu-threads" else 1
         brushes = (_field_brushes if workload == "field" else _dynamic_brushes)(centers, forces)
-        run, read = _warp_step(brushes, x, device=device, precision=precision, threads=threads,
-                               t=0.0 if workload == "field" else 0.5)
+        t = 0.0 if workload == "field" else 0.5
+        run, read = _warp_step(brushes, x, device=device, precision=precision, threads=threads, t=t)
         median = _median_time(run, repeats)
         if backend == "warp-cuda":
             # The step above is launched from Python (and synchronized) one at a time; a baked
             # frame runs its substeps as a CUDA graph. Report that per-step time as the result.
-            t = 0.0 if workload == "field" else 0.5
             frame, _ = _warp_graph_frame(brushes, x, precision=precision, t=t)
             frame()  # the first frame launches eagerly, the second is captured
             result["python_launch_median_s"] = median
@@ -251,8 +255,7 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
         result["threads"] = threads
         result["device"] = str(wp.get_device(device).name) if backend == "warp-cuda" else platform.processor()
         if backend == "warp-cpu-threads":
-            single, read_single = _warp_step(brushes, x, device="cpu", precision=precision, threads=1,
-                                             t=0.0 if workload == "field" else 0.5)
+            single, read_single = _warp_step(brushes, x, device="cpu", precision=precision, threads=1, t=t)
             single()
             run()
             result["bitwise_identical"] = bool(np.array_equal(read(), read_single()))
@@ -271,16 +274,7 @@ def copy_bandwidth(n=16_000_000, *, device="cuda:0", repeats=10):
     field steps (GRAPH_STEPS copies replayed as a CUDA graph, per copy)."""
     src = wp.zeros(n, dtype=wp.vec3f, device=device)
     dst = wp.zeros(n, dtype=wp.vec3f, device=device)
-    wp.copy(dst, src)
-    with wp.ScopedCapture(device=device, force_module_load=False) as capture:
-        for _ in range(GRAPH_STEPS):
-            wp.copy(dst, src)
-
-    def run():
-        wp.capture_launch(capture.graph)
-        wp.synchronize_device(device)
-
-    median = _median_time(run, repeats) / GRAPH_STEPS
+    median = _graph_median(lambda: wp.copy(dst, src), device, repeats)
     return {"workload": "copy", "backend": "warp-cuda", "vertices": n, "median_s": median,
             "bytes_per_s": 2 * 12 * n / median, "timing": f"per copy of {GRAPH_STEPS} replayed as a CUDA graph"}
 

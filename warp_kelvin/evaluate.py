@@ -6,7 +6,7 @@ import warp as wp
 from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
 
 from .errors import SceneError
-from .packing import PRECISIONS, grabs_to_device, is_plain_grab, pack, to_device
+from .packing import PRECISIONS, compact_grabs, pack, to_device
 
 
 def _as_points(points, precision):
@@ -56,9 +56,9 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     packed = [record for b in brushes for record in pack(b, material, time=b.start, velocity=False)]
     points_d = wp.array(pts, dtype=vec, device=device)
     out = wp.zeros(len(pts), dtype=vec, device=device)
-    if packed and all(is_plain_grab(p) for p in packed):  # static: the time does not enter
-        launch_evaluate_grabs(grabs_to_device(packed, precision=precision, device=device), 0.0, points_d, out,
-                              device=device)
+    grabs = compact_grabs(packed, precision=precision, device=device)
+    if grabs is not None:  # plain grabs are static: the time does not enter
+        launch_evaluate_grabs(grabs, 0.0, points_d, out, device=device)
     else:
         records = to_device(packed, precision=precision, device=device)
         targets = wp.zeros((len(packed), 1), dtype=wp.uint8, device=device)

@@ -18,12 +18,12 @@ from warp_kelvin.kernels import (
     launch_rk4,
     launch_rk4_grabs,
 )
-from warp_kelvin.kernels.grab import CPU_LANES as LANES
+from warp_kelvin.kernels.grab import CPU_LANES
 from warp_kelvin.kernels.integrators import CLOCK_STRIDE
 
 from .errors import ConvergenceError, SceneError
 from .evaluate import _as_points, check_precision
-from .packing import PRECISIONS, grabs_to_device, is_plain_grab, pack, to_device
+from .packing import PRECISIONS, compact_grabs, pack, to_device
 
 
 class Integrator(str, Enum):
@@ -124,9 +124,7 @@ class Simulator:
             mine = pack(b, self.material, time=time, inside=inside, velocity=True, targeted=b.targets is not None)
             records += mine
             owners += [b] * len(mine)
-        grabs = None
-        if records and all(is_plain_grab(p) for p in records):
-            grabs = grabs_to_device(records, precision=self.precision, device=self.device)
+        grabs = compact_grabs(records, precision=self.precision, device=self.device)
         return to_device(records, precision=self.precision, device=self.device, segment_start=time), owners, grabs
 
     def _target_table(self, owners):
@@ -270,7 +268,7 @@ class Simulator:
         """Run ``launch(slice)`` over the vertex array: whole, or on the CPU in ``threads`` disjoint
         slices from Python threads (Warp releases the GIL during CPU launches; every vertex is
         independent, so the result is bitwise the same)."""
-        if self.threads <= 1 or self.device.is_cuda or self.vertex_count < self.threads * LANES:
+        if self.threads <= 1 or self.device.is_cuda or self.vertex_count < self.threads * CPU_LANES:
             launch(slice(0, self.vertex_count))
             return
         if self._pool is None:
@@ -278,7 +276,7 @@ class Simulator:
 
             self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warp-kelvin")
         # Slice edges on multiples of the CPU kernels' lane blocks: every vertex keeps its SIMD lane.
-        edges = np.linspace(0, self.vertex_count // LANES, self.threads + 1).astype(int) * LANES
+        edges = np.linspace(0, self.vertex_count // CPU_LANES, self.threads + 1).astype(int) * CPU_LANES
         edges[-1] = self.vertex_count
         futures = [self._pool.submit(launch, slice(int(a), int(b))) for a, b in zip(edges[:-1], edges[1:])]
         for f in futures:
@@ -352,14 +350,14 @@ class Simulator:
 
     def _advance_graph(self, state, scratch, plan):
         """advance() as a CUDA graph, or None when the span does not qualify."""
-        t, h = plan[0]
-        self._resolve_pending(state, t + 0.5 * h)
-        segments = {self._segment_index(t + 0.5 * h) for t, h in plan}
-        segment = self._segment(t + 0.5 * h)
-        if len(segments) != 1 or segment.active is not None:
+        first, last = (t + 0.5 * h for t, h in (plan[0], plan[-1]))
+        self._resolve_pending(state, first)
+        k = self._segment_index(first)
+        segment = self._segment(first)
+        if self._segment_index(last) != k or segment.active is not None:  # segments follow time
             return None
         self._write_clock([self._entry(segment, t, h) for t, h in plan])
-        key = (segments.pop(), len(plan), state.ptr, scratch.ptr)
+        key = (k, len(plan), state.ptr, scratch.ptr)
         graph = self._graphs.get(key, False)
         if graph is False:  # the first time, launch eagerly (loads the modules, packs)
             self._graphs[key] = None

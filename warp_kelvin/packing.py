@@ -120,6 +120,14 @@ def grabs_to_device(packed_list, *, precision, device):
     return wp.array(records, dtype=struct, device=device)
 
 
+def compact_grabs(packed_list, *, precision, device):
+    """The compact grab records of ``packed_list`` when every record is a plain grab (the kernels of
+    kernels/grab.py take them), else None."""
+    if packed_list and all(is_plain_grab(p) for p in packed_list):
+        return grabs_to_device(packed_list, precision=precision, device=device)
+    return None
+
+
 def to_device(packed_list, *, precision, device, segment_start=0.0):
     """A ``wp.array`` of brush records (one per packed brush) on ``device``; dynamic onsets are
     stored relative to ``segment_start`` (the time the kernels' tau counts from)."""
