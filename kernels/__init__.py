@@ -1,6 +1,6 @@
 """Every Warp ``@wp.func``/``@wp.kernel`` of warp-kelvin (installed as ``warp_kelvin.kernels``)."""
 
-from .brush import BrushF32, BrushF64, GrabF32, GrabF64
+from .brush import BrushF32, BrushF64
 from .integrators import (
     euler_step,
     evaluate_field,
@@ -12,13 +12,12 @@ from .integrators import (
     launch_rk4,
     rk4_step,
 )
-from .grab import launch_evaluate_grabs, launch_rk4_grabs
+from .grab import GRAB_ROWS, launch_evaluate_grabs, launch_rk4_grabs
 
 __all__ = [
     "BrushF32",
     "BrushF64",
-    "GrabF32",
-    "GrabF64",
+    "GRAB_ROWS",
     "euler_step",
     "evaluate_field",
     "implicit_euler_step",

@@ -75,21 +75,3 @@ class BrushF64:
     alpha: wp.float64
     beta: wp.float64
     density: wp.float64
-
-
-# A compact record for the common case, a segment of single-scale regularized grabs acting on
-# every mesh: 52 bytes instead of the general record's 200+ (see kernels/grab.py).
-@wp.struct
-class GrabF32:
-    center: wp.vec3f
-    center_velocity: wp.vec3f
-    force: wp.vec3f  # f per second
-    terms: wp.vec4f  # (ε², a − b, aε²/2, b)
-
-
-@wp.struct
-class GrabF64:
-    center: wp.vec3d
-    center_velocity: wp.vec3d
-    force: wp.vec3d
-    terms: wp.vec4d

@@ -12,28 +12,62 @@ matrix, and loads each brush record (and moves its centre) once for all of them:
 - on CUDA, blocks of 4 vertices, a coalesced load per lane, and 4 blocks per thread, each
   block's points loaded while the previous block computes; amortizing the record loads over
   four vertices is what lifts the kernel from load-bound to arithmetic-bound (measured on an
-  H100 over 2, 4 and 8 lanes and 1, 2 and 4 blocks per thread: 4 × 4 was fastest at 1M and
-  16M vertices, 1 and 16 brushes).
-The CUDA build uses fast math (approximate square root and division): its float32 error is the
-same as the IEEE build's (tested against float64 NumPy on every device).
+  H100 over 2, 4 and 8 lanes and 1, 2 and 4 blocks per thread: 4 × 4 and 4 × 2 were fastest,
+  within 1 %, at 1M and 16M vertices, 1 and 16 brushes).
+A record is GRAB_ROWS vec4 rows, read on CUDA with 128-bit loads (load_row), and the inner loop
+is written instruction by instruction: one reciprocal square root (rsqrt) and multiply-adds.
+The CUDA build uses fast math: its float32 error is the same as the IEEE build's (tested against
+float64 NumPy on every device).
 """
 
 from typing import Any
 
 import warp as wp
 
-from .brush import GrabF32, GrabF64
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
 # keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes).
 wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
 
 
+# 1/√x: one reciprocal-square-root instruction on CUDA (MUFU.RSQ, 2 ulp), where 1 / sqrt(x) takes
+# a square root and a reciprocal even with fast math; IEEE 1 / sqrt(x) on the CPU.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return rsqrtf(x);
+#else
+    return 1.0f / sqrtf(x);
+#endif
+""")
+def rsqrt(x: wp.float32) -> wp.float32: ...
+
+
+@wp.func_native("return 1.0 / sqrt(x);")
+def rsqrt(x: wp.float64) -> wp.float64: ...
+
+
+# Row i of a contiguous array of float4 rows: one 128-bit load on CUDA (the array's allocation is
+# 16-byte aligned), where Warp loads a vec4f as four 32-bit loads.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    const float4 v = __ldg(reinterpret_cast<const float4*>(rows.data) + i);
+    return wp::vec4f(v.x, v.y, v.z, v.w);
+#else
+    return wp::index(rows, i);
+#endif
+""")
+def load_row(rows: wp.array(dtype=wp.vec4f), i: wp.int32) -> wp.vec4f: ...
+
+
+@wp.func_native("return wp::index(rows, i);")
+def load_row(rows: wp.array(dtype=wp.vec4d), i: wp.int32) -> wp.vec4d: ...
+
+
 @wp.func
 def plain_grab(center: Any, force: Any, k: Any, x: Any):
     """Single-scale regularized grab (Eq. 6) from precomputed k = (ε², a − b, aε²/2, b)."""
     r = x - center
-    inv = type(k[0])(1.0) / wp.sqrt(wp.dot(r, r) + k[0])
+    inv = rsqrt(wp.dot(r, r) + k[0])
     inv3 = inv * inv * inv
     return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
 
@@ -56,23 +90,31 @@ def _lane_kernel(lanes, chunks=1):
     @wp.func
     def field_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
         u = p * type(tau)(0.0)
-        one = type(tau)(1.0)
-        for j in range(grabs.shape[0]):
-            g = grabs[j]
-            c = g.center + tau * g.center_velocity
-            f = g.force
-            k = g.terms
+        # A loop over records, not range(0, rows, GRAB_ROWS): LLVM does not vectorize the lanes
+        # inside a stepped range (measured 1.5× slower on the CPU).
+        for r in range(grabs.shape[0] // GRAB_ROWS):
+            # (centre, ε²), (centre velocity, a − b), (force, aε²/2), (b, 0, 0, 0)
+            j = r * GRAB_ROWS
+            g0 = load_row(grabs, j)
+            g1 = load_row(grabs, j + 1)
+            g2 = load_row(grabs, j + 2)
+            b_term = load_row(grabs, j + 3)[0]
+            cx = g0[0] + tau * g1[0]
+            cy = g0[1] + tau * g1[1]
+            cz = g0[2] + tau * g1[2]
+            f = g2
             for lane in range(lanes):
-                rx = p[0, lane] - c[0]
-                ry = p[1, lane] - c[1]
-                rz = p[2, lane] - c[2]
-                inv = one / wp.sqrt(rx * rx + ry * ry + rz * rz + k[0])
+                # Ordered for multiply-adds: ε² + rx² + ry² + rz² is three, each sum's update two.
+                rx = p[0, lane] - cx
+                ry = p[1, lane] - cy
+                rz = p[2, lane] - cz
+                inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
                 inv3 = inv * inv * inv
-                a = k[1] * inv + k[2] * inv3
-                b = k[3] * inv3 * (rx * f[0] + ry * f[1] + rz * f[2])
-                u[0, lane] = u[0, lane] + (a * f[0] + b * rx)
-                u[1, lane] = u[1, lane] + (a * f[1] + b * ry)
-                u[2, lane] = u[2, lane] + (a * f[2] + b * rz)
+                a = g1[3] * inv + g2[3] * inv3
+                b = b_term * inv3 * (rx * f[0] + ry * f[1] + rz * f[2])
+                u[0, lane] = u[0, lane] + a * f[0] + b * rx
+                u[1, lane] = u[1, lane] + a * f[1] + b * ry
+                u[2, lane] = u[2, lane] + a * f[2] + b * rz
         return u
 
     @wp.func
@@ -148,20 +190,21 @@ def _lane_kernel(lanes, chunks=1):
                 p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
             store_lanes(out, field_lanes(grabs, p, tau), block, block_step, lane_step)
 
-    for grab, vec, scalar in ((GrabF32, wp.vec3f, wp.float32), (GrabF64, wp.vec3d, wp.float64)):
+    for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
-        wp.overload(step, {**_step_types(grab, vec, scalar), "zero": zero})
-        wp.overload(evaluate, {"grabs": wp.array(dtype=grab), "tau": scalar, "zero": zero,
+        wp.overload(step, {**_step_types(row, vec, scalar), "zero": zero})
+        wp.overload(evaluate, {"grabs": wp.array(dtype=row), "tau": scalar, "zero": zero,
                                "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
     return step, evaluate
 
 
-def _step_types(grab, vec, scalar):
-    grabs = wp.array(dtype=grab)
+def _step_types(row, vec, scalar):
+    grabs = wp.array(dtype=row)
     return {"grabs_a": grabs, "grabs_b": grabs, "grabs_c": grabs, "clock": wp.array(dtype=scalar),
             "x_in": wp.array(dtype=vec), "x_out": wp.array(dtype=vec)}
 
 
+GRAB_ROWS = 4  # vec4 rows per compact grab record (packing.grabs_to_device writes them)
 CPU_LANES, CPU_CHUNKS = 16, 1
 CUDA_LANES, CUDA_CHUNKS = 4, 4
 _LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
@@ -178,16 +221,25 @@ def _lane_launch(n, lanes, chunks, scalar, device):
     return kernels, threads, [zero, block_step, lane_step, threads]
 
 
+def _check_rows(*rows):
+    """load_row reads rows by raw index: the arrays must be contiguous, GRAB_ROWS rows a grab."""
+    for r in rows:
+        if not r.is_contiguous or r.shape[0] % GRAB_ROWS:
+            raise ValueError(f"grab records must be a contiguous array of {GRAB_ROWS} rows per grab, "
+                             f"got shape {r.shape} (contiguous: {r.is_contiguous})")
+
+
 def _shape(device, lanes, chunks):
     lanes = lanes or (CUDA_LANES if device.is_cuda else CPU_LANES)
     return lanes, chunks or (CUDA_CHUNKS if device.is_cuda else CPU_CHUNKS)
 
 
 def launch_rk4_grabs(records, clock, slot, x_in, x_out, *, device, lanes=None, chunks=None):
-    """One RK4 step over compact grab records (arguments as for launch_rk4, of GrabF32/GrabF64),
-    ``lanes`` vertices per block and ``chunks`` blocks per thread (defaults: CPU_* on the CPU,
-    CUDA_* on CUDA)."""
+    """One RK4 step over compact grab records (arguments as for launch_rk4; each of ``records`` is
+    an array of GRAB_ROWS vec4f/vec4d rows per grab), ``lanes`` vertices per block and ``chunks``
+    blocks per thread (defaults: CPU_* on the CPU, CUDA_* on CUDA)."""
     device = wp.get_device(device)
+    _check_rows(*records)
     lanes, chunks = _shape(device, lanes, chunks)
     (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device)
     wp.launch(step, dim=threads, inputs=[*records, clock, slot, *layout, x_in], outputs=[x_out], device=device)
@@ -196,6 +248,7 @@ def launch_rk4_grabs(records, clock, slot, x_in, x_out, *, device, lanes=None, c
 def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks=None):
     """out[i] = Σ of the compact grab records at points[i], tau seconds into the segment."""
     device = wp.get_device(device)
+    _check_rows(grabs)
     lanes, chunks = _shape(device, lanes, chunks)
     scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
     (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device)

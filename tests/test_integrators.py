@@ -223,3 +223,18 @@ def test_every_lane_and_chunk_shape_of_the_grab_kernel(lanes, chunks, n, device)
     launch_rk4_grabs((segment.grabs,) * 3, sim._clock, 0, a, b, device=device, lanes=lanes, chunks=chunks)
     expected = numpy_rk4_step(x, centers, forces, RADIUS, BENCH_MATERIAL.a, BENCH_MATERIAL.b, H)
     np.testing.assert_allclose(b.numpy(), expected, rtol=0, atol=2e-6)
+
+
+def test_grab_kernels_refuse_rows_they_cannot_index():
+    """The lane kernels read records by raw row index: a strided view or a partial record is an
+    error, not a silent misread."""
+    from warp_kelvin.kernels import GRAB_ROWS, launch_evaluate_grabs
+
+    points = wp.zeros(4, dtype=wp.vec3f, device="cpu")
+    out = wp.zeros_like(points)
+    rows = wp.zeros(2 * GRAB_ROWS * 2, dtype=wp.vec4f, device="cpu")
+    with pytest.raises(ValueError, match="contiguous"):
+        launch_evaluate_grabs(rows[::2], 0.0, points, out, device="cpu")
+    with pytest.raises(ValueError, match=f"{GRAB_ROWS} rows per grab"):
+        launch_evaluate_grabs(rows[:GRAB_ROWS + 1], 0.0, points, out, device="cpu")
+    launch_evaluate_grabs(rows[:GRAB_ROWS], 0.0, points, out, device="cpu")  # a whole record: fine

@@ -47,7 +47,7 @@ class Segment:
         self.records = records  # wp.array of BrushF32/BrushF64
         self.targets = targets  # wp.array2d uint8 (records, meshes)
         self.active = active  # the active brushes, when they must be packed per stage time
-        self.grabs = grabs  # compact GrabF32/GrabF64 records when every record is a plain grab
+        self.grabs = grabs  # compact grab rows (packing.grabs_to_device) when every record is a plain grab
 
 
 class Simulator:

@@ -6,7 +6,7 @@ from enum import IntEnum
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import BrushF32, BrushF64, GrabF32, GrabF64
+from warp_kelvin.kernels import GRAB_ROWS, BrushF32, BrushF64
 
 # precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)
 PRECISIONS = {
@@ -103,21 +103,17 @@ def is_plain_grab(p):
 
 
 def grabs_to_device(packed_list, *, precision, device):
-    """A ``wp.array`` of compact ``GrabF32``/``GrabF64`` records (all must be plain grabs)."""
-    struct = GrabF32 if precision == "float32" else GrabF64
-    vec = PRECISIONS[precision][1]
-    records = []
-    for p in packed_list:
-        g = struct()
-        g.center = vec(*p.center)
-        g.center_velocity = vec(*p.center_velocity)
-        g.force = vec(*p.vector)
+    """The compact records of plain grabs (all must be) as a ``wp.array`` of vec4f/vec4d rows,
+    GRAB_ROWS per grab: (centre, ε²), (centre velocity, a − b), (force, aε²/2), (b, 0, 0, 0)."""
+    rows = np.zeros((len(packed_list), GRAB_ROWS, 4), dtype=np.float64)
+    for row, p in zip(rows, packed_list):
         e2 = float(p.eps[0]) ** 2
-        g.terms = type(g.terms)(e2, p.a - p.b, 0.5 * p.a * e2, p.b)
-        records.append(g)
-    if not records:
-        return wp.zeros(0, dtype=struct, device=device)
-    return wp.array(records, dtype=struct, device=device)
+        row[0] = (*p.center, e2)
+        row[1] = (*p.center_velocity, p.a - p.b)
+        row[2] = (*p.vector, 0.5 * p.a * e2)
+        row[3, 0] = p.b
+    dtype, vec4 = (np.float32, wp.vec4f) if precision == "float32" else (np.float64, wp.vec4d)
+    return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
 
 
 def compact_grabs(packed_list, *, precision, device):
