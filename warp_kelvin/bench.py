@@ -9,6 +9,7 @@ with the kernel cache warm.
 """
 
 import json
+import math
 import os
 import platform
 import statistics
@@ -29,6 +30,9 @@ MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
 H = 1.0 / 96.0
 RADIUS = 0.1
 GRAPH_STEPS = 10  # CUDA timings: per call of this many replayed as one CUDA graph
+# CUDA field and dynamic steps: frames launched back to back per timing, up to PIPELINED_FRAMES
+# and as many as fill PIPELINED_SECONDS
+PIPELINED_FRAMES, PIPELINED_SECONDS = 10, 0.05
 
 WORKLOADS = ("field", "displacement", "dynamic", "bake")
 FULL = {
@@ -160,15 +164,17 @@ def _warp_step(brushes, x, *, device, precision, threads, t):
 
 
 def _warp_graph_frame(brushes, x, *, precision, t, graphs=True):
-    """A frame of GRAPH_STEPS substeps through ``Simulator.advance`` on CUDA (replayed as a CUDA
-    graph once captured; ``graphs=False`` launches every substep from Python)."""
+    """(run, read): ``run(frames=1)`` advances that many frames of GRAPH_STEPS substeps through
+    ``Simulator.advance`` on CUDA, launched back to back, then synchronizes (frames replay as CUDA
+    graphs once captured; ``graphs=False`` launches every substep from Python)."""
     sim = Simulator(brushes, material=MATERIAL, vertex_count=len(x), precision=precision, device="cuda:0",
                     graphs=graphs)
     a, b = sim.state(x), sim.state(x)
     result = {}
 
-    def run():
-        result["state"], _ = sim.advance(a, b, t, t + GRAPH_STEPS * H, steps=GRAPH_STEPS)
+    def run(frames=1):
+        for _ in range(frames):
+            result["state"], _ = sim.advance(a, b, t, t + GRAPH_STEPS * H, steps=GRAPH_STEPS)
         wp.synchronize_device(sim.device)
 
     return run, lambda: result["state"].numpy().reshape(-1, 3)
@@ -241,8 +247,15 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
             frame, _ = _warp_graph_frame(brushes, x, precision=precision, t=t)
             frame()  # the first frame launches eagerly, the second is captured
             result["python_launch_median_s"] = median
-            median = _median_time(frame, repeats) / GRAPH_STEPS
-            result["timing"] = f"per step of a {GRAPH_STEPS}-step frame replayed as a CUDA graph"
+            # Frame by frame, each synchronized (the host's Python time per frame adds to the
+            # GPU's), and frames launched back to back (the host prepares the next frame while
+            # the GPU runs this one: the steady state of a simulation). The result is the latter.
+            synced = _median_time(frame, repeats)
+            frames = min(PIPELINED_FRAMES, max(2, math.ceil(PIPELINED_SECONDS / synced)))
+            result["synced_frame_median_s"] = synced / GRAPH_STEPS
+            median = _median_time(lambda: frame(frames), repeats) / (frames * GRAPH_STEPS)
+            result["timing"] = (f"per step of {frames} frames launched back to back, each frame "
+                                f"{GRAPH_STEPS} steps replayed as a CUDA graph")
             # Bitwise check on fresh states: three frames (eager, captured, replayed) against three
             # frames launched step by step.
             results = []
