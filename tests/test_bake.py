@@ -8,7 +8,7 @@ import pytest
 from pxr import Gf, Usd, UsdGeom
 
 import warp_kelvin as wk
-from warp_kelvin.writers import WriterUSD
+from warp_kelvin.io.writers import WriterUSD
 
 from .helpers import open_stage, stage_points
 from .reference import twist_flow

@@ -2,8 +2,8 @@
 
 import json
 
-from warp_kelvin.bench import numpy_rk4_step, run_workload
-from warp_kelvin.cli import main
+from warp_kelvin.apps.bench import numpy_rk4_step, run_workload
+from warp_kelvin.apps.cli import main
 
 import numpy as np
 
@@ -26,7 +26,7 @@ def test_quick_bench_writes_the_documented_json(tmp_path, capsys):
 
 def test_numpy_baseline_agrees_with_the_warp_step():
     """The baseline computes the same maths (so the comparison is of like with like)."""
-    from warp_kelvin.bench import MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
+    from warp_kelvin.apps.bench import MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
 
     x, centers, forces = _problem(500, 3)
     run, read = _warp_step(_field_brushes(centers, forces), x, device="cpu", precision="float64", threads=1, t=0.0)

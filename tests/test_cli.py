@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from warp_kelvin.cli import main
+from warp_kelvin.apps.cli import main
 
 from .helpers import open_stage, to_toml, write_scene
 

@@ -9,8 +9,8 @@ import pytest
 distributed = pytest.importorskip("distributed", reason="the farm extra is not installed")
 
 import warp_kelvin as wk  # noqa: E402
-from warp_kelvin.cli import main  # noqa: E402
-from warp_kelvin.farm import apply_override, expand, parse_sweep  # noqa: E402
+from warp_kelvin.apps.cli import main  # noqa: E402
+from warp_kelvin.apps.farm import apply_override, expand, parse_sweep  # noqa: E402
 
 from .helpers import open_stage, write_scene  # noqa: E402
 

@@ -148,8 +148,8 @@ def test_compact_grab_kernel_matches_the_general_kernel(precision, device):
 def test_lane_blocked_grab_step_on_every_vertex_count(n, precision, atol, device):
     """The CPU plain-grab kernel works 16 vertices per thread: full blocks, a partial last block and
     fewer vertices than one block all match an independent float64 NumPy RK4 step."""
-    from warp_kelvin.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
-    from warp_kelvin.bench import numpy_rk4_step
+    from warp_kelvin.apps.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
+    from warp_kelvin.apps.bench import numpy_rk4_step
 
     x, centers, forces = _problem(n, 7, seed=n)
     run, read = _warp_step(_field_brushes(centers, forces), x, device=device, precision=precision, threads=1, t=0.0)
@@ -161,7 +161,7 @@ def test_lane_blocked_grab_step_on_every_vertex_count(n, precision, atol, device
 @pytest.mark.parametrize("n", [40, 1003, 4099])
 def test_threaded_grab_steps_are_bitwise_identical(n):
     """Python-thread slices (edges on lane-block multiples) give bit for bit the one-thread result."""
-    from warp_kelvin.bench import _field_brushes, _problem, _warp_step
+    from warp_kelvin.apps.bench import _field_brushes, _problem, _warp_step
 
     x, centers, forces = _problem(n, 5, seed=3)
     brushes = _field_brushes(centers, forces)
@@ -211,8 +211,8 @@ def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
 def test_every_lane_and_chunk_shape_of_the_grab_kernel(lanes, chunks, n, device):
     """Every (vertices per block, blocks per thread) shape of the plain-grab kernel, with partial
     blocks and threads past the last block, matches the float64 NumPy RK4 step."""
-    from warp_kelvin.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem
-    from warp_kelvin.bench import numpy_rk4_step
+    from warp_kelvin.apps.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem
+    from warp_kelvin.apps.bench import numpy_rk4_step
     from warp_kelvin.kernels import launch_rk4_grabs
 
     x, centers, forces = _problem(n, 3, seed=lanes + n)

@@ -6,8 +6,8 @@ import trimesh
 from pxr import Gf
 
 import warp_kelvin as wk
-from warp_kelvin.meshes import enclosed_volume, fan_triangles, rotation_xyz
-from warp_kelvin.primitives import PRIMITIVES
+from warp_kelvin.scene.meshes import enclosed_volume, fan_triangles, rotation_xyz
+from warp_kelvin.scene.primitives import PRIMITIVES
 
 
 def scene_with_mesh(mesh):

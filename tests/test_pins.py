@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import warp_kelvin as wk
-from warp_kelvin import pins as pin_solver
+from warp_kelvin.brushes import pins as pin_solver
 
 from .helpers import open_stage, stage_points
 

@@ -8,8 +8,8 @@ import pytest
 pytest.importorskip("pyvista", reason="the preview extra is not installed")
 
 import warp_kelvin as wk  # noqa: E402
-from warp_kelvin.cli import main  # noqa: E402
-from warp_kelvin.preview import Player, SceneFrames, USDFrames  # noqa: E402
+from warp_kelvin.apps.cli import main  # noqa: E402
+from warp_kelvin.io.preview import Player, SceneFrames, USDFrames  # noqa: E402
 
 from .helpers import write_scene  # noqa: E402
 

@@ -7,7 +7,7 @@ import pytest
 from pxr import UsdGeom
 
 import warp_kelvin as wk
-from warp_kelvin.cli import showcase_path
+from warp_kelvin.apps.cli import showcase_path
 
 from .helpers import open_stage
 

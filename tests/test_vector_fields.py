@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import warp_kelvin as wk
-from warp_kelvin.meshes import enclosed_volume
+from warp_kelvin.scene.meshes import enclosed_volume
 
 from .reference import field_velocity
 

@@ -31,22 +31,22 @@ from .brushes import (  # noqa: E402
     brush_from_dict,
 )
 from .errors import BrushError, ConvergenceError, SceneError  # noqa: E402
-from .evaluate import displacement  # noqa: E402
-from .integrate import Integrator, Simulator, integrate  # noqa: E402
 from .material import Material  # noqa: E402
+from .sim.displacement import displacement  # noqa: E402
+from .sim.simulator import Integrator, Simulator, integrate  # noqa: E402
 
 __version__ = "0.1.0"
 
 # Imported on first use: they pull in pydantic, pxr or trimesh.
 _LAZY = {
-    "Scene": ("scene", "Scene"),
-    "load_scene": ("scene", "load_scene"),
-    "simulate": ("timeline", "simulate"),
-    "bake": ("baking", "bake"),
-    "WriterUSD": ("writers", "WriterUSD"),
-    "WriterNull": ("writers", "WriterNull"),
-    "json_schema": ("schema", "json_schema"),
-    "bake_many": ("farm", "bake_many"),
+    "Scene": ("scene.scene", "Scene"),
+    "load_scene": ("scene.scene", "load_scene"),
+    "simulate": ("scene.timeline", "simulate"),
+    "bake": ("io.bake", "bake"),
+    "WriterUSD": ("io.writers", "WriterUSD"),
+    "WriterNull": ("io.writers", "WriterNull"),
+    "json_schema": ("scene.schema", "json_schema"),
+    "bake_many": ("apps.farm", "bake_many"),
 }
 
 

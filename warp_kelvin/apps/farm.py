@@ -13,7 +13,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import SceneError
+from ..errors import SceneError
 
 INSTALL_HINT = 'the farm needs Dask distributed: pip install "warp-kelvin[farm]"'
 
@@ -153,8 +153,8 @@ def existing_hash(path):
 
 def bake_shot(shot, out_dir, force):
     """Bake one shot; never raises: returns its summary row."""
-    from .baking import bake
-    from .scene import Scene
+    from ..io.bake import bake
+    from ..scene.scene import Scene
 
     started = time.perf_counter()
     out = Path(out_dir) / f"{shot.name}.usdc"

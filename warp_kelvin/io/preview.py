@@ -126,7 +126,7 @@ class SceneFrames:
     """
 
     def __init__(self, scene, *, device=None, probes=False):
-        from .timeline import Run
+        from ..scene.timeline import Run
 
         self.scene = scene
         self.frames = list(scene.frames)

@@ -6,8 +6,6 @@ raises :class:`BrushError` naming the key, the value and what is allowed.
 """
 
 import dataclasses
-import math
-import types
 import typing
 from dataclasses import dataclass
 from enum import IntEnum
@@ -15,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .errors import BrushError
+from .validation import check, convert, exactly_one
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -29,105 +27,6 @@ class Falloff(IntEnum):
     LINEAR = 1  # 1 − d
     CONSTANT = 2  # 1
     GAUSSIAN = 3  # (e^(−4.5d²) − e^(−4.5))/(1 − e^(−4.5))
-
-
-# ---------------------------------------------------------------------------------------------
-# Conversion of one value to its annotated type
-
-
-def fail(key, value, allowed, reason="wrong type"):
-    raise BrushError(reason, key=key, value=value, allowed=allowed)
-
-
-def _to_float(key, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        fail(key, value, "a number")
-    value = float(value)
-    if not math.isfinite(value):
-        fail(key, value, "a finite number", "not finite")
-    return value
-
-
-def _to_tuple(key, value, element, length=None):
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if not isinstance(value, (list, tuple)):
-        fail(key, value, f"a list of {length or 'any number of'} values")
-    if length is not None and len(value) != length:
-        fail(key, value, f"a list of {length} values", f"has {len(value)} values")
-    return tuple(_convert(f"{key}[{i}]", v, element) for i, v in enumerate(value))
-
-
-def _to_dataclass(key, value, cls):
-    if not isinstance(value, dict):
-        fail(key, value, f"a table with keys {', '.join(f.name for f in dataclasses.fields(cls))}")
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    for k in value:
-        if k not in names:
-            raise BrushError("unknown key", key=f"{key}.{k}", allowed=", ".join(names))
-    for f in dataclasses.fields(cls):
-        if f.name not in value and f.default is dataclasses.MISSING:
-            raise BrushError("missing", key=f"{key}.{f.name}")
-    return cls(**{k: _convert(f"{key}.{k}", v, hints[k]) for k, v in value.items()})
-
-
-def _convert(key, value, annotation):
-    """Check ``value`` against ``annotation`` (float, int, str, bool, tuples, dataclasses, Optional)."""
-    if dataclasses.is_dataclass(annotation):
-        return value if isinstance(value, annotation) else _to_dataclass(key, value, annotation)
-    origin = typing.get_origin(annotation)
-    args = typing.get_args(annotation)
-    if origin in (typing.Union, types.UnionType):
-        if value is None:
-            return None
-        (inner,) = [a for a in args if a is not type(None)]
-        return _convert(key, value, inner)
-    if annotation is float:
-        return _to_float(key, value)
-    if annotation is int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            fail(key, value, "an integer")
-        return int(value)
-    if annotation is bool:
-        if not isinstance(value, bool):
-            fail(key, value, "true or false")
-        return value
-    if annotation is str:
-        if not isinstance(value, str):
-            fail(key, value, "a string")
-        return value
-    if origin is tuple:
-        if len(args) == 2 and args[1] is Ellipsis:
-            return _to_tuple(key, value, args[0])
-        return _to_tuple(key, value, args[0], len(args))
-    raise TypeError(f"unsupported annotation {annotation!r}")  # a programming error
-
-
-def exactly_one(brush, keys, *, required=True):
-    given = [k for k in keys if getattr(brush, k) is not None]
-    if len(given) > 1 or (required and not given):
-        names = " or ".join(keys)
-        reason = f"give exactly one of {names}" + (f" (got {', '.join(given)})" if given else "")
-        raise BrushError(reason, key=given[-1] if given else keys[0], allowed=f"exactly one of {names}")
-    return given[0] if given else None
-
-
-def check(condition, key, value, allowed, reason="out of range"):
-    if not condition:
-        raise BrushError(reason, key=key, value=value, allowed=allowed)
-
-
-def unit_axis(key, axis):
-    norm = math.sqrt(sum(c * c for c in axis))
-    check(abs(norm - 1.0) <= 1e-6, key, list(axis), "a unit vector (|axis| = 1 within 1e-6)",
-           "zero axis" if norm == 0.0 else f"not a unit vector (|axis| = {norm:.6g})")
-    return np.asarray(axis, dtype=np.float64)
-
-
-def skew(v):
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,7 +65,7 @@ class BrushBase:
     def __post_init__(self):
         hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _convert(f.name, getattr(self, f.name), hints[f.name]))
+            object.__setattr__(self, f.name, convert(f.name, getattr(self, f.name), hints[f.name]))
         check(self.start >= 0.0, "start", self.start, "a time ≥ 0 seconds")
         if self.anchor is not None:
             check(self.anchor.vertex >= 0, "anchor.vertex", self.anchor.vertex, "a vertex index ≥ 0")

@@ -5,7 +5,6 @@ from enum import IntEnum
 
 import numpy as np
 import warp as wp
-
 from warp_kelvin.kernels import GRAB_ROWS, BrushF32, BrushF64
 
 # precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)

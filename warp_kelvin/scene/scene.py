@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .brushes import brush_from_dict
-from .errors import BrushError, SceneError
-from .material import Material
+from .. import __version__
+from ..brushes import brush_from_dict
+from ..errors import BrushError, SceneError
+from ..material import Material
 from .meshes import load_mesh, resolve_path
 from .primitives import PRIMITIVES
 
@@ -51,7 +51,7 @@ def _pydantic_error(err, raw, file):
 
 
 def _brush_types():
-    from .brushes import BRUSH_TYPES
+    from ..brushes import BRUSH_TYPES
 
     return tuple(BRUSH_TYPES)
 

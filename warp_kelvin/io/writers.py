@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .meshes import apply, vertex_normals
+from ..scene.meshes import apply, vertex_normals
 
 
 class WriterNull:
@@ -80,7 +80,7 @@ class WriterUSD:
         usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_indices.astype(np.int32)))
         usd_mesh.CreateSubdivisionSchemeAttr(mesh.subdivision_scheme)
         if mesh.source is not None:
-            from .usd_carry import carry_from_source
+            from .usd_attributes import carry_from_source
 
             carry_from_source(mesh.source, usd_mesh, self.stage)
         self._meshes[mesh.name] = (usd_mesh, None)

@@ -19,12 +19,12 @@ import time
 
 import numpy as np
 import warp as wp
-
-from .brushes import DynamicAffine, DynamicGrab, KelvinletGrab
-from .integrate import Simulator
-from .material import Material
-from .packing import PRECISIONS, grabs_to_device, pack
 from warp_kelvin.kernels import launch_evaluate_grabs
+
+from ..brushes import DynamicAffine, DynamicGrab, KelvinletGrab
+from ..material import Material
+from ..sim.packing import PRECISIONS, grabs_to_device, pack
+from ..sim.simulator import Simulator
 
 MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
 H = 1.0 / 96.0
@@ -113,7 +113,7 @@ def _igl_median(n, b, repeats, *, timeout):
     """Median seconds of igl.kelvinlets over b brushes, in a subprocess (it can stall; see README)."""
     code = f"""
 import statistics, time, numpy as np, igl
-from warp_kelvin.bench import _problem, RADIUS
+from warp_kelvin.apps.bench import _problem, RADIUS
 x, centers, forces = _problem({n}, {b})
 zero = np.zeros((3, 3))
 def run():
@@ -302,9 +302,9 @@ def _dense_showcase(vertex_target, frames, workdir):
 
     import trimesh
 
+    from ..scene.meshes import resolve_path
+    from ..scene.scene import Scene
     from .cli import showcase_path
-    from .meshes import resolve_path
-    from .scene import Scene
 
     data = tomllib.loads(showcase_path().read_text())
     from pxr import Usd, UsdGeom
@@ -341,7 +341,7 @@ def bake_child(vertex_target, frames):
     """Run in a fresh process: bake, and print timings and the peak resident memory as JSON."""
     import tempfile
 
-    from .baking import bake
+    from ..io.bake import bake
 
     with tempfile.TemporaryDirectory() as workdir:
         scene = _dense_showcase(vertex_target, frames, workdir)
@@ -375,12 +375,13 @@ def machine_info():
 
 
 def versions():
-    from . import __version__
+    from .. import __version__
 
     out = {"warp-kelvin": __version__, "warp": wp.config.version, "numpy": np.__version__}
     try:
-        import igl  # noqa: F401
         from importlib.metadata import version
+
+        import igl  # noqa: F401
 
         out["libigl"] = version("libigl")
     except Exception:  # libigl is optional

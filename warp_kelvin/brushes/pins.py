@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import BrushError
+from ..errors import BrushError
 
 _STEP = 1e-30  # complex step
 

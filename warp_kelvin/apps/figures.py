@@ -5,15 +5,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .brushes import KelvinletTwist
-from .integrate import integrate
-from .material import Material
-from .meshes import enclosed_volume
+from ..brushes import KelvinletTwist
+from ..material import Material
+from ..scene.meshes import enclosed_volume
+from ..sim.simulator import integrate
 
 
 def _render(scene_dict, *, quantity="displacement", frame=None, size=(640, 480), camera=None):
-    from .preview import Player, SceneFrames
-    from .scene import Scene
+    from ..io.preview import Player, SceneFrames
+    from ..scene.scene import Scene
 
     scene = Scene.from_dict(scene_dict)
     source = SceneFrames(scene, probes=quantity == "volume")
@@ -129,8 +129,8 @@ def convergence(out):
 
 def volume_drift(out):
     """Enclosed volume of a closed sphere over a drag: classic grab vs Kelvinlet grab at ν = ½."""
-    from .scene import Scene
-    from .timeline import Run
+    from ..scene.scene import Scene
+    from ..scene.timeline import Run
 
     plt = _plt()
     drag = {"center": [0.0, 0.45, 0.0], "radius": 0.35, "displacement": [0.0, 0.3, 0.1], "duration": 1.0}
@@ -162,8 +162,8 @@ def volume_drift(out):
 
 def dynamic_wave(out):
     """Frames of the poke wave (a dynamic Kelvinlet impulse) running along a bar."""
-    from .preview import Player, SceneFrames
-    from .scene import Scene
+    from ..io.preview import Player, SceneFrames
+    from ..scene.scene import Scene
 
     d = {"scene": {"fps": 48.0, "frame_end": 61, "substeps": 2},
          "mesh": [{"name": "bar", "primitive": "box", "size": [3.0, 0.25, 0.25], "resolution": [90, 6, 6]}],

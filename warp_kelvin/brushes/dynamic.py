@@ -14,9 +14,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from .brush_base import BrushBase, Vec3, check, exactly_one
-from .errors import BrushError
-from .loads import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
+from ..errors import BrushError
+from .base import BrushBase, Vec3
+from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
+from .validation import check, exactly_one
 
 PROFILES = ("impulse", "step", "hold", "keys")
 EVALUATIONS = ("advected", "rest")
@@ -153,7 +154,7 @@ class DynamicBrush(BrushBase):
     def records(self, material, *, center=None, time=None, velocity=False):
         """Packed records, one per load term: displacement responses (push, or pulse for an impulse)
         or, with ``velocity``, their time derivatives (pulse, or ∂t pulse)."""
-        from .packing import Packed, Response
+        from ..sim.packing import Packed, Response
 
         alpha, beta, pressure = wave_speeds(material)
         kind, load = _calibrated_load(self, material)
@@ -187,7 +188,7 @@ def _calibrated_load(brush, material):
 
 
 def _grab_kind():
-    from .packing import BrushKind
+    from ..sim.packing import BrushKind
 
     return BrushKind.DYNAMIC_GRAB
 
@@ -229,8 +230,8 @@ class DynamicAffineBrush(DynamicBrush):
         self._validate_load()
 
     def _dynamic_load(self, material):
+        from ..sim.packing import BrushKind
         from .calibration import affine_force_matrix
-        from .packing import BrushKind
 
         kind, value = self._load()
         if kind == "force_matrix":

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .brush_base import Mat3, Vec3, check, exactly_one, skew, unit_axis
+from .base import Mat3, Vec3
+from .validation import check, exactly_one, skew, unit_axis
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -10,9 +10,18 @@ import types
 import typing
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictInt, StrictStr, create_model
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictInt,
+    StrictStr,
+    create_model,
+)
 
-from .brushes import BRUSH_TYPES
+from ..brushes import BRUSH_TYPES
 from .primitives import PRIMITIVES
 
 

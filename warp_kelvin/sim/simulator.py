@@ -9,7 +9,6 @@ from enum import Enum
 
 import numpy as np
 import warp as wp
-
 from warp_kelvin.kernels import (
     launch_add_displacement,
     launch_euler,
@@ -21,8 +20,8 @@ from warp_kelvin.kernels import (
 from warp_kelvin.kernels.grab import CPU_LANES
 from warp_kelvin.kernels.integrators import CLOCK_STRIDE
 
-from .errors import ConvergenceError, SceneError
-from .evaluate import _as_points, check_precision
+from ..errors import ConvergenceError, SceneError
+from .displacement import _as_points, check_precision
 from .packing import PRECISIONS, compact_grabs, pack, to_device
 
 
@@ -209,7 +208,7 @@ class Simulator:
             if brush.anchor is not None:
                 brush = brush.anchored(points[self.mesh_offsets[brush.anchor.mesh] + brush.anchor.vertex])
             if getattr(brush, "pins_from", None) is not None:
-                from .pins import thin
+                from ..brushes.pins import thin
 
                 region = points[self.pin_regions[i]]
                 brush = brush.with_pins(thin(region, 0.5 * brush.radius))

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
+from ..errors import SceneError
 
 TRIMESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")

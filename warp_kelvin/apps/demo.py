@@ -5,9 +5,9 @@ import time
 
 import numpy as np
 
-from .brushes import KelvinletGrab, KelvinletTwist
-from .integrate import integrate
-from .material import Material
+from ..brushes import KelvinletGrab, KelvinletTwist
+from ..material import Material
+from ..sim.simulator import integrate
 
 
 def bar_points(n=24):
@@ -37,5 +37,6 @@ def run(out=print):
     out(f"warp-kelvin demo: {len(pts)} vertices, 2 brushes (45° twist, tri-scale drag), RK4, 48 steps "
         f"in {seconds:.2f} s (first kernel compile included)")
     out(f"  largest vertex travel: {np.linalg.norm(moved - pts, axis=1).max():.4f}")
+    for integrator, steps in (("euler", 1), ("rk4", 1), ("rk4", 4)):
         det = centre_volume_change(twist, material, integrator=integrator, steps=steps)
         out(f"  twist centre volume ratio, {integrator:5s} × {steps}: {det:.6f}")

@@ -2,10 +2,9 @@
 
 import numpy as np
 import warp as wp
-
 from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
 
-from .errors import SceneError
+from ..errors import SceneError
 from .packing import PRECISIONS, compact_grabs, pack, to_device
 
 

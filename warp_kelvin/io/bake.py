@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .errors import SceneError
-from .timeline import Run
+from ..errors import SceneError
+from ..scene.timeline import Run
 from .writers import WriterUSD
 
 USD_OUTPUT_SUFFIXES = (".usd", ".usda", ".usdc")

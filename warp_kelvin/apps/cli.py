@@ -7,7 +7,7 @@ import time
 from importlib import resources
 from pathlib import Path
 
-from .errors import ConvergenceError, SceneError
+from ..errors import ConvergenceError, SceneError
 
 
 def showcase_path():
@@ -16,7 +16,7 @@ def showcase_path():
 
 
 def _load(path):
-    from .scene import load_scene
+    from ..scene.scene import load_scene
 
     if path is None:
         with resources.as_file(showcase_path()) as p:
@@ -57,7 +57,7 @@ class _Progress:
 
 
 def _bake(args):
-    from .baking import bake, parse_frames
+    from ..io.bake import bake, parse_frames
 
     scene = _load(args.scene)
     output = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.usdc"
@@ -93,7 +93,7 @@ def _check(args):
 
 
 def _schema(args):
-    from .schema import json_schema
+    from ..scene.schema import json_schema
 
     print(json.dumps(json_schema(), indent=2))
     return 0
@@ -117,7 +117,7 @@ def _bench(args):
 
 
 def _preview(args):
-    from .preview import Player, SceneFrames, USDFrames
+    from ..io.preview import Player, SceneFrames, USDFrames
 
     target = Path(args.target)
     if target.suffix.lower() in (".usd", ".usda", ".usdc"):

@@ -5,8 +5,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from .brush_base import Brush, Vec3, check, exactly_one
-from .loads import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
+from .base import Brush, Vec3
+from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
+from .validation import check, exactly_one
 
 SHARP = ("laplacian", "bilaplacian", "cusp", "cusp-bilaplacian")
 
@@ -80,8 +81,8 @@ class KelvinletBrush(Brush):
 
     def generator(self, material, *, time):
         """The unpinned brush as one packed record (see ``records`` for pins)."""
+        from ..sim.packing import BrushKind, Packed
         from .calibration import affine_force_matrix
-        from .packing import BrushKind, Packed
 
         eps, weights = self._ladder()
         kind, load = self._load(time=time)
@@ -100,7 +101,7 @@ class KelvinletBrush(Brush):
         gradients) Kelvinlets per pin, solved so that the pins stay put and the calibration holds."""
         if not self.pins:
             return [self.generator(material, time=time)]
-        from .packing import BrushKind, Packed
+        from ..sim.packing import BrushKind, Packed
 
         eps, weights = self._ladder()
         kind, solution, _ = self._solve_pins(material, center=center, time=time)

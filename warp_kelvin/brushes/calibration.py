@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .errors import BrushError
+from ..errors import BrushError
 
 
 def scale_ladder(radius, scales, scale_ratio):

@@ -3,8 +3,8 @@
 import numpy as np
 import warp as wp
 
-from .errors import SceneError
-from .integrate import Simulator
+from ..errors import SceneError
+from ..sim.simulator import Simulator
 
 
 def resolve_device(name):

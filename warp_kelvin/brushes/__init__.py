@@ -2,11 +2,25 @@
 
 import dataclasses
 
-from .brush_base import Anchor, Brush, Falloff  # noqa: F401  (re-exported)
-from .dynamics import DynamicAffine, DynamicGrab, DynamicPinch, DynamicScale, DynamicTwist
-from .errors import BrushError
-from .falloff_brushes import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist, FieldRotate, FieldTranslate
-from .kelvinlets import KelvinletAffine, KelvinletGrab, KelvinletPinch, KelvinletScale, KelvinletTwist, PinsFrom
+from ..errors import BrushError
+from .base import Anchor, Brush, Falloff  # noqa: F401  (re-exported)
+from .classic import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist
+from .dynamic import (
+    DynamicAffine,
+    DynamicGrab,
+    DynamicPinch,
+    DynamicScale,
+    DynamicTwist,
+)
+from .kelvinlet import (
+    KelvinletAffine,
+    KelvinletGrab,
+    KelvinletPinch,
+    KelvinletScale,
+    KelvinletTwist,
+    PinsFrom,
+)
+from .vector_field import FieldRotate, FieldTranslate
 
 __all__ = ["Anchor", "BRUSH_TYPES", "Brush", "DynamicAffine", "DynamicGrab", "DynamicPinch", "DynamicScale",
            "DynamicTwist", "ClassicGrab", "ClassicScale", "ClassicShear", "ClassicTwist", "Falloff",

@@ -1,0 +1,78 @@
+"""Divergence-free vector-field brushes (von Funck, Theisel & Seidel 2006): v = ∇p × ∇q."""
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .base import Brush, DragStroke, Vec3
+from .validation import check, unit_axis
+
+
+@dataclass(frozen=True, kw_only=True)
+class FieldBrush(Brush):
+    """Divergence-free vector-field brushes (von Funck et al. 2006; MATH.md §8).
+
+    Attributes:
+        inner_radius: r_i ≥ 0: the full transformation inside it.
+        outer_radius: r_o > r_i: exactly zero outside it; a quintic blend (C¹ velocity) between.
+    """
+
+    inner_radius: float
+    outer_radius: float
+
+    def _validate(self):
+        super()._validate()
+        check(self.inner_radius >= 0.0, "inner_radius", self.inner_radius, "a length ≥ 0")
+        check(self.outer_radius > self.inner_radius, "outer_radius", self.outer_radius,
+               f"a length > inner_radius ({self.inner_radius})")
+
+    def _field(self, kind, grad_e, direction):
+        from ..sim.packing import Packed
+
+        return Packed(kind=kind, vector=np.asarray(grad_e, np.float64), direction=np.asarray(direction, np.float64),
+                      eps=np.array([self.inner_radius, self.outer_radius, 0.0]))
+
+
+@dataclass(frozen=True, kw_only=True)
+class FieldTranslate(DragStroke, FieldBrush):
+    """``field.translate``: a drag stroke by ``displacement`` (from ``center``, or along ``path``)."""
+
+    type: ClassVar[str] = "field.translate"
+
+    def _validate(self):
+        FieldBrush._validate(self)
+        self._validate_stroke()
+
+    def generator(self, material, *, time):
+        from ..sim.packing import BrushKind
+
+        d = self.center_velocity(time) * self.duration
+        size = float(np.linalg.norm(d))
+        if size == 0.0:
+            return self._field(BrushKind.FIELD_TRANSLATE, np.zeros(3), np.zeros(3))
+        n = d / size
+        # e = |d| u·r, f = w·r with u × w = d/|d|: pick u ⟂ d, w = n × u.
+        helper = np.eye(3)[int(np.argmin(np.abs(n)))]
+        u = np.cross(n, helper)
+        u /= np.linalg.norm(u)
+        return self._field(BrushKind.FIELD_TRANSLATE, size * u, np.cross(n, u))
+
+
+@dataclass(frozen=True, kw_only=True)
+class FieldRotate(FieldBrush):
+    """``field.rotate``: rotation by ``angle`` (radians) about the unit ``axis`` through the centre."""
+
+    type: ClassVar[str] = "field.rotate"
+    axis: Vec3
+    angle: float
+
+    def _validate(self):
+        super()._validate()
+        unit_axis("axis", self.axis)
+
+    def generator(self, material, *, time):
+        from ..sim.packing import BrushKind
+
+        a = np.asarray(self.axis, np.float64)
+        return self._field(BrushKind.FIELD_ROTATE, self.angle * a, a)
