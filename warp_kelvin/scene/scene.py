@@ -5,6 +5,7 @@ input error is a :class:`SceneError` naming the file, the brush (index and name)
 value and what is allowed.
 """
 
+import dataclasses
 import hashlib
 import json
 import tomllib
@@ -33,27 +34,17 @@ def _pydantic_error(err, raw, file):
         table = raw.get("brush", [])[index] if isinstance(raw.get("brush"), list) else {}
         name = table.get("name") if isinstance(table, dict) and isinstance(table.get("name"), str) else None
         brush = (index, name)
-        loc = loc[3:] if len(loc) > 2 and loc[2] in _brush_types() else loc[2:]
+        loc = loc[2:]
     key = ".".join(loc) or None
     kind = first["type"]
     if kind == "extra_forbidden":
         return SceneError("unknown key", file=file, brush=brush, key=key)
     if kind == "missing":
         return SceneError("missing key", file=file, brush=brush, key=key)
-    if kind in ("union_tag_invalid", "union_tag_not_found"):
-        return SceneError("unknown or missing brush type", file=file, brush=brush, key="type",
-                          value=first.get("input", {}).get("type") if isinstance(first.get("input"), dict) else None,
-                          allowed=", ".join(_brush_types()))
     allowed = first["msg"].removeprefix("Value error, ")
     if first.get("ctx", {}).get("expected"):
         allowed = f"one of {first['ctx']['expected']}"
     return SceneError("invalid value", file=file, brush=brush, key=key, value=first.get("input"), allowed=allowed)
-
-
-def _brush_types():
-    from ..brushes import BRUSH_TYPES
-
-    return tuple(BRUSH_TYPES)
 
 
 @dataclass
@@ -124,9 +115,7 @@ class Scene:
             slices[m.name] = slice(offset, offset + m.vertex_count)
             offset += m.vertex_count
         brushes, pin_regions = [], {}
-        for i, bm in enumerate(model.brush):
-            table = bm.model_dump(exclude_unset=True)
-            table["type"] = bm.type
+        for i, table in enumerate(model.brush):
             try:
                 brush = brush_from_dict(table)
                 _check_references(brush, meshes)
@@ -141,7 +130,7 @@ class Scene:
             "scene": settings,
             "material": model.material.model_dump(),
             "mesh": [_resolved_mesh(spec, base) for spec in specs],
-            "brush": [_jsonable(bm.model_dump(exclude_unset=True) | {"type": bm.type}) for bm in model.brush],
+            "brush": [_resolved_brush(brush, table) for brush, table in zip(brushes, model.brush)],
         }
         return cls(settings, material, meshes, brushes, slices, resolved, Path(file) if file is not None else None,
                    pin_regions)
@@ -189,11 +178,18 @@ def canonical_json(obj):
 
 
 def _jsonable(obj):
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
     return obj
+
+
+def _resolved_brush(brush, table):
+    """A brush table as recorded in provenance: the keys the user gave, with their validated values."""
+    return {"type": brush.type} | {key: _jsonable(getattr(brush, key)) for key in table if key != "type"}
 
 
 def _mesh_specs(tables, where, settings):

@@ -1,14 +1,14 @@
-"""Pydantic v2 models of the scene file; the brush models are generated from the brush dataclasses.
+"""Pydantic v2 models of the scene file's ``[scene]``, ``[[mesh]]`` and ``[material]`` sections.
 
-The models check structure and types (unknown keys forbidden, numbers finite, a union of brush
-models chosen by ``type``); the dataclasses then check meaning (ranges, groups). The JSON Schema
-of the format is ``SceneFile.model_json_schema()``.
+Brush tables are validated once, by the brush dataclasses themselves (``brush_from_dict``); the
+pydantic models of the brushes are generated from those dataclasses and serve only the JSON
+Schema (``json_schema()``), so the schema and the validation cannot drift apart.
 """
 
 import dataclasses
 import types
 import typing
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import (
     BaseModel,
@@ -116,18 +116,24 @@ class MaterialSection(BaseModel):
 
 
 class SceneFile(BaseModel):
-    """A warp-kelvin scene file (TOML)."""
+    """A warp-kelvin scene file (TOML); each ``[[brush]]`` table is checked by ``brush_from_dict``."""
 
     model_config = STRICT
     scene: SceneSection = SceneSection()
     mesh: list[MeshSection] | MeshSection
     material: MaterialSection = MaterialSection()
-    brush: list[BrushModel] = []
+    brush: list[dict[str, Any]] = []
+
+
+class SceneFileSchema(SceneFile):
+    """A warp-kelvin scene file (TOML)."""
+
+    brush: list[BrushModel] = []  # type: ignore[assignment]  # the schema's view of the same tables
 
 
 def json_schema():
     """JSON Schema (draft 2020-12) of the scene format."""
-    schema = SceneFile.model_json_schema()
+    schema = SceneFileSchema.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "warp-kelvin scene"
     return schema
