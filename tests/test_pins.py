@@ -6,6 +6,7 @@ import pytest
 import warp_kelvin as wk
 from warp_kelvin.brushes import pins as pin_solver
 
+from . import reference
 from .helpers import open_stage, stage_points
 
 MATERIAL = wk.Material(shear_modulus=1.0, poisson_ratio=0.4)
@@ -140,3 +141,73 @@ def test_pins_from_needs_a_known_mesh_and_a_nonempty_region():
     brush["pins_from"] = {"mesh": "nose", "box": [[0, 0, 0], [1, 1, 1]]}
     with pytest.raises(wk.SceneError, match="pins_from.mesh"):
         wk.Scene.from_dict(bar_scene(brush))
+
+
+# ν = ½: every Kelvinlet is divergence-free, the trace rows of the gradient pins are redundant.
+INCOMPRESSIBLE = wk.Material(shear_modulus=1.0, poisson_ratio=0.5)
+HALF_TABLES = [
+    pytest.param({"type": "kelvinlet.grab", "displacement": [0.1, 0.4, -0.2]}, None, id="grab"),
+    pytest.param({"type": "kelvinlet.twist", "axis": [0.0, 0.6, 0.8], "angle": 0.7},
+                 0.7 * np.array([[0, -0.8, 0.6], [0.8, 0, 0], [-0.6, 0, 0]]), id="twist"),
+    pytest.param({"type": "kelvinlet.pinch", "matrix": [[0.2, 0.1, 0], [0.1, -0.3, 0], [0, 0, 0.1]]},
+                 np.array([[0.2, 0.1, 0], [0.1, -0.3, 0], [0, 0, 0.1]]), id="pinch"),
+]
+
+
+def _reference_field(solution, x, center, pins, eps, weights, a, b):
+    """u at x (N, 3), real or complex, from tests/reference.py's formulas (float64 NumPy)."""
+    u = reference.compound(reference.grab, x - center, solution.force, eps, weights, a, b)
+    u = u + reference.compound(reference.affine, x - center, solution.force_matrix, eps, weights, a, b)
+    for i, p in enumerate(pins):
+        u = u + reference.compound(reference.grab, x - p, solution.pin_forces[i], eps, weights, a, b)
+        if solution.pin_matrices is not None:
+            u = u + reference.compound(reference.affine, x - p, solution.pin_matrices[i], eps, weights, a, b)
+    return u
+
+
+def _reference_gradient(solution, x, *args):
+    """∇u (3, 3) at one point by complex-step differentiation of the reference field."""
+    columns = []
+    for j in range(3):
+        xc = np.asarray(x, np.complex128).copy()
+        xc[j] += 1e-30j
+        columns.append(_reference_field(solution, xc[None], *args)[0].imag / 1e-30)
+    return np.stack(columns, axis=1)
+
+
+@pytest.mark.parametrize("scales", [1, 3])
+@pytest.mark.parametrize(("table", "target"), HALF_TABLES)
+def test_gradient_pins_hold_exactly_at_poisson_one_half(table, target, scales):
+    center = np.array([0.05, -0.1, 0.02])
+    brush = wk.brush_from_dict({**table, "center": center.tolist(), "radius": 0.3, "scales": scales, "pins": PINS,
+                                "pin_gradients": True})
+    _, solution, _ = brush._solve_pins(INCOMPRESSIBLE, center=center, time=0.0)
+    a, b = reference.coefficients(1.0, 0.5)
+    eps, weights = reference.ladder(0.3, scales, 1.1)
+    args = (center, np.array(PINS), eps, weights, a, b)
+    pins = np.array(PINS)
+    assert np.abs(_reference_field(solution, pins, *args)).max() < 1e-9
+    for p in pins:
+        assert np.abs(_reference_gradient(solution, p, *args)).max() < 1e-9
+    tip = _reference_field(solution, center[None], *args)[0]
+    if target is None:  # grab: the tip moves by Δ
+        np.testing.assert_allclose(tip, table["displacement"], atol=1e-12)
+    else:  # affine: the centre stays, its gradient is the brush's G
+        np.testing.assert_allclose(tip, 0.0, atol=1e-12)
+        np.testing.assert_allclose(_reference_gradient(solution, center, *args), target, atol=1e-9)
+    # The Warp evaluation of the packed records agrees.
+    assert np.abs(wk.displacement(brush, PINS, material=INCOMPRESSIBLE)).max() < 1e-9
+
+
+def test_a_volume_change_at_poisson_one_half_is_named():
+    brush = wk.brush_from_dict({"type": "kelvinlet.affine", "gradient": [[0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]],
+                                "center": [0, 0, 0], "radius": 0.3, "pins": PINS, "pin_gradients": True})
+    with pytest.raises(wk.BrushError, match="incompressible"):
+        wk.displacement(brush, [[0, 0, 0]], material=INCOMPRESSIBLE)
+
+
+def test_singular_pin_system_names_the_closest_pins():
+    brush = wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0, 1.0, 0), pin_gradients=True,
+                             pins=((0.5, 0, 0), (0.9, 0.2, 0), (0.5 + 3e-5, 0, 0)))
+    with pytest.raises(wk.BrushError, match=r"singular.*pins 0 and 2 are 0\.0001 radii apart"):
+        wk.displacement(brush, [[0, 0, 0]], material=MATERIAL)

@@ -5,6 +5,11 @@
 Equations: the brush's own calibration at the centre (u(x0) = Δ for a grab; u(x0) = 0 and
 ∇u(x0) = G for an affine brush), u(p_i) = 0, and with ``pin_gradients`` ∇u(p_i) = 0. Raw brushes
 keep their load and solve only for the pins. Every Kelvinlet uses the brush's own scale ladder.
+
+At ν = ½ (2b = a) every Kelvinlet is divergence-free: the trace of ∇u is zero everywhere, so the
+trace row of each gradient constraint is redundant and the dilation part of each force matrix
+(F = I) produces no field. Both are dropped there: gradient rows and force-matrix unknowns are
+taken in the orthonormal trace-free basis of 3×3 matrices, and the rest stays exact.
 The unit responses are evaluated for all (point, source) pairs at once; gradients are taken by
 complex-step differentiation (exact to rounding: the Kelvinlets are analytic in r).
 """
@@ -16,6 +21,30 @@ import numpy as np
 from ..errors import BrushError
 
 _STEP = 1e-30  # complex step
+
+
+def _trace_free_basis():
+    """(9, 8) orthonormal basis of the trace-free 3×3 matrices, flattened row-major."""
+    q, _ = np.linalg.qr(np.hstack([np.eye(9)[:, [0]] + np.eye(9)[:, [4]] + np.eye(9)[:, [8]], np.eye(9)]))
+    return q[:, 1:9]  # the complement of vec(I)/√3
+
+
+TRACE_FREE = _trace_free_basis()
+
+
+def incompressible(a, b):
+    """2b − a = 0 (ν = ½, to rounding): the Kelvinlets are divergence-free, the scale brush vanishes."""
+    return abs(2.0 * b - a) <= 1e-12 * a
+
+
+def _block_diag(blocks):
+    rows = sum(b.shape[0] for b in blocks)
+    cols = sum(b.shape[1] for b in blocks)
+    out, i, j = np.zeros((rows, cols)), 0, 0
+    for b in blocks:
+        out[i:i + b.shape[0], j:j + b.shape[1]] = b
+        i, j = i + b.shape[0], j + b.shape[1]
+    return out
 
 
 def grab_tensor(r, eps, weights, a, b):
@@ -94,6 +123,24 @@ def check_pin_geometry(center, pins, radius):
                              value=pins[j].tolist(), allowed="distinct pins")
 
 
+def _singular_cause(center, pins, radius, a, b, gradients):
+    """Why the pin system is singular, in words: the closest pins, or ν next to ½ with gradient rows."""
+    nu = 1.0 - a / (4.0 * b)
+    if gradients and 0.0 < 0.5 - nu < 1e-6:
+        return (f"poisson_ratio = {nu:.12g} is {0.5 - nu:.2g} from 0.5, where the trace rows of the gradient "
+                "constraints become redundant; use poisson_ratio = 0.5 exactly (solved without them) or "
+                "a value farther from it")
+    to_centre = np.linalg.norm(pins - center, axis=1)
+    k = int(np.argmin(to_centre))
+    cause = f"pin {k} is {to_centre[k] / radius:.3g} radii from the centre"
+    if len(pins) > 1:
+        d = np.linalg.norm(pins[:, None] - pins[None], axis=-1) + np.eye(len(pins)) * 1e300
+        i, j = sorted(int(v) for v in np.unravel_index(np.argmin(d), d.shape))
+        if d[i, j] < to_centre[k]:
+            cause = f"pins {i} and {j} are {d[i, j] / radius:.3g} radii apart"
+    return f"{cause} (the closest pair); space the pins about a radius apart, or thin them"
+
+
 def solve(*, center, pins, gradients, load_kind, load, ladder, radius):
     """Solve the superposition for one evaluation time.
 
@@ -143,12 +190,30 @@ def solve(*, center, pins, gradients, load_kind, load, ladder, radius):
         mid = np.hstack([cg[0].reshape(9, 3), ag0[0].reshape(9, 9), c_grad])
         matrix = np.vstack([top, mid, np.hstack([own_grab_pins, own_aff_pins, pin_block])])
         rhs = np.concatenate([np.zeros(3), np.asarray(load).ravel(), np.zeros(m_pins)])
-    condition = np.linalg.cond(matrix)
+    # Layout of unknowns and rows: 3-blocks (f, g_i, u rows) and 9-blocks (F, G_i, ∇u rows).
+    col_blocks = {"force": [], "force_matrix": [], "displacement": [3], "gradient": [3, 9]}[load_kind]
+    row_blocks = {"force": [], "force_matrix": [], "displacement": [3], "gradient": [3, 9]}[load_kind]
+    col_blocks = col_blocks + [3] * n + ([9] * n if gradients else [])
+    row_blocks = row_blocks + [3] * n + ([9] * n if gradients else [])
+    a, b = ladder[2], ladder[3]
+    if incompressible(a, b) and 9 in col_blocks:
+        G = np.asarray(load, np.float64)
+        if load_kind == "gradient" and abs(np.trace(G)) > 1e-12 * max(np.abs(G).max(), 1e-300):
+            raise BrushError("a volume change (a trace in the gradient) is impossible for an incompressible "
+                             "material: every Kelvinlet is divergence-free at poisson_ratio = 0.5",
+                             key="material.poisson_ratio", value=0.5, allowed="poisson_ratio < 0.5 for a trace")
+        # Unknown force matrices in the trace-free basis; gradient rows projected on it (trace row dropped).
+        expand = _block_diag([TRACE_FREE if k == 9 else np.eye(k) for k in col_blocks])
+        project = _block_diag([TRACE_FREE.T if k == 9 else np.eye(k) for k in row_blocks])
+    else:
+        expand, project = np.eye(matrix.shape[1]), np.eye(matrix.shape[0])
+    reduced = project @ matrix @ expand
+    condition = np.linalg.cond(reduced)
     if not np.isfinite(condition) or condition > 1e13:
-        raise BrushError(f"the pin system is singular (condition number {condition:.3g}): pins too close "
-                         "to each other or to the centre; space them about a radius apart", key="pins",
-                         value=pins.tolist())
-    x = np.linalg.solve(matrix, rhs)
+        raise BrushError(f"the pin system is singular (condition number {condition:.3g}): "
+                         + _singular_cause(center, pins, radius, a, b, gradients or load_kind == "gradient"),
+                         key="pins", value=pins.tolist())
+    x = expand @ np.linalg.solve(reduced, project @ rhs)
     residual = np.abs(matrix @ x - rhs).max() / max(np.abs(rhs).max(), 1e-300)
     if load_kind == "force":
         force = np.asarray(load, np.float64)
