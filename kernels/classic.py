@@ -4,7 +4,7 @@ from typing import Any
 
 import warp as wp
 
-from .brush import FALLOFF_CONSTANT, FALLOFF_GAUSSIAN, FALLOFF_LINEAR, FALLOFF_SMOOTH
+from .constants import FALLOFF_CONSTANT, FALLOFF_GAUSSIAN, FALLOFF_LINEAR, FALLOFF_SMOOTH
 
 
 @wp.func

@@ -14,9 +14,7 @@ generates as many terms as needed from three-term recurrences instead of typing 
 
 import warp as wp
 
-RESPONSE_PULSE = wp.constant(0)
-RESPONSE_PUSH = wp.constant(1)
-RESPONSE_PULSE_RATE = wp.constant(2)
+from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
 
 # Series for r < SERIES_SWITCH·S with terms up to s^SERIES_ORDER: truncation ~ (r/S)^(2·order − 4)
 # for V'' (< 1e-13 at the switch), while the direct V'' there loses ~1e-16·(S/r)⁷ ≈ 6e-11.

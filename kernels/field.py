@@ -4,7 +4,7 @@ from typing import Any
 
 import warp as wp
 
-from .brush import (
+from .constants import (
     KIND_CLASSIC,
     KIND_DYNAMIC_AFFINE,
     KIND_DYNAMIC_GRAB,
@@ -12,6 +12,7 @@ from .brush import (
     KIND_FIELD_TRANSLATE,
     KIND_KELVINLET_AFFINE,
     KIND_KELVINLET_GRAB,
+    SHARP_REGULARIZED,
 )
 from .dynamic import dynamic_affine, dynamic_grab
 from .classic import classic_field
@@ -31,7 +32,7 @@ def kelvinlet_single(brush: Any, r: Any, eps: Any, a: Any, b: Any):
 @wp.func
 def kelvinlet_compound(brush: Any, r: wp.vec3d):
     """Multi-scale Kelvinlet Σ_i w_i u_εi, or a sharp Kelvinlet, evaluated in float64."""
-    if brush.kernel != 0:
+    if brush.kernel != SHARP_REGULARIZED:
         return sharp_grab(r, wp.vec3d(brush.vector), brush.eps[0], brush.a, brush.b, brush.kernel)
     if brush.kind == KIND_KELVINLET_GRAB:
         return compound_grab(r, wp.vec3d(brush.vector), brush.eps, brush.weights, brush.scale_count, brush.a, brush.b)
@@ -55,7 +56,7 @@ def brush_field(brush: Any, x: Any, tau: Any):
     r = x - c
     u = r * type(tau)(0.0)
     if brush.kind == KIND_KELVINLET_GRAB or brush.kind == KIND_KELVINLET_AFFINE:
-        if brush.scale_count == 1 and brush.kernel == 0:
+        if brush.scale_count == 1 and brush.kernel == SHARP_REGULARIZED:
             u = kelvinlet_single(brush, r, type(tau)(brush.eps[0]), type(tau)(brush.a), type(tau)(brush.b))
         else:
             # Compounds cancel (Σw = 0): the 1 : 1.1 : 1.21 tri-scale sum is ~45× smaller than its
@@ -91,7 +92,7 @@ def field_at(
     for j in range(brushes.shape[0]):
         brush = brushes[j]
         if brush.targeted == 0 or targets[j, mesh] != wp.uint8(0):
-            if brush.kind == KIND_KELVINLET_GRAB and brush.scale_count == 1 and brush.kernel == 0:
+            if brush.kind == KIND_KELVINLET_GRAB and brush.scale_count == 1 and brush.kernel == SHARP_REGULARIZED:
                 u = u + fast_grab(brush, x, tau)
             else:
                 u = u + brush_field(brush, x, tau)

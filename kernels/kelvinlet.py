@@ -8,6 +8,8 @@ from typing import Any
 
 import warp as wp
 
+from .constants import SHARP_BILAPLACIAN, SHARP_CUSP, SHARP_CUSP_BILAPLACIAN, SHARP_LAPLACIAN
+
 
 @wp.func
 def grab_AB(r2: Any, eps: Any, a: Any, b: Any):
@@ -155,16 +157,16 @@ def sharp_cusp_bilaplacian(r: wp.vec3d, f: wp.vec3d, eps: wp.float64, a: wp.floa
 
 @wp.func
 def sharp_grab(r: wp.vec3d, f: wp.vec3d, eps: wp.float64, a: wp.float64, b: wp.float64, kernel: wp.int32):
-    """Sharp grab of the given kernel (1 Laplacian, 2 bi-Laplacian, 3 cusp, 4 cusp bi-Laplacian)."""
+    """Sharp grab of the given kernel (a SharpKernel: Laplacian, bi-Laplacian, cusp, cusp bi-Laplacian)."""
     u = wp.vec3d()
-    if kernel == 1:
+    if kernel == SHARP_LAPLACIAN:
         A, B = sharp_laplacian_AB(wp.dot(r, r), eps, a, b)
         u = A * f + (B * wp.dot(r, f)) * r
-    elif kernel == 2:
+    elif kernel == SHARP_BILAPLACIAN:
         A, B = sharp_bilaplacian_AB(wp.dot(r, r), eps, a, b)
         u = A * f + (B * wp.dot(r, f)) * r
-    elif kernel == 3:
+    elif kernel == SHARP_CUSP:
         u = sharp_cusp(r, f, eps, a, b)
-    elif kernel == 4:
+    elif kernel == SHARP_CUSP_BILAPLACIAN:
         u = sharp_cusp_bilaplacian(r, f, eps, a, b)
     return u

@@ -3,7 +3,9 @@
 import dataclasses
 
 from ..errors import BrushError
-from .base import Anchor, Brush, Falloff  # noqa: F401  (re-exported)
+from warp_kelvin.kernels.constants import Falloff
+
+from .base import Anchor, Brush
 from .classic import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist
 from .dynamic import (
     DynamicAffine,

@@ -8,7 +8,6 @@ raises :class:`BrushError` naming the key, the value and what is allowed.
 import dataclasses
 import typing
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import ClassVar
 
 import numpy as np
@@ -18,15 +17,6 @@ from .validation import check, convert, exactly_one
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 Knot = tuple[float, float, float, float]
-
-
-class Falloff(IntEnum):
-    """Classic falloffs of d = |x − c|/radius (mirrored by ``FALLOFF_*`` in the kernels)."""
-
-    SMOOTH = 0  # (1 − d²)³
-    LINEAR = 1  # 1 − d
-    CONSTANT = 2  # 1
-    GAUSSIAN = 3  # (e^(−4.5d²) − e^(−4.5))/(1 − e^(−4.5))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -147,17 +137,14 @@ class Brush(BrushBase):
         k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
         return (points[k + 1] - points[k]) / (times[k + 1] - times[k])
 
-    def records(self, material, *, center, time):
-        """Packed records of the generator at ``time`` with the centre at ``center`` (one for most brushes)."""
-        return [self.generator(material, time=time)]
+    def field_terms(self, material, *, center, time):
+        """The generator's terms at ``time`` with the centre at ``center`` (one for most brushes)."""
+        return [self.field_term(material, time=time)]
 
-    def generator(self, material, *, time):
-        """The displacement field of the whole event at ``time`` (velocity × duration), packed.
-
-        Returns a :class:`warp_kelvin.packing.Packed` (float64, host side).
-        """
+    def field_term(self, material, *, time):
+        """The displacement field of the whole event at ``time`` (velocity × duration), as one term
+        of ``warp_kelvin.brushes.fields`` (float64)."""
         raise NotImplementedError
-
 
 
 @dataclass(frozen=True, kw_only=True)

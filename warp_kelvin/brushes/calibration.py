@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from warp_kelvin.kernels.constants import SharpKernel
+
 from ..errors import BrushError
 
 
@@ -55,16 +57,18 @@ def affine_force_matrix(gradient, a, b, eps, weights):
     return F / float(np.sum(weights[used] / eps[used] ** 3))
 
 
-# Sharp Kelvinlets (MATH.md §6): kernel name -> (id in the kernels, A(0)·ε^k/(3a − 2b), k).
-SHARP_KERNELS = {
-    "laplacian": (1, -2.5, 3),
-    "bilaplacian": (2, 52.5, 5),
-    "cusp": (3, 1.0, 1),
-    "cusp-bilaplacian": (4, 315.0, 5),
+# Sharp Kelvinlets (de Goes & James 2019): A(0) = c·(3a − 2b)/ε^k, kernel -> (c, k).
+SHARP_CENTER = {
+    SharpKernel.LAPLACIAN: (-2.5, 3),
+    SharpKernel.BILAPLACIAN: (52.5, 5),
+    SharpKernel.CUSP: (1.0, 1),
+    SharpKernel.CUSP_BILAPLACIAN: (315.0, 5),
 }
 
 
 def sharp_center_coefficient(kernel, a, b, eps):
-    """A(0) of a sharp grab: the centre moves by A(0)·f."""
-    _, c, k = SHARP_KERNELS[kernel]
+    """A(0) of a sharp grab (``kernel``: a SharpKernel or its scene-file name): the centre moves by A(0)·f."""
+    if isinstance(kernel, str):
+        kernel = SharpKernel[kernel.upper().replace("-", "_")]
+    c, k = SHARP_CENTER[kernel]
     return c * (3.0 * a - 2.0 * b) / eps**k

@@ -6,7 +6,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Brush, DragStroke, Falloff, Mat3, Vec3
+from warp_kelvin.kernels.constants import Falloff
+
+from .base import Brush, DragStroke, Mat3, Vec3
+from .fields import ClassicTerm
 from .validation import check, skew, unit_axis
 
 
@@ -29,12 +32,12 @@ class ClassicBrush(Brush):
         check(self.falloff in names, "falloff", self.falloff, ", ".join(names))
 
     def _classic(self, *, translation=None, generator=None):
-        from ..sim.packing import BrushKind, Packed
-
-        return Packed(kind=BrushKind.CLASSIC,
-                      vector=np.zeros(3) if translation is None else translation,
-                      matrix=np.zeros((3, 3)) if generator is None else np.asarray(generator, np.float64),
-                      falloff=Falloff[self.falloff.upper()], inv_radius=1.0 / self.radius)
+        term = ClassicTerm(falloff=Falloff[self.falloff.upper()], radius=self.radius)
+        if translation is not None:
+            term.translation = np.asarray(translation, np.float64)
+        if generator is not None:
+            term.generator = np.asarray(generator, np.float64)
+        return term
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -47,7 +50,7 @@ class ClassicGrab(DragStroke, ClassicBrush):
         ClassicBrush._validate(self)
         self._validate_stroke()
 
-    def generator(self, material, *, time):
+    def field_term(self, material, *, time):
         return self._classic(translation=self.center_velocity(time) * self.duration)
 
 
@@ -63,7 +66,7 @@ class ClassicTwist(ClassicBrush):
         super()._validate()
         unit_axis("axis", self.axis)
 
-    def generator(self, material, *, time):
+    def field_term(self, material, *, time):
         return self._classic(generator=skew(np.asarray(self.axis) * self.angle))
 
 
@@ -78,7 +81,7 @@ class ClassicScale(ClassicBrush):
         super()._validate()
         check(self.factor > -1.0, "factor", self.factor, "a number > -1 (the final stretch is 1 + factor)")
 
-    def generator(self, material, *, time):
+    def field_term(self, material, *, time):
         return self._classic(generator=math.log1p(self.factor) * np.eye(3))
 
 
@@ -89,5 +92,5 @@ class ClassicShear(ClassicBrush):
     type: ClassVar[str] = "classic.shear"
     matrix: Mat3
 
-    def generator(self, material, *, time):
+    def field_term(self, material, *, time):
         return self._classic(generator=self.matrix)

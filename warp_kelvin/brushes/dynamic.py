@@ -15,7 +15,11 @@ from typing import ClassVar
 import numpy as np
 
 from ..errors import BrushError
+from warp_kelvin.kernels.constants import Response
+
 from .base import BrushBase, Vec3
+from .calibration import affine_force_matrix
+from .fields import DynamicTerm
 from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
 from .validation import check, exactly_one
 
@@ -151,13 +155,11 @@ class DynamicBrush(BrushBase):
 
         return _peak(value, eps / beta)
 
-    def records(self, material, *, center=None, time=None, velocity=False):
-        """Packed records, one per load term: displacement responses (push, or pulse for an impulse)
-        or, with ``velocity``, their time derivatives (pulse, or ∂t pulse)."""
-        from ..sim.packing import Packed, Response
-
+    def load_terms(self, material, *, velocity):
+        """One DynamicTerm per load term of the profile: displacement responses (push, or pulse for an
+        impulse) or, with ``velocity``, their time derivatives (pulse, or ∂t pulse)."""
         alpha, beta, pressure = wave_speeds(material)
-        kind, load = _calibrated_load(self, material)
+        grab, load = _calibrated_load(self, material)
         impulse = self.profile == "impulse"
         if velocity:
             response = Response.PULSE_RATE if impulse else Response.PULSE
@@ -165,32 +167,25 @@ class DynamicBrush(BrushBase):
             response = Response.PULSE if impulse else Response.PUSH
         out = []
         for onset, coefficient in self._terms():
-            p = Packed(kind=kind, response=response, pressure=pressure, onset=onset, alpha=alpha if pressure else 0.0,
-                       beta=beta, density=material.density, eps=np.array([self.radius, 0.0, 0.0]),
-                       weights=np.array([1.0, 0.0, 0.0]), a=material.a, b=material.b)
-            if kind == _grab_kind():
-                p.vector = coefficient * load
+            term = DynamicTerm(onset=onset, response=response, radius=self.radius, alpha=alpha if pressure else 0.0,
+                               beta=beta, pressure=pressure, density=material.density, a=material.a, b=material.b)
+            if grab:
+                term.force = coefficient * load
             else:
-                p.matrix = coefficient * load
-            out.append(p)
+                term.force_matrix = coefficient * load
+            out.append(term)
         return out
 
     def _dynamic_load(self, material):
-        """(record kind, f or F) for one unit load term."""
+        """(grab?, f or F) for one unit load term: True and a force, or False and a force matrix."""
         raise NotImplementedError
 
 
 @lru_cache(maxsize=256)
 def _calibrated_load(brush, material):
-    """(kind, load) of one unit load term, computed once per brush and material (an impulse's
+    """(grab?, load) of one unit load term, computed once per brush and material (an impulse's
     calibration searches for the peak over time)."""
     return brush._dynamic_load(material)
-
-
-def _grab_kind():
-    from ..sim.packing import BrushKind
-
-    return BrushKind.DYNAMIC_GRAB
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -211,12 +206,12 @@ class DynamicGrab(DynamicBrush):
 
     def _dynamic_load(self, material):
         if self.force is not None:
-            return _grab_kind(), np.asarray(self.force, np.float64)
+            return True, np.asarray(self.force, np.float64)
         delta = np.asarray(self.displacement, np.float64)
         if self.profile != "impulse":
-            return _grab_kind(), delta * self._static_grab_factor(material)
+            return True, delta * self._static_grab_factor(material)
         peak = self._impulse_peak(material, lambda Ua, Ub: Ua[0] + 2 * Ub[0])  # A(0, t) = U_α + 2U_β
-        return _grab_kind(), delta / peak
+        return True, delta / peak
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -230,12 +225,9 @@ class DynamicAffineBrush(DynamicBrush):
         self._validate_load()
 
     def _dynamic_load(self, material):
-        from ..sim.packing import BrushKind
-        from .calibration import affine_force_matrix
-
         kind, value = self._load()
         if kind == "force_matrix":
-            return BrushKind.DYNAMIC_AFFINE, value
+            return False, value
         one = np.array([self.radius, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
         F = affine_force_matrix(value, material.a, material.b, *one)
         if self.profile == "impulse":
@@ -250,7 +242,7 @@ class DynamicAffineBrush(DynamicBrush):
             if peak == 0.0:
                 raise BrushError("this gradient produces no centre gradient", key="gradient")
             F = F * np.linalg.norm(value) / peak
-        return BrushKind.DYNAMIC_AFFINE, F
+        return False, F
 
 
 @dataclass(frozen=True, kw_only=True)

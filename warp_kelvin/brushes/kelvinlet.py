@@ -5,11 +5,16 @@ from typing import ClassVar
 
 import numpy as np
 
+from warp_kelvin.kernels.constants import SharpKernel
+
+from . import pins as pin_solver
 from .base import Brush, Vec3
+from .calibration import affine_force_matrix, grab_center_coefficient, scale_ladder, sharp_center_coefficient
+from .fields import KelvinletTerm
 from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
 from .validation import check, exactly_one
 
-SHARP = ("laplacian", "bilaplacian", "cusp", "cusp-bilaplacian")
+SHARP = tuple(k.label for k in SharpKernel if k is not SharpKernel.REGULARIZED)
 
 
 @dataclass(frozen=True)
@@ -65,8 +70,6 @@ class KelvinletBrush(Brush):
         return replace(self, pins=pins, pins_from=None)
 
     def _ladder(self):
-        from .calibration import scale_ladder
-
         return scale_ladder(self.radius, self.scales, self.scale_ratio)
 
     def _load(self, *, time):
@@ -75,51 +78,41 @@ class KelvinletBrush(Brush):
 
     def center_coefficient(self, material):
         """A_c(0): a raw grab force f moves the centre by A_c(0)·f (compound-aware)."""
-        from .calibration import grab_center_coefficient
-
         return grab_center_coefficient(material.a, material.b, *self._ladder())
 
-    def generator(self, material, *, time):
-        """The unpinned brush as one packed record (see ``records`` for pins)."""
-        from ..sim.packing import BrushKind, Packed
-        from .calibration import affine_force_matrix
-
+    def field_term(self, material, *, time):
+        """The unpinned brush's generator at ``time``: one KelvinletTerm (see ``field_terms`` for pins)."""
         eps, weights = self._ladder()
         kind, load = self._load(time=time)
         common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
         if kind in ("displacement", "force"):
             f = load / self.center_coefficient(material) if kind == "displacement" else load
-            return Packed(kind=BrushKind.KELVINLET_GRAB, vector=f, kernel=self._kernel_id(), **common)
+            return KelvinletTerm(force=f, kernel=self._sharp_kernel(), **common)
         F = affine_force_matrix(load, material.a, material.b, eps, weights) if kind == "gradient" else load
-        return Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=F, **common)
+        return KelvinletTerm(force_matrix=F, **common)
 
-    def _kernel_id(self):
-        return 0
+    def _sharp_kernel(self):
+        return SharpKernel.REGULARIZED
 
-    def records(self, material, *, center, time):
-        """Packed records at ``time`` with the centre at ``center``: the brush, and one (or two, with
-        gradients) Kelvinlets per pin, solved so that the pins stay put and the calibration holds."""
+    def field_terms(self, material, *, center, time):
+        """The generator's terms at ``time`` with the centre at ``center``: the brush, and one (or two,
+        with gradients) Kelvinlets per pin, solved so that the pins stay put and the calibration holds."""
         if not self.pins:
-            return [self.generator(material, time=time)]
-        from ..sim.packing import BrushKind, Packed
-
+            return [self.field_term(material, time=time)]
         eps, weights = self._ladder()
         kind, solution, _ = self._solve_pins(material, center=center, time=time)
         common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
-        records = [Packed(kind=BrushKind.KELVINLET_GRAB, vector=solution.force, **common)]
+        terms = [KelvinletTerm(force=solution.force, **common)]
         if kind in ("gradient", "force_matrix"):
-            records.append(Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=solution.force_matrix, **common))
+            terms.append(KelvinletTerm(force_matrix=solution.force_matrix, **common))
         for i, p in enumerate(np.asarray(self.pins)):
-            records.append(Packed(kind=BrushKind.KELVINLET_GRAB, vector=solution.pin_forces[i], fixed=p, **common))
+            terms.append(KelvinletTerm(force=solution.pin_forces[i], fixed=p, **common))
             if solution.pin_matrices is not None:
-                records.append(Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=solution.pin_matrices[i], fixed=p,
-                                      **common))
-        return records
+                terms.append(KelvinletTerm(force_matrix=solution.pin_matrices[i], fixed=p, **common))
+        return terms
 
     def _solve_pins(self, material, *, center, time):
         """(load kind, PinSolution, ladder) for the centre at ``center`` and the load at ``time``."""
-        from . import pins as pin_solver
-
         eps, weights = self._ladder()
         used = eps > 0
         ladder = (eps[used], weights[used], material.a, material.b)
@@ -130,8 +123,6 @@ class KelvinletBrush(Brush):
 
     def pin_residual(self, material, points, *, time):
         """max |u| over ``points`` relative to the brush's scale (|Δ|, or |G|·radius), in float64."""
-        from . import pins as pin_solver
-
         center = self.center_at(time)
         kind, solution, ladder = self._solve_pins(material, center=center, time=time)
         u = pin_solver.field_at(points, solution, center=center, pins=np.asarray(self.pins), ladder=ladder)
@@ -178,16 +169,12 @@ class KelvinletGrab(KelvinletBrush):
         return "displacement", self.center_velocity(time) * self.duration
 
     def center_coefficient(self, material):
-        from .calibration import sharp_center_coefficient
-
         if self.kernel != "regularized":
             return sharp_center_coefficient(self.kernel, material.a, material.b, self.radius)
         return super().center_coefficient(material)
 
-    def _kernel_id(self):
-        from .calibration import SHARP_KERNELS
-
-        return SHARP_KERNELS[self.kernel][0] if self.kernel != "regularized" else 0
+    def _sharp_kernel(self):
+        return SharpKernel[self.kernel.upper().replace("-", "_")]
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -6,6 +6,7 @@ from typing import ClassVar
 import numpy as np
 
 from .base import Brush, DragStroke, Vec3
+from .fields import VectorFieldTerm
 from .validation import check, unit_axis
 
 
@@ -27,11 +28,10 @@ class FieldBrush(Brush):
         check(self.outer_radius > self.inner_radius, "outer_radius", self.outer_radius,
                f"a length > inner_radius ({self.inner_radius})")
 
-    def _field(self, kind, grad_e, direction):
-        from ..sim.packing import Packed
-
-        return Packed(kind=kind, vector=np.asarray(grad_e, np.float64), direction=np.asarray(direction, np.float64),
-                      eps=np.array([self.inner_radius, self.outer_radius, 0.0]))
+    def _field(self, *, rotate, grad_e, direction):
+        return VectorFieldTerm(rotate=rotate, grad_e=np.asarray(grad_e, np.float64),
+                               direction=np.asarray(direction, np.float64), inner_radius=self.inner_radius,
+                               outer_radius=self.outer_radius)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,19 +44,17 @@ class FieldTranslate(DragStroke, FieldBrush):
         FieldBrush._validate(self)
         self._validate_stroke()
 
-    def generator(self, material, *, time):
-        from ..sim.packing import BrushKind
-
+    def field_term(self, material, *, time):
         d = self.center_velocity(time) * self.duration
         size = float(np.linalg.norm(d))
         if size == 0.0:
-            return self._field(BrushKind.FIELD_TRANSLATE, np.zeros(3), np.zeros(3))
+            return self._field(rotate=False, grad_e=np.zeros(3), direction=np.zeros(3))
         n = d / size
         # e = |d| u·r, f = w·r with u × w = d/|d|: pick u ⟂ d, w = n × u.
         helper = np.eye(3)[int(np.argmin(np.abs(n)))]
         u = np.cross(n, helper)
         u /= np.linalg.norm(u)
-        return self._field(BrushKind.FIELD_TRANSLATE, size * u, np.cross(n, u))
+        return self._field(rotate=False, grad_e=size * u, direction=np.cross(n, u))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,8 +69,6 @@ class FieldRotate(FieldBrush):
         super()._validate()
         unit_axis("axis", self.axis)
 
-    def generator(self, material, *, time):
-        from ..sim.packing import BrushKind
-
+    def field_term(self, material, *, time):
         a = np.asarray(self.axis, np.float64)
-        return self._field(BrushKind.FIELD_ROTATE, self.angle * a, a)
+        return self._field(rotate=True, grad_e=self.angle * a, direction=a)

@@ -18,6 +18,7 @@ from .. import __version__
 from ..brushes import brush_from_dict
 from ..errors import BrushError, SceneError
 from ..material import Material
+from ..sim.packing import pack
 from .meshes import load_mesh, resolve_path
 from .primitives import PRIMITIVES
 
@@ -122,7 +123,7 @@ class Scene:
                 if getattr(brush, "pins_from", None) is not None:
                     pin_regions[i] = _pin_region(brush.pins_from, meshes, slices)
                 if brush.anchor is None:  # surface errors (a scale brush at ν = ½, singular pins) now
-                    brush.records(material, center=brush.center_at(brush.start), time=brush.start)
+                    pack(brush, material, time=brush.start, velocity=False)
             except BrushError as err:
                 raise err.located(file=where, brush=(i, table.get("name"))) from None
             brushes.append(brush)

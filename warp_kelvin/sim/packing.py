@@ -1,37 +1,23 @@
-"""Packing brushes into the device records the kernels read (``BrushF32``/``BrushF64``)."""
+"""Packing brushes into the device records the kernels read (``BrushF32``/``BrushF64``).
+
+Brushes describe their fields as terms (``warp_kelvin.brushes.fields``); one function per family
+maps a term to the host-side image of its record (``Packed``), and ``to_device`` uploads them.
+"""
 
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 import numpy as np
 import warp as wp
 from warp_kelvin.kernels import GRAB_ROWS, BrushF32, BrushF64
+from warp_kelvin.kernels.constants import BrushKind, SharpKernel
+
+from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
 
 # precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)
 PRECISIONS = {
     "float32": (BrushF32, wp.vec3f, np.float32, wp.float32),
     "float64": (BrushF64, wp.vec3d, np.float64, wp.float64),
 }
-
-
-class BrushKind(IntEnum):
-    """Field families evaluated by the kernels (mirrors ``KIND_*`` in ``kernels/brush.py``)."""
-
-    KELVINLET_GRAB = 0
-    KELVINLET_AFFINE = 1
-    CLASSIC = 2
-    FIELD_TRANSLATE = 3
-    FIELD_ROTATE = 4
-    DYNAMIC_GRAB = 5
-    DYNAMIC_AFFINE = 6
-
-
-class Response(IntEnum):
-    """Dynamic Kelvinlet responses (mirrors ``RESPONSE_*`` in ``kernels/dynamic.py``)."""
-
-    PULSE = 0
-    PUSH = 1
-    PULSE_RATE = 2
 
 
 @dataclass
@@ -68,6 +54,46 @@ class Packed:
         return self
 
 
+def pack_kelvinlet(term):
+    """A regularized, compound or sharp Kelvinlet (grab or affine)."""
+    common = dict(eps=term.eps, weights=term.weights, scale_count=term.scale_count, a=term.a, b=term.b,
+                  fixed=term.fixed)
+    if term.force is not None:
+        return Packed(kind=BrushKind.KELVINLET_GRAB, vector=term.force, kernel=int(term.kernel), **common)
+    return Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=term.force_matrix, **common)
+
+
+def pack_classic(term):
+    """A classic falloff brush."""
+    return Packed(kind=BrushKind.CLASSIC, vector=term.translation, matrix=term.generator, falloff=int(term.falloff),
+                  inv_radius=1.0 / term.radius)
+
+
+def pack_vector_field(term):
+    """A divergence-free vector-field brush (the record's eps holds the inner and outer radius)."""
+    return Packed(kind=BrushKind.FIELD_ROTATE if term.rotate else BrushKind.FIELD_TRANSLATE, vector=term.grad_e,
+                  direction=term.direction, eps=np.array([term.inner_radius, term.outer_radius, 0.0]))
+
+
+def pack_dynamic(term):
+    """One load term of a dynamic Kelvinlet."""
+    common = dict(response=int(term.response), pressure=term.pressure, onset=term.onset, alpha=term.alpha,
+                  beta=term.beta, density=term.density, eps=np.array([term.radius, 0.0, 0.0]),
+                  weights=np.array([1.0, 0.0, 0.0]), a=term.a, b=term.b)
+    if term.force is not None:
+        return Packed(kind=BrushKind.DYNAMIC_GRAB, vector=term.force, **common)
+    return Packed(kind=BrushKind.DYNAMIC_AFFINE, matrix=term.force_matrix, **common)
+
+
+PACKERS = {KelvinletTerm: pack_kelvinlet, ClassicTerm: pack_classic, VectorFieldTerm: pack_vector_field,
+           DynamicTerm: pack_dynamic}
+
+
+def pack_terms(terms):
+    """Host-side records of a list of field terms, one family function each."""
+    return [PACKERS[type(term)](term) for term in terms]
+
+
 def pack(brush, material, *, time, velocity, inside=None, targeted=False):
     """Pack one brush (one or more records) with its centre where it is at absolute ``time``.
 
@@ -80,12 +106,12 @@ def pack(brush, material, *, time, velocity, inside=None, targeted=False):
     inside = time if inside is None else inside
     center = brush.center_at(time)
     if brush.dynamic:  # load terms at a fixed centre, already velocities when asked for
-        records = brush.records(material, velocity=velocity)
+        records = pack_terms(brush.load_terms(material, velocity=velocity))
         for packed in records:
             packed.targeted = targeted
             packed.center = center
         return records
-    records = brush.records(material, center=center, time=inside)
+    records = pack_terms(brush.field_terms(material, center=center, time=inside))
     for packed in records:
         packed.targeted = targeted
         packed.center = center if packed.fixed is None else packed.fixed
@@ -98,7 +124,8 @@ def pack(brush, material, *, time, velocity, inside=None, targeted=False):
 
 def is_plain_grab(p):
     """A record the compact grab kernel can take: single-scale regularized grab on every mesh."""
-    return p.kind == BrushKind.KELVINLET_GRAB and p.scale_count == 1 and p.kernel == 0 and not p.targeted
+    return (p.kind == BrushKind.KELVINLET_GRAB and p.scale_count == 1 and p.kernel == SharpKernel.REGULARIZED
+            and not p.targeted)
 
 
 def grabs_to_device(packed_list, *, precision, device):
