@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
+from .mesh_files import POLYGON_SUFFIXES, read_mesh_file
 
 TRIMESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
@@ -169,7 +170,8 @@ def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
                         subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim))
     if spec.get("prim") is not None:
         raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
-    points, counts, indices = _read_trimesh(path, f"{key}.path")
+    reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons
+    points, counts, indices = reader(path, f"{key}.path")
     return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform)
 
 
