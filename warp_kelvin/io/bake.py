@@ -47,7 +47,18 @@ def _check_output(output, scene, overlay):
                              key="--overlay", value=[m.name for m in scene.meshes])
         if Path(scene.meshes[0].source[0]) == output.resolve():
             raise SceneError("the overlay cannot replace its own source", key="output", value=str(output))
+    for mesh in scene.meshes:
+        if mesh.file is not None and (Path(mesh.file) == output.resolve() or _same_file(mesh.file, output)):
+            raise SceneError(f"the output is the file mesh {mesh.name!r} is read from; a bake never replaces its "
+                             "input", key="output", value=str(output), allowed="another path")
     return output
+
+
+def _same_file(a, b):
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # b does not exist yet
+        return False
 
 
 def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32,

@@ -28,6 +28,7 @@ class MeshData:
         subdivision_scheme: ``none`` unless a USD source says otherwise.
         has_normals: the source had normals (the output recomputes them per frame).
         source: the USD file and prim path the mesh came from, or None.
+        file: the mesh file it was read from (absolute, symlinks resolved), or None for a primitive.
     """
 
     name: str
@@ -38,6 +39,7 @@ class MeshData:
     subdivision_scheme: str = "none"
     has_normals: bool = False
     source: tuple | None = None
+    file: str | None = None
     _triangles: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -133,18 +135,47 @@ def _read_usd(path, prim_path, key, *, up_axis, meters_per_unit):
     return points, counts, indices, to_world, scheme, normals, str(prim.GetPath())
 
 
+PACKAGE_PATH = re.compile(r"([A-Za-z_][\w.]+):(.+)")
+
+
+def package_folder(name):
+    """The folder of an installed distribution's package ``name`` (dotted: a subpackage), or None.
+
+    Nothing is imported: the top-level name must be listed by an installed distribution's metadata
+    (``importlib.metadata``), so a module that is merely importable (``this``, an ``evilmod.py`` in
+    the working folder) is never a package here. The folder is the distribution's own, or (an
+    editable install) where the import system would find the top-level package, located without
+    running it; subpackages are folders below it.
+    """
+    from importlib import metadata
+    from importlib.util import find_spec
+
+    parts = name.split(".")
+    if not all(part.isidentifier() for part in parts):
+        return None
+    distributions = metadata.packages_distributions().get(parts[0])
+    if not distributions:
+        return None
+    tops = [Path(str(metadata.distribution(d).locate_file(parts[0]))).absolute() for d in dict.fromkeys(distributions)]
+    spec = find_spec(parts[0])  # a top-level name: finders run, the module does not
+    tops += [Path(p) for p in (spec.submodule_search_locations or ())] if spec is not None else []
+    for top in tops:
+        folder = top.joinpath(*parts[1:])
+        if folder.is_dir():
+            return folder
+    return None
+
+
 def resolve_path(text, base_dir):
     """A mesh path: relative to the scene file, or ``package:inner/path`` inside an installed package.
 
     ``warp:examples/assets/bunny.usd`` is the Stanford bunny shipped in the warp-lang wheel.
     """
-    match = re.fullmatch(r"([A-Za-z_][\w.]+):(.+)", text)
+    match = PACKAGE_PATH.fullmatch(text)
     if match:
-        from importlib import resources
-        from importlib.util import find_spec
-
-        if find_spec(match.group(1)) is not None:
-            return Path(str(resources.files(match.group(1)) / match.group(2)))
+        folder = package_folder(match.group(1))
+        if folder is not None:
+            return folder / match.group(2)
     path = Path(text).expanduser()
     return path if path.is_absolute() else Path(base_dir) / path
 
@@ -161,18 +192,22 @@ def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
     path = resolve_path(spec["path"], base_dir)
     suffix = path.suffix.lower()
     if not path.is_file():
-        raise SceneError("mesh file not found", key=f"{key}.path", value=str(spec["path"]))
+        match = PACKAGE_PATH.fullmatch(spec["path"])
+        hint = "" if match is None or package_folder(match.group(1)) else f" ({match.group(1)!r} is not an installed package)"
+        raise SceneError(f"mesh file not found{hint}", key=f"{key}.path", value=str(spec["path"]))
     if suffix in USD_SUFFIXES:
         points, counts, indices, to_world, scheme, normals, prim = _read_usd(
             path, spec.get("prim"), f"{key}.path", up_axis=up_axis, meters_per_unit=meters_per_unit)
         to_world = to_world @ transform
         return MeshData(spec["name"], apply(to_world, points), counts, indices, to_world=to_world,
-                        subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim))
+                        subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim),
+                        file=str(path.resolve()))
     if spec.get("prim") is not None:
         raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
     reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons
     points, counts, indices = reader(path, f"{key}.path")
-    return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform)
+    return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform,
+                    file=str(path.resolve()))
 
 
 def fan_triangles(counts, indices):

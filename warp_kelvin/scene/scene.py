@@ -91,6 +91,9 @@ class Scene:
         settings = model.scene.model_dump()
         if settings["name"] is None:
             settings["name"] = Path(file).stem if file is not None else "scene"
+        if not is_plain_name(settings["name"]):
+            raise SceneError("the scene name names the output file, so it must be a plain file name", file=where,
+                             key="scene.name", value=settings["name"], allowed=PLAIN_NAME_RULE)
         if settings["frame_end"] < settings["frame_start"]:
             raise SceneError("frame_end is before frame_start", file=where, key="scene.frame_end",
                              value=settings["frame_end"], allowed=f"≥ frame_start ({settings['frame_start']})")
@@ -172,6 +175,15 @@ class Scene:
 
         return {"package": "warp-kelvin", "version": __version__, "warp": warp.config.version, "device": str(device),
                 "precision": precision, "scene": canonical_json(self.resolved), "scene_hash": self.hash}
+
+
+PLAIN_NAME_RULE = "a file name without a folder: no '/', '\\' or NUL, not empty, '.' or '..'"
+
+
+def is_plain_name(name):
+    """A plain file stem: ``<name>.usdc`` stays in the folder it is put in."""
+    return (isinstance(name, str) and name not in ("", ".", "..")
+            and not any(c in name for c in ("/", "\\", "\0")))
 
 
 def canonical_json(obj):
