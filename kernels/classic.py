@@ -1,4 +1,4 @@
-"""Classic falloff brushes (MATH.md §7): a transformation generator times a falloff w(d)."""
+"""Classic falloff brushes: a transformation generator times a falloff w(d)."""
 
 from typing import Any
 

@@ -1,7 +1,7 @@
-"""Dynamic Kelvinlets (de Goes & James 2018; MATH.md §5), evaluated in float64.
+"""Dynamic Kelvinlets (de Goes & James 2018), evaluated in float64.
 
 Each wave speed γ ∈ {α, β} contributes U_γ(r, t) = V(s = r², t). Everything the grab and the
-affine brushes need is a combination of V, V' = ∂V/∂s and V'' = ∂²V/∂s² (MATH.md §5.1, §5.4):
+affine brushes need is a combination of V, V' = ∂V/∂s and V'' = ∂²V/∂s² (the paper's Eqs. 8–9 and Appendix C):
 
     A = Vα + 2Vβ + 2sVβ',   B = 2(Vα' − Vβ'),   ∂rA/r = 2Vα' + 8Vβ' + 4sVβ'',   ∂rB/r = 4(Vα'' − Vβ'')
 
@@ -256,7 +256,7 @@ def dynamic_grab(r: wp.vec3d, f: wp.vec3d, t: wp.float64, eps: wp.float64, alpha
 @wp.func
 def dynamic_affine(r: wp.vec3d, F: wp.mat33d, t: wp.float64, eps: wp.float64, alpha: wp.float64,
                    beta: wp.float64, rho: wp.float64, pressure: wp.int32, response: wp.int32):
-    """ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r) (MATH.md §5.4); 0 for t ≤ 0."""
+    """ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r) (the affine form of the paper's Appendix C); 0 for t ≤ 0."""
     u = wp.vec3d()
     if t > wp.float64(0.0):
         k = dynamic_coefficients(wp.dot(r, r), t, eps, alpha, beta, rho, pressure, response)

@@ -73,7 +73,7 @@ def compound_affine(r: Any, F: Any, eps: Any, weights: Any, scale_count: wp.int3
     return u
 
 
-# -- Sharp Kelvinlets (de Goes & James 2019; MATH.md §6) --------------------------------------------
+# -- Sharp Kelvinlets (de Goes & James 2019) --------------------------------------------
 # Grab-type u = [A I + B r rᵀ] f. Evaluated in float64 (the bi-Laplacian family reaches r_e¹¹).
 
 @wp.func
@@ -103,7 +103,7 @@ def sharp_cusp(r: wp.vec3d, f: wp.vec3d, eps: wp.float64, a: wp.float64, b: wp.f
     """Cusp (2/ε²)∫₀^ε s u_s ds, rewritten without cancellation (r_e − r = ε²/(r_e + r)):
 
     A = a(3r_e − r)/(r_e(r_e + r)) − 2b/(r_e + r); B r rᵀ f = 2b (r̂·f) r̂ · r/(r_e(r_e + r)).
-    MATH.md's B = (2b/ε²)(1/r − 1/r_e) diverges at r = 0; the product B (r·f) r tends to 0.
+    The paper's B = (2b/ε²)(1/r − 1/r_e) diverges at r = 0; the product B (r·f) r tends to 0.
     """
     s = wp.length(r)
     re = wp.sqrt(s * s + eps * eps)
@@ -119,7 +119,7 @@ def sharp_cusp(r: wp.vec3d, f: wp.vec3d, eps: wp.float64, a: wp.float64, b: wp.f
 def sharp_cusp_bilaplacian(r: wp.vec3d, f: wp.vec3d, eps: wp.float64, a: wp.float64, b: wp.float64):
     """Cusp bi-Laplacian (6/ε⁶)∫₀^ε s⁵ Δ²u_s ds in a cancellation-free form (R = r/ε, X = R² + 1).
 
-    MATH.md's polynomials cancel like R⁹ in the far field. Multiplying each difference by its
+    The printed polynomials cancel like R⁹ in the far field. Multiplying each difference by its
     conjugate leaves numerators with no cancellation (derived with sympy):
       Q R₁ − 512 R X⁵ = −X N_a/(Q R₁ + 512 R X⁵),   128 R X⁵ − S X R₁ = −X³ N_b/(128 R X⁵ + S X R₁),
       128 X⁴ R₁ − P R = N_B/(128 X⁴ R₁ + P R),

@@ -1,4 +1,4 @@
-"""Divergence-free vector-field brushes (von Funck et al. 2006; MATH.md §8): v = ∇p × ∇q."""
+"""Divergence-free vector-field brushes (von Funck et al. 2006): v = ∇p × ∇q."""
 
 from typing import Any
 

@@ -1,4 +1,4 @@
-"""Independent reference for dynamic Kelvinlets: MATH.md §5's direct closed forms in mpmath at high
+"""Independent reference for dynamic Kelvinlets: the paper's direct closed forms in mpmath at high
 precision (enough digits to survive the small-r cancellation), derivatives by mpmath.diff.
 
 Nothing here uses the kernels' series or their hand-derived radial derivatives.
@@ -35,7 +35,7 @@ RESPONSES = {"pulse": U_pulse, "push": U_push, "rate": U_rate}
 
 
 def coefficients(response, r, t, eps, mu, nu, rho, digits=None):
-    """(A, B, ∂rA, ∂rB) at radius r > 0 (MATH.md §5.1, §5.4), as mpmath numbers."""
+    """(A, B, ∂rA, ∂rB) at radius r > 0 (de Goes & James 2018, Eqs. 8–9, Appendix C), as mpmath numbers."""
     r_float = float(r)
     dps = digits or int(40 + 8 * max(0.0, -math.log10(max(r_float, 1e-300) / math.hypot(eps, t))))
     with mp.workdps(dps):

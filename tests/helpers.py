@@ -6,7 +6,7 @@ import numpy as np
 
 
 def relative_error(u, ref):
-    """max_i ‖u_i − ref_i‖ / max_i ‖ref_i‖ (DESIGN.md's accuracy metric)."""
+    """max_i ‖u_i − ref_i‖ / max_i ‖ref_i‖ (the accuracy metric the README's tables use)."""
     u = np.asarray(u, dtype=np.float64)
     ref = np.asarray(ref, dtype=np.float64)
     return np.linalg.norm(u - ref, axis=1).max() / np.linalg.norm(ref, axis=1).max()

@@ -1,8 +1,8 @@
-"""Independent float64 NumPy reference of the static brushes, written straight from MATH.md.
+"""Independent float64 NumPy reference of the static brushes, written straight from the papers' closed forms.
 
 Nothing here imports warp_kelvin: the affine Kelvinlets are built from the separate twist, scale
-and pinch formulas of §1.2 (the kernels use the single general-F form), and the compound weights
-and calibrations are re-derived from §2.
+and pinch formulas (de Goes & James 2017, Eqs. 15–17; the kernels use the single general-F form), and the compound weights
+and calibrations are re-derived from the compound forms (Eqs. 8, 10).
 """
 
 import math
@@ -26,7 +26,7 @@ def ladder(radius, scales, ratio):
 
 
 def grab(r, f, eps, a, b):
-    """§1.1: u = [A I + B r rᵀ] f for points r (N, 3)."""
+    """Eq. 6: u = [A I + B r rᵀ] f for points r (N, 3)."""
     r = np.atleast_2d(r)
     re = np.sqrt((r * r).sum(1) + eps * eps)
     A = (a - b) / re + a * eps * eps / (2 * re**3)
@@ -69,12 +69,12 @@ def compound(part, r, load, eps_list, weights, a, b):
 
 
 def calibrated_grab_force(delta, eps_list, weights, a, b):
-    """§2: divide by the compound centre value ((3a − 2b)/2) Σ w_i/ε_i."""
+    """Compounds: divide by the compound centre value ((3a − 2b)/2) Σ w_i/ε_i."""
     return np.asarray(delta, float) / ((3 * a - 2 * b) / 2 * sum(w / e for e, w in zip(eps_list, weights)))
 
 
 def calibrated_force_matrix(G, eps_list, weights, a, b):
-    """§1.2: q = −(2ε³/(5a))ω, s = 2ε³/(5(2b−a))σ, P = 2ε³/(4b−5a)Π, with ε³ → 1/Σ w_i/ε_i³."""
+    """Affine calibration: q = −(2ε³/(5a))ω, s = 2ε³/(5(2b−a))σ, P = 2ε³/(4b−5a)Π, with ε³ → 1/Σ w_i/ε_i³."""
     G = np.asarray(G, float)
     inv = 1.0 / sum(w / e**3 for e, w in zip(eps_list, weights))
     W = 0.5 * (G - G.T)
@@ -157,7 +157,7 @@ def twist_flow(table, pts, mu, nu):
 
 
 def sharp_AB(kind, r, eps, a, b):
-    """MATH.md §6 A(r), B(r) exactly as printed (accurate near the centre; the cusp B diverges at 0)."""
+    """The sharp Kelvinlets' A(r), B(r) exactly as printed (de Goes & James 2019) (accurate near the centre; the cusp B diverges at 0)."""
     r = np.asarray(r, float)
     re = np.sqrt(r * r + eps * eps)
     if kind == "laplacian":
@@ -181,7 +181,7 @@ def sharp_grab(kind, r, f, eps, a, b):
 
 
 def field_velocity(kind, x, center, inner, outer, load, axis=None, h=1e-6):
-    """MATH.md §8: v = ∇p × ∇q, the gradients of p and q taken by central differences (float64).
+    """von Funck et al. 2006: v = ∇p × ∇q, the gradients of p and q taken by central differences (float64).
 
     translate: load = d (e = |d| u·r, f = w·r with u × w = d/|d|); rotate: load = ω, axis = a.
     """
@@ -207,3 +207,21 @@ def field_velocity(kind, x, center, inner, outer, load, axis=None, h=1e-6):
     r = x - center
     grad = lambda g: np.stack([(g(r + h * d) - g(r - h * d)) / (2 * h) for d in np.eye(3)], axis=-1)  # noqa: E731
     return np.cross(grad(p), grad(q))
+
+
+def grab_sum(x, centers, forces, eps, a, b):
+    """Σ over raw single-scale grabs (de Goes & James 2017, Eq. 6) at points x (N, 3), float64."""
+    out = np.zeros_like(x, dtype=np.float64)
+    for c, f in zip(centers, forces):
+        out += grab(x - c, f, eps, a, b)
+    return out
+
+
+def rk4_grab_step(x, centers, forces, eps, a, b, h):
+    """One classical RK4 step of dx/dt = Σ grabs, for brushes of duration 1 (so the
+    velocity is the generator), float64."""
+    k1 = grab_sum(x, centers, forces, eps, a, b)
+    k2 = grab_sum(x + 0.5 * h * k1, centers, forces, eps, a, b)
+    k3 = grab_sum(x + 0.5 * h * k2, centers, forces, eps, a, b)
+    k4 = grab_sum(x + h * k3, centers, forces, eps, a, b)
+    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)

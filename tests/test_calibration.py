@@ -1,4 +1,4 @@
-"""Calibrated brushes: the tip moves by Δ, the centre gradient equals the requested G (§1.2, §2)."""
+"""Calibrated brushes: the tip moves by Δ, the centre gradient equals the requested G, compounds included."""
 
 import math
 
@@ -57,7 +57,7 @@ def test_calibrated_twist_is_independent_of_the_material(nu):
     table = {"type": "kelvinlet.twist", "center": list(CENTER), "radius": 0.4, "axis": [1, 0, 0], "angle": 0.5}
     brush = wk.brush_from_dict(table)
     u = wk.displacement(brush, pts, material=wk.Material(shear_modulus=7.0, poisson_ratio=nu))
-    # §1.2: u_twist = (2/5)(ε³/r_e³ + (3/2)ε⁵/r_e⁵)(ω × r), with no μ or ν in it.
+    # The calibrated twist: u_twist = (2/5)(ε³/r_e³ + (3/2)ε⁵/r_e⁵)(ω × r), with no μ or ν in it.
     r = pts - CENTER
     re = np.sqrt((r * r).sum(1) + 0.16)
     expected = 0.4 * (0.4**3 / re**3 + 1.5 * 0.4**5 / re**5)[:, None] * np.cross([0.5, 0, 0], r)

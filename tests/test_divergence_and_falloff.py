@@ -1,4 +1,4 @@
-"""Volume change (§1.3) by finite differences, and far-field decay of the compounds (§2)."""
+"""Volume change by finite differences, and far-field decay of the compounds."""
 
 import numpy as np
 import pytest
@@ -19,7 +19,7 @@ def divergence(brush, pts, material, h=1e-5):
 
 
 def expected_divergence(kind, r, load, eps, nu):
-    """§1.3 closed forms."""
+    """The divergence closed forms of the grab, twist, scale and pinch."""
     a = 1 / (4 * np.pi * MU)
     b = a / (4 * (1 - nu))
     re2 = (r * r).sum(1) + eps * eps

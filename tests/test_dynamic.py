@@ -1,4 +1,4 @@
-"""Dynamic Kelvinlets (MATH.md §5): reference values, an independent high-precision reference,
+"""Dynamic Kelvinlets (de Goes & James 2018): reference values, an independent high-precision reference,
 physical properties, calibration and the two evaluation modes."""
 
 import math

@@ -1,4 +1,4 @@
-"""Pinned Kelvinlets (MATH.md §3): pins held, gradients held, calibration kept, the worked example."""
+"""Pinned Kelvinlets: pins held, gradients held, calibration kept, the worked example."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""MATH.md §1.4 and §2 reference values (μ = 1, ν = 0.4, ε = 0.5, x0 = 0, r = (0.3, 0.2, −0.1))."""
+"""Reference values of the static Kelvinlets and compounds (computed at 40 digits from the closed forms) (μ = 1, ν = 0.4, ε = 0.5, x0 = 0, r = (0.3, 0.2, −0.1))."""
 
 import numpy as np
 import pytest
@@ -43,14 +43,14 @@ def test_math_sheet_value_float32(device):
     ],
 )
 def test_compound_centre_coefficient(scales, ratio, expected, device):
-    """A raw compound grab moves its centre by A_c(0)·f (§2)."""
+    """A raw compound grab moves its centre by A_c(0)·f."""
     brush = wk.KelvinletGrab(center=(0, 0, 0), radius=0.5, scales=scales, scale_ratio=ratio, force=(1.0, 0, 0))
     u = wk.displacement(brush, [[0.0, 0.0, 0.0]], material=MATERIAL, device=device)
     np.testing.assert_allclose(u[0], (expected, 0, 0), rtol=0, atol=1e-14)
 
 
 def test_raw_grab_divergence_value():
-    """§1.4: ∇·u of the raw grab at r is −0.0213633226087969 (central differences, float64)."""
+    """∇·u of the raw grab at r is −0.0213633226087969 (central differences, float64)."""
     brush = wk.KelvinletGrab(center=(0, 0, 0), radius=0.5, force=(0, 1.0, 0))
     h = 1e-5
     x = np.array(R[0])

@@ -1,4 +1,4 @@
-"""Sharp Kelvinlets (MATH.md §6): reference values, calibration, decay, the cusp, the centre."""
+"""Sharp Kelvinlets (de Goes & James 2019): reference values, calibration, decay, the cusp, the centre."""
 
 import numpy as np
 import pytest
@@ -29,7 +29,7 @@ def test_math_sheet_values(kernel, expected, device):
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_matches_the_printed_formulas_near_the_centre(kernel, precision, device):
-    """Within 2ε, where MATH.md's printed forms are accurate, the kernels' rewritten forms agree."""
+    """Within 2ε, where the paper's printed forms are accurate, the kernels' rewritten forms agree."""
     rng = np.random.default_rng(len(kernel))
     pts = random_points(rng, [0, 0, 0], 0.5 * 2 / 3)[1:]  # the printed cusp B is 0/0 at the centre
     f = np.array([0.2, 1.0, -0.4])

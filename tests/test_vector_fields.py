@@ -1,4 +1,4 @@
-"""Vector-field brushes (MATH.md §8): v = ∇p × ∇q is divergence-free, C¹ and compactly supported."""
+"""Vector-field brushes (von Funck et al. 2006): v = ∇p × ∇q is divergence-free, C¹ and compactly supported."""
 
 import numpy as np
 import pytest

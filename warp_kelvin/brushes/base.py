@@ -1,6 +1,6 @@
 """The brush base class and the value checks every brush field goes through.
 
-Each brush class is one ``type`` of ``[[brush]]`` table (DESIGN.md), a frozen dataclass
+Each brush class is one ``type`` of ``[[brush]]`` table of the scene format, a frozen dataclass
 validated once at construction. Values given as lists are normalised to tuples; every check
 raises :class:`BrushError` naming the key, the value and what is allowed.
 """

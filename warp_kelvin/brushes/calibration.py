@@ -1,4 +1,4 @@
-"""Scale ladders and calibration of regularized Kelvinlets (MATH.md §1.2, §2), in float64."""
+"""Scale ladders and calibration of regularized Kelvinlets (de Goes & James 2017, Eqs. 8–17), in float64."""
 
 import numpy as np
 

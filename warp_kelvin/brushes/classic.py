@@ -15,11 +15,11 @@ from .validation import check, skew, unit_axis
 
 @dataclass(frozen=True, kw_only=True)
 class ClassicBrush(Brush):
-    """Classic falloff brush fields (MATH.md §7).
+    """Classic falloff brush fields: a transformation at the centre times a falloff.
 
     Attributes:
         radius: support radius R > 0; the field is 0 for |x − c| ≥ R.
-        falloff: ``smooth``, ``linear``, ``constant`` or ``gaussian`` (DESIGN.md).
+        falloff: ``smooth``, ``linear``, ``constant`` or ``gaussian`` (see ``Falloff``).
     """
 
     radius: float

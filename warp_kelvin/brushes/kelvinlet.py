@@ -1,4 +1,4 @@
-"""Regularized (and sharp) Kelvinlet brushes, with optional pins (MATH.md §1–3, §6)."""
+"""Regularized (and sharp) Kelvinlet brushes, with optional pins (de Goes & James 2017, 2019)."""
 
 from dataclasses import dataclass, replace
 from typing import ClassVar

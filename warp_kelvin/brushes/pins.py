@@ -1,4 +1,4 @@
-"""Pinned Kelvinlets (MATH.md §3): extra Kelvinlets at the pins, solved in float64 on the host.
+"""Pinned Kelvinlets (point constraints by superposition, de Goes & James 2017): extra Kelvinlets at the pins, solved in float64 on the host.
 
     u(x) = K(x − x0) f [+ ũ(x − x0; F)] + Σ_i K(x − p_i) g_i [+ Σ_i ũ(x − p_i; G_i)]
 

@@ -12,7 +12,7 @@ from .validation import check, unit_axis
 
 @dataclass(frozen=True, kw_only=True)
 class FieldBrush(Brush):
-    """Divergence-free vector-field brushes (von Funck et al. 2006; MATH.md §8).
+    """Divergence-free vector-field brushes (von Funck et al. 2006).
 
     Attributes:
         inner_radius: r_i ≥ 0: the full transformation inside it.
