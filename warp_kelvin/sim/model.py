@@ -1,0 +1,41 @@
+"""The brush model: what a simulation is made of, independent of how it is stepped."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..material import Material
+
+
+@dataclass
+class BrushModel:
+    """Brush events, the material and the vertices they act on.
+
+    Attributes:
+        brushes: the brush events (``wk.brush_from_dict`` or the brush classes), in order.
+        material: ``wk.Material``.
+        vertex_count: N, the number of vertices.
+        mesh_index: (N,) int32, the mesh each vertex belongs to (default: all mesh 0).
+        mesh_names: names of the meshes, in index order, to resolve brush ``targets``.
+        mesh_offsets: mesh name -> index of its first vertex, to resolve ``anchor``s (default: 0).
+        pin_regions: brush index -> global vertex indices of its ``pins_from`` region.
+        scene_size: largest |coordinate| of the rest pose (≥ 1 is used), for tolerances.
+    """
+
+    brushes: list
+    material: Material
+    vertex_count: int
+    mesh_index: np.ndarray | None = None
+    mesh_names: tuple[str, ...] = ("mesh",)
+    mesh_offsets: dict[str, int] = field(default_factory=dict)
+    pin_regions: dict[int, np.ndarray] = field(default_factory=dict)
+    scene_size: float = 1.0
+
+    def __post_init__(self):
+        self.brushes = list(self.brushes)
+        self.mesh_names = tuple(self.mesh_names)
+        if self.mesh_index is None:
+            self.mesh_index = np.zeros(self.vertex_count, dtype=np.int32)
+        self.mesh_index = np.asarray(self.mesh_index, dtype=np.int32)
+        self.mesh_offsets = dict(self.mesh_offsets) or {name: 0 for name in self.mesh_names}
+        self.pin_regions = dict(self.pin_regions)

@@ -1,0 +1,114 @@
+"""The packed brush records of each timeline segment, on the device.
+
+Inside a segment the set of active brushes is fixed and every centre moves linearly, so its
+brushes are packed once (cached) and a step is one kernel launch. A pinned stroke whose centre
+moves re-solves its pins at every stage time: its segment is packed per stage instead.
+"""
+
+import numpy as np
+import warp as wp
+
+from .packing import compact_grabs, pack, to_device
+
+
+class Segment:
+    """Active brushes of one time segment, packed on the device.
+
+    Attributes:
+        start: absolute time of the segment start, seconds (the kernels' tau counts from it).
+        records: wp.array of BrushF32/BrushF64.
+        targets: wp.array2d uint8 (records, meshes): 1 where the record acts on the mesh.
+        active: the active brushes when they must be packed per stage time, else None.
+        grabs: compact grab rows (``packing.grabs_to_device``) when every record is a plain grab.
+    """
+
+    def __init__(self, start, records, targets, active=None, grabs=None):
+        self.start = start
+        self.records = records
+        self.targets = targets
+        self.active = active
+        self.grabs = grabs
+
+
+class Packer:
+    """Packs brushes for the kernels in one precision on one device.
+
+    Args:
+        material: ``wk.Material``.
+        mesh_names: the meshes in index order (columns of the target table).
+        precision: ``"float32"`` or ``"float64"``.
+        device: the Warp device.
+    """
+
+    def __init__(self, material, mesh_names, *, precision, device):
+        self.material = material
+        self.mesh_names = list(mesh_names)
+        self.precision = precision
+        self.device = device
+
+    def pack(self, brushes, *, time, inside=None, velocity=True):
+        """(device records, the brush each record belongs to, compact grab rows or None) of
+        ``brushes`` with their centres where they are at ``time``."""
+        records, owners = [], []
+        for b in brushes:
+            mine = pack(b, self.material, time=time, inside=inside, velocity=velocity, targeted=b.targets is not None)
+            records += mine
+            owners += [b] * len(mine)
+        grabs = compact_grabs(records, precision=self.precision, device=self.device)
+        device_records = to_device(records, precision=self.precision, device=self.device, segment_start=time)
+        return device_records, owners, grabs
+
+    def target_table(self, owners):
+        """(records, meshes) uint8 on the device: 1 where the record's brush acts on the mesh (one row
+        per record: a pinned or keyed brush packs several)."""
+        table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
+        for row, b in zip(table, owners):
+            if b.targets is not None:
+                row[:] = [name in b.targets for name in self.mesh_names]
+        return wp.array(table.reshape(len(owners), len(self.mesh_names)), dtype=wp.uint8, device=self.device)
+
+
+class Segments:
+    """The segments of a schedule, packed on first use from the current brush list.
+
+    Args:
+        events: the ``Events`` whose brushes are packed (rebuild with ``clear`` when they change).
+        schedule: the ``Schedule``.
+        packer: the ``Packer``.
+    """
+
+    def __init__(self, events, schedule, packer):
+        self.events = events
+        self.schedule = schedule
+        self.packer = packer
+        self._cache = {}
+
+    def clear(self):
+        self._cache.clear()
+
+    def at(self, t_mid):
+        """The segment holding time ``t_mid``."""
+        k = self.schedule.segment_index(t_mid)
+        if k not in self._cache:
+            start = self.schedule.segment_start(k)
+            active = [b for b in self.events.brushes if b.start <= t_mid < b.end]
+            records, owners, grabs = self.packer.pack(active, time=start, inside=t_mid)
+            moving = [b for b in active if getattr(b, "pins", None) and np.any(b.center_velocity(t_mid) != 0)]
+            self._cache[k] = Segment(start, records, self.packer.target_table(owners),
+                                     active=active if moving else None, grabs=grabs)
+        return self._cache[k]
+
+    def stages(self, t, h):
+        """(segment, its record arrays at t, t + h/2, t + h, the step's clock entry) of one step."""
+        mid = t + 0.5 * h
+        segment = self.at(mid)
+        if segment.active is None:
+            return segment, (segment.records,) * 3, entry(segment, t, h)
+        records = tuple(self.packer.pack(segment.active, time=s, inside=mid)[0] for s in (t, mid, t + h))
+        return segment, records, (0.0, 0.0, 0.0, h)
+
+
+def entry(segment, t, h):
+    """The clock entry of a step inside a segment packed once: its stage times since the segment
+    start, and h."""
+    return t - segment.start, t + 0.5 * h - segment.start, t + h - segment.start, h

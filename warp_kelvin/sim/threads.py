@@ -1,0 +1,50 @@
+"""CPU launches split over Python threads on disjoint vertex slices.
+
+Warp releases the GIL during CPU launches and every vertex is independent, so slices launched
+from threads run in parallel and give bitwise the result of one launch. Slice edges fall on
+multiples of the CPU lane kernels' block (16 vertices): every vertex keeps its SIMD lane.
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import warp as wp
+
+from warp_kelvin.kernels.grab import CPU_LANES
+
+
+class SliceRunner:
+    """Runs ``launch(slice)`` over the vertex array: whole, or in ``threads`` slices on the CPU.
+
+    Args:
+        vertex_count: N.
+        threads: the number of threads (1: launch directly).
+        device: the Warp device (CUDA launches are never split).
+    """
+
+    def __init__(self, vertex_count, *, threads, device):
+        self.vertex_count = vertex_count
+        self.threads = int(threads)
+        self.device = device
+        self._pool = None
+        if self.threads > 1 and not device.is_cuda:
+            wp.load_module("warp_kelvin.kernels", device=device, recursive=True)  # before any thread
+
+    def __call__(self, launch):
+        n = self.vertex_count
+        if self.threads <= 1 or self.device.is_cuda or n < self.threads * CPU_LANES:
+            launch(slice(0, n))
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warp-kelvin")
+        edges = np.linspace(0, n // CPU_LANES, self.threads + 1).astype(int) * CPU_LANES
+        edges[-1] = n
+        futures = [self._pool.submit(launch, slice(int(a), int(b))) for a, b in zip(edges[:-1], edges[1:])]
+        for f in futures:
+            f.result()
+
+    def close(self):
+        """Shut the thread pool down (a later call starts a new one)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
