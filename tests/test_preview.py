@@ -115,3 +115,84 @@ def test_committed_figures_are_small():
 def test_figures_command_writes_a_plot(tmp_path, capsys):
     assert main(["figures", str(tmp_path), "--only", "convergence"]) == 0
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
+
+
+LIFT = {"scene": {"fps": 12.0, "frame_end": 13, "substeps": 2},
+        "mesh": [{"name": "sheet", "primitive": "plane", "size": [1.0, 1.0], "resolution": [12, 12]}],
+        "material": {"poisson_ratio": 0.45},
+        "brush": [{"type": "kelvinlet.grab", "name": "lift", "center": [0.0, 0.0, 0.0], "radius": 0.3,
+                   "displacement": [0.0, 1.5, 0.0], "duration": 1.0, "pins": [[0.45, 0.0, 0.45]]},
+                  {"type": "classic.grab", "name": "tug", "anchor": {"mesh": "sheet", "vertex": 3}, "radius": 0.2,
+                   "displacement": [0.0, 0.0, -0.3], "start": 0.25, "duration": 0.5}]}
+
+
+def _display_coordinates(plotter, points):
+    """(N, 2) pixel coordinates of world points through the plotter's camera (VTK's own projection)."""
+    renderer = plotter.renderer
+    out = []
+    for p in points:
+        renderer.SetWorldPoint(*p, 1.0)
+        renderer.WorldToDisplay()
+        out.append(renderer.GetDisplayPoint()[:2])
+    return np.array(out)
+
+
+def test_camera_frames_every_frame_left_of_the_colour_bar():
+    """A lift of 1.5 on a unit sheet: the deformed sheet leaves a rest-pose framing; framed on all frames
+    it stays inside the window and left of the colour bar in every frame."""
+    scene = wk.Scene.from_dict(LIFT)
+    player = Player(SceneFrames(scene), off_screen=True, window_size=(400, 300))
+    player.show_frame(1)
+    bar_left = player.view.scalar_bar.GetPositionCoordinate().GetComputedDisplayValue(player.view.plotter.renderer)[0]
+    for _, _, points in wk.simulate(scene):
+        xy = _display_coordinates(player.view.plotter, points)
+        assert xy[:, 0].min() >= 0 and xy[:, 1].min() >= 0 and xy[:, 1].max() <= 300
+        assert xy[:, 0].max() < bar_left
+    player.view.close()
+
+
+def test_markers_follow_the_stroke_and_the_anchor_and_pins_are_marked():
+    scene = wk.Scene.from_dict(LIFT)
+    source = SceneFrames(scene)
+    frames = list(wk.simulate(scene))
+    for frame, t, points in frames:
+        markers = source.markers(frame)
+        lift = np.array([0.0, 1.5 * min(t, 1.0), 0.0])  # the stroke's centre, by hand
+        np.testing.assert_allclose(markers["brushes"][0], lift, atol=1e-12)
+        np.testing.assert_allclose(markers["brushes"][1], points[3], atol=1e-6)  # the anchor vertex
+        np.testing.assert_allclose(markers["pins"], [[0.45, 0.0, 0.45]])
+    player = Player(source, off_screen=True, window_size=(200, 160))
+    player.show_frame(7)
+    drawn = player.view.marker_points
+    np.testing.assert_allclose(drawn["brushes"].points, source.markers(7)["brushes"], atol=1e-6)
+    assert drawn["pins"].n_points == 1
+    player.view.close()
+
+
+def test_gif_and_mp4_play_at_the_scene_fps(tmp_path, capsys):
+    import imageio.v3 as iio
+    from PIL import Image
+
+    scene = write_scene(tmp_path / "bar.toml", SCENE | {"scene": {**SCENE["scene"], "fps": 20.0}})
+    assert main(["preview", str(scene), "--movie", str(tmp_path / "bar.gif"), "--window-size", "160", "128"]) == 0
+    with Image.open(tmp_path / "bar.gif") as gif:
+        assert gif.info["duration"] == 50  # ms: 20 fps
+    assert main(["preview", str(scene), "--movie", str(tmp_path / "bar.mp4"), "--window-size", "160", "128"]) == 0
+    assert iio.immeta(tmp_path / "bar.mp4")["fps"] == pytest.approx(20.0)
+    out = capsys.readouterr().out
+    assert f"wrote {tmp_path / 'bar.gif'} (8 frames at 20 fps)" in out
+
+
+def test_screenshot_prints_what_it_wrote(tmp_path, capsys):
+    scene = write_scene(tmp_path / "bar.toml", SCENE)
+    out = tmp_path / "shot.png"
+    assert main(["preview", str(scene), "--screenshot", str(out), "--window-size", "200", "160"]) == 0
+    assert capsys.readouterr().out.strip() == f"wrote {out} (200×160, frame 8)"
+
+
+def test_colour_bar_title_has_no_vtk_column_separator():
+    """VTK drops "|" (its column separator) from text: the title must not contain one."""
+    player = Player(SceneFrames(wk.Scene.from_dict(SCENE)), off_screen=True, window_size=(200, 160))
+    title = player.view.scalar_bar.GetTitle()
+    assert "|" not in title and "∣x − X∣" in title
+    player.view.close()

@@ -4,26 +4,68 @@ headless screenshots and movies.
 Colour maps: ``displacement`` (|x − X|) or ``volume`` — the local volume ratio det ∂x/∂X of the
 flow at each vertex, from central differences of six probe points per vertex carried through the
 same simulation (a diverging map centred on 1).
+
+The camera is framed on the bounds of every frame (and the markers), so nothing deformed leaves
+the picture; the colour bar stands at the right edge, beside the mesh. Brush centres (red) follow
+the strokes and the anchor vertices over time; pins (blue) stay where they hold.
 """
 
 import os
+import re
 
 import numpy as np
 
+from ..errors import SceneError
+
 QUANTITIES = ("displacement", "volume")
+INSTALL_HINT = 'the preview needs pyvista: pip install "warp-kelvin[preview]"'
+# Displacement: light clay at rest (the shape reads under the lights), through amber to a deep red.
+DISPLACEMENT_COLOURS = ("#d3d7dd", "#f1c46a", "#e8743b", "#b8234a", "#5a0f52")
+# VTK's text renderer takes "|" for a column separator (it vanishes) and its own fonts have no
+# bar glyph: the titles use U+2223 (∣) in DejaVu Sans, which matplotlib (in the extra) ships.
+TITLES = {"displacement": "displacement\n∣x − X∣", "volume": "volume ratio\ndet ∂x/∂X"}
+BRUSH_COLOUR, PIN_COLOUR = "#d62728", "#1f4e9c"
+VIEW_DIRECTIONS = {"Y": ((1.0, 0.7, 1.6), (0.0, 1.0, 0.0)), "Z": ((1.6, -1.0, 0.7), (0.0, 0.0, 1.0))}
 
 
-def _pyvista():
+def require_pyvista():
+    """The pyvista module (EGL off-screen rendering unless a window system is chosen); ImportError
+    with the install hint when the ``preview`` extra is missing."""
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     try:
         import pyvista as pv
     except ImportError as err:  # an optional extra
-        raise ImportError('the preview needs pyvista: pip install "warp-kelvin[preview]"') from err
+        raise ImportError(INSTALL_HINT) from err
     return pv
 
 
+
+def font_file():
+    """DejaVu Sans from matplotlib (VTK's built-in fonts lack ∂-style and bar glyphs)."""
+    from matplotlib import font_manager
+
+    return font_manager.findfont("DejaVu Sans")
+
+
+def _use_font(prop, size=None):
+    """Render a vtkTextProperty in DejaVu Sans."""
+    prop.SetFontFamily(4)  # VTK_FONT_FILE
+    prop.SetFontFile(font_file())
+    if size is not None:
+        prop.SetFontSize(size)
+
+
+def colour_map(quantity):
+    """The matplotlib colour map of a quantity."""
+    if quantity == "volume":
+        return "coolwarm"
+    from matplotlib.colors import LinearSegmentedColormap
+
+    return LinearSegmentedColormap.from_list("kelvin_displacement", DISPLACEMENT_COLOURS)
+
+
 def polydata(points, counts, indices):
-    pv = _pyvista()
+    pv = require_pyvista()
     faces = np.empty(len(counts) + len(indices), dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     pos = starts + np.arange(len(counts))
@@ -40,51 +82,80 @@ class PreviewPyVista:
     Args:
         meshes: ``[(name, rest_points, face_vertex_counts, face_vertex_indices)]``.
         quantity: ``displacement`` or ``volume``.
-        markers: (M, 3) brush centres and pins, drawn as small spheres.
+        markers: ``{"brushes": (M, 3), "pins": (P, 3)}`` at the first frame: brush centres and pins,
+            drawn as red and blue dots (``log_markers`` moves the brush centres).
         window_size: (width, height) in pixels.
         off_screen: render without a window (screenshots, movies, tests).
         volume_range: the volume map spans 1 ± this.
         up_axis: ``Y`` or ``Z``, for the camera.
+        bounds: (2, 3) lower and upper corners of every frame's points (default: the rest pose);
+            the camera is framed on it.
+        view: the camera direction (from the focal point), default an isometric-like view.
+        scalar_bar: draw the colour bar.
     """
 
     def __init__(self, meshes, *, quantity="displacement", markers=None, window_size=(960, 720), off_screen=False,
-                 volume_range=0.1, up_axis="Y"):
-        pv = _pyvista()
+                 volume_range=0.1, up_axis="Y", bounds=None, view=None, scalar_bar=True):
+        pv = require_pyvista()
         if quantity not in QUANTITIES:
             raise ValueError(f"quantity must be one of {', '.join(QUANTITIES)}, not {quantity!r}")
         self.quantity = quantity
         self.plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size))
-        self.plotter.set_background("white")
-        self.meshes = {}
-        self.actors = {}
-        self.rest = {}
-        extent = 0.0
+        self.plotter.set_background("white", top="#e3e8ef")
+        self.plotter.enable_lightkit()
+        self.meshes, self.actors, self.rest = {}, {}, {}
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
         for name, rest, counts, indices in meshes:
             rest = np.asarray(rest, np.float64)
+            lo, hi = np.minimum(lo, rest.min(axis=0)), np.maximum(hi, rest.max(axis=0))
             ghost = polydata(rest, counts, indices)
-            self.plotter.add_mesh(ghost, style="wireframe", color="gray", opacity=0.12)
+            self.plotter.add_mesh(ghost, style="wireframe", color="gray", opacity=0.06)
             live = polydata(rest, counts, indices)
             live.point_data[quantity] = np.ones(len(rest)) if quantity == "volume" else np.zeros(len(rest))
-            extent = max(extent, float(np.ptp(rest, axis=0).max()))
-            clim = (1.0 - volume_range, 1.0 + volume_range) if quantity == "volume" else None
-            self.actors[name] = self.plotter.add_mesh(live, scalars=quantity, cmap="coolwarm" if quantity == "volume" else "viridis",
-                                  clim=clim, smooth_shading=True, show_scalar_bar=not self.meshes,
-                                  scalar_bar_args={"title": "det ∂x/∂X" if quantity == "volume" else "|x − X|",
-                                                   "color": "black"})
+            clim = (1.0 - volume_range, 1.0 + volume_range) if quantity == "volume" else (0.0, 1e-12)
+            self.actors[name] = self.plotter.add_mesh(live, scalars=quantity, cmap=colour_map(quantity), clim=clim,
+                                                      smooth_shading=True, show_scalar_bar=False,
+                                                      specular=0.2, ambient=0.15)
             self.meshes[name] = live
             self.rest[name] = rest
+        self.bounds = np.array([lo, hi]) if bounds is None else np.asarray(bounds, np.float64)
         self._clim_max = 1e-12
-        if markers is not None and len(markers):
-            spheres = pv.PolyData(np.asarray(markers, np.float64)).glyph(geom=pv.Sphere(radius=0.012 * extent),
-                                                                         scale=False, orient=False)
-            self.plotter.add_mesh(spheres, color="crimson")
-        self.plotter.camera_position = "iso"
-        self.plotter.camera.up = (0.0, 1.0, 0.0) if up_axis == "Y" else (0.0, 0.0, 1.0)
-        if up_axis == "Y":
-            self.plotter.camera.position = (1.0, 0.7, 1.6)
-            self.plotter.camera.focal_point = (0.0, 0.0, 0.0)
-        self.plotter.reset_camera()
-        self.text = self.plotter.add_text("", position="upper_left", font_size=10, color="black")
+        self._range_fixed = False
+        self.scalar_bar = None
+        if scalar_bar and self.actors:
+            self.scalar_bar = self.plotter.add_scalar_bar(
+                TITLES[quantity], mapper=next(iter(self.actors.values())).mapper, vertical=True, color="black",
+                position_x=0.84, position_y=0.22, width=0.04, height=0.56, n_labels=5, fmt="%.3g")
+            self.scalar_bar.SetUnconstrainedFontSize(True)  # sizes in points, not stretched to the bar
+            _use_font(self.scalar_bar.GetTitleTextProperty(), 15)
+            _use_font(self.scalar_bar.GetLabelTextProperty(), 13)
+            self.scalar_bar.GetTitleTextProperty().SetJustificationToCentered()
+            self.scalar_bar.SetVerticalTitleSeparation(10)
+        self.marker_points = {}
+        for kind, colour, size in (("brushes", BRUSH_COLOUR, 14), ("pins", PIN_COLOUR, 9)):
+            pts = np.asarray((markers or {}).get(kind, np.zeros((0, 3))), np.float64).reshape(-1, 3)
+            if len(pts):
+                cloud = pv.PolyData(pts.copy())
+                self.plotter.add_points(cloud, color=colour, point_size=size, render_points_as_spheres=True)
+                self.marker_points[kind] = cloud
+        self.frame_camera(view=view, up_axis=up_axis)
+        self.text = self.plotter.add_text("", position="upper_left", font_size=10, color="black", font_file=font_file())
+
+    def frame_camera(self, *, view=None, up_axis="Y"):
+        """Point the camera along ``view`` at the centre of ``self.bounds`` and fit them in the
+        part of the window left of the colour bar."""
+        direction, up = VIEW_DIRECTIONS["Z" if up_axis == "Z" else "Y"]
+        direction = np.asarray(view if view is not None else direction, np.float64)
+        centre = self.bounds.mean(axis=0)
+        camera = self.plotter.camera
+        camera.focal_point = tuple(centre)
+        camera.position = tuple(centre + direction / np.linalg.norm(direction))
+        camera.up = up
+        lo, hi = self.bounds
+        self.plotter.reset_camera(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]))
+        if self.scalar_bar is not None:
+            camera.SetWindowCenter(0.1, 0.0)  # the picture's centre moves left of the colour bar
+            camera.zoom(0.95)
 
     # -- writer interface --------------------------------------------------------------------------
 
@@ -98,12 +169,27 @@ class PreviewPyVista:
         if self.quantity == "displacement":
             d = np.linalg.norm(points - self.rest[name], axis=1)
             live.point_data["displacement"] = d
-            self._clim_max = max(self._clim_max, float(d.max()))
-            for actor in self.actors.values():
-                actor.mapper.scalar_range = (0.0, self._clim_max)
+            if not self._range_fixed:  # a running maximum until the range is fixed
+                self._clim_max = max(self._clim_max, float(d.max()))
+                for actor in self.actors.values():
+                    actor.mapper.scalar_range = (0.0, self._clim_max)
         elif volume is not None:
             live.point_data["volume"] = volume
         live.Modified()
+
+    def log_markers(self, brushes):
+        """Move the brush-centre markers: (M, 3), in the order given at construction."""
+        cloud = self.marker_points.get("brushes")
+        if cloud is not None and len(brushes) == cloud.n_points:
+            cloud.points[:] = np.asarray(brushes, np.float64)
+            cloud.Modified()
+
+    def set_colour_range(self, high):
+        """Fix the displacement colour range to [0, high] (the largest |x − X| of the frames shown)."""
+        self._clim_max = max(float(high), 1e-12)
+        self._range_fixed = True
+        for actor in self.actors.values():
+            actor.mapper.scalar_range = (0.0, self._clim_max)
 
     def end_frame(self):
         self.plotter.render()
@@ -118,6 +204,22 @@ class PreviewPyVista:
 # -- frame sources ---------------------------------------------------------------------------------------
 
 
+def _extent(source, quantity):
+    """((2, 3) bounds of every frame's points and markers, largest |x − X|) over all frames of a source."""
+    rest = {name: np.asarray(r, np.float64) for name, r, _, _ in source.meshes()}
+    lo, hi, high = np.full(3, np.inf), np.full(3, -np.inf), 0.0
+    for frame in source.frames:
+        _, meshes = source.get(frame)
+        markers = source.markers(frame)
+        for name, (points, _) in meshes.items():
+            lo, hi = np.minimum(lo, points.min(axis=0)), np.maximum(hi, points.max(axis=0))
+            high = max(high, float(np.linalg.norm(points - rest[name], axis=1).max()))
+        for pts in markers.values():
+            if len(pts):
+                lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+    return np.array([lo, hi]), high
+
+
 class SceneFrames:
     """Frames of a scene, simulated on demand (and kept, so the slider can scrub back).
 
@@ -130,12 +232,15 @@ class SceneFrames:
 
         self.scene = scene
         self.frames = list(scene.frames)
+        self.fps = float(scene.settings["fps"])
         n = scene.vertex_count
         self.h = 1e-3 * max(1e-9, float(np.ptp(scene.rest_points(), axis=0).max())) if probes else None
         run = Run(scene, device=device, probe_spacing=self.h)
         self._iter = iter(run)
         self._cache = {}
+        self._points = {}
         self._n = n
+        self._pins = self._pin_markers()
 
     @property
     def up_axis(self):
@@ -144,19 +249,48 @@ class SceneFrames:
     def meshes(self):
         return [(m.name, m.rest_points, m.face_vertex_counts, m.face_vertex_indices) for m in self.scene.meshes]
 
-    def markers(self):
+    def _pin_markers(self):
+        rest = self.scene.rest_points()
         pts = []
-        for b in self.scene.brushes:
-            if b.center is not None:
-                pts.append(b.center)
-            pts += list(getattr(b, "pins", None) or ())
+        for i, b in enumerate(self.scene.brushes):
+            pins = list(getattr(b, "pins", None) or ())
+            if not pins and self.scene.pin_regions and i in self.scene.pin_regions:
+                pins = list(rest[self.scene.pin_regions[i]])
+            pts += pins
         return np.array(pts, np.float64).reshape(-1, 3)
 
+    def _anchor_vertex(self, brush):
+        return self.scene.vertex_slices[brush.anchor.mesh].start + brush.anchor.vertex
+
+    def _brush_centre(self, brush, frame, t):
+        """Where a brush acts at ``frame`` (time t): its stroke centre, or its anchor vertex (a dynamic
+        brush's anchor is fixed where the vertex was at its start)."""
+        if brush.anchor is not None:
+            vertex = self._anchor_vertex(brush)
+            if brush.dynamic and t > brush.start:  # frames up to ``frame`` are cached by now
+                at_start = [f for f in self.frames if f <= frame and self.get(f)[0] <= brush.start]
+                return self._points[at_start[-1] if at_start else self.frames[0]][vertex]
+            self.get(frame)
+            return self._points[frame][vertex]
+        try:
+            return brush.center_at(t)
+        except (AttributeError, TypeError, ValueError):
+            return None if brush.center is None else np.asarray(brush.center, np.float64)
+
+    def markers(self, frame):
+        """{"brushes": (M, 3) centres at ``frame``, "pins": (P, 3)}."""
+        t, _ = self.get(frame)
+        centres = [self._brush_centre(b, frame, t) for b in self.scene.brushes]
+        brushes = np.array([c for c in centres if c is not None], np.float64).reshape(-1, 3)
+        return {"brushes": brushes, "pins": self._pins}
+
     def get(self, frame):
-        """{mesh name: (points, volume or None)} at ``frame`` (simulating up to it if needed)."""
+        """(time, {mesh name: (points, volume or None)}) at ``frame`` (simulating up to it if needed)."""
         while frame not in self._cache:
             f, t, state = next(self._iter)
-            self._cache[f] = (t, self._split(state.numpy().reshape(-1, 3).astype(np.float64)))
+            points = state.numpy().reshape(-1, 3).astype(np.float64)
+            self._points[f] = points[: self._n]
+            self._cache[f] = (t, self._split(points))
         return self._cache[frame]
 
     def _split(self, points):
@@ -172,18 +306,34 @@ class SceneFrames:
         return out
 
 
+def open_usd(path):
+    """A USD stage; SceneError naming the file (and pxr's reason) for a corrupt or foreign one."""
+    from pxr import Usd
+
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Exception as err:  # pxr.Tf.ErrorException carries the parser's message
+        reasons = re.findall(r": '([^']*)'", str(err))
+        raise SceneError(f"cannot open USD file ({reasons[0] if reasons else 'not a USD file'})",
+                         file=str(path)) from None
+    if stage is None:
+        raise SceneError("cannot open USD file", file=str(path))
+    return stage
+
+
 class USDFrames:
     """Frames of a baked USD file (every UsdGeomMesh, points at each time code)."""
 
     def __init__(self, path):
-        from pxr import Usd, UsdGeom
+        from pxr import UsdGeom
 
-        self.stage = Usd.Stage.Open(str(path))
-        if self.stage is None:
-            raise ValueError(f"cannot open {path}")
+        self.stage = open_usd(path)
         self.prims = [UsdGeom.Mesh(p) for p in self.stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+        if not self.prims:
+            raise SceneError("the USD file holds no UsdGeomMesh", file=str(path))
         self.frames = list(range(int(self.stage.GetStartTimeCode()), int(self.stage.GetEndTimeCode()) + 1))
-        self.fps = self.stage.GetTimeCodesPerSecond()
+        self.time_codes_per_second = self.stage.GetTimeCodesPerSecond()
+        self.fps = self.stage.GetFramesPerSecond()
         self.up_axis = UsdGeom.GetStageUpAxis(self.stage)
 
     def meshes(self):
@@ -194,11 +344,11 @@ class USDFrames:
                         np.asarray(m.GetFaceVertexIndicesAttr().Get())))
         return out
 
-    def markers(self):
-        return np.zeros((0, 3))
+    def markers(self, frame):
+        return {"brushes": np.zeros((0, 3)), "pins": np.zeros((0, 3))}
 
     def get(self, frame):
-        t = (frame - self.frames[0]) / self.fps
+        t = (frame - self.frames[0]) / self.time_codes_per_second
         return t, {m.GetPrim().GetName(): (np.asarray(m.GetPointsAttr().Get(frame), np.float64), None)
                    for m in self.prims}
 
@@ -207,12 +357,21 @@ class USDFrames:
 
 
 class Player:
-    """Drives a PreviewPyVista from a frame source: show a frame, play/pause, step, scrub."""
+    """Drives a PreviewPyVista from a frame source: show a frame, play/pause, step, scrub.
 
-    def __init__(self, source, *, quantity="displacement", window_size=(960, 720), off_screen=False):
+    Every frame is read (or simulated) first, so the camera is framed on all of them and the
+    displacement colours mean the same in every frame.
+    """
+
+    def __init__(self, source, *, quantity="displacement", window_size=(960, 720), off_screen=False, view=None,
+                 scalar_bar=True):
         self.source = source
-        self.view = PreviewPyVista(source.meshes(), quantity=quantity, markers=source.markers(),
-                                   window_size=window_size, off_screen=off_screen, up_axis=source.up_axis)
+        bounds, high = _extent(source, quantity)
+        self.view = PreviewPyVista(source.meshes(), quantity=quantity, markers=source.markers(source.frames[0]),
+                                   window_size=window_size, off_screen=off_screen, up_axis=source.up_axis,
+                                   bounds=bounds, view=view, scalar_bar=scalar_bar)
+        if quantity == "displacement":
+            self.view.set_colour_range(high)
         self.index = 0
         self.playing = False
         self.slider = None
@@ -223,6 +382,7 @@ class Player:
         self.view.begin_frame(frame, t)
         for name, (points, volume) in meshes.items():
             self.view.log_mesh(name, points, volume=volume)
+        self.view.log_markers(self.source.markers(frame)["brushes"])
         self.view.end_frame()
 
     def step(self, delta):
@@ -250,10 +410,11 @@ class Player:
                                            pointb=(0.75, 0.08), color="black")
         return self
 
-    def interact(self, fps=24.0):
+    def interact(self, fps=None):
+        """Play in a window at ``fps`` (default: the source's)."""
         pl = self.view.plotter
         pl.show(interactive_update=True, auto_close=False)
-        pl.add_timer_event(max_steps=10**9, duration=int(1000 / fps), callback=self._tick)
+        pl.add_timer_event(max_steps=10**9, duration=int(1000 / (fps or self.source.fps)), callback=self._tick)
         pl.show()
 
     def screenshot(self, path, frame):
@@ -261,11 +422,13 @@ class Player:
         return self.view.screenshot(path)
 
     def movie(self, path):
+        """Every frame into a GIF or an MP4 that plays at the source's fps (a GIF stores frame
+        durations in hundredths of a second: 24 fps is written as 0.04 s a frame)."""
         pl = self.view.plotter
         if str(path).lower().endswith(".gif"):
-            pl.open_gif(str(path))
+            pl.open_gif(str(path), fps=self.source.fps)
         else:
-            pl.open_movie(str(path), framerate=24)
+            pl.open_movie(str(path), framerate=self.source.fps)
         for frame in self.source.frames:
             self.show_frame(frame)
             pl.write_frame()
