@@ -11,15 +11,15 @@ from ..scene.meshes import enclosed_volume
 from ..sim.simulator import integrate
 
 
-def _render(scene_dict, *, quantity="displacement", frame=None, size=(640, 480), camera=None):
+def _render(scene_dict, *, quantity="displacement", frame=None, size=(640, 480), view=None):
+    """One frame off-screen; the camera looks along ``view`` and is framed on every frame's bounds."""
     from ..io.preview import Player, SceneFrames
     from ..scene.scene import Scene
 
     scene = Scene.from_dict(scene_dict)
     source = SceneFrames(scene, probes=quantity == "volume")
-    player = Player(source, quantity=quantity, window_size=size, off_screen=True)
-    if camera is not None:
-        player.view.plotter.camera_position = camera
+    player = Player(source, quantity=quantity, window_size=size, off_screen=True, view=view)
+    player.view.plotter.set_background("white")  # plain: smaller files than the preview's gradient
     player.show_frame(source.frames[-1] if frame is None else frame)
     player.view.text.SetText(2, "")
     image = player.view.plotter.screenshot(return_img=True)
@@ -64,7 +64,7 @@ def grab_comparison(out):
     for caption, brush in panels:
         d = {"scene": {"fps": 24.0, "frame_end": 25, "substeps": 2}, "mesh": [_sheet("sheet")],
              "material": {"poisson_ratio": 0.45}, "brush": [brush]}
-        images.append(_label(_render(d, size=(480, 400), camera=[(1.6, 0.9, 1.6), (0, 0.1, 0), (0, 1, 0)]), caption))
+        images.append(_label(_render(d, size=(480, 400), view=(1.6, 0.8, 1.6)), caption))
     _save(out / "grab_comparison.png", np.hstack(images))
 
 
@@ -77,7 +77,7 @@ def twist_volume(out):
         d = {"scene": {"fps": 24.0, "frame_end": 3, "substeps": 1, "integrator": integrator, "precision": "float64"},
              "mesh": [{"name": "bar", "primitive": "box", "size": [1.6, 0.3, 0.3], "resolution": [48, 8, 8]}],
              "material": {"poisson_ratio": 0.5}, "brush": [twist]}
-        image = _render(d, quantity="volume", size=(560, 400), camera=[(1.3, 0.9, 1.5), (0, 0, 0), (0, 1, 0)])
+        image = _render(d, quantity="volume", size=(560, 400), view=(1.3, 0.9, 1.5))
         images.append(_label(image, f"{integrator}: det ∂x/∂X (1 = volume kept)"))
     _save(out / "twist_volume.png", np.hstack(images))
 
@@ -128,19 +128,22 @@ def convergence(out):
 
 
 def volume_drift(out):
-    """Enclosed volume of a closed sphere over a drag: classic grab vs Kelvinlet grab at ν = ½."""
+    """Enclosed volume of a closed sphere over a drag: classic grab vs Kelvinlet grab at ν = ½.
+
+    The drag and the mesh are the accuracy table's (tests/test_vector_fields.py): classic.grab ends
+    at +4.0 % (it pushes the cap out), the Kelvinlet and the vector field keep the volume."""
     from ..scene.scene import Scene
     from ..scene.timeline import Run
 
     plt = _plt()
-    drag = {"center": [0.0, 0.45, 0.0], "radius": 0.35, "displacement": [0.0, 0.3, 0.1], "duration": 1.0}
+    drag = {"center": [0.0, 0.45, 0.0], "radius": 0.35, "displacement": [0.0, 0.25, 0.1], "duration": 1.0}
     fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
     for label, brush in (("classic.grab", {"type": "classic.grab", **drag}),
                          ("kelvinlet.grab, ν = 0.5", {"type": "kelvinlet.grab", **drag}),
                          ("field.translate", {"type": "field.translate", "inner_radius": 0.1, "outer_radius": 0.35,
                                               **{k: v for k, v in drag.items() if k != "radius"}})):
         d = {"scene": {"fps": 24.0, "frame_end": 31, "substeps": 4, "precision": "float64"},
-             "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 5}],
+             "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 6}],
              "material": {"poisson_ratio": 0.5}, "brush": [brush]}
         scene = Scene.from_dict(d)
         tri = scene.meshes[0].triangles
@@ -152,7 +155,7 @@ def volume_drift(out):
         ax.plot(times, 100 * np.array(drift), label=label)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("enclosed volume change (%)")
-    ax.set_title("Volume over a drag (icosphere, RK4)")
+    ax.set_title("Volume over a drag (icosphere, 40,962 vertices, RK4)")
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -161,8 +164,8 @@ def volume_drift(out):
 
 
 def dynamic_wave(out):
-    """Frames of the poke wave (a dynamic Kelvinlet impulse) running along a bar."""
-    from ..io.preview import Player, SceneFrames
+    """Frames of the poke wave (a dynamic Kelvinlet impulse) running along a bar, with a colour legend."""
+    from ..io.preview import Player, SceneFrames, colour_map
     from ..scene.scene import Scene
 
     d = {"scene": {"fps": 48.0, "frame_end": 61, "substeps": 2},
@@ -171,16 +174,33 @@ def dynamic_wave(out):
          "brush": [{"type": "dynamic.grab", "center": [-1.4, 0.0, 0.0], "radius": 0.25, "displacement": [0, 0.2, 0],
                     "profile": "impulse", "evaluation": "rest", "start": 0.1}]}
     source = SceneFrames(Scene.from_dict(d))
-    player = Player(source, window_size=(960, 176), off_screen=True)
-    player.view.plotter.remove_scalar_bar()
+    player = Player(source, window_size=(960, 176), off_screen=True, scalar_bar=False)
+    player.view.plotter.set_background("white")
     player.view.plotter.camera_position = [(0, 0.35, 1.75), (0, 0, 0), (0, 1, 0)]
-    rows = []
+    player.view.set_colour_range(0.12)
+    rows, times = [], []
     for frame in (11, 21, 37, 61):
         player.show_frame(frame)
-        player.view.actors["bar"].mapper.scalar_range = (0.0, 0.12)
+        player.view.text.SetText(2, "")
+        player.view.plotter.render()
         rows.append(player.view.plotter.screenshot(return_img=True))
+        times.append(source.get(frame)[0])
     player.view.close()
-    _save(out / "dynamic_wave.png", np.vstack(rows))
+    plt = _plt()
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    fig = plt.figure(figsize=(9.6, 8.0), dpi=100)  # four 960 × 176 rows (0.22 of the height each), then the legend
+    for k, (image, t) in enumerate(zip(rows, times)):
+        ax = fig.add_axes((0.0, 1.0 - 0.22 * (k + 1), 1.0, 0.22))
+        ax.imshow(image)
+        ax.set_axis_off()
+        ax.text(0.01, 0.92, f"t = {t:.3f} s (impulse at 0.1 s)", transform=ax.transAxes, va="top", fontsize=11)
+    bar = fig.add_axes((0.25, 0.07, 0.5, 0.03))
+    fig.colorbar(ScalarMappable(Normalize(0.0, 0.12), colour_map("displacement")), cax=bar, orientation="horizontal",
+                 label="displacement |x − X| (scene units)", extend="max")
+    fig.savefig(out / "dynamic_wave.png")
+    plt.close(fig)
 
 
 FIGURES = {"grab_comparison": grab_comparison, "twist_volume": twist_volume, "convergence": convergence,
