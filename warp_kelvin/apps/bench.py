@@ -389,11 +389,30 @@ def versions():
     return out
 
 
+# Console table: one header with units, then one aligned row per measurement.
+COLUMNS = (("workload", 12, "<"), ("backend", 17, "<"), ("precision", 9, "<"), ("threads", 7, ">"),
+           ("vertices", 11, ">"), ("brushes", 7, ">"), ("median (ms)", 12, ">"), ("G evals/s", 10, ">"))
+LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (displacement), after a warm-up",
+          "G evals/s: 10⁹ brush evaluations per second (vertices × brushes, × 4 per RK4 step)")
+
+
+def table_row(*cells):
+    """One aligned console row of the COLUMNS (then any note)."""
+    text = " ".join(f"{str(c):{align}{width}}" for c, (_, width, align) in zip(cells, COLUMNS))
+    return (text + ("  " + " ".join(map(str, cells[len(COLUMNS):])) if len(cells) > len(COLUMNS) else "")).rstrip()
+
+
+def table_header():
+    return [table_row(*(name for name, _, _ in COLUMNS)), "-" * len(table_row(*(name for name, _, _ in COLUMNS)))]
+
+
 def run(*, quick=False, workloads=WORKLOADS, backends=None, out=print):
-    """Run the benchmarks; returns the JSON-ready report."""
+    """Run the benchmarks, printing a table; returns the JSON-ready report."""
     plan = QUICK if quick else FULL
     repeats = 3 if quick else 5
     results = []
+    for line in LEGEND + tuple(table_header()):
+        out(line)
     for workload in workloads:
         if workload == "bake":
             sizes = [(20_000, 24)] if quick else [(100_000, 240), (100_000, 960), (1_000_000, 240)]
@@ -401,14 +420,17 @@ def run(*, quick=False, workloads=WORKLOADS, backends=None, out=print):
             for n, frames in sizes:
                 r = run_bake(n, frames)
                 results.append(r)
-                out(f"bake      {r['vertices']:>10,} vertices × {frames} frames: {r['median_s']:.2f} s "
-                    f"(kernels {r['kernel_share']:.0%}, USD {r['usd_share']:.0%}, Python {r['python_share']:.0%}), "
-                    f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB")
+                out(table_row("bake", "warp-cpu", r.get("precision", "float32"), 1, f"{r['vertices']:,}", "-",
+                              f"{r['median_s'] * 1e3:,.0f}", "-",
+                              f"{frames} frames in {r['median_s']:.2f} s (kernels {r['kernel_share']:.0%}, "
+                              f"USD {r['usd_share']:.0%}, Python {r['python_share']:.0%}), "
+                              f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB"))
             continue
         if workload == "field" and wp.is_cuda_available() and (not backends or "warp-cuda" in backends):
             r = copy_bandwidth(16_000_000 if not quick else 1_000_000)
             results.append(r)
-            out(f"copy      warp-cuda          float32 {r['vertices']:>10,}       {r['bytes_per_s'] / 1e9:8.1f} GB/s")
+            out(table_row("copy", "warp-cuda", "float32", "-", f"{r['vertices']:,}", "-", "-", "-",
+                          f"{r['bytes_per_s'] / 1e9:.1f} GB/s device-to-device copy"))
         for backend, sizes in plan[workload].items():
             if backends and backend not in backends:
                 continue
@@ -419,9 +441,9 @@ def run(*, quick=False, workloads=WORKLOADS, backends=None, out=print):
                     if r is None:
                         continue
                     results.append(r)
+                    cells = (workload, backend, r["precision"], r.get("threads", 1), f"{n:,}", b)
                     if r["median_s"] is None:
-                        out(f"{workload:9s} {backend:17s} {r['precision']:7s} {n:>10,} × {b:<3d} {r['note']}")
+                        out(table_row(*cells, "-", "-", r["note"]))
                         continue
-                    out(f"{workload:9s} {backend:17s} {r['precision']:7s} {n:>10,} × {b:<3d} "
-                        f"{r['median_s'] * 1e3:10.2f} ms  {r['evals_per_s'] / 1e9:8.3f} G evals/s")
+                    out(table_row(*cells, f"{r['median_s'] * 1e3:.3f}", f"{r['evals_per_s'] / 1e9:.3f}"))
     return {"machine": machine_info(), "versions": versions(), "results": results}
