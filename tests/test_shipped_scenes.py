@@ -55,3 +55,37 @@ def test_dynamic_scene_bakes_whole_without_nan(path, tmp_path):
         for frame in scene.frames:
             assert np.all(np.isfinite(np.asarray(attr.GetPointsAttr().Get(frame))))
             assert np.all(np.isfinite(np.asarray(attr.GetVelocitiesAttr().Get(frame))))
+
+
+def usd_validation_errors(stage):
+    """Errors of every validator registered with usd-core's validation framework (pxr.UsdValidation),
+    and of the ComplianceChecker where this usd-core still has it, as readable strings."""
+    from pxr import UsdUtils, UsdValidation
+
+    registry = UsdValidation.ValidationRegistry()
+    context = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
+    errors = [f"{e.GetValidator().GetMetadata().name}: {e.GetMessage()}" for e in context.Validate(stage)
+              if e.GetType() == UsdValidation.ValidationErrorType.Error]
+    if hasattr(UsdUtils, "ComplianceChecker"):
+        checker = UsdUtils.ComplianceChecker()
+        checker.CheckCompliance(stage.GetRootLayer().identifier)
+        errors += [f"ComplianceChecker: {e}" for e in checker.GetErrors() + checker.GetFailedChecks()]
+    return errors
+
+
+def test_the_usd_validators_are_live():
+    """A bare stage (no metersPerUnit, upAxis or defaultPrim) is reported: the check can fail."""
+    from pxr import Usd
+
+    stage = Usd.Stage.CreateInMemory()
+    stage.DefinePrim("/World", "Xform")
+    errors = usd_validation_errors(stage)
+    assert any("metersPerUnit" in e for e in errors) and any("upAxis" in e for e in errors)
+
+
+@pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+def test_baked_scene_passes_usd_validation(path, tmp_path):
+    scene = wk.load_scene(path)
+    out = tmp_path / f"{scene.name}.usdc"
+    wk.bake(scene, out, frames=range(scene.frames.start, min(scene.frames.stop, scene.frames.start + 3)))
+    assert usd_validation_errors(open_stage(out)) == []
