@@ -1,6 +1,7 @@
 """Every Warp ``@wp.func``/``@wp.kernel`` of warp-kelvin (installed as ``warp_kelvin.kernels``)."""
 
 from .brush import BrushF32, BrushF64
+from .grab import GRAB_ROWS, launch_evaluate_grabs, launch_rk4_grabs
 from .integrators import (
     euler_step,
     evaluate_field,
@@ -12,7 +13,6 @@ from .integrators import (
     launch_rk4,
     rk4_step,
 )
-from .grab import GRAB_ROWS, launch_evaluate_grabs, launch_rk4_grabs
 
 __all__ = [
     "BrushF32",

@@ -4,6 +4,7 @@ from typing import Any
 
 import warp as wp
 
+from .classic import classic_field
 from .constants import (
     KIND_CLASSIC,
     KIND_DYNAMIC_AFFINE,
@@ -15,7 +16,6 @@ from .constants import (
     SHARP_REGULARIZED,
 )
 from .dynamic import dynamic_affine, dynamic_grab
-from .classic import classic_field
 from .grab import plain_grab
 from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab, sharp_grab
 from .vector_field import field_brush

@@ -24,7 +24,6 @@ from typing import Any
 
 import warp as wp
 
-
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
 # keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes).
 wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
@@ -43,7 +42,7 @@ def rsqrt(x: wp.float32) -> wp.float32: ...
 
 
 @wp.func_native("return 1.0 / sqrt(x);")
-def rsqrt(x: wp.float64) -> wp.float64: ...
+def rsqrt(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
 
 
 # Row i of a contiguous array of float4 rows: one 128-bit load on CUDA (the array's allocation is
@@ -60,7 +59,7 @@ def load_row(rows: wp.array(dtype=wp.vec4f), i: wp.int32) -> wp.vec4f: ...
 
 
 @wp.func_native("return wp::index(rows, i);")
-def load_row(rows: wp.array(dtype=wp.vec4d), i: wp.int32) -> wp.vec4d: ...
+def load_row(rows: wp.array(dtype=wp.vec4d), i: wp.int32) -> wp.vec4d: ...  # noqa: F811  (the float64 overload)
 
 
 @wp.func

@@ -134,8 +134,8 @@ def sharp_cusp_bilaplacian(r: wp.vec3d, f: wp.vec3d, eps: wp.float64, a: wp.floa
     X2 = X * X
     X4 = X2 * X2
     X5 = X4 * X
-    Q = ((((((wp.float64(512.0) * R2 + wp.float64(2304.0)) * R2 + wp.float64(4032.0)) * R2 + wp.float64(3360.0)) * R2
-          + wp.float64(1260.0)) * R2 + wp.float64(105.0)))
+    Q = (((((wp.float64(512.0) * R2 + wp.float64(2304.0)) * R2 + wp.float64(4032.0)) * R2 + wp.float64(3360.0)) * R2
+          + wp.float64(1260.0)) * R2 + wp.float64(105.0))
     S = (((wp.float64(128.0) * R2 + wp.float64(448.0)) * R2 + wp.float64(560.0)) * R2 + wp.float64(280.0)) * R2 + wp.float64(35.0)
     P = (((wp.float64(128.0) * R2 + wp.float64(576.0)) * R2 + wp.float64(1008.0)) * R2 + wp.float64(840.0)) * R2 + wp.float64(315.0)
     Na = ((((wp.float64(21504.0) * R2 + wp.float64(86016.0)) * R2 + wp.float64(123264.0)) * R2 + wp.float64(66096.0)) * R2

@@ -5,6 +5,8 @@ import json
 from warp_kelvin.apps.bench import numpy_rk4_step, run_workload
 from warp_kelvin.apps.cli import main
 
+from .reference import rk4_grab_step
+
 import numpy as np
 
 
@@ -31,6 +33,8 @@ def test_numpy_baseline_agrees_with_the_warp_step():
     x, centers, forces = _problem(500, 3)
     run, read = _warp_step(_field_brushes(centers, forces), x, device="cpu", precision="float64", threads=1, t=0.0)
     run()
-    expected = numpy_rk4_step(x, centers, forces, RADIUS, MATERIAL.a, MATERIAL.b, H)
+    expected = rk4_grab_step(x, centers, forces, RADIUS, MATERIAL.a, MATERIAL.b, H)
+    np.testing.assert_allclose(numpy_rk4_step(x, centers, forces, RADIUS, MATERIAL.a, MATERIAL.b, H), expected,
+                               rtol=0, atol=1e-13)
     np.testing.assert_allclose(read(), expected, rtol=0, atol=1e-12)
     assert run_workload("field", "warp-cpu", 100, 1, repeats=1)["evals_per_s"] > 0

@@ -8,8 +8,9 @@ import warp as wp
 from scipy.integrate import solve_ivp
 
 import warp_kelvin as wk
+from warp_kelvin.kernels.grab import CPU_CHUNKS, CPU_LANES, CUDA_CHUNKS, CUDA_LANES
 
-from .reference import brush_displacement, twist_flow
+from .reference import brush_displacement, rk4_grab_step, twist_flow
 
 MATERIAL = wk.Material(shear_modulus=1.0, poisson_ratio=0.4)
 CENTER = np.array([0.1, 0.2, -0.3])
@@ -84,7 +85,7 @@ def flow_jacobian_det(table, steps, integrator, h=1e-5):
 
 
 def test_twist_volume_euler_versus_rk4():
-    """§4: a calibrated 45° twist: one Euler step det = 1 + θ², four RK4 steps within 1e-5 of 1."""
+    """A calibrated 45° twist: one Euler step det = 1 + θ², four RK4 steps within 1e-5 of 1."""
     table = twist_table(math.pi / 4)
     assert flow_jacobian_det(table, 1, "euler") == pytest.approx(1 + (math.pi / 4) ** 2, abs=1e-6)
     assert flow_jacobian_det(table, 1, "euler") == pytest.approx(1.616850, abs=1e-6)
@@ -143,34 +144,48 @@ def test_compact_grab_kernel_matches_the_general_kernel(precision, device):
     assert not np.allclose(a, pts, rtol=0, atol=1e-3)
 
 
+GRAB_MATERIAL = wk.Material(shear_modulus=1.0, poisson_ratio=0.45)
+GRAB_RADIUS, GRAB_H = 0.1, 1.0 / 96.0
+
+
+def grab_problem(n, count, seed):
+    """n random points in the unit cube, ``count`` raw grabs (centres, forces) and their brushes."""
+    rng = np.random.default_rng(seed)
+    x, centers, forces = rng.random((n, 3)), rng.random((count, 3)), rng.normal(size=(count, 3))
+    brushes = [wk.KelvinletGrab(center=tuple(c), radius=GRAB_RADIUS, force=tuple(f)) for c, f in zip(centers, forces)]
+    return x, centers, forces, brushes
+
+
+def grab_step(brushes, x, *, device, precision="float32", threads=1):
+    """One RK4 step of GRAB_H from t = 0 through Simulator.step; the new positions (N, 3)."""
+    model = wk.BrushModel(brushes, material=GRAB_MATERIAL, vertex_count=len(x))
+    with wk.Simulator(model, precision=precision, device=device, threads=threads) as sim:
+        a, b = sim.state(x), sim.state(x)
+        sim.step(a, b, 0.0, GRAB_H)
+        return b.numpy().reshape(-1, 3).copy()
+
+
+def expected_grab_step(x, centers, forces):
+    return rk4_grab_step(x, centers, forces, GRAB_RADIUS, GRAB_MATERIAL.a, GRAB_MATERIAL.b, GRAB_H)
+
+
 @pytest.mark.parametrize("precision, atol", [("float32", 2e-6), ("float64", 1e-13)])
 @pytest.mark.parametrize("n", [1, 15, 16, 17, 250, 1003])
 def test_lane_blocked_grab_step_on_every_vertex_count(n, precision, atol, device):
     """The CPU plain-grab kernel works 16 vertices per thread: full blocks, a partial last block and
     fewer vertices than one block all match an independent float64 NumPy RK4 step."""
-    from warp_kelvin.apps.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem, _warp_step
-    from warp_kelvin.apps.bench import numpy_rk4_step
-
-    x, centers, forces = _problem(n, 7, seed=n)
-    run, read = _warp_step(_field_brushes(centers, forces), x, device=device, precision=precision, threads=1, t=0.0)
-    run()
-    expected = numpy_rk4_step(x, centers, forces, RADIUS, BENCH_MATERIAL.a, BENCH_MATERIAL.b, H)
-    np.testing.assert_allclose(read(), expected, rtol=0, atol=atol)
+    x, centers, forces, brushes = grab_problem(n, 7, seed=n)
+    np.testing.assert_allclose(grab_step(brushes, x, device=device, precision=precision),
+                               expected_grab_step(x, centers, forces), rtol=0, atol=atol)
 
 
 @pytest.mark.parametrize("n", [40, 1003, 4099])
 def test_threaded_grab_steps_are_bitwise_identical(n):
     """Python-thread slices (edges on lane-block multiples) give bit for bit the one-thread result."""
-    from warp_kelvin.apps.bench import _field_brushes, _problem, _warp_step
-
-    x, centers, forces = _problem(n, 5, seed=3)
-    brushes = _field_brushes(centers, forces)
-    results = []
-    for threads in (1, 2, 3):
-        run, read = _warp_step(brushes, x, device="cpu", precision="float32", threads=threads, t=0.0)
-        run()
-        results.append(read())
+    x, _, _, brushes = grab_problem(n, 5, seed=3)
+    results = [grab_step(brushes, x, device="cpu", threads=threads) for threads in (1, 2, 3)]
     assert all(np.array_equal(results[0], r) for r in results[1:])
+    assert not np.array_equal(results[0], x.astype(np.float32))
 
 
 def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
@@ -186,12 +201,12 @@ def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
     frames = np.linspace(0.0, 1.0, 25)
 
     def run(graphs, by_hand):
-        sim = wk.Simulator(brushes, material=MATERIAL, vertex_count=len(pts), precision="float32", device=device,
-                           graphs=graphs)
+        model = wk.BrushModel(brushes, material=MATERIAL, vertex_count=len(pts))
+        sim = wk.Simulator(model, precision="float32", device=device, graphs=graphs)
         state, scratch = sim.state(pts), sim.state(pts)
         for t0, t1 in zip(frames[:-1], frames[1:]):
             if by_hand:
-                for t, h in sim.substeps(t0, t1, 3):
+                for t, h in sim.schedule.substeps(t0, t1, 3):
                     sim.step(state, scratch, t, h)
                     state, scratch = scratch, state
             else:
@@ -203,26 +218,24 @@ def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
     assert np.array_equal(graphed, by_hand)
     assert not np.array_equal(graphed, pts.astype(np.float32))
     if wp.get_device(device).is_cuda:
-        assert sum(g is not None for g in sim._graphs.values()) >= 2  # replayed, not only launched
+        assert sim.graph_cache.captured >= 2  # replayed, not only launched
 
 
-@pytest.mark.parametrize("lanes, chunks", [(1, 1), (2, 2), (4, 1), (4, 3), (16, 1), (16, 2)])
+@pytest.mark.parametrize("lanes, chunks", [(CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS)])
 @pytest.mark.parametrize("n", [1, 17, 1003])
-def test_every_lane_and_chunk_shape_of_the_grab_kernel(lanes, chunks, n, device):
-    """Every (vertices per block, blocks per thread) shape of the plain-grab kernel, with partial
-    blocks and threads past the last block, matches the float64 NumPy RK4 step."""
-    from warp_kelvin.apps.bench import MATERIAL as BENCH_MATERIAL, RADIUS, H, _field_brushes, _problem
-    from warp_kelvin.apps.bench import numpy_rk4_step
+def test_both_block_shapes_of_the_grab_kernel(lanes, chunks, n, device):
+    """Both built (vertices per block, blocks per thread) shapes of the plain-grab kernel (the CPU's
+    and the CUDA's; each runs on either device), with partial blocks and threads past the last
+    block, match the float64 NumPy RK4 step."""
     from warp_kelvin.kernels import launch_rk4_grabs
 
-    x, centers, forces = _problem(n, 3, seed=lanes + n)
-    sim = wk.Simulator(_field_brushes(centers, forces), material=BENCH_MATERIAL, vertex_count=n, device=device)
+    x, centers, forces, brushes = grab_problem(n, 3, seed=lanes + n)
+    sim = wk.Simulator(wk.BrushModel(brushes, material=GRAB_MATERIAL, vertex_count=n), device=device)
     a, b = sim.state(x), sim.state(np.zeros_like(x))
-    segment, _, entry = sim._stages(0.0, H)
-    sim._write_clock([entry])
-    launch_rk4_grabs((segment.grabs,) * 3, sim._clock, 0, a, b, device=device, lanes=lanes, chunks=chunks)
-    expected = numpy_rk4_step(x, centers, forces, RADIUS, BENCH_MATERIAL.a, BENCH_MATERIAL.b, H)
-    np.testing.assert_allclose(b.numpy(), expected, rtol=0, atol=2e-6)
+    segment, _, entry = sim.segments.stages(0.0, GRAB_H)
+    sim.clock.write([entry])
+    launch_rk4_grabs((segment.grabs,) * 3, sim.clock.array, 0, a, b, device=device, lanes=lanes, chunks=chunks)
+    np.testing.assert_allclose(b.numpy(), expected_grab_step(x, centers, forces), rtol=0, atol=2e-6)
 
 
 def test_grab_kernels_refuse_rows_they_cannot_index():

@@ -33,9 +33,10 @@ from .brushes import (  # noqa: E402
 from .errors import BrushError, ConvergenceError, SceneError  # noqa: E402
 from .material import Material  # noqa: E402
 from .sim.displacement import displacement  # noqa: E402
+from .sim.model import BrushModel  # noqa: E402
+from .version import __version__  # noqa: E402
 from .sim.simulator import Integrator, Simulator, integrate  # noqa: E402
 
-__version__ = "0.1.0"
 
 # Imported on first use: they pull in pydantic, pxr or trimesh.
 _LAZY = {
@@ -61,6 +62,7 @@ def __getattr__(name):
 __all__ = [
     "BRUSH_TYPES",
     "Brush",
+    "BrushModel",
     "BrushError",
     "ClassicGrab",
     "ClassicScale",

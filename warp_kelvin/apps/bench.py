@@ -24,6 +24,7 @@ from warp_kelvin.kernels import launch_evaluate_grabs
 from ..brushes import DynamicAffine, DynamicGrab, KelvinletGrab
 from ..material import Material
 from ..sim.packing import PRECISIONS, grabs_to_device, pack
+from ..sim.model import BrushModel
 from ..sim.simulator import Simulator
 
 MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
@@ -151,7 +152,7 @@ def _dynamic_brushes(centers, forces):
 
 
 def _warp_step(brushes, x, *, device, precision, threads, t):
-    sim = Simulator(brushes, material=MATERIAL, vertex_count=len(x), precision=precision, device=device,
+    sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision, device=device,
                     threads=threads)
     a, b = sim.state(x), sim.state(x)
 
@@ -167,8 +168,8 @@ def _warp_graph_frame(brushes, x, *, precision, t, graphs=True):
     """(run, read): ``run(frames=1)`` advances that many frames of GRAPH_STEPS substeps through
     ``Simulator.advance`` on CUDA, launched back to back, then synchronizes (frames replay as CUDA
     graphs once captured; ``graphs=False`` launches every substep from Python)."""
-    sim = Simulator(brushes, material=MATERIAL, vertex_count=len(x), precision=precision, device="cuda:0",
-                    graphs=graphs)
+    sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision,
+                    device="cuda:0", graphs=graphs)
     a, b = sim.state(x), sim.state(x)
     result = {}
 
@@ -186,7 +187,7 @@ def run_displacement(backend, n, b, *, precision="float32", repeats=5):
     timed per pass of GRAPH_STEPS passes replayed as a CUDA graph."""
     device = wp.get_device("cuda:0" if backend == "warp-cuda" else "cpu")
     x, centers, forces = _problem(n, b)
-    _, vec, dtype, _ = PRECISIONS[precision]
+    vec, dtype = PRECISIONS[precision].vec3, PRECISIONS[precision].numpy
     packed = [r for brush in _field_brushes(centers, forces) for r in pack(brush, MATERIAL, time=0.0, velocity=False)]
     grabs = grabs_to_device(packed, precision=precision, device=device)
     points = wp.array(x.astype(dtype), dtype=vec, device=device)
@@ -375,7 +376,7 @@ def machine_info():
 
 
 def versions():
-    from .. import __version__
+    from ..version import __version__
 
     out = {"warp-kelvin": __version__, "warp": wp.config.version, "numpy": np.__version__}
     try:

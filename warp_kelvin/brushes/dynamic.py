@@ -1,10 +1,11 @@
-"""Dynamic Kelvinlet brushes (de Goes & James 2018; MATH.md §5): elastic waves on the timeline.
+"""Dynamic Kelvinlet brushes (de Goes & James 2018): elastic waves on the timeline.
 
 A dynamic brush is a sum of load terms c_k·g(t − t_k) at a fixed centre: ``impulse`` (one pulse),
 ``step`` (one push), ``hold`` (push at start, minus push at start + hold) and ``keys`` (a push per
-key, scaled by the jump in level). ``evaluation = "rest"`` adds Σ u_k(X, t) at the rest positions
-to the output; ``"advected"`` adds the velocity ∂t u_k (the pulse for pushes, ∂t of the pulse for
-an impulse) to the velocity field at the current positions.
+key, scaled by the jump in level). ``evaluation = "onset"`` (default) adds Σ u_k(X_k, t) to the
+output, X_k being the positions at term k's onset; ``"rest"`` evaluates every term at the rest
+positions X; ``"advected"`` adds the velocity ∂t u_k (the pulse for pushes, ∂t of the pulse for an
+impulse) to the velocity field at the current positions.
 """
 
 import math
@@ -24,7 +25,7 @@ from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
 from .validation import check, exactly_one
 
 PROFILES = ("impulse", "step", "hold", "keys")
-EVALUATIONS = ("advected", "rest")
+EVALUATIONS = ("onset", "rest", "advected")
 
 
 def wave_speeds(material):
@@ -38,7 +39,7 @@ def wave_speeds(material):
 
 
 def _centre_series(t, eps, gamma, rho):
-    """U_γ(0, t) and its r² coefficient U₂ (MATH.md §5.1 Eq. 10, §5.3) for the pulse."""
+    """U_γ(0, t) and its r² coefficient U₂ (de Goes & James 2018, Eq. 10 and its small-r series) for the pulse."""
     c2 = (gamma * t) ** 2
     S2 = eps * eps + c2
     U0 = 5 * eps**4 * t / (8 * math.pi * rho * S2**3.5)
@@ -79,7 +80,9 @@ class DynamicBrush(BrushBase):
         hold: seconds the load is held (``profile = "hold"``).
         keys: ``[[t, level], …]``: t relative to start (increasing, ≥ 0), the load level from then
             on (``profile = "keys"``); level 1 is the calibrated load.
-        evaluation: ``advected`` (default) or ``rest``.
+        evaluation: ``onset`` (default): each load term in closed form at the positions the mesh
+            has at the term's onset; ``rest``: at the rest positions; ``advected``: its velocity
+            integrated along the moving vertices with the static brushes.
     """
 
     dynamic: ClassVar[bool] = True
@@ -88,7 +91,7 @@ class DynamicBrush(BrushBase):
     profile: str = "step"
     hold: float | None = None
     keys: tuple[tuple[float, float], ...] | None = None
-    evaluation: str = "advected"
+    evaluation: str = "onset"
 
     def _validate(self):
         super()._validate()
@@ -112,7 +115,7 @@ class DynamicBrush(BrushBase):
 
     @property
     def end(self) -> float:
-        """Advected waves act from the start on; a rest-mode brush is never in the velocity field."""
+        """Advected waves act from the start on; onset and rest brushes are never in the velocity field."""
         return math.inf if self.evaluation == "advected" else self.start
 
     def breakpoints(self):
@@ -154,6 +157,20 @@ class DynamicBrush(BrushBase):
             return fn(Ua, Ub)
 
         return _peak(value, eps / beta)
+
+    def load_size(self, material):
+        """The displacement the load asks for, scene units: |Δ|, ‖G‖·radius, or for a raw force the
+        static centre displacement (3a − 2b)/(2ε)·|f|; None for a raw force matrix."""
+        raise NotImplementedError
+
+    def advection_warning(self, material):
+        """A warning when ``advected`` carries a load larger than a quarter of the radius (the advected
+        result then departs visibly from the closed form: it is exact only to first order)."""
+        size = self.load_size(material) if self.evaluation == "advected" else None
+        if size is None or size <= 0.25 * self.radius:
+            return None
+        return (f"evaluation = \"advected\" with a load of {size:.3g} (more than a quarter of the radius "
+                f"{self.radius:g}) departs from the closed form; \"onset\" is exact")
 
     def load_terms(self, material, *, velocity):
         """One DynamicTerm per load term of the profile: displacement responses (push, or pulse for an
@@ -204,6 +221,11 @@ class DynamicGrab(DynamicBrush):
         super()._validate()
         exactly_one(self, ("displacement", "force"))
 
+    def load_size(self, material):
+        if self.force is not None:
+            return float(np.linalg.norm(self.force)) / self._static_grab_factor(material)
+        return float(np.linalg.norm(self.displacement))
+
     def _dynamic_load(self, material):
         if self.force is not None:
             return True, np.asarray(self.force, np.float64)
@@ -223,6 +245,10 @@ class DynamicAffineBrush(DynamicBrush):
     def _validate(self):
         super()._validate()
         self._validate_load()
+
+    def load_size(self, material):
+        kind, value = self._load()
+        return None if kind == "force_matrix" else float(np.linalg.norm(value)) * self.radius
 
     def _dynamic_load(self, material):
         kind, value = self._load()

@@ -1,1 +1,2 @@
-"""Simulation: records packed from brushes, the schedule of steps, the device clock, the simulator and ``displacement``."""
+"""Simulation: records packed from brushes, the schedule of steps, the device clock, the simulator
+and ``displacement``."""

@@ -5,18 +5,31 @@ maps a term to the host-side image of its record (``Packed``), and ``to_device``
 """
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import warp as wp
+
 from warp_kelvin.kernels import GRAB_ROWS, BrushF32, BrushF64
 from warp_kelvin.kernels.constants import BrushKind, SharpKernel
 
 from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
 
+
 # precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)
+class Precision(NamedTuple):
+    """The types of one precision: its name, brush record, vec3, NumPy dtype and Warp scalar."""
+
+    name: str
+    record: type
+    vec3: type
+    numpy: type
+    scalar: type
+
+
 PRECISIONS = {
-    "float32": (BrushF32, wp.vec3f, np.float32, wp.float32),
-    "float64": (BrushF64, wp.vec3d, np.float64, wp.float64),
+    "float32": Precision("float32", BrushF32, wp.vec3f, np.float32, wp.float32),
+    "float64": Precision("float64", BrushF64, wp.vec3d, np.float64, wp.float64),
 }
 
 
@@ -153,7 +166,8 @@ def compact_grabs(packed_list, *, precision, device):
 def to_device(packed_list, *, precision, device, segment_start=0.0):
     """A ``wp.array`` of brush records (one per packed brush) on ``device``; dynamic onsets are
     stored relative to ``segment_start`` (the time the kernels' tau counts from)."""
-    struct, vec, _, scalar = PRECISIONS[precision]
+    p_types = PRECISIONS[precision]
+    struct, vec, scalar = p_types.record, p_types.vec3, p_types.scalar
     if not packed_list:
         return wp.zeros(0, dtype=struct, device=device)
     records = []

@@ -1,6 +1,6 @@
 """One step's launch for each integrator: which kernel runs a segment, and implicit Euler's check."""
 
-from enum import Enum
+from enum import StrEnum
 
 import warp as wp
 
@@ -9,7 +9,7 @@ from warp_kelvin.kernels import launch_euler, launch_implicit_euler, launch_rk4,
 from ..errors import ConvergenceError
 
 
-class Integrator(str, Enum):
+class Integrator(StrEnum):
     """Time integrators of dx/dt = Σ v(x, t)."""
 
     EULER = "euler"
