@@ -148,7 +148,8 @@ DOCS = {
     ("dynamic", "force"): KeyDoc("The paper's raw load f (not calibrated).", RAW_DYNAMIC_FORCE),
     ("dynamic", "axis"): KeyDoc("Twist axis.", "", "a unit vector (|axis| = 1 within 1e-6); with `angle` only"),
     ("dynamic", "angle"): KeyDoc("Calibrated twist: a step settles at the static twist's centre gradient "
-                                 "[angle·axis]×; an impulse's centre gradient peaks at its norm (Frobenius, √2·|angle|).", "radians"),
+                                 "[angle·axis]×; an impulse's centre gradient peaks at its norm (Frobenius, "
+                                 "√2·|angle|).", "radians"),
     ("dynamic", "torque"): KeyDoc("The paper's raw twist load q (no `axis`).", RAW_DYNAMIC_MATRIX),
     ("dynamic", "factor"): KeyDoc("Calibrated stretch, the centre gradient ln(1 + factor)·I (step: settled value; "
                                   "impulse: peak norm); a pure pressure wave, refused at poisson_ratio = 0.5.", "",
@@ -159,7 +160,8 @@ DOCS = {
                                   "norm).", "", "symmetric and trace-free (within 1e-9 of max(1, largest entry))"),
     ("dynamic", "gradient"): KeyDoc("Calibrated centre gradient G, any 3×3 (step: settled value; impulse: peak "
                                     "norm).", "", "any 3×3; a trace needs poisson_ratio < 0.5"),
-    ("dynamic.pinch", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX, "symmetric and trace-free"),
+    ("dynamic.pinch", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX,
+                                              "symmetric and trace-free"),
     ("dynamic.affine", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX, "any 3×3"),
 }
 
