@@ -80,16 +80,16 @@ BAD = {
     "anchor out of range": (brush_change(center=None, anchor={"mesh": "bar", "vertex": 100000}),
                             ["brush 0", "anchor.vertex", "100000"]),
     "cuda without a GPU": (section_change("scene", device="cuda"), ["scene.device", "'cuda'", "no CUDA device"]),
-    "primitive size key": (section_change("mesh", radius=2.0), ["mesh.0.radius", "not a size key of box"]),
+    "primitive size key": (section_change("mesh", radius=2.0), ["mesh[0].radius", "not a size key of box"]),
 }
 FILE_BAD = {
-    "missing mesh file": (mesh_file("nowhere.obj", None), ["mesh.0.path", "nowhere.obj", "not found"]),
-    "empty mesh file": (mesh_file("empty.obj", b""), ["mesh.0.path", "empty.obj"]),
-    "not a mesh": (mesh_file("noise.ply", b"\x00\x01garbage\xff" * 20), ["mesh.0.path", "noise.ply"]),
+    "missing mesh file": (mesh_file("nowhere.obj", None), ["mesh[0].path", "nowhere.obj", "not found"]),
+    "empty mesh file": (mesh_file("empty.obj", b""), ["mesh[0].path", "empty.obj"]),
+    "not a mesh": (mesh_file("noise.ply", b"\x00\x01garbage\xff" * 20), ["mesh[0].path", "noise.ply"]),
     "missing USD prim": (
         lambda d, tmp_path: d["mesh"].__setitem__(0, {"name": "bunny", "path": "warp:examples/assets/bunny.usd",
                                                       "prim": "/root/dragon"}),
-        ["mesh.0.prim", "/root/dragon", "/root/bunny"]),
+        ["mesh[0].prim", "/root/dragon", "/root/bunny"]),
 }
 
 

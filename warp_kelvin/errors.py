@@ -1,5 +1,32 @@
 """Domain errors. Every input error is a ``ValueError`` that names where it was found."""
 
+import difflib
+import math
+
+
+def shown(value):
+    """A value as the user wrote it: NumPy scalars and arrays as plain numbers and lists, tuples as lists."""
+    if hasattr(value, "tolist") and type(value).__module__ == "numpy":
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [shown(v) for v in value]
+    if isinstance(value, dict):
+        return {k: shown(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return _Literal("nan" if value != value else ("inf" if value > 0 else "-inf"))
+    return value
+
+
+class _Literal(str):
+    def __repr__(self):
+        return str(self)
+
+
+def did_you_mean(key, allowed):
+    """``" (did you mean 'radius'?)"`` for a key close to one of ``allowed``, else ``""``."""
+    close = difflib.get_close_matches(str(key), [str(a) for a in allowed], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
 
 class SceneError(ValueError):
     """Bad input: names the file, the brush (index and name), the key, the value and what is allowed.
@@ -36,7 +63,7 @@ class SceneError(ValueError):
         if self.key is not None:
             where = f"key {self.key!r}"
             if self.value is not SceneError._UNSET:
-                where += f" = {self.value!r}"
+                where += f" = {shown(self.value)!r}"
             parts.append(where)
         text = ": ".join(parts + [self.reason])
         if self.allowed:
@@ -44,10 +71,10 @@ class SceneError(ValueError):
         return text
 
     def located(self, *, file=None, brush=None, prefix=None):
-        """The same error with the file, the brush and a key prefix (``"brush"``, ``"mesh.0"``) filled in."""
+        """The same error with the file, the brush and a key prefix (``"brush"``, ``"mesh[0]"``) filled in."""
         key = self.key
         if prefix and key is not None:
-            key = f"{prefix}.{key}"
+            key = f"{prefix}{key}" if key.startswith("[") else f"{prefix}.{key}"
         return type(self)(
             self.reason,
             file=self.file if file is None else file,
@@ -64,3 +91,17 @@ class BrushError(SceneError):
 
 class ConvergenceError(RuntimeError):
     """The implicit integrator hit its iteration cap: use more substeps or another integrator."""
+
+
+class NonFiniteError(ConvergenceError):
+    """A frame's points are not finite (NaN or infinite): nothing of the bake is written.
+
+    Attributes:
+        frame: the first frame whose points are not finite.
+        brushes: ``(index, name)`` of the brushes active since the previous frame.
+    """
+
+    def __init__(self, message, *, frame, brushes):
+        self.frame = frame
+        self.brushes = brushes
+        super().__init__(message)

@@ -1,7 +1,10 @@
 """Linear elastic material of a scene."""
 
 import math
+import numbers
 from dataclasses import dataclass
+
+import numpy as np
 
 from .errors import SceneError
 
@@ -27,10 +30,12 @@ class Material:
             ("poisson_ratio", self.poisson_ratio, lambda v: 0.0 <= v <= 0.5, "a number in [0, 0.5]"),
             ("density", self.density, lambda v: v > 0, "a finite number > 0"),
         ):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
                 raise SceneError("must be a number", key=f"material.{key}", value=value, allowed=allowed)
+            value = float(value)  # NumPy scalars of either precision, plain ints and floats alike
             if not math.isfinite(value) or not ok(value):
                 raise SceneError("out of range", key=f"material.{key}", value=value, allowed=allowed)
+            object.__setattr__(self, key, value)
 
     @property
     def a(self) -> float:

@@ -2,12 +2,13 @@
 
 import argparse
 import json
+import re
 import sys
 import time
 from importlib import resources
 from pathlib import Path
 
-from ..errors import ConvergenceError, SceneError
+from ..errors import ConvergenceError, SceneError, did_you_mean
 
 
 def showcase_path():
@@ -59,12 +60,13 @@ class _Progress:
 def _bake(args):
     from ..io.bake import bake, parse_frames
 
+    _check_device_option(args.device)
     scene = _load(args.scene)
     output = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.usdc"
     frames = parse_frames(args.frames, scene) if args.frames else None
     with _Progress(quiet=args.quiet, label=f"baking {scene.name}") as progress:
         summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
-                       velocities=args.velocities, progress=progress)
+                       velocities=args.velocities, progress=progress, limits=not args.no_limits)
     if not args.quiet:
         first, last = summary["frames"]
         print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}, "
@@ -74,7 +76,17 @@ def _bake(args):
     return 0
 
 
+def _check_device_option(device):
+    """A ``--device`` value, checked before the scene is read (errors name ``--device``)."""
+    if device is not None:
+        from ..scene.timeline import resolve_device
+
+        resolve_device(device, key="--device")
+
+
 def _check(args):
+    from ..scene.limits import check_bake, describe, estimate
+
     scene = _load(args.scene)
     s = scene.settings
     print(f"scene {scene.name!r}: frames {s['frame_start']}–{s['frame_end']} at {s['fps']:g} fps, "
@@ -88,6 +100,14 @@ def _check(args):
         when = (f"{b.profile} from t = {b.start:g} s, {b.evaluation}" if b.dynamic
                 else f"t = {b.start:g}–{b.end:g} s")
         print(f"brush {i}{label}: {b.type}, {when}")
+    for note in scene.notes or ():
+        print(f"note: {note}")
+    cost = estimate(scene, scene.frames, device=s["device"])
+    print(f"estimate: {describe(cost)}")
+    try:
+        check_bake(scene, cost, Path.cwd() / (scene.name + ".usdc"))
+    except SceneError as err:
+        print(f"note: bake refuses this scene without --no-limits: {err.reason}")
     print(f"would bake to {Path.cwd() / (scene.name + '.usdc')} (scene hash {scene.hash[:16]})")
     return 0
 
@@ -117,13 +137,7 @@ def _bench(args):
 
 
 def _preview(args):
-    from ..io.preview import Player, SceneFrames, USDFrames, require_pyvista
-
-    try:
-        require_pyvista()
-    except ImportError as err:  # the preview extra is not installed
-        print(f"warp-kelvin: error: {err}", file=sys.stderr)
-        return 2
+    from ..io.preview import Player, SceneFrames, USDFrames
 
     target = Path(args.target)
     if target.suffix.lower() in (".usd", ".usda", ".usdc"):
@@ -134,6 +148,7 @@ def _preview(args):
             raise SceneError("the volume map needs the scene (a baked file has no probes)", key="--quantity",
                              value="volume", allowed="displacement for USD input")
     else:
+        _check_device_option(args.device)
         source = SceneFrames(_load(args.target), device=args.device, probes=args.quantity == "volume")
     if args.frame is not None and args.frame not in source.frames:
         raise SceneError("no such frame", key="--frame", value=args.frame,
@@ -141,12 +156,9 @@ def _preview(args):
     headless = bool(args.screenshot or args.movie)
     player = Player(source, quantity=args.quantity, window_size=tuple(args.window_size), off_screen=headless)
     if args.screenshot:
-        frame = args.frame if args.frame is not None else source.frames[-1]
-        image = player.screenshot(args.screenshot, frame)
-        print(f"wrote {Path(args.screenshot).resolve()} ({image.shape[1]}×{image.shape[0]}, frame {frame})")
+        player.screenshot(args.screenshot, args.frame if args.frame is not None else source.frames[-1])
     if args.movie:
         player.movie(args.movie)
-        print(f"wrote {Path(args.movie).resolve()} ({len(source.frames)} frames at {source.fps:g} fps)")
     if not headless:
         player.bind().show_frame(source.frames[0])
         player.interact()
@@ -208,8 +220,24 @@ def _demo(args):
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (and a did-you-mean for an unknown option) instead of usage + error."""
+
+    def error(self, message):
+        unknown = re.fullmatch(r"unrecognized arguments: (\S+).*", message)
+        if unknown:
+            options = [o for a in self._actions for o in a.option_strings]
+            for action in self._actions:  # the subcommands' options too
+                for sub in getattr(action, "choices", None) or {}:
+                    if isinstance(action.choices[sub], argparse.ArgumentParser):
+                        options += [o for a in action.choices[sub]._actions for o in a.option_strings]
+            message += did_you_mean(unknown.group(1), sorted(set(options)))
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="warp-kelvin", description="Kelvinlet brushes in Warp, baked to USD.")
+    parser = _Parser(prog="warp-kelvin", description="Kelvinlet brushes in Warp, baked to USD.")
     sub = parser.add_subparsers(dest="command", required=True)
     bake = sub.add_parser("bake", help="simulate a scene and write USD time samples")
     bake.add_argument("scene", nargs="?", help="scene file (TOML); default: the built-in showcase")
@@ -219,6 +247,8 @@ def build_parser():
     bake.add_argument("--overlay", action="store_true", help="write a layer over the USD source")
     bake.add_argument("--velocities", action="store_true", help="also write velocities (units/s)")
     bake.add_argument("--quiet", action="store_true", help="print nothing on success")
+    bake.add_argument("--no-limits", action="store_true",
+                      help="bake even when the estimated work, output size or memory exceeds the limits")
     bake.set_defaults(run=_bake)
     check = sub.add_parser("check", help="validate a scene and print what would be baked")
     check.add_argument("scene")

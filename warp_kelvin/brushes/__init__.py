@@ -2,7 +2,7 @@
 
 import dataclasses
 
-from ..errors import BrushError
+from ..errors import BrushError, did_you_mean
 from warp_kelvin.kernels.constants import Falloff
 
 from .base import Anchor, Brush
@@ -50,17 +50,20 @@ def brush_from_dict(d):
     try:
         kind = d.get("type")
         if kind not in BRUSH_TYPES:
-            raise BrushError("unknown brush type" if "type" in d else "missing", key="type",
-                             value=kind, allowed=", ".join(BRUSH_TYPES))
+            if "type" not in d:
+                raise BrushError("missing key", key="type", allowed=", ".join(BRUSH_TYPES))
+            raise BrushError(f"unknown brush type{did_you_mean(kind, BRUSH_TYPES)}", key="type", value=kind,
+                             allowed=", ".join(BRUSH_TYPES))
         cls = BRUSH_TYPES[kind]
         fields = {f.name: f for f in dataclasses.fields(cls)}
+        missing = [f.name for f in fields.values()
+                   if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in d]
         for key in d:
             if key != "type" and key not in fields:
-                raise BrushError(f"unknown key for {kind}", key=key, allowed=", ".join(fields))
-        for f in fields.values():
-            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-            if required and f.name not in d:
-                raise BrushError(f"missing key for {kind}", key=f.name)
+                raise BrushError(f"unknown key for {kind}{did_you_mean(key, missing or fields)}", key=key,
+                                 allowed=", ".join(fields))
+        for name in missing:
+            raise BrushError(f"missing key for {kind}", key=name)
         return cls(**{k: v for k, v in d.items() if k != "type"})
     except BrushError as err:
         raise err.located(brush=(None, name) if name else None) from None

@@ -10,7 +10,11 @@ import typing
 
 import numpy as np
 
-from ..errors import BrushError
+from ..errors import BrushError, did_you_mean
+
+# Every number of a scene or brush: |value| ≤ 1e15. Beyond, the squares the kernels form (r² + ε²)
+# overflow float32 (from ~1.8e19) and then float64 (from ~1.3e154).
+MAX_MAGNITUDE = 1e15
 
 
 def fail(key, value, allowed, reason="wrong type"):
@@ -23,6 +27,8 @@ def _to_float(key, value):
     value = float(value)
     if not math.isfinite(value):
         fail(key, value, "a finite number", "not finite")
+    if abs(value) > MAX_MAGNITUDE:
+        fail(key, value, f"|value| ≤ {MAX_MAGNITUDE:g}", "out of range")
     return value
 
 
@@ -41,12 +47,13 @@ def _to_dataclass(key, value, cls):
         fail(key, value, f"a table with keys {', '.join(f.name for f in dataclasses.fields(cls))}")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in value and f.default is dataclasses.MISSING]
     for k in value:
         if k not in names:
-            raise BrushError("unknown key", key=f"{key}.{k}", allowed=", ".join(names))
-    for f in dataclasses.fields(cls):
-        if f.name not in value and f.default is dataclasses.MISSING:
-            raise BrushError("missing", key=f"{key}.{f.name}")
+            raise BrushError(f"unknown key{did_you_mean(k, missing or names)}", key=f"{key}.{k}",
+                             allowed=", ".join(names))
+    for name in missing:
+        raise BrushError("missing", key=f"{key}.{name}")
     return cls(**{k: convert(f"{key}.{k}", v, hints[k]) for k, v in value.items()})
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from ..errors import SceneError
+from ..scene.limits import check_bake, check_finite_frame, estimate
 from ..scene.timeline import Run
 from .writers import WriterUSD
 
@@ -62,7 +63,7 @@ def _same_file(a, b):
 
 
 def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32,
-         timings=None):
+         timings=None, limits=True):
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file.
 
     Args:
@@ -76,12 +77,21 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
         save_every: save the stage every this many frames.
         timings: optional dict that receives seconds spent in ``kernels`` (stepping, including the
             device sync) and in ``usd`` (the writer).
+        limits: refuse (SceneError) a bake whose estimated frames, steps, brush evaluations,
+            output size or memory exceed the limits (``warp_kelvin.scene.limits``); False bakes it anyway.
+
+    Raises:
+        SceneError: bad output path or device, or over a limit; nothing is written.
+        NonFiniteError: a frame's points are not finite; nothing is written.
 
     Returns:
         dict summary: output, scene, scene_hash, frames, vertices, seconds, device, precision.
     """
     output = _check_output(output, scene, overlay)
     frames = scene.frames if frames is None else frames
+    if limits:
+        check_bake(scene, estimate(scene, frames, device=device or scene.settings["device"], velocities=velocities),
+                   output)
     run = Run(scene, device=device)
     precision = scene.settings["precision"]
     tmp = output.with_name(f".{output.stem}.{uuid.uuid4().hex[:12]}.tmp{output.suffix}")
@@ -104,9 +114,12 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
                 clock["kernels"] += time.perf_counter() - t0
                 continue
             points = state.numpy().reshape(-1, 3)
+            check_finite_frame(scene, frame, points)
             if velocity is not None:
                 run.velocity(t, velocity)
             v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
+            if v is not None:
+                check_finite_frame(scene, frame, v, what="velocities")
             t1 = time.perf_counter()
             clock["kernels"] += t1 - t0
             writer.begin_frame(frame, t)

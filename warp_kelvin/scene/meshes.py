@@ -106,7 +106,12 @@ def _up_axis_matrix(source_up, scene_up):
 def _read_usd(path, prim_path, key, *, up_axis, meters_per_unit):
     from pxr import Usd, UsdGeom
 
-    stage = Usd.Stage.Open(str(path)) if path.exists() else None
+    try:
+        stage = Usd.Stage.Open(str(path)) if path.exists() else None
+    except Exception as err:  # pxr.Tf.ErrorException: a corrupt or foreign file
+        reasons = re.findall(r": '([^']*)'", str(err))
+        raise SceneError(f"cannot open USD file ({reasons[0] if reasons else 'not a USD file'})", key=key,
+                         value=str(path)) from None
     if stage is None:
         raise SceneError("cannot open USD file", key=key, value=str(path))
     if prim_path is None:
@@ -180,6 +185,16 @@ def resolve_path(text, base_dir):
     return path if path.is_absolute() else Path(base_dir) / path
 
 
+def check_finite(points, spec, key):
+    """Refuse a mesh file with a NaN or infinite vertex, naming the file and the mesh."""
+    bad = np.nonzero(~np.isfinite(points).all(axis=1))[0]
+    if len(bad):
+        count = "1 vertex is" if len(bad) == 1 else f"{len(bad)} vertices are"
+        raise SceneError(f"mesh {spec['name']!r}: {count} not finite (vertex {bad[0]} = "
+                         f"{[float(c) for c in points[bad[0]]]})", key=f"{key}.path", value=spec["path"],
+                         allowed="finite coordinates")
+
+
 def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
     """Build a MeshData from a validated ``[[mesh]]`` table (dict)."""
     from .primitives import PRIMITIVES
@@ -198,6 +213,7 @@ def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
     if suffix in USD_SUFFIXES:
         points, counts, indices, to_world, scheme, normals, prim = _read_usd(
             path, spec.get("prim"), f"{key}.path", up_axis=up_axis, meters_per_unit=meters_per_unit)
+        check_finite(points, spec, key)
         to_world = to_world @ transform
         return MeshData(spec["name"], apply(to_world, points), counts, indices, to_world=to_world,
                         subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim),
@@ -206,6 +222,7 @@ def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
         raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
     reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons
     points, counts, indices = reader(path, f"{key}.path")
+    check_finite(points, spec, key)
     return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform,
                     file=str(path.resolve()))
 

@@ -16,36 +16,76 @@ import numpy as np
 
 from .. import __version__
 from ..brushes import brush_from_dict
-from ..errors import BrushError, SceneError
+from ..errors import BrushError, SceneError, did_you_mean
 from ..material import Material
 from ..sim.packing import pack
+from .limits import check_primitive
 from .meshes import load_mesh, resolve_path
+from .names import PRIM_NAME_RULE, prim_name_from, valid_prim_name
 from .primitives import PRIMITIVES
 
 SIZE_KEYS = ("size", "radius", "height", "major_radius", "minor_radius", "resolution", "subdivisions")
 
 
+_TYPE_TAGS = {"int", "float", "str", "bool", "none", "SceneSection", "MeshSection", "MaterialSection"}
+_SHAPE_ERRORS = {"model_type", "list_type", "tuple_type", "dict_type"}
+_BOUNDS = {"gt": "greater than", "ge": "greater than or equal to", "lt": "less than", "le": "less than or equal to"}
+
+
+def _key_path(loc):
+    """A pydantic location as the user's key path (``mesh[0].size``) and its parts, without pydantic's
+    union and type tags."""
+    parts = [p for p in loc if isinstance(p, int) or (p not in _TYPE_TAGS and not any(c in p for c in "[-("))]
+    text = "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(parts))
+    return text, parts
+
+
+def _section_fields(names):
+    """The keys allowed where an unknown key was found (``names``: the string parts of its path)."""
+    from .schema import MaterialSection, MeshSection, SceneFile, SceneSection
+
+    model = {"scene": SceneSection, "mesh": MeshSection, "material": MaterialSection}.get(names[0]) \
+        if len(names) > 1 else SceneFile
+    return list(model.model_fields) if model is not None else []
+
+
 def _pydantic_error(err, raw, file):
-    """The first pydantic error as a SceneError with a dotted key and the offending value."""
-    first = err.errors(include_url=False)[0]
-    loc = [str(p) for p in first["loc"]]
-    brush = None
-    if len(loc) >= 2 and loc[0] == "brush" and loc[1].isdigit():
-        index = int(loc[1])
-        table = raw.get("brush", [])[index] if isinstance(raw.get("brush"), list) else {}
-        name = table.get("name") if isinstance(table, dict) and isinstance(table.get("name"), str) else None
-        brush = (index, name)
-        loc = loc[2:]
-    key = ".".join(loc) or None
+    """The most telling pydantic error as a SceneError with the user's key path and value.
+
+    An unknown key wins (with the allowed keys and a did-you-mean); a shape mismatch of one branch
+    of a union (``mesh`` as a table or a list, ``size`` as a number or a list) gives way to the
+    error inside the branch the value took.
+    """
+    errors = err.errors(include_url=False)
+    unknown = [e for e in errors if e["type"] == "extra_forbidden"]
+    if unknown:
+        key, parts = _key_path(unknown[0]["loc"])
+        names = [p for p in parts if isinstance(p, str)]
+        allowed = _section_fields(names)
+        missing = [_key_path(e["loc"])[1][-1] for e in errors if e["type"] == "missing"]
+        hint = did_you_mean(names[-1], missing or allowed)
+        return SceneError(f"unknown key{hint}", file=file, key=key, allowed=", ".join(allowed))
+    inner = [e for e in errors if e["type"] not in _SHAPE_ERRORS] or errors
+    first = max(inner, key=lambda e: len(_key_path(e["loc"])[1]))  # the deepest: inside the branch taken
+    key = _key_path(first["loc"])[0] or None
     kind = first["type"]
-    if kind == "extra_forbidden":
-        return SceneError("unknown key", file=file, brush=brush, key=key)
     if kind == "missing":
-        return SceneError("missing key", file=file, brush=brush, key=key)
-    allowed = first["msg"].removeprefix("Value error, ")
-    if first.get("ctx", {}).get("expected"):
-        allowed = f"one of {first['ctx']['expected']}"
-    return SceneError("invalid value", file=file, brush=brush, key=key, value=first.get("input"), allowed=allowed)
+        parts = _key_path(first["loc"])[1]
+        if parts and isinstance(parts[-1], int):  # a short list: the key is the list
+            key = key[: key.rindex("[")]
+            return SceneError(f"too few values (no item {parts[-1]})", file=file, key=key)
+        return SceneError("missing key", file=file, key=key)
+    allowed = first["msg"].removeprefix("Value error, ").removeprefix("Input should be ")
+    if kind in ("model_type", "dict_type", "model_attributes_type"):
+        allowed = "a table"
+    ctx = first.get("ctx", {})
+    if ctx.get("expected"):
+        allowed = f"one of {ctx['expected']}"
+    bounds = [f"{words} {ctx[op] if isinstance(ctx[op], int) else format(ctx[op], 'g')}"
+              for op, words in _BOUNDS.items() if isinstance(ctx.get(op), (int, float))]
+    if bounds:
+        allowed = bounds[0]
+    return SceneError("invalid value", file=file, key=key, value=first.get("input"), allowed=allowed)
 
 
 @dataclass
@@ -61,6 +101,7 @@ class Scene:
         resolved: the resolved scene (dict; JSON-serialisable), recorded as provenance.
         file: the scene file, or None.
         pin_regions: brush index -> global vertex indices of its ``pins_from`` region.
+        notes: what loading changed that the user should know (names made valid), one line each.
     """
 
     settings: dict
@@ -71,6 +112,7 @@ class Scene:
     resolved: dict
     file: Path | None = None
     pin_regions: dict | None = None
+    notes: list | None = None
 
     # -- construction ------------------------------------------------------------------------------
 
@@ -106,11 +148,12 @@ class Scene:
         material = Material(**model.material.model_dump())
         base = Path(base_dir) if base_dir is not None else (Path(file).parent if file is not None else Path.cwd())
         mesh_tables = model.mesh if isinstance(model.mesh, list) else [model.mesh]
-        specs = _mesh_specs(mesh_tables, where, settings)
+        notes = []
+        specs = _mesh_specs(mesh_tables, where, notes)
         meshes = []
         for i, spec in enumerate(specs):
             try:
-                meshes.append(load_mesh(spec, base_dir=base, key=f"mesh.{i}", up_axis=settings["up_axis"],
+                meshes.append(load_mesh(spec, base_dir=base, key=f"mesh[{i}]", up_axis=settings["up_axis"],
                                         meters_per_unit=settings["meters_per_unit"]))
             except SceneError as err:
                 raise err.located(file=where) from None
@@ -137,7 +180,7 @@ class Scene:
             "brush": [_resolved_brush(brush, table) for brush, table in zip(brushes, model.brush)],
         }
         return cls(settings, material, meshes, brushes, slices, resolved, Path(file) if file is not None else None,
-                   pin_regions)
+                   pin_regions, notes)
 
     # -- properties ----------------------------------------------------------------------------------
 
@@ -205,17 +248,26 @@ def _resolved_brush(brush, table):
     return {"type": brush.type} | {key: _jsonable(getattr(brush, key)) for key in table if key != "type"}
 
 
-def _mesh_specs(tables, where, settings):
-    """Check the source and size keys of each ``[[mesh]]`` and give every mesh a unique name."""
+def _mesh_specs(tables, where, notes):
+    """Check the source and size keys of each ``[[mesh]]`` and give every mesh a unique, valid prim name.
+
+    A name given in the file must be a valid USD prim name; a default name (the file's stem or the
+    primitive's name) is made valid, and ``notes`` says so.
+    """
+    if not tables:
+        raise SceneError("a scene needs at least one mesh", file=where, key="mesh",
+                         allowed="[[mesh]] tables with path or primitive")
     specs, names = [], set()
     for i, mt in enumerate(tables):
         spec = {k: v for k, v in mt.model_dump().items() if v is not None}
-        key = f"mesh.{i}"
+        key = f"mesh[{i}]"
         sources = [k for k in ("path", "primitive") if k in spec]
         if len(sources) != 1:
             raise SceneError("give exactly one of path or primitive", file=where, key=key,
                              allowed="path = \"file.obj\" or primitive = \"box\"")
         if "primitive" in spec:
+            if "prim" in spec:
+                raise SceneError("prim is for USD input only", file=where, key=f"{key}.prim", value=spec["prim"])
             _, params = PRIMITIVES[spec["primitive"]]
             for k in SIZE_KEYS:
                 if k in spec and k not in params:
@@ -224,16 +276,27 @@ def _mesh_specs(tables, where, settings):
             for k, (default, kind) in params.items():
                 if k in spec:
                     spec[k] = _size_value(spec[k], kind, where, f"{key}.{k}")
-            default_name = spec["primitive"]
+            try:
+                check_primitive(spec["primitive"], spec, key=key)
+            except SceneError as err:
+                raise err.located(file=where) from None
+            default_name, source = spec["primitive"], f"primitive {spec['primitive']!r}"
         else:
             for k in SIZE_KEYS:
                 if k in spec:
                     raise SceneError("size keys are for primitives only", file=where, key=f"{key}.{k}", value=spec[k])
-            default_name = Path(spec["path"]).stem
-        spec.setdefault("name", default_name)
-        if spec["name"] in names or not spec["name"] or "/" in spec["name"]:
-            raise SceneError("mesh names must be unique, non-empty, without '/'", file=where, key=f"{key}.name",
-                             value=spec["name"])
+            default_name, source = Path(spec["path"]).stem, f"file name {Path(spec['path']).name!r}"
+        if "name" in spec:
+            if not valid_prim_name(spec["name"]):
+                raise SceneError("not a valid USD prim name", file=where, key=f"{key}.name", value=spec["name"],
+                                 allowed=PRIM_NAME_RULE)
+        else:
+            spec["name"] = prim_name_from(default_name)
+            if spec["name"] != default_name:
+                notes.append(f"{key}: named {spec['name']!r} (from the {source}; {PRIM_NAME_RULE})")
+        if spec["name"] in names:
+            raise SceneError("mesh names must be unique", file=where, key=f"{key}.name", value=spec["name"],
+                             allowed=f"a name other than {', '.join(repr(n) for n in sorted(names))}")
         names.add(spec["name"])
         specs.append(spec)
     return specs

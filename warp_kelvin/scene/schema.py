@@ -22,17 +22,21 @@ from pydantic import (
 )
 
 from ..brushes import BRUSH_TYPES
+from ..brushes.validation import MAX_MAGNITUDE
+from ..sim.arguments import MAX_SUBSTEPS
+from .limits import MAX_FRAME
 from .primitives import PRIMITIVES
 
 
 def _number(value):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError("must be a number")
+        raise ValueError("a number")
     return value
 
 
-Number = Annotated[float, BeforeValidator(_number), Field(allow_inf_nan=False)]
-Positive = Annotated[float, BeforeValidator(_number), Field(gt=0, allow_inf_nan=False)]
+Number = Annotated[float, BeforeValidator(_number), Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+Positive = Annotated[float, BeforeValidator(_number), Field(gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+Frame = Annotated[StrictInt, Field(ge=-MAX_FRAME, le=MAX_FRAME)]  # exact as a USD time code (a double)
 Vec3 = tuple[Number, Number, Number]
 STRICT = ConfigDict(extra="forbid")
 
@@ -76,9 +80,9 @@ class SceneSection(BaseModel):
     format: Literal[1] = 1
     name: StrictStr | None = None
     fps: Positive = 24.0
-    frame_start: StrictInt = 1
-    frame_end: StrictInt = 48
-    substeps: Annotated[StrictInt, Field(ge=1)] = 4
+    frame_start: Frame = 1
+    frame_end: Frame = 48
+    substeps: Annotated[StrictInt, Field(ge=1, le=MAX_SUBSTEPS)] = 4
     integrator: Literal["euler", "rk4", "implicit-euler"] = "rk4"
     precision: Literal["float32", "float64"] = "float32"
     device: Annotated[StrictStr, Field(pattern=r"^(cpu|cuda|cuda:\d+|auto)$")] = "cpu"

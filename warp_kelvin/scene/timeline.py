@@ -3,26 +3,13 @@
 import numpy as np
 import warp as wp
 
-from ..errors import SceneError
+from ..sim.arguments import check_device
 from ..sim.simulator import Simulator
 
 
-def resolve_device(name):
-    """A Warp device for ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA if present, else CPU)."""
-    if name == "auto":
-        return wp.get_device("cuda:0" if wp.is_cuda_available() else "cpu")
-    if name == "cpu":
-        return wp.get_device("cpu")
-    if name.startswith("cuda"):
-        if not wp.is_cuda_available():
-            raise SceneError("no CUDA device is available on this machine", key="scene.device", value=name,
-                             allowed="cpu or auto")
-        ordinal = 0 if name == "cuda" else int(name.split(":")[1])
-        if ordinal >= wp.get_cuda_device_count():
-            raise SceneError("no such CUDA device", key="scene.device", value=name,
-                             allowed=f"cuda:0 … cuda:{wp.get_cuda_device_count() - 1}")
-        return wp.get_device(f"cuda:{ordinal}")
-    raise SceneError("unknown device", key="scene.device", value=name, allowed="cpu, cuda, cuda:N, auto")
+def resolve_device(name, *, key="scene.device"):
+    """A Warp device for ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA if present, else CPU); errors name ``key``."""
+    return check_device(name, key=key)
 
 
 def simulator_for(scene, device, *, rest=None, mesh_index=None):
@@ -46,7 +33,7 @@ class Run:
 
     def __init__(self, scene, *, device=None, probe_spacing=None):
         self.scene = scene
-        self.device = resolve_device(device or scene.settings["device"])
+        self.device = resolve_device(device, key="device") if device else resolve_device(scene.settings["device"])
         rest = scene.rest_points()
         mesh_index = scene.mesh_index()
         if probe_spacing is not None:

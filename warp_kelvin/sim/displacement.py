@@ -5,6 +5,7 @@ import warp as wp
 from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
 
 from ..errors import SceneError
+from .arguments import check_brushes, check_device, check_material, check_points, check_precision, check_time
 from .packing import PRECISIONS, compact_grabs, pack, to_device
 
 
@@ -15,11 +16,6 @@ def _as_points(points, precision):
     if not np.all(np.isfinite(pts)):
         raise SceneError("points must be finite", key="points", allowed="finite numbers")
     return np.ascontiguousarray(pts, dtype=PRECISIONS[precision][2])
-
-
-def check_precision(precision):
-    if precision not in PRECISIONS:
-        raise SceneError("unknown precision", key="precision", value=precision, allowed="float32, float64")
 
 
 def displacement(brushes, points, *, material, time=None, device="cpu", precision="float64"):
@@ -40,12 +36,13 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     Returns:
         (N, 3) NumPy array of the given precision, scene units.
     """
+    brushes = check_brushes(brushes)
+    material = check_material(material)
     check_precision(precision)
-    if not isinstance(brushes, (list, tuple)):
-        brushes = [brushes]
-    pts = _as_points(points, precision)
+    time = check_time(time, key="time", optional=True)
+    device = check_device(device)
+    pts = _as_points(check_points(points), precision)
     _, vec, dtype, scalar = PRECISIONS[precision]
-    device = wp.get_device(device)
     if time is None and any(b.dynamic for b in brushes):
         raise SceneError("a dynamic brush needs time= (seconds)", key="time", value=None, allowed="a number ≥ 0")
     for b in brushes:

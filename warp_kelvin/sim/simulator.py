@@ -21,6 +21,7 @@ from warp_kelvin.kernels.grab import CPU_LANES
 from warp_kelvin.kernels.integrators import CLOCK_STRIDE
 
 from ..errors import ConvergenceError, SceneError
+from .arguments import check_brushes, check_count, check_device, check_material, check_points, check_steps, check_time
 from .displacement import _as_points, check_precision
 from .packing import PRECISIONS, compact_grabs, pack, to_device
 
@@ -384,8 +385,13 @@ def integrate(brushes, points, *, material, t0=0.0, t1=None, steps=1, integrator
     Returns:
         (N, 3) NumPy array of the final positions, in ``precision``.
     """
-    brushes = list(brushes) if isinstance(brushes, (list, tuple)) else [brushes]
-    pts = np.asarray(points)
+    brushes, material, pts = check_brushes(brushes), check_material(material), check_points(points)
+    t0, t1 = check_time(t0, key="t0"), check_time(t1, key="t1", optional=True)
+    steps, max_iterations = check_steps(steps), check_count(max_iterations, key="max_iterations")
+    check_precision(precision)
+    device = check_device(device)
+    if t1 is not None and t1 < t0:
+        raise SceneError("t1 is before t0", key="t1", value=t1, allowed=f"a time ≥ t0 ({t0:g})")
     if t1 is None:
         t1 = max((b.end for b in brushes), default=t0)
     sim = Simulator(brushes, material=material, vertex_count=len(pts), integrator=integrator,

@@ -1,0 +1,166 @@
+"""Size limits: what a bake will cost, estimated before it starts.
+
+Two kinds of limit:
+
+- hard limits, checked when a scene loads: a frame number must be exact as a USD time code
+  (|frame| ≤ 2⁵³), a mesh must fit int32 indices, and a primitive must fit in memory to be built;
+- work and size limits, checked by ``bake`` before anything is written, and lifted by
+  ``wk.bake(..., limits=False)`` / ``warp-kelvin bake --no-limits``: frames, integration steps,
+  brush evaluations, the output's size against the free space of its folder, and the memory the
+  bake needs against the memory available.
+
+Every refusal is a :class:`SceneError` (exit status 2) that states the estimate. The bake also
+checks every frame before writing it (``check_finite_frame``): a NaN or an infinity is a
+:class:`NonFiniteError` (exit status 1) and nothing is written.
+"""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import NonFiniteError, SceneError
+
+MAX_FRAME = 2**53  # |frame|: time codes are doubles, exact up to 2⁵³
+MAX_VERTICES = 2**31 - 1  # vertex and face-vertex indices are int32
+MAX_FRAMES = 1_000_000  # simulated frames (frame_start … last written frame)
+MAX_STEPS = 100_000_000  # substeps in all (about 0.1 ms of host-side scheduling each on a CPU: ~3 h)
+MAX_EVALUATIONS = {"cpu": 10**13, "cuda": 10**15}  # vertex × brush × stage (≈ 3 h at 1 G/s; ≈ 1 h at 300 G/s)
+STAGES = {"euler": 1, "rk4": 4, "implicit-euler": 4}  # field evaluations per step (implicit: a few iterations)
+POINT_BYTES = 12  # float3 per vertex per frame in .usdc
+SAMPLE_BYTES = 64  # per time sample and attribute (time-sample table, extent)
+STATE_BYTES = 200  # host and device bytes per vertex outside the frame buffers (states, rest, copies)
+BUILD_BYTES = 100  # bytes per grid point while a primitive is built (float64 grids, index maps)
+
+
+def _bytes(n):
+    """1.2 TB, 340 MB."""
+    for prefix in ("", "k", "M", "G", "T", "P"):
+        if n < 1000.0 or prefix == "P":
+            return f"{n:.3g} {prefix}B"
+        n /= 1000.0
+
+
+def available_memory():
+    """Bytes of memory available to a new allocation (``MemAvailable``), or None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def primitive_size(primitive, spec):
+    """(vertices, grid points built) of a primitive table with normalised size keys."""
+    if primitive == "box":
+        nx, ny, nz = spec.get("resolution", (8, 8, 8))
+        cells = (nx + 1) * (ny + 1) * (nz + 1)
+        return cells - max(nx - 1, 0) * max(ny - 1, 0) * max(nz - 1, 0), cells
+    if primitive == "plane":
+        nx, nz = spec.get("resolution", (16, 16))
+        return (nx + 1) * (nz + 1), (nx + 1) * (nz + 1)
+    if primitive in ("cylinder", "uv-sphere", "torus"):
+        default = {"cylinder": (32, 16), "uv-sphere": (32, 16), "torus": (48, 16)}[primitive]
+        a, b = spec.get("resolution", default)
+        n = a * (b + 1) if primitive != "torus" else a * b
+        return n, n
+    subdivisions = spec.get("subdivisions", 3)
+    n = 10 * 4**subdivisions + 2
+    return n, n
+
+
+def check_primitive(primitive, spec, *, key):
+    """Refuse a primitive that cannot be indexed or built (a hard limit)."""
+    vertices, grid = primitive_size(primitive, spec)
+    size_key = f"{key}.resolution" if "resolution" in spec else key
+    value = list(spec["resolution"]) if "resolution" in spec else None
+    if vertices > MAX_VERTICES:
+        raise SceneError(f"{primitive} of {vertices:.3g} vertices: more than int32 indices hold",
+                         key=size_key, value=value, allowed=f"at most {MAX_VERTICES:,} vertices")
+    memory = available_memory()
+    if memory is not None and grid * BUILD_BYTES > memory:
+        raise SceneError(f"{primitive} of {vertices:.3g} vertices needs ~{_bytes(grid * BUILD_BYTES)} "
+                         f"of memory to build", key=size_key, value=value,
+                         allowed=f"what fits in the {_bytes(memory)} available")
+
+
+def estimate(scene, frames, *, device="cpu", velocities=False):
+    """What a bake of ``frames`` (a range) costs.
+
+    Returns:
+        dict: ``frames`` simulated, ``steps`` (substeps in all), ``evaluations`` (vertex × brush ×
+        stage), ``output_bytes`` (the USD file), ``memory_bytes`` (host memory while baking).
+    """
+    s = scene.settings
+    simulated = frames.stop - s["frame_start"]  # the simulation starts at frame_start
+    written = frames.stop - frames.start
+    steps = max(simulated - 1, 0) * s["substeps"]
+    n = scene.vertex_count
+    evaluations = n * max(len(scene.brushes), 1) * steps * STAGES[s["integrator"]]
+    per_vertex = POINT_BYTES * (1 + bool(velocities)) + sum(POINT_BYTES * m.vertex_count for m in scene.meshes
+                                                             if m.has_normals) / max(n, 1)
+    attributes = 2 + bool(velocities) + any(m.has_normals for m in scene.meshes)
+    topology = sum(4 * (len(m.face_vertex_counts) + len(m.face_vertex_indices)) + POINT_BYTES * m.vertex_count
+                   for m in scene.meshes)
+    output = int(written * (n * per_vertex + attributes * len(scene.meshes) * SAMPLE_BYTES) + topology)
+    memory = int(n * STATE_BYTES + 32 * n * per_vertex)  # the stage holds up to 32 unsaved frames
+    return {"frames": simulated, "steps": steps, "evaluations": evaluations, "output_bytes": output,
+            "memory_bytes": memory, "device": "cuda" if str(device).startswith("cuda") else "cpu"}
+
+
+def describe(cost):
+    """One line: frames, steps, evaluations, output size."""
+    return (f"{cost['frames']:,} frames, {cost['steps']:,} steps, {cost['evaluations']:.3g} brush evaluations, "
+            f"~{_bytes(cost['output_bytes'])} of output")
+
+
+def check_bake(scene, cost, output):
+    """Refuse a bake whose estimate ``cost`` exceeds a work or size limit, or cannot fit its disk or memory."""
+    hint = "; pass --no-limits (wk.bake(..., limits=False)) to bake it anyway"
+    where = str(scene.file) if scene.file is not None else None
+    s = scene.settings
+    device = cost["device"]
+    checks = [
+        (cost["frames"] <= MAX_FRAMES, "scene.frame_end", s["frame_end"],
+         f"{cost['frames']:,} frames to simulate (limit {MAX_FRAMES:,})"),
+        (cost["steps"] <= MAX_STEPS, "scene.substeps", s["substeps"],
+         f"{cost['steps']:,} integration steps (limit {MAX_STEPS:,})"),
+        (cost["evaluations"] <= MAX_EVALUATIONS[device], None, None,
+         f"~{cost['evaluations']:.3g} brush evaluations (limit {MAX_EVALUATIONS[device]:.0e} on {device})"),
+    ]
+    for ok, key, value, amount in checks:
+        if not ok:
+            raise SceneError(f"too large to bake: {amount}{hint}", file=where, key=key,
+                             **({} if key is None else {"value": value}))
+    folder = Path(output).resolve().parent
+    free = shutil.disk_usage(folder).free
+    if cost["output_bytes"] > free:
+        raise SceneError(f"the output would need ~{_bytes(cost['output_bytes'])}, {folder} has "
+                         f"{_bytes(free)} free{hint}", file=where, key="output", value=str(output))
+    memory = available_memory()
+    if memory is not None and cost["memory_bytes"] > memory:
+        raise SceneError(f"the bake would need ~{_bytes(cost['memory_bytes'])} of memory, "
+                         f"{_bytes(memory)} is available{hint}", file=where)
+
+
+def check_finite_frame(scene, frame, points, *, what="points"):
+    """Raise NonFiniteError if ``points`` (a frame about to be written) hold a NaN or an infinity.
+
+    The error names the frame and the brushes active since the previous frame (the likely cause:
+    a displacement or load too large for the precision, or a radius far below the mesh's spacing).
+    """
+    finite = np.isfinite(points).all(axis=1)
+    if finite.all():
+        return
+    t = scene.time_of(frame)
+    t_prev = scene.time_of(max(frame - 1, scene.settings["frame_start"]))
+    active = [(i, b.name) for i, b in enumerate(scene.brushes)
+              if b.start <= t and (b.dynamic or b.end > t_prev)]
+    names = ", ".join(f"brush {i}" + (f" ({name!r})" if name else "") for i, name in active) or "no brush"
+    where = f"{scene.file}: " if scene.file is not None else ""
+    raise NonFiniteError(f"{where}frame {frame}: {int((~finite).sum())} of {len(points)} {what} are not finite "
+                         f"(NaN or infinite), from {names}; nothing was written (try precision = \"float64\", "
+                         f"more substeps, or a smaller load)", frame=frame, brushes=active)
