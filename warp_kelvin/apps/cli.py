@@ -137,7 +137,13 @@ def _bench(args):
 
 
 def _preview(args):
-    from ..io.preview import Player, SceneFrames, USDFrames
+    from ..io.preview import Player, SceneFrames, USDFrames, require_pyvista
+
+    try:
+        require_pyvista()
+    except ImportError as err:  # the preview extra is not installed
+        print(f"warp-kelvin: error: {err}", file=sys.stderr)
+        return 2
 
     target = Path(args.target)
     if target.suffix.lower() in (".usd", ".usda", ".usdc"):
@@ -156,9 +162,12 @@ def _preview(args):
     headless = bool(args.screenshot or args.movie)
     player = Player(source, quantity=args.quantity, window_size=tuple(args.window_size), off_screen=headless)
     if args.screenshot:
-        player.screenshot(args.screenshot, args.frame if args.frame is not None else source.frames[-1])
+        frame = args.frame if args.frame is not None else source.frames[-1]
+        image = player.screenshot(args.screenshot, frame)
+        print(f"wrote {Path(args.screenshot).resolve()} ({image.shape[1]}×{image.shape[0]}, frame {frame})")
     if args.movie:
         player.movie(args.movie)
+        print(f"wrote {Path(args.movie).resolve()} ({len(source.frames)} frames at {source.fps:g} fps)")
     if not headless:
         player.bind().show_frame(source.frames[0])
         player.interact()
