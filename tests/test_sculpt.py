@@ -1,0 +1,177 @@
+"""The sculpting window, driven headless through the interactor events a mouse and a keyboard send.
+
+The reference is independent of the window: the scene it saves, loaded back and baked by
+``wk.simulate`` and ``wk.bake``.
+"""
+
+import os
+import tomllib
+
+import numpy as np
+import pytest
+
+import warp_kelvin as wk
+
+from .helpers import write_scene
+
+pytest.importorskip("pyvista")
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+SCENE = {
+    "scene": {"fps": 24.0, "frame_start": 1, "frame_end": 4, "substeps": 2},
+    "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 3}],
+    "material": {"poisson_ratio": 0.4},
+    "brush": [{"type": "kelvinlet.twist", "name": "the scene's own", "center": [0.0, 0.0, 0.0], "radius": 0.3,
+               "axis": [0.0, 1.0, 0.0], "angle": 0.3, "duration": 0.1}],
+}
+# (key, from, to): directions from the centre, on the side facing the camera.
+STROKES = [
+    ("1", (1.0, 0.7, 1.6), (1.5, 1.3, 1.6)),   # grab
+    ("2", (1.4, 0.2, 1.2), (1.9, 0.2, 1.2)),   # twist
+    ("3", (0.6, 1.0, 1.6), (0.6, 1.6, 1.6)),   # scale
+    ("4", (1.2, -0.3, 1.4), (1.6, 0.0, 1.4)),  # pinch
+    ("5", (0.4, 0.2, 1.8), (0.1, 0.6, 1.8)),   # classic grab
+    ("8", (1.6, 0.9, 0.6), (1.9, 1.3, 0.6)),   # dynamic grab
+]
+
+
+def surface(direction):
+    d = np.asarray(direction, np.float64)
+    return 0.5 * d / np.linalg.norm(d)
+
+
+def _drag(sculptor, key, a, b):
+    sculptor.key(key)
+    return sculptor.drag(sculptor.project(surface(a)), sculptor.project(surface(b)), steps=4)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """A scripted session: a pin, then six strokes of different brushes, saved; then one undo, saved."""
+    from warp_kelvin.io.sculpt import Sculptor
+
+    folder = tmp_path_factory.mktemp("sculpt")
+    path = write_scene(folder / "ball.toml", SCENE)
+    sculptor = Sculptor(path, output=folder / "sculpted.toml", window_size=(320, 240), off_screen=True)
+    sculptor.render()
+    start = sculptor.points
+    sculptor.key("p")  # pin mode: a click pins the point under the cursor
+    pin = surface((1.0, -0.6, 1.4))
+    sculptor.press(*sculptor.project(pin))
+    sculptor.release(*sculptor.project(pin))
+    sculptor.key("p")
+    shapes = []
+    for key, a, b in STROKES:
+        _drag(sculptor, key, a, b)
+        shapes.append(sculptor.points)
+        if key == "1":
+            sculptor.key("c")  # the pin holds the first stroke only
+            sculptor.key("m")  # two scales from the twist on
+    sculptor.key("s")
+    saved = sculptor.output.read_text()
+    sculptor.key("u")
+    undone = sculptor.points
+    undone_path = sculptor.save(folder / "undone.toml")
+    sculptor.key("y")
+    redone = sculptor.points
+    sculptor.close()
+    return {"start": start, "shapes": shapes, "saved": saved, "path": sculptor.output, "undone": undone,
+            "undone_path": undone_path, "redone": redone, "size": sculptor.size, "pin": pin, "folder": folder}
+
+
+def final_points(path):
+    last = None
+    for _, _, points in wk.simulate(wk.load_scene(path)):
+        last = points
+    return last
+
+
+def test_every_stroke_changes_the_shape(session):
+    previous = session["start"]
+    for (key, _, _), shape in zip(STROKES, session["shapes"]):
+        moved = np.linalg.norm(shape - previous, axis=1).max() / session["size"]
+        assert moved > 1e-3, f"stroke of key {key} moved the mesh by {moved:.2g} of the bounding box"
+        previous = shape
+
+
+def test_saved_strokes_play_one_after_another(session):
+    data = tomllib.loads(session["saved"])
+    brushes = data["brush"]
+    assert brushes[0]["name"] == "the scene's own"  # the scene's sections are kept
+    assert data["material"] == SCENE["material"] and data["mesh"] == SCENE["mesh"]
+    types = [b["type"] for b in brushes[1:]]
+    assert types == ["kelvinlet.grab", "kelvinlet.twist", "kelvinlet.scale", "kelvinlet.pinch", "classic.grab",
+                     "dynamic.grab"]
+    fps, frame_start = 24.0, 1
+    starts = [b["start"] for b in brushes[1:]]
+    assert starts[0] >= (SCENE["scene"]["frame_end"] - frame_start) / fps  # after the scene's own frames
+    for b, nxt in zip(brushes[1:-1], brushes[2:]):
+        assert b["start"] + b["duration"] == pytest.approx(nxt["start"], abs=1e-12)
+        assert (b["start"] * fps) == pytest.approx(round(b["start"] * fps), abs=1e-9)  # on frame boundaries
+    frame_end = data["scene"]["frame_end"]
+    assert (frame_end - frame_start) / fps >= starts[-1] + 6 / fps - 1e-12
+    np.testing.assert_allclose(brushes[1]["pins"], [session["pin"]], atol=0.01)  # a pixel, a facet
+    assert brushes[2]["scales"] == 2 and "pins" not in brushes[2]
+
+
+def test_bake_of_the_saved_scene_matches_the_window(session):
+    expected = session["shapes"][-1]
+    simulated = final_points(session["path"])
+    error = np.linalg.norm(simulated - expected, axis=1).max() / session["size"]
+    assert error <= 1e-6, error
+    from pxr import Usd, UsdGeom
+
+    output = session["folder"] / "sculpted.usdc"
+    wk.bake(wk.load_scene(session["path"]), output)
+    stage = Usd.Stage.Open(str(output))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/ball"))
+    baked = np.asarray(mesh.GetPointsAttr().Get(stage.GetEndTimeCode()), np.float64)
+    assert np.linalg.norm(baked - expected, axis=1).max() / session["size"] <= 1e-6
+
+
+def test_undo_removes_exactly_one_stroke(session):
+    np.testing.assert_array_equal(session["undone"], session["shapes"][-2])
+    data = tomllib.loads(session["undone_path"].read_text())
+    assert [b["type"] for b in data["brush"][1:]] == ["kelvinlet.grab", "kelvinlet.twist", "kelvinlet.scale",
+                                                       "kelvinlet.pinch", "classic.grab"]
+    simulated = final_points(session["undone_path"])
+    assert np.linalg.norm(simulated - session["shapes"][-2], axis=1).max() / session["size"] <= 1e-6
+    np.testing.assert_array_equal(session["redone"], session["shapes"][-1])
+
+
+def test_keys_and_the_wheel_set_the_brush(tmp_path):
+    from warp_kelvin.io.sculpt import BRUSHES, Sculptor
+
+    sculptor = Sculptor(write_scene(tmp_path / "ball.toml", SCENE), window_size=(160, 128), off_screen=True)
+    r = sculptor.radius
+    sculptor.key("bracketright")
+    assert sculptor.radius == pytest.approx(1.15 * r)
+    sculptor.wheel(forward=False, ctrl=True)
+    assert sculptor.radius == pytest.approx(r)
+    distance = sculptor.plotter.camera.distance
+    sculptor.wheel(forward=True)  # without Ctrl the wheel zooms
+    assert sculptor.radius == pytest.approx(r) and sculptor.plotter.camera.distance != distance
+    sculptor.key("7")
+    assert BRUSHES[sculptor.brush_index][1] == "field.rotate"
+    sculptor.key("Tab")
+    assert BRUSHES[sculptor.brush_index][1] == "dynamic.grab"
+    sculptor.key("m")
+    sculptor.key("m")
+    assert sculptor.scales == 3
+    assert "dynamic grab" in sculptor.status.GetInput() and "ν = 0.4" in sculptor.status.GetInput()
+    sculptor.key("u")  # nothing to undo: nothing breaks
+    assert sculptor.session.strokes == [] and "nothing to undo" in sculptor.status.GetInput()
+    sculptor.close()
+
+
+def test_a_mesh_file_is_sculpted_in_a_new_scene(tmp_path):
+    from warp_kelvin.io.sculpt_session import SculptSession
+
+    mesh = tmp_path / "tri.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    s = SculptSession(mesh)
+    s.commit({"type": "kelvinlet.grab", "center": [0.0, 0.0, 0.0], "radius": 0.5, "displacement": [0.0, 0.1, 0.0]})
+    (tmp_path / "out").mkdir()
+    out = s.save(tmp_path / "out" / "shot.toml")
+    assert tomllib.loads(out.read_text())["mesh"][0]["path"] == "../tri.obj"
+    assert np.linalg.norm(final_points(out) - s.points, axis=1).max() <= 1e-6

@@ -1,0 +1,111 @@
+"""Responsiveness of the sculpting window: mouse-move event to the rendered frame, over a scripted drag.
+
+    python tools/sculpt_latency.py [--json benchmarks/sculpt_cpu_2core.json] [--moves 40]
+
+For each mesh size (a UV sphere of about 20k and 100k vertices) a Sculptor opens off-screen
+(800×600, the default window) and one single-scale ``kelvinlet.grab`` is dragged across the
+sphere in ``--moves`` mouse-move events sent through the interactor. Each move's time is from
+before the event is sent to after the frame is rendered (``Render`` + ``WaitForCompletion``),
+with its parts: the preview field (``wk.displacement``, float32), putting the points, colours and
+normals on the mesh, and the render. The commit (the exact simulation of the released stroke)
+and the gap between the last preview and the committed shape are recorded too.
+"""
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+SIZES = {"20k": (200, 100), "100k": (448, 224)}  # uv-sphere (segments, rings): 19,802 and 100,130 vertices
+
+
+def scene_text(resolution):
+    return f"""[scene]
+fps = 24.0
+frame_start = 1
+frame_end = 1
+substeps = 4
+
+[[mesh]]
+name = "ball"
+primitive = "uv-sphere"
+radius = 0.5
+resolution = [{resolution[0]}, {resolution[1]}]
+
+[material]
+poisson_ratio = 0.45
+"""
+
+
+def stats(values):
+    ms = np.asarray(values) * 1e3
+    return {"median_ms": float(np.median(ms)), "p10_ms": float(np.percentile(ms, 10)),
+            "p90_ms": float(np.percentile(ms, 90)), "min_ms": float(ms.min()), "max_ms": float(ms.max()),
+            "count": int(len(ms))}
+
+
+def measure(label, resolution, moves, folder):
+    from warp_kelvin.io.sculpt import Sculptor
+
+    path = Path(folder) / f"ball_{label}.toml"
+    path.write_text(scene_text(resolution))
+    sculptor = Sculptor(path, output=Path(folder) / f"out_{label}.toml", off_screen=True)
+    sculptor.render()
+    w, h = sculptor.plotter.window_size
+    sculptor.drag((w / 2, h / 2), (w / 2 + 20, h / 2 + 10), steps=4)  # warm-up: kernels loaded, buffers sized
+    sculptor.session.undo()
+    sculptor.latencies.clear()
+    start, end = (w / 2 - 30, h / 2 - 20), (w / 2 + 50, h / 2 + 40)
+    sculptor.press(*start)
+    event_to_frame = []
+    for s in np.linspace(0.0, 1.0, moves + 1)[1:]:
+        x, y = (1 - s) * np.asarray(start) + s * np.asarray(end)
+        began = time.perf_counter()
+        sculptor.move(x, y)
+        event_to_frame.append(time.perf_counter() - began)
+    preview = sculptor.points
+    began = time.perf_counter()
+    sculptor.release(*end)
+    release = time.perf_counter() - began
+    gap = float(np.linalg.norm(sculptor.points - preview, axis=1).max() / sculptor.size)
+    parts = {k: stats([m[k] for m in sculptor.latencies]) for k in ("compute", "upload", "render")}
+    sculptor.close()
+    return {"vertices": int(len(sculptor.rest)), "window": [int(w), int(h)], "moves": moves,
+            "event_to_frame": stats(event_to_frame), "parts": parts, "release_s": release,
+            "preview_gap_over_bbox": gap}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", help="also write the results here")
+    parser.add_argument("--moves", type=int, default=40)
+    args = parser.parse_args()
+    import pyvista as pv
+
+    report = {"machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)",
+              "renderer": pv.GPUInfo().renderer, "results": {}}
+    with tempfile.TemporaryDirectory() as folder:
+        for label, resolution in SIZES.items():
+            r = measure(label, resolution, args.moves, folder)
+            report["results"][label] = r
+            e, p = r["event_to_frame"], r["parts"]
+            print(f"{label}: {r['vertices']} vertices, move → frame median {e['median_ms']:.1f} ms "
+                  f"(p10 {e['p10_ms']:.1f}, p90 {e['p90_ms']:.1f}); preview field {p['compute']['median_ms']:.1f}, "
+                  f"mesh update {p['upload']['median_ms']:.1f}, render {p['render']['median_ms']:.1f} ms; "
+                  f"release (commit) {r['release_s']:.2f} s; preview gap {r['preview_gap_over_bbox']:.3g} of the bbox",
+                  flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
