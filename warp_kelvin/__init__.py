@@ -48,6 +48,8 @@ _LAZY = {
     "WriterNull": ("io.writers", "WriterNull"),
     "json_schema": ("scene.schema", "json_schema"),
     "bake_many": ("apps.farm", "bake_many"),
+    "Sculptor": ("io.sculpt", "Sculptor"),
+    "sculpt": ("io.sculpt", "sculpt"),
 }
 
 
@@ -86,6 +88,7 @@ __all__ = [
     "Material",
     "Scene",
     "SceneError",
+    "Sculptor",
     "Simulator",
     "WriterNull",
     "WriterUSD",
@@ -96,6 +99,7 @@ __all__ = [
     "integrate",
     "json_schema",
     "load_scene",
+    "sculpt",
     "simulate",
     "__version__",
 ]
