@@ -33,6 +33,7 @@ from .brushes import (  # noqa: E402
 from .errors import BrushError, ConvergenceError, SceneError  # noqa: E402
 from .material import Material  # noqa: E402
 from .sim.displacement import displacement  # noqa: E402
+from .sim.fitting import FitResult, fit  # noqa: E402
 from .sim.model import BrushModel  # noqa: E402
 from .version import __version__  # noqa: E402
 from .sim.simulator import Integrator, Simulator, integrate  # noqa: E402
@@ -79,6 +80,7 @@ __all__ = [
     "Falloff",
     "FieldRotate",
     "FieldTranslate",
+    "FitResult",
     "Integrator",
     "KelvinletAffine",
     "KelvinletGrab",
@@ -96,6 +98,7 @@ __all__ = [
     "bake_many",
     "brush_from_dict",
     "displacement",
+    "fit",
     "integrate",
     "json_schema",
     "load_scene",
