@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..brushes import brush_from_dict
 from ..errors import BrushError, SceneError, did_you_mean
 from ..material import Material

@@ -3,7 +3,11 @@
 import numpy as np
 import warp as wp
 
+from warp_kelvin.kernels import launch_add_displacement
+
 from ..sim.arguments import check_device
+from ..sim.closed_form import ClosedFormDynamics, closed_form_brushes
+from ..sim.model import BrushModel
 from ..sim.simulator import Simulator
 
 
@@ -12,23 +16,22 @@ def resolve_device(name, *, key="scene.device"):
     return check_device(name, key=key)
 
 
-def simulator_for(scene, device, *, rest=None, mesh_index=None):
+def brush_model(scene, *, rest=None, mesh_index=None):
+    """The ``BrushModel`` of a scene (optionally over extra points, such as volume probes)."""
     rest = scene.rest_points() if rest is None else rest
-    mesh_index = scene.mesh_index() if mesh_index is None else mesh_index
-    return Simulator(scene.brushes, material=scene.material, vertex_count=len(rest), mesh_index=mesh_index,
-                     mesh_names=[m.name for m in scene.meshes],
-                     mesh_offsets={name: s.start for name, s in scene.vertex_slices.items()},
-                     pin_regions=scene.pin_regions,
-                     integrator=scene.settings["integrator"], precision=scene.settings["precision"], device=device,
-                     scene_size=float(np.abs(rest).max(initial=0.0)))
+    return BrushModel(scene.brushes, material=scene.material, vertex_count=len(rest),
+                      mesh_index=scene.mesh_index() if mesh_index is None else mesh_index,
+                      mesh_names=tuple(m.name for m in scene.meshes),
+                      mesh_offsets={name: s.start for name, s in scene.vertex_slices.items()},
+                      pin_regions=scene.pin_regions, scene_size=float(np.abs(rest).max(initial=0.0)))
 
 
 class Run:
     """One pass over a scene's frames; iterate it for ``(frame, time, points)`` with points on the device.
 
-    The points are the integrated state, plus the rest-mode dynamic displacement when the scene
-    has rest-mode dynamic brushes. With ``probe_spacing`` h, six points at ±h along the axes
-    follow each vertex (appended after the vertices, in the order +x, −x, +y, −y, +z, −z).
+    The points are the integrated state, plus the closed-form displacement of the dynamic brushes
+    evaluated at their onset (or rest) positions. With ``probe_spacing`` h, six points at ±h along
+    the axes follow each vertex (appended after the vertices, in the order +x, −x, +y, −y, +z, −z).
     """
 
     def __init__(self, scene, *, device=None, probe_spacing=None):
@@ -40,36 +43,52 @@ class Run:
             offsets = probe_spacing * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
             rest = np.concatenate([rest, (rest[:, None, :] + offsets[None]).reshape(-1, 3)])
             mesh_index = np.concatenate([mesh_index, np.repeat(mesh_index, 6)])
-        self.simulator = simulator_for(scene, self.device, rest=rest, mesh_index=mesh_index)
+        settings = scene.settings
+        self.simulator = Simulator(brush_model(scene, rest=rest, mesh_index=mesh_index),
+                                   integrator=settings["integrator"], precision=settings["precision"],
+                                   device=self.device)
         self.state = self.simulator.state(rest)
         self._scratch = self.simulator.state(rest)
-        self._rest = self.simulator.state(rest) if self.simulator.has_rest_dynamics else None
-        self._offset = self.simulator.state(rest) if self._rest is not None else None
-        self._output = self.simulator.state(rest) if self._rest is not None else None
+        self.dynamics = None
+        if closed_form_brushes(scene.brushes):
+            self.dynamics = ClosedFormDynamics(self.simulator, self.simulator.state(rest))
+            self._offset = self.simulator.state(rest)
+            self._output = self.simulator.state(rest)
 
     def __iter__(self):
         scene, sim = self.scene, self.simulator
         substeps = scene.settings["substeps"]
+        onsets = self.dynamics.onsets if self.dynamics is not None else []
         previous = None
-        for frame in scene.frames:
-            t = scene.time_of(frame)
-            if previous is not None:
-                self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps)
-            previous = t
-            if self._rest is None:
-                yield frame, t, self.state
-            else:
-                sim.rest_field(self.state, self._rest, t, self._offset)
-                sim.add(self.state, self._offset, self._output)
-                yield frame, t, self._output
+        try:
+            for frame in scene.frames:
+                t = scene.time_of(frame)
+                if previous is None:
+                    for onset in (s for s in onsets if s <= t):
+                        self.dynamics.snapshot(onset, self.state)
+                else:
+                    self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps,
+                                                            stops=onsets, on_stop=self._snapshot)
+                previous = t
+                if self.dynamics is None:
+                    yield frame, t, self.state
+                else:
+                    self.dynamics.field(self.state, t, self._offset)
+                    launch_add_displacement(self.state, self._offset, self._output, device=self.device)
+                    yield frame, t, self._output
+        finally:
+            sim.close()
+
+    def _snapshot(self, t, state):
+        self.dynamics.snapshot(t, state)
 
     def velocity(self, t, out):
         """Σ v (units/s) at frame time t: the velocity field at the current positions, plus the
-        rate of the rest-mode dynamic displacement."""
+        rate of the closed-form dynamic displacement."""
         self.simulator.velocity(self.state, t, out)
-        if self._rest is not None:
-            self.simulator.rest_field(self.state, self._rest, t, self._offset, velocity=True)
-            self.simulator.add(out, self._offset, out)
+        if self.dynamics is not None:
+            self.dynamics.field(self.state, t, self._offset, velocity=True)
+            launch_add_displacement(out, self._offset, out, device=self.device)
 
 
 def simulate(scene, *, device=None):

@@ -15,7 +15,7 @@ def _as_points(points, precision):
         raise SceneError("points must have shape (N, 3)", key="points", value=pts.shape, allowed="(N, 3)")
     if not np.all(np.isfinite(pts)):
         raise SceneError("points must be finite", key="points", allowed="finite numbers")
-    return np.ascontiguousarray(pts, dtype=PRECISIONS[precision][2])
+    return np.ascontiguousarray(pts, dtype=PRECISIONS[precision].numpy)
 
 
 def displacement(brushes, points, *, material, time=None, device="cpu", precision="float64"):
@@ -42,7 +42,8 @@ def displacement(brushes, points, *, material, time=None, device="cpu", precisio
     time = check_time(time, key="time", optional=True)
     device = check_device(device)
     pts = _as_points(check_points(points), precision)
-    _, vec, dtype, scalar = PRECISIONS[precision]
+    types = PRECISIONS[precision]
+    vec, dtype, scalar = types.vec3, types.numpy, types.scalar
     if time is None and any(b.dynamic for b in brushes):
         raise SceneError("a dynamic brush needs time= (seconds)", key="time", value=None, allowed="a number ≥ 0")
     for b in brushes:
