@@ -6,6 +6,8 @@ Schema (``json_schema()``), so the schema and the validation cannot drift apart.
 """
 
 import dataclasses
+import functools
+import json
 import types
 import typing
 from typing import Annotated, Any, Literal, Union
@@ -22,8 +24,10 @@ from pydantic import (
 )
 
 from ..brushes import BRUSH_TYPES
+from ..brushes.docs import CHOICES, description
 from ..brushes.validation import MAX_MAGNITUDE
 from ..sim.arguments import MAX_SUBSTEPS
+from ..sim.stepping import Integrator
 from .limits import MAX_FRAME
 from .primitives import PRIMITIVES
 
@@ -38,34 +42,50 @@ Number = Annotated[float, BeforeValidator(_number), Field(ge=-MAX_MAGNITUDE, le=
 Positive = Annotated[float, BeforeValidator(_number), Field(gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 Frame = Annotated[StrictInt, Field(ge=-MAX_FRAME, le=MAX_FRAME)]  # exact as a USD time code (a double)
 Vec3 = tuple[Number, Number, Number]
-STRICT = ConfigDict(extra="forbid")
+STRICT = ConfigDict(extra="forbid", use_attribute_docstrings=True)  # the docstrings describe the keys
 
 
-def _field_type(annotation):
-    """The pydantic type for a brush dataclass annotation."""
+def _field_type(annotation, *, kind="", key=""):
+    """The pydantic type for a brush dataclass annotation (``key``: a name with fixed choices gets an
+    enum; nested tables get their keys' descriptions, looked up for brush type ``kind``)."""
     if dataclasses.is_dataclass(annotation):
-        hints = typing.get_type_hints(annotation)
-        return create_model(annotation.__name__, __config__=STRICT,
-                            **{f.name: (_field_type(hints[f.name]), ... if f.default is dataclasses.MISSING else f.default)
-                               for f in dataclasses.fields(annotation)})
+        return _nested_model(annotation, kind, key)
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
         (inner,) = [a for a in args if a is not type(None)]
-        return _field_type(inner) | None
+        return _field_type(inner, kind=kind, key=key) | None
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple[_field_type(args[0]), ...]
         return tuple[tuple(_field_type(a) for a in args)]
+    if annotation is str and key in CHOICES:
+        return Literal[CHOICES[key]]
     return {float: Number, int: StrictInt, str: StrictStr, bool: StrictBool}[annotation]
+
+
+def _brush_field(cls, hints, f, kind, key):
+    """(type, Field) of dataclass field ``f`` of ``cls``, described by brushes.docs."""
+    default = ... if f.default is dataclasses.MISSING else f.default
+    return _field_type(hints[f.name], kind=kind, key=key), Field(default, description=description(kind, key))
+
+
+@functools.cache
+def _nested_model(cls, kind, key):
+    """The model of a nested table (``anchor``, ``pins_from``): one per table and family."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: _brush_field(cls, hints, f, kind, f"{key}.{f.name}") for f in dataclasses.fields(cls)}
+    return create_model(cls.__name__, __config__=STRICT, __doc__=(cls.__doc__ or "").strip(), **fields)
 
 
 def _brush_model(cls):
     hints = typing.get_type_hints(cls)
-    fields = {"type": (Literal[cls.type], ...)}
+    kind = cls.type
+    family = kind.split(".")[0]
+    fields = {"type": (Literal[kind], Field(..., description=f"The brush type: {kind}."))}
     for f in dataclasses.fields(cls):
-        required = f.default is dataclasses.MISSING
-        fields[f.name] = (_field_type(hints[f.name]), ... if required else f.default)
-    name = "".join(part.capitalize() for part in cls.type.replace(".", "_").split("_"))
+        scope = family if f.name in ("anchor", "pins_from") else kind
+        fields[f.name] = _brush_field(cls, hints, f, scope, f.name)
+    name = "".join(part.capitalize() for part in kind.replace(".", "_").split("_"))
     return create_model(name, __config__=STRICT, __doc__=(cls.__doc__ or "").strip(), **fields)
 
 
@@ -78,16 +98,28 @@ class SceneSection(BaseModel):
 
     model_config = STRICT
     format: Literal[1] = 1
+    """Scene format version (1)."""
     name: StrictStr | None = None
+    """Scene name (default: the scene file's stem); a plain file name."""
     fps: Positive = 24.0
+    """Frames per second (also the USD timeCodesPerSecond). Units: frames/second; > 0."""
     frame_start: Frame = 1
+    """First frame: the rest pose, at t = 0 (frame f is at t = (f − frame_start)/fps seconds)."""
     frame_end: Frame = 48
+    """Last frame (inclusive); ≥ frame_start."""
     substeps: Annotated[StrictInt, Field(ge=1, le=MAX_SUBSTEPS)] = 4
-    integrator: Literal["euler", "rk4", "implicit-euler"] = "rk4"
+    """Integration steps per frame, h = 1/(fps·substeps) seconds (steps are also split at every event start, end, path
+    knot and key)."""
+    integrator: Literal[tuple(i.value for i in Integrator)] = "rk4"
+    """Time integrator of dx/dt = Σ v(x, t): explicit Euler, RK4 or implicit Euler."""
     precision: Literal["float32", "float64"] = "float32"
+    """Floating-point precision of the simulation (dynamic and sharp Kelvinlets are evaluated in float64 either way)."""
     device: Annotated[StrictStr, Field(pattern=r"^(cpu|cuda|cuda:\d+|auto)$")] = "cpu"
+    """`cpu`, `cuda`, `cuda:N` or `auto` (`cuda` without a GPU is an error; `auto` falls back to the CPU)."""
     up_axis: Literal["Y", "Z"] = "Y"
+    """The scene's up axis (USD upAxis); USD meshes are converted to it."""
     meters_per_unit: Positive = 1.0
+    """Length of one scene unit in meters (USD metersPerUnit); USD meshes are converted to it. > 0."""
 
 
 class MeshSection(BaseModel):
@@ -95,19 +127,41 @@ class MeshSection(BaseModel):
 
     model_config = STRICT
     name: StrictStr | None = None
+    """Object name, unique in the scene (default: the file's stem or the primitive's name); the prim is
+    /World/<name>."""
     path: StrictStr | None = None
+    """Mesh file, relative to the scene file (.obj .ply .stl .glb .usd .usda .usdc), or `package:path` inside an
+    installed Python package. Exactly one of `path` and `primitive`."""
     prim: StrictStr | None = None
+    """USD input only: the UsdGeomMesh prim path (default: the first mesh in the file)."""
     primitive: Literal[tuple(PRIMITIVES)] | None = None
+    """A built-in mesh, centred at the origin, Y up: box (size [x, y, z], resolution [nx, ny, nz]), plane (size [x, z],
+    resolution [nx, nz]), cylinder (radius, height, resolution [around, along]), uv-sphere (radius, resolution
+    [around, rings]), torus (major_radius, minor_radius, resolution [around, tube]), icosphere (radius,
+    subdivisions)."""
     size: Positive | tuple[Positive, Positive] | tuple[Positive, Positive, Positive] | None = None
+    """Primitive size: box [x, y, z] (default [1, 1, 1]), plane [x, z] (default [1, 1]); one number for every
+    direction. Units: scene units; > 0."""
     radius: Positive | None = None
+    """Primitive radius: cylinder, uv-sphere, icosphere (default 0.5). Units: scene units; > 0."""
     height: Positive | None = None
+    """Cylinder height (default 1.0). Units: scene units; > 0."""
     major_radius: Positive | None = None
+    """Torus: radius of the ring (default 0.5). Units: scene units; > 0."""
     minor_radius: Positive | None = None
+    """Torus: radius of the tube (default 0.2). Units: scene units; > 0."""
     resolution: (Annotated[StrictInt, Field(ge=1)] | tuple[Annotated[StrictInt, Field(ge=1)], ...] | None) = None
+    """Primitive cells per direction, ≥ 1 (one integer for every direction): box [nx, ny, nz] (default [8, 8, 8]),
+    plane [nx, nz] (default [16, 16]), cylinder [around, along] (default [32, 16]), uv-sphere [around, rings]
+    (default [32, 16]), torus [around, tube] (default [48, 16])."""
     subdivisions: Annotated[StrictInt, Field(ge=0, le=7)] | None = None
+    """Icosphere subdivisions, 0 … 7 (default 3)."""
     translate: Vec3 = (0.0, 0.0, 0.0)
+    """Object transform of the rest points: translation [x, y, z] (applied last). Units: scene units."""
     rotate: Vec3 = (0.0, 0.0, 0.0)
+    """Object transform: rotation [x, y, z] in degrees, like USD rotateXYZ (about X, then Y, then Z)."""
     scale: Positive = 1.0
+    """Object transform: uniform scale (applied first). > 0."""
 
 
 class MaterialSection(BaseModel):
@@ -115,8 +169,14 @@ class MaterialSection(BaseModel):
 
     model_config = STRICT
     shear_modulus: Positive = 1.0
+    """μ > 0 (Pa in consistent units). Calibrated brushes do not depend on it; with density it sets the wave speeds of
+    dynamic brushes."""
     poisson_ratio: Annotated[float, BeforeValidator(_number), Field(ge=0.0, le=0.5, allow_inf_nan=False)] = 0.45
+    """ν in [0, 0.5]; 0.5 is incompressible (grab, twist and pinch are then divergence-free; a calibrated scale brush
+    is refused)."""
     density: Positive = 1.0
+    """ρ > 0, used by dynamic brushes: wave speeds α = √((λ + 2μ)/ρ), β = √(μ/ρ). Units: mass per scene unit³
+    (consistent with μ)."""
 
 
 class SceneFile(BaseModel):
@@ -124,8 +184,11 @@ class SceneFile(BaseModel):
 
     model_config = STRICT
     scene: SceneSection = SceneSection()
+    """`[scene]`: timing, integration and output settings."""
     mesh: list[MeshSection] | MeshSection
+    """`[[mesh]]`: one or more objects (a single `[mesh]` table is accepted too)."""
     material: MaterialSection = MaterialSection()
+    """`[material]`: the linear elastic material every Kelvinlet uses."""
     brush: list[dict[str, Any]] = []
 
 
@@ -133,11 +196,26 @@ class SceneFileSchema(SceneFile):
     """A warp-kelvin scene file (TOML)."""
 
     brush: list[BrushModel] = []  # type: ignore[assignment]  # the schema's view of the same tables
+    """`[[brush]]`: any number of brush events on the timeline."""
+
+
+def _describe_defaults(schema):
+    """Append each key's default to its description (an editor shows the description on hover)."""
+    for model in [schema, *schema.get("$defs", {}).values()]:
+        for prop in model.get("properties", {}).values():
+            default = prop.get("default")
+            if "description" not in prop:
+                continue
+            prop["description"] = " ".join(prop["description"].split())  # docstrings wrap their lines
+            if default not in (None, []) and not isinstance(default, dict):
+                prop["description"] += f" Default: {json.dumps(default, ensure_ascii=False)}."
+    return schema
 
 
 def json_schema():
-    """JSON Schema (draft 2020-12) of the scene format."""
-    schema = SceneFileSchema.model_json_schema()
+    """JSON Schema (draft 2020-12) of the scene format: every key with its description (meaning,
+    allowed values, units, default), the keys that take fixed names as enums."""
+    schema = _describe_defaults(SceneFileSchema.model_json_schema())
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "warp-kelvin scene"
     return schema
