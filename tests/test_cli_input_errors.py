@@ -39,3 +39,28 @@ def test_preview_without_the_extra_gives_the_install_hint(tmp_path, capsys, monk
     assert main(["preview", str(scene), "--screenshot", str(tmp_path / "x.png")]) == 2
     line = one_error_line(capsys)
     assert 'pip install "warp-kelvin[preview]"' in line
+
+
+@pytest.mark.parametrize("name", CORRUPT)
+def test_corrupt_usd_as_a_mesh_exits_2(tmp_path, capsys, name):
+    (tmp_path / name).write_bytes(CORRUPT[name])
+    scene = write_scene(tmp_path / "s.toml", SCENE | {"mesh": [{"name": "m", "path": name}]})
+    assert main(["bake", str(scene), "-o", str(tmp_path / "out.usdc")]) == 2
+    line = one_error_line(capsys)
+    assert name in line and "path" in line and "cannot open USD file" in line
+    assert not (tmp_path / "out.usdc").exists()
+
+
+@pytest.mark.parametrize("command", ["bake", "preview"])
+@pytest.mark.parametrize("gpu", [False, True], ids=["cpu-machine", "gpu-machine"])
+def test_bad_device_text_names_the_option(tmp_path, capsys, monkeypatch, command, gpu):
+    import warp as wp
+
+    if gpu:  # what a one-GPU machine reports (the ordinal text is checked before any CUDA call)
+        monkeypatch.setattr(wp, "is_cuda_available", lambda: True)
+        monkeypatch.setattr(wp, "get_cuda_device_count", lambda: 1)
+    scene = write_scene(tmp_path / "s.toml", SCENE)
+    out = ["-o", str(tmp_path / "o.usdc")] if command == "bake" else ["--screenshot", str(tmp_path / "o.png")]
+    assert main([command, str(scene), "--device", "cuda:x", *out]) == 2
+    line = one_error_line(capsys)
+    assert "--device" in line and "cuda:x" in line
