@@ -42,6 +42,8 @@ CASES = {
     "bench": lambda tmp: (["bench", "--quick", "--workload", "field", "--backend", "numpy,warp-cpu",
                            "--json", str(tmp / "bench.json")], [tmp / "bench.json"]),
     "demo": lambda tmp: (["demo"], []),
+    "sculpt": lambda tmp: (["sculpt", _scene(tmp), "--screenshot", str(tmp / "sculpt.png"),
+                            "--window-size", "160", "128"], [tmp / "sculpt.png"]),
 }
 
 

@@ -222,6 +222,28 @@ def _farm(args):
     return 0 if all(r["status"] in ("baked", "skipped") for r in rows) else 1
 
 
+def _sculpt(args):
+    from ..io.preview import require_pyvista
+
+    try:
+        require_pyvista()
+    except ImportError as err:  # the preview extra is not installed
+        print(f"warp-kelvin: error: {err}", file=sys.stderr)
+        return 2
+    from ..io.sculpt import Sculptor
+
+    sculptor = Sculptor(args.source, output=args.output, window_size=tuple(args.window_size),
+                        off_screen=bool(args.screenshot), stroke_frames=args.stroke_frames)
+    if args.screenshot:
+        image = sculptor.screenshot(args.screenshot)
+        print(f"wrote {Path(args.screenshot).resolve()} ({image.shape[1]}×{image.shape[0]})")
+        return 0
+    print(f"sculpting {args.source}; s saves to {sculptor.output}")
+    sculptor.render()
+    sculptor.show()
+    return 0
+
+
 def _demo(args):
     from .demo import run
 
@@ -297,6 +319,13 @@ def build_parser():
     bench.add_argument("--backend", help="comma-separated: numpy, libigl, warp-cpu, warp-cpu-threads, warp-cuda")
     bench.add_argument("--bake-child", nargs=2, metavar=("VERTICES", "FRAMES"), help=argparse.SUPPRESS)
     bench.set_defaults(run=_bench)
+    sculpt = sub.add_parser("sculpt", help="sculpt a scene (its last frame) or a mesh in a window; s saves the strokes")
+    sculpt.add_argument("source", metavar="SCENE|MESH")
+    sculpt.add_argument("-o", "--output", help="the scene TOML that s saves (default: ./<source stem>_sculpted.toml)")
+    sculpt.add_argument("--window-size", nargs=2, type=int, default=[800, 600], metavar=("W", "H"))
+    sculpt.add_argument("--stroke-frames", type=int, default=6, help="frames each stroke lasts in the saved scene")
+    sculpt.add_argument("--screenshot", metavar="PNG", help="render the window off-screen to PNG and exit")
+    sculpt.set_defaults(run=_sculpt)
     demo = sub.add_parser("demo", help="twist and drag a bar; print a summary")
     demo.set_defaults(run=_demo)
     return parser
