@@ -29,6 +29,25 @@ def _scene(tmp_path):
     return str(write_scene(tmp_path / "shot.toml", SCENE))
 
 
+def _fit_inputs(tmp):
+    """A rest box and the same box twisted: two OBJ files with the same vertices."""
+    import warp_kelvin as wk
+    from warp_kelvin.scene.primitives import PRIMITIVES
+
+    builder, _ = PRIMITIVES["box"]
+    points, counts, indices = builder(size=[1.0, 0.4, 0.4], resolution=[4, 2, 2])
+    brush = wk.KelvinletTwist(center=(0.3, 0.0, 0.0), radius=0.3, torque=(0.05, 0.0, 0.0))
+    target = wk.integrate([brush], points, material=wk.Material(), t0=0.0, t1=1.0, steps=4)
+    faces, k = [], 0
+    for c in counts:
+        faces.append("f " + " ".join(str(i + 1) for i in indices[k:k + c]))
+        k += c
+    for name, pts in (("rest", points), ("target", target)):
+        lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in pts.tolist()]
+        (tmp / f"{name}.obj").write_text("\n".join(lines + faces) + "\n")
+    return [str(tmp / "rest.obj"), str(tmp / "target.obj")]
+
+
 CASES = {
     "bake": lambda tmp: (["bake", _scene(tmp), "-o", str(tmp / "out.usdc"), "--quiet"], [tmp / "out.usdc"]),
     "check": lambda tmp: (["check", _scene(tmp)], []),
@@ -42,6 +61,8 @@ CASES = {
     "bench": lambda tmp: (["bench", "--quick", "--workload", "field", "--backend", "numpy,warp-cpu",
                            "--json", str(tmp / "bench.json")], [tmp / "bench.json"]),
     "demo": lambda tmp: (["demo"], []),
+    "fit": lambda tmp: (["fit", *_fit_inputs(tmp), "-o", str(tmp / "fitted.toml"), "--count", "1",
+                         "--types", "twist", "--quiet"], [tmp / "fitted.toml"]),
     "sculpt": lambda tmp: (["sculpt", _scene(tmp), "--screenshot", str(tmp / "sculpt.png"),
                             "--window-size", "160", "128"], [tmp / "sculpt.png"]),
 }

@@ -98,10 +98,11 @@ class Layout:
         return np.concatenate([np.concatenate([g.center, [np.log(g.radius - self.min_radius)], _load_vector(g)]) for g in geometry])
 
     def unpack(self, theta):
+        theta = np.asarray(theta, dtype=np.float64)
         out = []
         for k, f in enumerate(self.families):
             t = theta[self.offsets[k]:self.offsets[k + 1]]
-            g = BrushGeometry(f, t[:3].copy(), self.min_radius + float(np.exp(t[3])), None, *self.scales[k])
+            g = BrushGeometry(f, t[:3].copy(), self.min_radius + float(np.exp(min(t[3], 700.0))), None, *self.scales[k])
             _set_load(g, t[4:])
             out.append(g)
         return out
@@ -171,6 +172,8 @@ class Problem:
         self.model, self.target, self.scale, self.min_radius = model, target, scale, min_radius
         self.sqrt_w = np.repeat(np.sqrt(weights), 3)
         self.history = history
+        # Rounding level of the residual (float64 positions): no iteration can do better.
+        self.floor = float(np.sum(weights)) * (1e-15 * scale) ** 2
 
     def residual(self, geometry):
         x = self.model.evaluate(geometry)
@@ -195,14 +198,15 @@ class Problem:
             # Normal equations, equilibrated (Marquardt's scaling): (Â + λI) z = −ĝ, step = z/d.
             Jf = self.sqrt_w[:, None] * J[:, free]
             A, g = Jf.T @ Jf, Jf.T @ r
-            d = np.sqrt(np.maximum(np.diag(A), 1e-300))
+            d = np.sqrt(np.diag(A))
+            d = np.maximum(d, 1e-10 * max(d.max(), 1e-300))  # a column near zero must not take a huge step
             A_hat, g_hat = A / np.outer(d, d), g / d
             while True:
                 step = np.linalg.lstsq(A_hat + lam * np.eye(len(d)), -g_hat, rcond=None)[0] / d
                 trial = theta.copy()
                 trial[free] += step
                 x_new, r_new = self.residual(layout.unpack(trial))
-                cost_new = r_new @ r_new
+                cost_new = r_new @ r_new if np.all(np.isfinite(r_new)) else np.inf
                 if cost_new < cost or lam > 1e12:
                     break
                 lam *= 4.0
@@ -210,7 +214,7 @@ class Problem:
                 progress()
             if not cost_new < cost:
                 break
-            done = (cost - cost_new <= tolerance**2 * max(cost, 1e-300)
+            done = (cost - cost_new <= tolerance**2 * max(cost, 1e-300) or cost_new <= self.floor
                     or np.linalg.norm(step) <= tolerance * (1.0 + np.linalg.norm(theta[free])))
             theta, r, cost, lam = trial, r_new, cost_new, max(lam / 3.0, 1e-12)
             self.record(x_new)
@@ -283,7 +287,7 @@ def _check_inputs(rest, target, markers, weights):
     return rest, target, index, w
 
 
-def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=4, weights=None, integrator="rk4",
+def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=None, weights=None, integrator="rk4",
         steps=4, material=None, max_iterations=50, scales=1, scale_ratio=1.1, min_radius=None, sample=1500,
         progress=None, device="cpu"):
     """Static Kelvinlets whose bake moves ``rest`` onto ``target``.
@@ -295,7 +299,7 @@ def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=
         brushes: starting brushes (static Kelvinlets with fixed centres); more are placed greedily
             until there are ``count`` (default: none given, ``count`` placed).
         types: families the greedy placement may use: grab, twist, scale, pinch, affine.
-        count: the number of brushes (≥ the number given).
+        count: the number of brushes (≥ the number given; default: the number given, or 4).
         weights: (M,) per-vertex weights of the squared residual (default 1).
         integrator, steps: ``rk4`` or ``euler`` and the step count of the bake over t ∈ [0, 1].
         material: ``wk.Material`` (default ``Material()``).
@@ -316,7 +320,7 @@ def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=
         raise SceneError("unknown integrator", key="integrator", value=integrator, allowed=", ".join(INTEGRATORS))
     families = _families(types)
     geometry = [BrushGeometry.from_brush(b, material) for b in (brushes or ())]
-    count = max(int(count), len(geometry))
+    count = (len(geometry) or 4) if count is None else max(int(count), len(geometry))
     if count < 1 or not families and count > len(geometry):
         raise SceneError("nothing to fit: no brushes and no types to place", key="count", value=count)
     size = float(np.linalg.norm(rest.max(0) - rest.min(0)))

@@ -1,0 +1,202 @@
+"""``warp-kelvin fit REST [TARGET]``: Kelvinlet brushes that sculpt REST into TARGET, written as a scene."""
+
+import math
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SceneError
+from ..material import Material
+from ..scene.meshes import PACKAGE_PATH, load_mesh
+from ..sim.fitting import DEFAULT_TYPES, fit
+
+
+def add_parser(sub):
+    """The ``fit`` subcommand of ``build_parser``."""
+    p = sub.add_parser("fit", help="fit Kelvinlet brushes to a target shape and write them as a scene")
+    p.add_argument("rest", metavar="REST", help="rest mesh (any supported format; USD: may hold the blend shape)")
+    p.add_argument("target", metavar="TARGET", nargs="?",
+                   help="target mesh (same vertex count and order) or a USD file with a UsdSkelBlendShape "
+                        "(default: the blend shape in REST)")
+    p.add_argument("-o", "--output", default="fitted.toml", help="scene TOML to write (default: ./fitted.toml)")
+    p.add_argument("--count", type=int, default=4, help="number of brushes (default: 4)")
+    p.add_argument("--types", default=",".join(DEFAULT_TYPES),
+                   help="comma-separated families to place: grab, twist, scale, pinch, affine "
+                        f"(default: {','.join(DEFAULT_TYPES)})")
+    p.add_argument("--markers", metavar="FILE",
+                   help="fit only some vertices: lines 'index x y z' (target positions; no TARGET) or "
+                        "'index' (positions from TARGET)")
+    p.add_argument("--blend-shape", metavar="NAME", help="the blend shape to fit when the USD file holds several")
+    p.add_argument("--steps", type=int, default=4, help="RK4 steps of the fitted bake (default: 4)")
+    p.add_argument("--iterations", type=int, default=50, help="Levenberg-Marquardt iterations (default: 50)")
+    p.add_argument("--poisson-ratio", type=float, default=Material().poisson_ratio,
+                   help=f"the material's ν (default: {Material().poisson_ratio})")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.set_defaults(run=run)
+    return p
+
+
+def _mesh(path, key):
+    return load_mesh({"name": _name(path), "path": path}, base_dir=Path.cwd(), key=key)
+
+
+def _name(path):
+    stem = Path(str(path).split(":")[-1]).stem
+    return re.sub(r"[^A-Za-z0-9_]", "_", stem) or "mesh"
+
+
+def load_inputs(rest_path, target_path, *, markers=None, blend_shape=None):
+    """(rest MeshData, target (M, 3), marker indices or None) from the command line's files."""
+    from ..io.blend_shapes import blend_shapes, read_blend_shape
+
+    if target_path is None and markers is None:
+        rest, target, _ = read_blend_shape(rest_path, shape=blend_shape, key="REST")
+        return rest, target, None
+    rest = _mesh(rest_path, "REST")
+    target = None
+    if target_path is not None:
+        if blend_shapes(target_path, key="TARGET"):
+            target = read_blend_shape(target_path, shape=blend_shape, rest=rest, key="TARGET")[1]
+        else:
+            target = _mesh(target_path, "TARGET").rest_points
+        if len(target) != rest.vertex_count:
+            raise SceneError("TARGET's vertex count differs from REST's", key="TARGET",
+                             value=f"{len(target)} vertices", allowed=f"{rest.vertex_count} (the same vertices, in order)")
+    if markers is None:
+        return rest, target, None
+    index, positions = read_markers(markers, has_target=target is not None)
+    if target is not None:
+        bad = index[(index < 0) | (index >= len(target))]
+        if len(bad):
+            raise SceneError("marker vertex index out of range", key="--markers", value=int(bad[0]),
+                             allowed=f"0 … {len(target) - 1}")
+        positions = target[index]
+    return rest, positions, index
+
+
+def read_markers(path, *, has_target):
+    """(indices, positions or None) from a marker file: 'index x y z' or 'index' per line, # comments."""
+    try:
+        rows = [line.split("#")[0].replace(",", " ").split() for line in Path(path).read_text().splitlines()]
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"cannot read the marker file ({err.__class__.__name__})", key="--markers", value=str(path))
+    rows = [r for r in rows if r]
+    width = 1 if has_target else 4
+    for n, r in enumerate(rows, 1):
+        if len(r) != width:
+            raise SceneError(f"line {n}: {len(r)} numbers", key="--markers", value=str(path),
+                             allowed="'index' per line (with TARGET)" if has_target else "'index x y z' per line")
+    if not rows:
+        raise SceneError("the marker file lists no vertices", key="--markers", value=str(path))
+    try:
+        index = np.array([int(r[0]) for r in rows], dtype=np.int64)
+        positions = np.array([[float(v) for v in r[1:]] for r in rows]) if not has_target else None
+    except ValueError as err:
+        raise SceneError(f"not a number ({err})", key="--markers", value=str(path)) from None
+    return index, positions
+
+
+def _toml(v):
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, int):
+        return str(v)
+    return repr(float(v))  # round-trips exactly
+
+
+def scene_toml(result, rest_spec, *, name, header=()):
+    """The scene file of a FitResult: its brushes on [0, 1), one frame, ``steps`` substeps, float64."""
+    m = result.material
+    tables = [("scene", {"format": 1, "name": name, "fps": 1.0, "frame_start": 0, "frame_end": 1,
+                         "substeps": result.steps, "integrator": result.integrator, "precision": "float64"}),
+              ("mesh", rest_spec),
+              ("material", {"shear_modulus": m.shear_modulus, "poisson_ratio": m.poisson_ratio, "density": m.density})]
+    for b in result.brushes:
+        keys = {"type": b.type, "name": b.name, "center": list(b.center), "radius": b.radius, "scales": b.scales,
+                "scale_ratio": b.scale_ratio, "start": 0.0, "duration": 1.0}
+        for load in ("force", "torque", "strength", "force_matrix"):
+            if getattr(b, load, None) is not None:
+                keys[load] = getattr(b, load)
+        tables.append(("brush", keys))
+    lines = [f"# {h}" for h in header]
+    for section, table in tables:
+        lines += ["", f"[[{section}]]" if section in ("mesh", "brush") else f"[{section}]"]
+        lines += [f"{k} = {_toml(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _rest_spec(rest_path, rest, output):
+    path = str(rest_path)
+    if not (PACKAGE_PATH.fullmatch(path) and not Path(path).exists()):
+        path = Path(os.path.relpath(rest.file, output.resolve().parent)).as_posix()
+    spec = {"name": rest.name, "path": path}
+    if rest.source is not None:
+        spec["prim"] = rest.source[1]
+    return spec
+
+
+class _Progress:
+    """A rich bar on a terminal, plain ``iteration n/N`` lines in a pipe, nothing when quiet."""
+
+    def __init__(self, quiet):
+        self.quiet, self.bar, self.task, self.last = quiet, None, None, 0
+
+    def __enter__(self):
+        if not self.quiet and sys.stderr.isatty():
+            from rich.progress import Progress
+
+            self.bar = Progress(transient=True)
+            self.bar.start()
+        return self
+
+    def __call__(self, done, total):
+        if self.quiet or done == self.last:
+            return
+        self.last = done
+        if self.bar is not None:
+            if self.task is None:
+                self.task = self.bar.add_task("fitting", total=total)
+            self.bar.update(self.task, completed=done)
+        else:
+            print(f"iteration {done}/{total}", file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def run(args):
+    for key, value, low in (("--count", args.count, 1), ("--steps", args.steps, 1), ("--iterations", args.iterations, 0)):
+        if value < low:
+            raise SceneError("out of range", key=key, value=value, allowed=f"an integer ≥ {low}")
+    if not (0.0 <= args.poisson_ratio < 0.5) or not math.isfinite(args.poisson_ratio):
+        raise SceneError("out of range", key="--poisson-ratio", value=args.poisson_ratio, allowed="0 ≤ ν < 0.5")
+    output = Path(args.output)
+    if output.suffix.lower() != ".toml":
+        raise SceneError("the output is a scene file", key="--output", value=str(output), allowed="a .toml path")
+    rest, target, markers = load_inputs(args.rest, args.target, markers=args.markers, blend_shape=args.blend_shape)
+    material = Material(poisson_ratio=args.poisson_ratio)
+    started = time.perf_counter()
+    with _Progress(args.quiet) as progress:
+        result = fit(rest.rest_points, target, markers=markers, types=args.types, count=args.count,
+                     steps=args.steps, material=material, max_iterations=args.iterations, progress=progress)
+    seconds = time.perf_counter() - started
+    summary = (f"residual max {100 * result.max_error:.4g} %, RMS {100 * result.rms_error:.4g} % of the target's "
+               f"bounding-box diagonal")
+    fitted = f"{len(target)} {'markers' if markers is not None else 'vertices'}"
+    header = [f"warp-kelvin fit: {len(result.brushes)} brushes fitted to {fitted} of {args.rest}",
+              summary, f"bake it with: warp-kelvin bake {output.name} (frame 1 is the fitted shape)"]
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(scene_toml(result, _rest_spec(args.rest, rest, output), name=_name(output), header=header))
+    if not args.quiet:
+        print(f"fitted {len(result.brushes)} brushes to {fitted} in {seconds:.1f} s: {summary}")
+        print(f"wrote {output}")
+    return 0
