@@ -328,6 +328,9 @@ def build_parser():
     sculpt.set_defaults(run=_sculpt)
     demo = sub.add_parser("demo", help="twist and drag a bar; print a summary")
     demo.set_defaults(run=_demo)
+    from . import fit  # the fit subcommand lives in its own module
+
+    fit.add_parser(sub)
     return parser
 
 
