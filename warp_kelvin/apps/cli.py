@@ -3,12 +3,70 @@
 import argparse
 import json
 import re
+import signal
 import sys
+import threading
 import time
 from importlib import resources
 from pathlib import Path
 
 from ..errors import ConvergenceError, SceneError, did_you_mean
+
+
+_received = []  # the signals (SIGINT, SIGTERM) received while main() runs
+
+
+def _on_signal(signum, frame):
+    """SIGINT and SIGTERM: stop with KeyboardInterrupt (clean-up runs); later signals only wait for it."""
+    _received.append(signum)
+    if len(_received) == 1:
+        raise KeyboardInterrupt
+
+
+def check_interrupted():
+    """Raise KeyboardInterrupt if a signal came and code in between swallowed it (``import pxr`` can)."""
+    if _received:
+        raise KeyboardInterrupt
+
+
+def _interruption():
+    """What counts as an interruption: after a signal, any error (code on the way may have wrapped the
+    KeyboardInterrupt in its own, as pydantic does in a SchemaError); before one, KeyboardInterrupt."""
+    return BaseException if _received else KeyboardInterrupt
+
+
+def _import_pxr():
+    """Import pxr with its diagnostics held back: a signal during the import makes pxr print the
+    KeyboardInterrupt as warnings (and swallow it); those are dropped, any others are passed on."""
+    import os
+    import tempfile
+
+    with tempfile.TemporaryFile() as held:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            os.dup2(held.fileno(), 2)
+            import pxr.Usd  # noqa: F401  (loads pxr's libraries and their Python modules)
+            import pxr.UsdGeom  # noqa: F401
+            import pxr.UsdShade  # noqa: F401
+        except ImportError:
+            pass  # reported where pxr is first used
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        if not _received:
+            held.seek(0)
+            sys.stderr.write(held.read().decode(errors="replace"))
+    check_interrupted()
+
+
+def _unraisable(hook):
+    """``sys.unraisablehook`` that drops a KeyboardInterrupt raised in a ``__del__`` (it is recorded)."""
+    def quiet(unraisable):
+        if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            hook(unraisable)
+    return quiet
 
 
 def showcase_path():
@@ -43,6 +101,7 @@ class _Progress:
         return self
 
     def __call__(self, done, total):
+        check_interrupted()
         if self.quiet:
             return
         if self.bar is not None:
@@ -60,13 +119,16 @@ class _Progress:
 def _bake(args):
     from ..io.bake import bake, parse_frames
 
+    _import_pxr()
     _check_device_option(args.device)
     scene = _load(args.scene)
     output = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.usdc"
     frames = parse_frames(args.frames, scene) if args.frames else None
+    args.outcome = f"{output} was not written" + (" (the existing file is unchanged)" if output.exists() else "")
     with _Progress(quiet=args.quiet, label=f"baking {scene.name}") as progress:
         summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
                        velocities=args.velocities, progress=progress, limits=not args.no_limits)
+    args.outcome = f"{summary['output']} was written"
     if not args.quiet:
         first, last = summary["frames"]
         print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}, "
@@ -160,6 +222,8 @@ def _preview(args):
         raise SceneError("no such frame", key="--frame", value=args.frame,
                          allowed=f"{source.frames[0]} … {source.frames[-1]}")
     headless = bool(args.screenshot or args.movie)
+    if headless:
+        args.outcome = " and ".join(str(p) for p in (args.screenshot, args.movie) if p) + " may be missing or incomplete"
     player = Player(source, quantity=args.quantity, window_size=tuple(args.window_size), off_screen=headless)
     if args.screenshot:
         frame = args.frame if args.frame is not None else source.frames[-1]
@@ -181,6 +245,7 @@ def _figures(args):
     for name in only or ():
         if name not in FIGURES:
             raise SceneError("unknown figure", key="--only", value=name, allowed=", ".join(FIGURES))
+    args.outcome = "the figures listed above were written, the others were not"
     make_all(args.outdir, only=only)
     return 0
 
@@ -335,10 +400,31 @@ def build_parser():
 
 
 def main(argv=None):
-    """Entry point; exit status 0 on success, 2 on bad input, 1 on an internal error."""
-    args = build_parser().parse_args(argv)
+    """Entry point; exit status 0 on success, 2 on bad input, 1 on an internal error, 130 on Ctrl-C (SIGINT)
+    and 143 on SIGTERM (both clean up the same way)."""
+    handled = (signal.SIGINT, signal.SIGTERM) if threading.current_thread() is threading.main_thread() else ()
+    previous = {s: signal.signal(s, _on_signal) for s in handled}
+    _received.clear()
+    hook, sys.unraisablehook = sys.unraisablehook, _unraisable(sys.unraisablehook)
     try:
-        return args.run(args)
+        return _run(argv)
+    finally:
+        sys.unraisablehook = hook
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _run(argv):
+    args = argparse.Namespace(outcome="nothing was written")
+    try:
+        args = build_parser().parse_args(argv, namespace=args)
+        code = args.run(args)
+        check_interrupted()
+        return code
+    except _interruption():
+        signum = _received[0] if _received else signal.SIGINT
+        print(f"warp-kelvin: interrupted ({signal.Signals(signum).name}); {args.outcome}", file=sys.stderr)
+        return 128 + signum
     except SceneError as err:
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
         return 2
@@ -348,6 +434,3 @@ def main(argv=None):
     except OSError as err:
         print(f"warp-kelvin: error: {err}; no output was written", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("warp-kelvin: interrupted; no output was written", file=sys.stderr)
-        return 130

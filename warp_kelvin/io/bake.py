@@ -1,6 +1,10 @@
 """Baking a scene to USD, atomically: a temporary file beside the target, renamed when complete."""
 
+import errno
+import glob
 import os
+import re
+import socket
 import time
 import uuid
 from pathlib import Path
@@ -14,6 +18,19 @@ from ..scene.timeline import Run
 from .writers import WriterUSD
 
 USD_OUTPUT_SUFFIXES = (".usd", ".usda", ".usdc")
+HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:64] or "host"
+FILE_SYSTEM_ERRORS = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
+                      errno.EFBIG: "the file size limit (ulimit -f) is exceeded", errno.EROFS: "the disk is read-only"}
+
+
+class WriteError(OSError):
+    """Writing the output failed in the file system (a full disk, a quota, a file size limit).
+
+    ``errno`` is the cause; the message is one line naming the cause and the output.
+    """
+
+    def __str__(self):
+        return self.strerror
 
 
 def parse_frames(text, scene):
@@ -62,6 +79,51 @@ def _same_file(a, b):
         return False
 
 
+def temp_path(output):
+    """``.<stem>.<pid>@<host>.<random>.tmp<suffix>`` beside ``output``: its owner is in its name."""
+    return output.with_name(f".{output.stem}.{os.getpid()}@{HOST}.{uuid.uuid4().hex[:12]}.tmp{output.suffix}")
+
+
+def remove_stale_temps(output):
+    """Remove the temporary files of ``output`` whose owner (a process of this host) is gone.
+
+    A bake killed outright (SIGKILL, a power cut) cannot clean up; a live bake's file, and files
+    made on other hosts (a shared folder), are left alone. Returns the removed paths.
+    """
+    output = Path(output)
+    name = re.compile(rf"\.{re.escape(output.stem)}\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{{12}}\.tmp{re.escape(output.suffix)}")
+    removed = []
+    for tmp in output.parent.glob(f".{glob.escape(output.stem)}.*.tmp{glob.escape(output.suffix)}"):
+        match = name.fullmatch(tmp.name)
+        if match and match.group(2) == HOST and not _alive(int(match.group(1))):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def _alive(pid):
+    if pid <= 0:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def _file_system_error(err, output):
+    """A one-line WriteError for a USD write the file system refused (pxr reports it as text), else None."""
+    if not type(err).__module__.startswith("pxr"):
+        return None
+    text = str(err)
+    for code, reason in FILE_SYSTEM_ERRORS.items():
+        if os.strerror(code) in text:
+            return WriteError(code, f"{reason} ({os.strerror(code)}): cannot write {output.absolute()}")
+    return None
+
+
 def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32,
          timings=None, limits=True):
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file.
@@ -94,7 +156,8 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
                    output)
     run = Run(scene, device=device)
     precision = scene.settings["precision"]
-    tmp = output.with_name(f".{output.stem}.{uuid.uuid4().hex[:12]}.tmp{output.suffix}")
+    remove_stale_temps(output)
+    tmp = temp_path(output)
     started = time.perf_counter()
     velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
     clock = {"kernels": 0.0, "usd": 0.0}
@@ -137,8 +200,11 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
         del writer
         os.replace(tmp, output)
         clock["usd"] += time.perf_counter() - t0
-    except BaseException:
+    except BaseException as err:
         tmp.unlink(missing_ok=True)
+        written = _file_system_error(err, output)
+        if written is not None:
+            raise written from None
         raise
     wp.synchronize_device(run.device)
     if timings is not None:

@@ -1,8 +1,17 @@
 """Writers: where simulated frames go. One interface: begin_frame, log_mesh, end_frame, close."""
 
+import hashlib
+
 import numpy as np
 
 from ..scene.meshes import apply, vertex_normals
+
+# A save of a .usdc rewrites every sampled attribute's time-sample index (about 16 bytes per sample
+# written so far) after the data it appends: saving only once the unsaved samples are this many
+# times that index keeps the rewrites under 1/4 of the file, where saving every k frames grows the
+# file with the square of the frame count (74 vertices, 16k frames: 106 MiB instead of 14.5).
+SAVE_INDEX_RATIO = 4
+INDEX_BYTES_PER_SAMPLE = 16
 
 
 class WriterNull:
@@ -25,7 +34,10 @@ class WriterUSD:
     """Writes a scene's frames as USD time samples (time code = frame number).
 
     Topology is authored once as default values; ``points`` and ``extent`` (and ``normals`` when
-    the input had them, ``velocities`` in units/s when given) are sampled per frame. With
+    the input had them, ``velocities`` in units/s when given) are sampled per frame. ``close``
+    records the SHA-256 of every sample as written (float32 bytes, frame by frame, mesh by mesh,
+    in that attribute order) as ``samples_sha256`` beside the provenance, so a reader can tell a
+    complete file from a damaged one. With
     ``overlay`` the layer sublayers the single USD source and holds only the animated attributes
     over the source prim, in its local space.
 
@@ -35,7 +47,9 @@ class WriterUSD:
         frames: the frames that will be written (``range``), for the stage's time range.
         provenance: dict stored in the root layer's ``customLayerData["warp_kelvin"]``.
         overlay: write an overlay over the source instead of a standalone stage.
-        save_every: save the stage every this many frames (bounds memory on long bakes).
+        save_every: save the stage at most every this many frames, and only once the unsaved
+            samples outweigh ``SAVE_INDEX_RATIO`` times the index a save rewrites (bounds memory on
+            long bakes without growing the file quadratically).
     """
 
     def __init__(self, path, scene, *, frames, provenance, overlay=False, save_every=32):
@@ -49,6 +63,9 @@ class WriterUSD:
         if self.stage is None:
             raise OSError(f"cannot create {path}")
         self._frames_since_save = 0
+        self._unsaved_bytes = 0
+        self._samples = 0
+        self._digest = hashlib.sha256()
         self._time = None
         layer = self.stage.GetRootLayer()
         data = dict(layer.customLayerData)
@@ -125,23 +142,37 @@ class WriterUSD:
             pts = apply(to_local, pts)
             if velocities is not None:
                 velocities = np.asarray(velocities, np.float64) @ to_local[:3, :3]
-        vt_points = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pts, dtype=np.float32))
+        points32 = np.ascontiguousarray(pts, dtype=np.float32)
+        vt_points = Vt.Vec3fArray.FromNumpy(points32)
+        extent = self._UsdGeom.PointBased.ComputeExtent(vt_points)
         usd_mesh.GetPointsAttr().Set(vt_points, self._time)
-        usd_mesh.GetExtentAttr().Set(self._UsdGeom.PointBased.ComputeExtent(vt_points), self._time)
+        usd_mesh.GetExtentAttr().Set(extent, self._time)
+        self._digest.update(points32.tobytes())
+        self._digest.update(np.asarray(extent, dtype=np.float32).tobytes())
+        self._samples += 2 + mesh.has_normals + (velocities is not None)
+        self._unsaved_bytes += (12 + 12 * mesh.has_normals + 12 * (velocities is not None)) * len(pts) + 24
         if mesh.has_normals:
             normals = vertex_normals(pts, mesh.triangles)
+            self._digest.update(normals.tobytes())
             attr = usd_mesh.GetNormalsAttr()
             attr.Set(Vt.Vec3fArray.FromNumpy(normals), self._time)
             usd_mesh.SetNormalsInterpolation(self._UsdGeom.Tokens.vertex)
         if velocities is not None:
-            usd_mesh.GetVelocitiesAttr().Set(
-                Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(velocities, dtype=np.float32)), self._time)
+            velocities32 = np.ascontiguousarray(velocities, dtype=np.float32)
+            usd_mesh.GetVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
+            self._digest.update(velocities32.tobytes())
 
     def end_frame(self):
         self._frames_since_save += 1
-        if self._frames_since_save >= self.save_every:
+        index_bytes = INDEX_BYTES_PER_SAMPLE * self._samples
+        if self._frames_since_save >= self.save_every and self._unsaved_bytes >= SAVE_INDEX_RATIO * index_bytes:
             self.stage.Save()
             self._frames_since_save = 0
+            self._unsaved_bytes = 0
 
     def close(self):
+        layer = self.stage.GetRootLayer()
+        data = dict(layer.customLayerData)
+        data["warp_kelvin"] = {**data["warp_kelvin"], "samples_sha256": self._digest.hexdigest()}
+        layer.customLayerData = data
         self.stage.Save()
