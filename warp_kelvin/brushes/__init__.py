@@ -1,11 +1,12 @@
 """Brushes: every brush type, and ``brush_from_dict`` for one ``[[brush]]`` table."""
 
 import dataclasses
+from typing import Any
 
-from ..errors import BrushError, did_you_mean
 from warp_kelvin.kernels.constants import Falloff
 
-from .base import Anchor, Brush
+from ..errors import BrushError, did_you_mean
+from .base import Anchor, Brush, BrushBase
 from .classic import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist
 from .dynamic import (
     DynamicAffine,
@@ -29,7 +30,7 @@ __all__ = ["Anchor", "BRUSH_TYPES", "Brush", "DynamicAffine", "DynamicGrab", "Dy
            "FieldRotate", "FieldTranslate", "KelvinletAffine", "KelvinletGrab", "KelvinletPinch", "KelvinletScale",
            "KelvinletTwist", "PinsFrom", "brush_from_dict"]
 
-BRUSH_TYPES = {
+BRUSH_TYPES: dict[str, type[BrushBase]] = {
     cls.type: cls
     for cls in (KelvinletGrab, KelvinletTwist, KelvinletScale, KelvinletPinch, KelvinletAffine,
                 ClassicGrab, ClassicTwist, ClassicScale, ClassicShear, FieldTranslate, FieldRotate,
@@ -37,7 +38,7 @@ BRUSH_TYPES = {
 }
 
 
-def brush_from_dict(d):
+def brush_from_dict(d: dict[str, Any]) -> BrushBase:
     """Build one brush from a ``[[brush]]`` table (a dict shaped like the TOML).
 
     Raises:

@@ -7,12 +7,17 @@ raises :class:`BrushError` naming the key, the value and what is allowed.
 
 import dataclasses
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar, Self, cast
 
 import numpy as np
 
 from .validation import check, convert, exactly_one
+
+if TYPE_CHECKING:
+    from ..material import Material
+    from .fields import FieldTerm
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -52,7 +57,7 @@ class BrushBase:
     targets: tuple[str, ...] | None = None
     anchor: Anchor | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
             object.__setattr__(self, f.name, convert(f.name, getattr(self, f.name), hints[f.name]))
@@ -61,16 +66,16 @@ class BrushBase:
             check(self.anchor.vertex >= 0, "anchor.vertex", self.anchor.vertex, "a vertex index ≥ 0")
         self._validate()
 
-    def _validate(self):
+    def _validate(self) -> None:
         self._require_centre()
 
-    def _require_centre(self):
+    def _require_centre(self) -> None:
         """For strokes given by a displacement or a raw load: a ``center`` or an ``anchor``."""
         exactly_one(self, ("center", "anchor"))
 
-    def anchored(self, position):
+    def anchored(self, position: Sequence[float] | np.ndarray) -> Self:
         """This brush with its anchor resolved to a fixed ``center`` (the vertex position at start)."""
-        return dataclasses.replace(self, center=tuple(float(c) for c in position), anchor=None)
+        return dataclasses.replace(self, center=cast(Vec3, tuple(float(c) for c in position)), anchor=None)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -86,14 +91,15 @@ class Brush(BrushBase):
     path: tuple[Knot, ...] | None = None
     duration: float = 1.0
 
-    def _validate(self):
+    def _validate(self) -> None:
         check(self.duration > 0.0, "duration", self.duration, "a time > 0 seconds")
         if self.path is not None:
             self._validate_path()
         exactly_one(self, ("center", "path", "anchor"))
 
-    def _validate_path(self):
+    def _validate_path(self) -> None:
         path = self.path
+        assert path is not None
         check(len(path) >= 2, "path", [list(k) for k in path], "at least two knots [t, x, y, z]")
         times = [k[0] for k in path]
         check(times[0] == 0.0, "path[0][0]", times[0], "0 (knot times are relative to start)")
@@ -108,13 +114,13 @@ class Brush(BrushBase):
     def end(self) -> float:
         return self.start + self.duration
 
-    def breakpoints(self):
+    def breakpoints(self) -> list[float]:
         """Absolute times where this brush's field is discontinuous (start, end, path knots)."""
         if self.path is None:
             return [self.start, self.end]
         return [self.start + k[0] for k in self.path[:-1]] + [self.end]
 
-    def _knots(self):
+    def _knots(self) -> tuple[np.ndarray, np.ndarray]:
         """Stroke keys as (times, positions), absolute times; a fixed centre has one segment."""
         if self.path is not None:
             p = np.asarray(self.path, dtype=np.float64)
@@ -122,26 +128,26 @@ class Brush(BrushBase):
         c = np.asarray(self.center, dtype=np.float64)
         return np.array([self.start, self.end]), np.stack([c, c + self._stroke_translation()])
 
-    def _stroke_translation(self):
+    def _stroke_translation(self) -> np.ndarray:
         """How far a ``center``-based stroke travels over the event (zero: a fixed centre)."""
         return np.zeros(3)
 
-    def center_at(self, t):
+    def center_at(self, t: float) -> np.ndarray:
         """Stroke centre (3,) float64 at absolute time t, clamped to the event."""
         times, points = self._knots()
         return np.array([np.interp(t, times, points[:, i]) for i in range(3)])
 
-    def center_velocity(self, t):
+    def center_velocity(self, t: float) -> np.ndarray:
         """Stroke velocity (3,) float64, units/s, on the segment holding time t."""
         times, points = self._knots()
         k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
         return (points[k + 1] - points[k]) / (times[k + 1] - times[k])
 
-    def field_terms(self, material, *, center, time):
+    def field_terms(self, material: "Material", *, center: np.ndarray, time: float) -> list["FieldTerm"]:
         """The generator's terms at ``time`` with the centre at ``center`` (one for most brushes)."""
         return [self.field_term(material, time=time)]
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> "FieldTerm":
         """The displacement field of the whole event at ``time`` (velocity × duration), as one term
         of ``warp_kelvin.brushes.fields`` (float64)."""
         raise NotImplementedError
@@ -154,9 +160,13 @@ class DragStroke:
 
     displacement: Vec3 | None = None
 
-    def _validate_stroke(self):
+    if TYPE_CHECKING:  # from the brush class it is mixed into
+        def _require_centre(self) -> None: ...
+
+    def _validate_stroke(self) -> None:
         if exactly_one(self, ("displacement", "path")) == "displacement":
             self._require_centre()
 
-    def _stroke_translation(self):
-        return np.asarray(self.displacement, dtype=np.float64)
+    def _stroke_translation(self) -> np.ndarray:
+        return np.asarray(self.displacement
+, dtype=np.float64)

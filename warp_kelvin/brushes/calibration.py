@@ -7,7 +7,7 @@ from warp_kelvin.kernels.constants import SharpKernel
 from ..errors import BrushError
 
 
-def scale_ladder(radius, scales, scale_ratio):
+def scale_ladder(radius: float, scales: int, scale_ratio: float) -> tuple[np.ndarray, np.ndarray]:
     """ε_i = radius·ratio^(i−1) and the compound weights w_i (Eqs. 8, 10).
 
     Returns:
@@ -27,13 +27,13 @@ def scale_ladder(radius, scales, scale_ratio):
     return eps, weights
 
 
-def grab_center_coefficient(a, b, eps, weights):
+def grab_center_coefficient(a: float, b: float, eps: np.ndarray, weights: np.ndarray) -> float:
     """A_c(0) = ((3a − 2b)/2) Σ w_i/ε_i: the compound grab moves its centre by A_c(0)·f."""
     used = eps > 0
     return 0.5 * (3.0 * a - 2.0 * b) * float(np.sum(weights[used] / eps[used]))
 
 
-def affine_force_matrix(gradient, a, b, eps, weights):
+def affine_force_matrix(gradient: np.ndarray, a: float, b: float, eps: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Force matrix F whose compound affine Kelvinlet has ∇u(centre) = gradient.
 
     ∇ũ_ε(0) = [b(F + Fᵀ + tr(F) I) − (5/2) a F]/ε³ per scale, so split G = [ω]× + σI + Π and
@@ -66,7 +66,8 @@ SHARP_CENTER = {
 }
 
 
-def sharp_center_coefficient(kernel, a, b, eps):
+def sharp_center_coefficient(kernel: SharpKernel | str, a: float, b: float, eps: float) -> float:
+
     """A(0) of a sharp grab (``kernel``: a SharpKernel or its scene-file name): the centre moves by A(0)·f."""
     if isinstance(kernel, str):
         kernel = SharpKernel[kernel.upper().replace("-", "_")]

@@ -2,7 +2,7 @@
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -11,6 +11,9 @@ from warp_kelvin.kernels.constants import Falloff
 from .base import Brush, DragStroke, Mat3, Vec3
 from .fields import ClassicTerm
 from .validation import check, skew, unit_axis
+
+if TYPE_CHECKING:
+    from ..material import Material
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -25,13 +28,14 @@ class ClassicBrush(Brush):
     radius: float
     falloff: str = "smooth"
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         check(self.radius > 0.0, "radius", self.radius, "a length > 0")
         names = [f.name.lower() for f in Falloff]
         check(self.falloff in names, "falloff", self.falloff, ", ".join(names))
 
-    def _classic(self, *, translation=None, generator=None):
+    def _classic(self, *, translation: np.ndarray | None = None,
+                 generator: np.ndarray | Mat3 | None = None) -> ClassicTerm:
         term = ClassicTerm(falloff=Falloff[self.falloff.upper()], radius=self.radius)
         if translation is not None:
             term.translation = np.asarray(translation, np.float64)
@@ -46,11 +50,12 @@ class ClassicGrab(DragStroke, ClassicBrush):
 
     type: ClassVar[str] = "classic.grab"
 
-    def _validate(self):
+    def _validate(self) -> None:
         ClassicBrush._validate(self)
         self._validate_stroke()
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> ClassicTerm:
+
         return self._classic(translation=self.center_velocity(time) * self.duration)
 
 
@@ -62,11 +67,12 @@ class ClassicTwist(ClassicBrush):
     axis: Vec3
     angle: float
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         unit_axis("axis", self.axis)
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> ClassicTerm:
+
         return self._classic(generator=skew(np.asarray(self.axis) * self.angle))
 
 
@@ -77,11 +83,12 @@ class ClassicScale(ClassicBrush):
     type: ClassVar[str] = "classic.scale"
     factor: float
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         check(self.factor > -1.0, "factor", self.factor, "a number > -1 (the final stretch is 1 + factor)")
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> ClassicTerm:
+
         return self._classic(generator=math.log1p(self.factor) * np.eye(3))
 
 
@@ -92,5 +99,6 @@ class ClassicShear(ClassicBrush):
     type: ClassVar[str] = "classic.shear"
     matrix: Mat3
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> ClassicTerm:
+
         return self._classic(generator=self.matrix)

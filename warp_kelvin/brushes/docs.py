@@ -11,7 +11,9 @@ take a name are the validators' own tuples (``CHOICES``).
 import dataclasses
 import types
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from warp_kelvin.kernels.constants import Falloff
 
@@ -166,7 +168,7 @@ DOCS = {
 }
 
 
-def key_doc(kind, key):
+def key_doc(kind: str, key: str) -> KeyDoc:
     """The KeyDoc of ``key`` (``"anchor.vertex"`` for a nested key) for brush type ``kind``.
 
     Raises:
@@ -178,7 +180,7 @@ def key_doc(kind, key):
     raise KeyError(f"{kind}: {key}")
 
 
-def description(kind, key):
+def description(kind: str, key: str) -> str:
     """The schema's description of ``key``: meaning, allowed values and units."""
     doc = key_doc(kind, key)
     parts = [doc.text]
@@ -194,7 +196,7 @@ def description(kind, key):
 # -- the README's brush reference --------------------------------------------------------------------
 
 
-def _shape(annotation):
+def _shape(annotation: Any) -> str:
     """How a value of ``annotation`` is written in TOML."""
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
@@ -215,7 +217,7 @@ def _shape(annotation):
     return {float: "number", int: "integer", str: "string", bool: "boolean"}[annotation]
 
 
-def _toml(value):
+def _toml(value: Any) -> str:
     if value is dataclasses.MISSING:
         return "required"
     if value is None:
@@ -227,13 +229,13 @@ def _toml(value):
     return f"`{value}`"
 
 
-def own_keys(cls):
+def own_keys(cls: type) -> list[str]:
     """The keys ``cls`` itself adds (not its bases), in declaration order."""
     names = {f.name for f in dataclasses.fields(cls)}
     return [k for k in cls.__dict__.get("__annotations__", {}) if k in names]
 
 
-def _rows(kind, cls, keys):
+def _rows(kind: str, cls: type, keys: Sequence[str]) -> list[tuple[str, str, str, str, str, str]]:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     rows = []
@@ -251,18 +253,18 @@ def _rows(kind, cls, keys):
     return rows
 
 
-def _shape_inner(annotation):
+def _shape_inner(annotation: Any) -> Any:
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
     return args[0] if len(args) == 1 else annotation
 
 
-def _row(kind, key, annotation, default):
+def _row(kind: str, key: str, annotation: Any, default: Any) -> tuple[str, str, str, str, str, str]:
     doc = key_doc(kind, key)
     allowed = ", ".join(f"`{c}`" for c in CHOICES[key]) if key in CHOICES else doc.allowed
     return (key, _shape(annotation), doc.units or "—", _toml(default), allowed or "—", doc.text)
 
 
-def table(kind, cls, keys):
+def table(kind: str, cls: type, keys: Sequence[str]) -> str:
     """A Markdown table of ``keys`` of brush class ``cls`` (documented as type or family ``kind``)."""
     lines = ["| key | type | units | default | allowed | meaning |", "| --- | --- | --- | --- | --- | --- |"]
     for row in _rows(kind, cls, keys):
@@ -271,7 +273,8 @@ def table(kind, cls, keys):
     return "\n".join(lines)
 
 
-def reference_tables():
+def reference_tables() -> list[tuple[str, str]]:
+
     """(title, Markdown table) for every group of keys, in the README's order: the keys every brush
     has, the static brushes' stroke keys, then each family's shared keys and each type's own."""
     from . import BRUSH_TYPES

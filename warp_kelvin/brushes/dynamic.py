@@ -9,26 +9,30 @@ impulse) to the velocity field at the current positions.
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ..errors import BrushError
 from warp_kelvin.kernels.constants import Response
 
+from ..errors import BrushError
 from .base import BrushBase, Vec3
 from .calibration import affine_force_matrix
 from .fields import DynamicTerm
 from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
 from .validation import check, exactly_one
 
+if TYPE_CHECKING:
+    from ..material import Material
+
 PROFILES = ("impulse", "step", "hold", "keys")
 EVALUATIONS = ("onset", "rest", "advected")
 
 
-def wave_speeds(material):
+def wave_speeds(material: "Material") -> tuple[float, float, bool]:
     """(α, β, pressure): pressure and shear wave speeds; at ν = ½, α = ∞ and there is no pressure wave."""
     mu, nu, rho = material.shear_modulus, material.poisson_ratio, material.density
     beta = math.sqrt(mu / rho)
@@ -38,7 +42,7 @@ def wave_speeds(material):
     return math.sqrt((lam + 2.0 * mu) / rho), beta, True
 
 
-def _centre_series(t, eps, gamma, rho):
+def _centre_series(t: float, eps: float, gamma: float, rho: float) -> tuple[float, float]:
     """U_γ(0, t) and its r² coefficient U₂ (de Goes & James 2018, Eq. 10 and its small-r series) for the pulse."""
     c2 = (gamma * t) ** 2
     S2 = eps * eps + c2
@@ -47,7 +51,7 @@ def _centre_series(t, eps, gamma, rho):
     return U0, U2
 
 
-def _peak(fn, t_scale):
+def _peak(fn: Callable[[float], float], t_scale: float) -> float:
     """max over t > 0 of a smooth one-humped ``fn`` (float64): log-spaced scan, then golden section."""
     ts = t_scale * np.logspace(-4, 3, 1401)
     values = np.array([fn(t) for t in ts])
@@ -93,7 +97,7 @@ class DynamicBrush(BrushBase):
     keys: tuple[tuple[float, float], ...] | None = None
     evaluation: str = "onset"
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         check(self.radius > 0.0, "radius", self.radius, "a length > 0")
         check(self.profile in PROFILES, "profile", self.profile, ", ".join(PROFILES))
@@ -118,22 +122,24 @@ class DynamicBrush(BrushBase):
         """Advected waves act from the start on; onset and rest brushes are never in the velocity field."""
         return math.inf if self.evaluation == "advected" else self.start
 
-    def breakpoints(self):
+    def breakpoints(self) -> list[float]:
         """Load onsets: start, the hold's end, every key."""
         return sorted({t for t, _ in self._terms()})
 
-    def center_at(self, t):
+    def center_at(self, t: float) -> np.ndarray:
         return np.asarray(self.center, dtype=np.float64)
 
-    def center_velocity(self, t):
+    def center_velocity(self, t: float) -> np.ndarray:
         return np.zeros(3)
 
-    def _terms(self):
+    def _terms(self) -> list[tuple[float, float]]:
         """Load terms (absolute onset, coefficient c_k) of the profile."""
         if self.profile in ("impulse", "step"):
             return [(self.start, 1.0)]
         if self.profile == "hold":
+            assert self.hold is not None
             return [(self.start, 1.0), (self.start + self.hold, -1.0)]
+        assert self.keys is not None
         terms, level = [], 0.0
         for t, new in self.keys:
             if new != level:
@@ -143,27 +149,28 @@ class DynamicBrush(BrushBase):
 
     # -- calibration -----------------------------------------------------------------------------------
 
-    def _static_grab_factor(self, material):
+    def _static_grab_factor(self, material: "Material") -> float:
         """Static single-scale calibration f = 2ε/(3a − 2b)·Δ: the push settles at Δ."""
         return 2.0 * self.radius / (3.0 * material.a - 2.0 * material.b)
 
-    def _impulse_peak(self, material, fn):
+    def _impulse_peak(self, material: "Material",
+                      fn: Callable[[tuple[float, float], tuple[float, float]], float]) -> float:
         alpha, beta, pressure = wave_speeds(material)
         rho, eps = material.density, self.radius
 
-        def value(t):
+        def value(t: float) -> float:
             Ua = _centre_series(t, eps, alpha, rho) if pressure else (0.0, 0.0)
             Ub = _centre_series(t, eps, beta, rho)
             return fn(Ua, Ub)
 
         return _peak(value, eps / beta)
 
-    def load_size(self, material):
+    def load_size(self, material: "Material") -> float | None:
         """The displacement the load asks for, scene units: |Δ|, ‖G‖·radius, or for a raw force the
         static centre displacement (3a − 2b)/(2ε)·|f|; None for a raw force matrix."""
         raise NotImplementedError
 
-    def advection_warning(self, material):
+    def advection_warning(self, material: "Material") -> str | None:
         """A warning when ``advected`` carries a load larger than a quarter of the radius (the advected
         result then departs visibly from the closed form: it is exact only to first order)."""
         size = self.load_size(material) if self.evaluation == "advected" else None
@@ -172,7 +179,7 @@ class DynamicBrush(BrushBase):
         return (f"evaluation = \"advected\" with a load of {size:.3g} (more than a quarter of the radius "
                 f"{self.radius:g}) departs from the closed form; \"onset\" is exact")
 
-    def load_terms(self, material, *, velocity):
+    def load_terms(self, material: "Material", *, velocity: bool) -> list[DynamicTerm]:
         """One DynamicTerm per load term of the profile: displacement responses (push, or pulse for an
         impulse) or, with ``velocity``, their time derivatives (pulse, or ∂t pulse)."""
         alpha, beta, pressure = wave_speeds(material)
@@ -193,13 +200,13 @@ class DynamicBrush(BrushBase):
             out.append(term)
         return out
 
-    def _dynamic_load(self, material):
+    def _dynamic_load(self, material: "Material") -> tuple[bool, np.ndarray]:
         """(grab?, f or F) for one unit load term: True and a force, or False and a force matrix."""
         raise NotImplementedError
 
 
 @lru_cache(maxsize=256)
-def _calibrated_load(brush, material):
+def _calibrated_load(brush: DynamicBrush, material: "Material") -> tuple[bool, np.ndarray]:
     """(grab?, load) of one unit load term, computed once per brush and material (an impulse's
     calibration searches for the peak over time)."""
     return brush._dynamic_load(material)
@@ -217,16 +224,17 @@ class DynamicGrab(DynamicBrush):
     displacement: Vec3 | None = None
     force: Vec3 | None = None
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         exactly_one(self, ("displacement", "force"))
 
-    def load_size(self, material):
+    def load_size(self, material: "Material") -> float:
         if self.force is not None:
             return float(np.linalg.norm(self.force)) / self._static_grab_factor(material)
+        assert self.displacement is not None
         return float(np.linalg.norm(self.displacement))
 
-    def _dynamic_load(self, material):
+    def _dynamic_load(self, material: "Material") -> tuple[bool, np.ndarray]:
         if self.force is not None:
             return True, np.asarray(self.force, np.float64)
         delta = np.asarray(self.displacement, np.float64)
@@ -242,15 +250,19 @@ class DynamicAffineBrush(DynamicBrush):
     or raw force matrix. Step-type profiles settle at the static calibration; an impulse scales it
     so that the norm of the centre gradient peaks at the requested ‖G‖."""
 
-    def _validate(self):
+    if TYPE_CHECKING:  # from the load group each type mixes in
+        def _validate_load(self) -> None: ...
+        def _load(self, *, time: float | None = None) -> tuple[str, np.ndarray]: ...
+
+    def _validate(self) -> None:
         super()._validate()
         self._validate_load()
 
-    def load_size(self, material):
+    def load_size(self, material: "Material") -> float | None:
         kind, value = self._load()
         return None if kind == "force_matrix" else float(np.linalg.norm(value)) * self.radius
 
-    def _dynamic_load(self, material):
+    def _dynamic_load(self, material: "Material") -> tuple[bool, np.ndarray]:
         kind, value = self._load()
         if kind == "force_matrix":
             return False, value
@@ -259,10 +271,11 @@ class DynamicAffineBrush(DynamicBrush):
         if self.profile == "impulse":
             eye = np.eye(3)
 
-            def gradient_norm(Ua, Ub):
+            def gradient_norm(Ua: tuple[float, float], Ub: tuple[float, float]) -> float:
+
                 # ∇ũ(0, t) = a1 F + b1 (Fᵀ + tr(F) I), a1 = 2U₂α + 8U₂β, b1 = 2(U₂α − U₂β)
                 a1, b1 = 2 * Ua[1] + 8 * Ub[1], 2 * (Ua[1] - Ub[1])
-                return np.linalg.norm(a1 * F + b1 * (F.T + np.trace(F) * eye))
+                return float(np.linalg.norm(a1 * F + b1 * (F.T + np.trace(F) * eye)))
 
             peak = self._impulse_peak(material, gradient_norm)
             if peak == 0.0:

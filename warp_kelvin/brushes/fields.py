@@ -13,7 +13,8 @@ import numpy as np
 from warp_kelvin.kernels.constants import Falloff, Response, SharpKernel
 
 
-def _zeros3():
+def _zeros3() -> np.ndarray:
+
     return np.zeros(3)
 
 

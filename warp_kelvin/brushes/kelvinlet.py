@@ -1,7 +1,8 @@
 """Regularized (and sharp) Kelvinlet brushes, with optional pins (de Goes & James 2017, 2019)."""
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Self, cast
 
 import numpy as np
 
@@ -13,6 +14,11 @@ from .calibration import affine_force_matrix, grab_center_coefficient, scale_lad
 from .fields import KelvinletTerm
 from .load_groups import AffineLoad, PinchLoad, ScaleLoad, TwistLoad
 from .validation import check, exactly_one
+
+if TYPE_CHECKING:
+    from ..material import Material
+    from .fields import FieldTerm
+    from .pins import PinSolution
 
 SHARP = tuple(k.label for k in SharpKernel if k is not SharpKernel.REGULARIZED)
 
@@ -47,62 +53,63 @@ class KelvinletBrush(Brush):
     pin_gradients: bool = False
     pins_from: PinsFrom | None = None
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         check(self.radius > 0.0, "radius", self.radius, "a length > 0")
         check(self.scales in (1, 2, 3), "scales", self.scales, "1, 2 or 3")
         check(self.scale_ratio > 1.0, "scale_ratio", self.scale_ratio, "a number > 1")
-        check(not self.pin_gradients or self.pinned, "pin_gradients", True, "pins or pins_from as well",
-              "needs pins")
+        check(not self.pin_gradients or self.pinned, "pin_gradients", value=True, allowed="pins or pins_from as well",
+              reason="needs pins")
         if self.pins_from is not None:
             exactly_one(self.pins_from, ("box", "group"))
             if self.pins_from.box is not None:
                 lo, hi = np.asarray(self.pins_from.box)
-                check(np.all(lo <= hi), "pins_from.box", [list(lo), list(hi)], "[[x0, y0, z0], [x1, y1, z1]], x0 ≤ x1 …")
+                check(np.all(lo <= hi), "pins_from.box", [list(lo), list(hi)],
+                      "[[x0, y0, z0], [x1, y1, z1]], x0 ≤ x1 …")
 
     @property
     def pinned(self) -> bool:
         return bool(self.pins) or self.pins_from is not None
 
-    def with_pins(self, positions):
+    def with_pins(self, positions: Sequence[Sequence[float]] | np.ndarray) -> Self:
         """This brush with ``pins_from`` resolved to explicit pins (added to any given ones)."""
         pins = tuple(self.pins or ()) + tuple(tuple(float(c) for c in p) for p in positions)
-        return replace(self, pins=pins, pins_from=None)
+        return replace(self, pins=cast(tuple[Vec3, ...], pins), pins_from=None)
 
-    def _ladder(self):
+    def _ladder(self) -> tuple[np.ndarray, np.ndarray]:
         return scale_ladder(self.radius, self.scales, self.scale_ratio)
 
-    def _load(self, *, time):
+    def _load(self, *, time: float) -> tuple[str, np.ndarray]:
         """(kind, value): ``displacement`` Δ, ``force`` f, ``gradient`` G or ``force_matrix`` F."""
         raise NotImplementedError
 
-    def center_coefficient(self, material):
+    def center_coefficient(self, material: "Material") -> float:
         """A_c(0): a raw grab force f moves the centre by A_c(0)·f (compound-aware)."""
         return grab_center_coefficient(material.a, material.b, *self._ladder())
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> KelvinletTerm:
         """The unpinned brush's generator at ``time``: one KelvinletTerm (see ``field_terms`` for pins)."""
         eps, weights = self._ladder()
         kind, load = self._load(time=time)
-        common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
+        common: dict[str, Any] = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
         if kind in ("displacement", "force"):
             f = load / self.center_coefficient(material) if kind == "displacement" else load
             return KelvinletTerm(force=f, kernel=self._sharp_kernel(), **common)
         F = affine_force_matrix(load, material.a, material.b, eps, weights) if kind == "gradient" else load
         return KelvinletTerm(force_matrix=F, **common)
 
-    def _sharp_kernel(self):
+    def _sharp_kernel(self) -> SharpKernel:
         return SharpKernel.REGULARIZED
 
-    def field_terms(self, material, *, center, time):
+    def field_terms(self, material: "Material", *, center: np.ndarray, time: float) -> list["FieldTerm"]:
         """The generator's terms at ``time`` with the centre at ``center``: the brush, and one (or two,
         with gradients) Kelvinlets per pin, solved so that the pins stay put and the calibration holds."""
         if not self.pins:
             return [self.field_term(material, time=time)]
         eps, weights = self._ladder()
         kind, solution, _ = self._solve_pins(material, center=center, time=time)
-        common = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
-        terms = [KelvinletTerm(force=solution.force, **common)]
+        common: dict[str, Any] = dict(eps=eps, weights=weights, scale_count=self.scales, a=material.a, b=material.b)
+        terms: list[FieldTerm] = [KelvinletTerm(force=solution.force, **common)]
         if kind in ("gradient", "force_matrix"):
             terms.append(KelvinletTerm(force_matrix=solution.force_matrix, **common))
         for i, p in enumerate(np.asarray(self.pins)):
@@ -111,17 +118,19 @@ class KelvinletBrush(Brush):
                 terms.append(KelvinletTerm(force_matrix=solution.pin_matrices[i], fixed=p, **common))
         return terms
 
-    def _solve_pins(self, material, *, center, time):
+    def _solve_pins(self, material: "Material", *, center: np.ndarray,
+                    time: float) -> tuple[str, "PinSolution", tuple[np.ndarray, np.ndarray, float, float]]:
         """(load kind, PinSolution, ladder) for the centre at ``center`` and the load at ``time``."""
         eps, weights = self._ladder()
         used = eps > 0
         ladder = (eps[used], weights[used], material.a, material.b)
         kind, load = self._load(time=time)
+        assert self.pins is not None
         solution = pin_solver.solve(center=center, pins=self.pins, gradients=self.pin_gradients, load_kind=kind,
                                     load=load, ladder=ladder, radius=self.radius)
         return kind, solution, ladder
 
-    def pin_residual(self, material, points, *, time):
+    def pin_residual(self, material: "Material", points: np.ndarray, *, time: float) -> float:
         """max |u| over ``points`` relative to the brush's scale (|Δ|, or |G|·radius), in float64."""
         center = self.center_at(time)
         kind, solution, ladder = self._solve_pins(material, center=center, time=time)
@@ -147,7 +156,7 @@ class KelvinletGrab(KelvinletBrush):
     displacement: Vec3 | None = None
     force: Vec3 | None = None
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         check(self.kernel in ("regularized",) + SHARP, "kernel", self.kernel, ", ".join(("regularized",) + SHARP))
         if self.kernel != "regularized":
@@ -157,34 +166,36 @@ class KelvinletGrab(KelvinletBrush):
         if exactly_one(self, ("displacement", "path", "force")) != "path":
             self._require_centre()
 
-    def _stroke_translation(self):
+    def _stroke_translation(self) -> np.ndarray:
         if self.displacement is None:
             return np.zeros(3)
         return np.asarray(self.displacement, dtype=np.float64)
 
-    def _load(self, *, time):
+    def _load(self, *, time: float) -> tuple[str, np.ndarray]:
         if self.force is not None:
             return "force", np.asarray(self.force, dtype=np.float64)
         # The tip velocity equals the stroke velocity.
         return "displacement", self.center_velocity(time) * self.duration
 
-    def center_coefficient(self, material):
+    def center_coefficient(self, material: "Material") -> float:
         if self.kernel != "regularized":
             return sharp_center_coefficient(self.kernel, material.a, material.b, self.radius)
         return super().center_coefficient(material)
 
-    def _sharp_kernel(self):
+    def _sharp_kernel(self) -> SharpKernel:
         return SharpKernel[self.kernel.upper().replace("-", "_")]
 
 
 @dataclass(frozen=True, kw_only=True)
 class KelvinletTwist(TwistLoad, KelvinletBrush):
-    """``kelvinlet.twist``: rotation by ``angle`` (radians) about a unit ``axis`` at the centre, or a raw ``torque`` q."""
+    """``kelvinlet.twist``: rotation by ``angle`` (radians) about a unit ``axis`` at the centre, or a raw
+    ``torque`` q."""
 
     type: ClassVar[str] = "kelvinlet.twist"
 
-    def _validate(self):
+    def _validate(self) -> None:
         KelvinletBrush._validate(self)
+
         self._validate_load()
 
 
@@ -194,8 +205,9 @@ class KelvinletScale(ScaleLoad, KelvinletBrush):
 
     type: ClassVar[str] = "kelvinlet.scale"
 
-    def _validate(self):
+    def _validate(self) -> None:
         KelvinletBrush._validate(self)
+
         self._validate_load()
 
 
@@ -205,8 +217,9 @@ class KelvinletPinch(PinchLoad, KelvinletBrush):
 
     type: ClassVar[str] = "kelvinlet.pinch"
 
-    def _validate(self):
+    def _validate(self) -> None:
         KelvinletBrush._validate(self)
+
         self._validate_load()
 
 
@@ -216,6 +229,7 @@ class KelvinletAffine(AffineLoad, KelvinletBrush):
 
     type: ClassVar[str] = "kelvinlet.affine"
 
-    def _validate(self):
+    def _validate(self) -> None:
         KelvinletBrush._validate(self)
+
         self._validate_load()

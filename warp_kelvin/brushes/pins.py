@@ -1,4 +1,5 @@
-"""Pinned Kelvinlets (point constraints by superposition, de Goes & James 2017): extra Kelvinlets at the pins, solved in float64 on the host.
+"""Pinned Kelvinlets (point constraints by superposition, de Goes & James 2017): extra Kelvinlets at the pins,
+solved in float64 on the host.
 
     u(x) = K(x − x0) f [+ ũ(x − x0; F)] + Σ_i K(x − p_i) g_i [+ Σ_i ũ(x − p_i; G_i)]
 
@@ -14,7 +15,9 @@ The unit responses are evaluated for all (point, source) pairs at once; gradient
 complex-step differentiation (exact to rounding: the Kelvinlets are analytic in r).
 """
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +25,10 @@ from ..errors import BrushError
 
 _STEP = 1e-30  # complex step
 
+Ladder = tuple[np.ndarray, np.ndarray, float, float]  # (eps, weights, a, b), unused scales dropped
 
-def _trace_free_basis():
+
+def _trace_free_basis() -> np.ndarray:
     """(9, 8) orthonormal basis of the trace-free 3×3 matrices, flattened row-major."""
     q, _ = np.linalg.qr(np.hstack([np.eye(9)[:, [0]] + np.eye(9)[:, [4]] + np.eye(9)[:, [8]], np.eye(9)]))
     return q[:, 1:9]  # the complement of vec(I)/√3
@@ -32,12 +37,12 @@ def _trace_free_basis():
 TRACE_FREE = _trace_free_basis()
 
 
-def incompressible(a, b):
+def incompressible(a: float, b: float) -> bool:
     """2b − a = 0 (ν = ½, to rounding): the Kelvinlets are divergence-free, the scale brush vanishes."""
     return abs(2.0 * b - a) <= 1e-12 * a
 
 
-def _block_diag(blocks):
+def _block_diag(blocks: Sequence[np.ndarray]) -> np.ndarray:
     rows = sum(b.shape[0] for b in blocks)
     cols = sum(b.shape[1] for b in blocks)
     out, i, j = np.zeros((rows, cols)), 0, 0
@@ -47,7 +52,7 @@ def _block_diag(blocks):
     return out
 
 
-def grab_tensor(r, eps, weights, a, b):
+def grab_tensor(r: np.ndarray, eps: np.ndarray, weights: np.ndarray, a: float, b: float) -> Any:
     """K(r) (..., 3, 3) of the compound regularized grab; r (..., 3), real or complex."""
     r2 = (r * r).sum(-1)
     eye = np.eye(3)
@@ -61,7 +66,7 @@ def grab_tensor(r, eps, weights, a, b):
     return out
 
 
-def affine_tensor(r, eps, weights, a, b):
+def affine_tensor(r: np.ndarray, eps: np.ndarray, weights: np.ndarray, a: float, b: float) -> Any:
     """(..., 3, 9): ũ_i(r; E_kl) at column 3k + l, for the compound affine Kelvinlet (Eq. 12)."""
     r2 = (r * r).sum(-1)
     eye = np.eye(3)
@@ -82,7 +87,8 @@ def affine_tensor(r, eps, weights, a, b):
     return out
 
 
-def _responses(points, sources, tensor, ladder):
+def _responses(points: np.ndarray, sources: np.ndarray, tensor: Callable[..., Any],
+               ladder: Ladder) -> tuple[np.ndarray, np.ndarray]:
     """Value (P, 3, Q, m) and gradient (P, 9, Q, m) rows of unit loads at ``sources``."""
     r = points[:, None, :] - sources[None, :, :]
     value = tensor(r, *ladder).transpose(0, 2, 1, 3)
@@ -107,7 +113,7 @@ class PinSolution:
     residual: float  # relative residual of the linear solve
 
 
-def check_pin_geometry(center, pins, radius):
+def check_pin_geometry(center: np.ndarray, pins: np.ndarray, radius: float) -> None:
     """Coincident pins, or a pin at the centre, make the system singular: an input error."""
     tol = 1e-6 * radius
     for i, p in enumerate(pins):
@@ -116,14 +122,15 @@ def check_pin_geometry(center, pins, radius):
                              value=p.tolist(), allowed="pins away from the centre")
     if len(pins) > 1:
         d = np.linalg.norm(pins[:, None] - pins[None], axis=-1) + np.eye(len(pins)) * 1e30
-        i, j = np.unravel_index(np.argmin(d), d.shape)
+        i, j = map(int, np.unravel_index(np.argmin(d), d.shape))
         if d[i, j] < tol:
             i, j = sorted((int(i), int(j)))
             raise BrushError(f"pins {i} and {j} coincide: the system is singular", key=f"pins[{j}]",
                              value=pins[j].tolist(), allowed="distinct pins")
 
 
-def _singular_cause(center, pins, radius, a, b, gradients):
+def _singular_cause(center: np.ndarray, pins: np.ndarray, radius: float, a: float, b: float, *,
+                    gradients: bool) -> str:
     """Why the pin system is singular, in words: the closest pins, or ν next to ½ with gradient rows."""
     nu = 1.0 - a / (4.0 * b)
     if gradients and 0.0 < 0.5 - nu < 1e-6:
@@ -141,7 +148,8 @@ def _singular_cause(center, pins, radius, a, b, gradients):
     return f"{cause} (the closest pair); space the pins about a radius apart, or thin them"
 
 
-def solve(*, center, pins, gradients, load_kind, load, ladder, radius):
+def solve(*, center: np.ndarray | Sequence[float], pins: np.ndarray | Sequence[Sequence[float]], gradients: bool,
+          load_kind: str, load: np.ndarray, ladder: Ladder, radius: float) -> PinSolution:
     """Solve the superposition for one evaluation time.
 
     Args:
@@ -211,7 +219,7 @@ def solve(*, center, pins, gradients, load_kind, load, ladder, radius):
     condition = np.linalg.cond(reduced)
     if not np.isfinite(condition) or condition > 1e13:
         raise BrushError(f"the pin system is singular (condition number {condition:.3g}): "
-                         + _singular_cause(center, pins, radius, a, b, gradients or load_kind == "gradient"),
+                         + _singular_cause(center, pins, radius, a, b, gradients=gradients or load_kind == "gradient"),
                          key="pins", value=pins.tolist())
     x = expand @ np.linalg.solve(reduced, project @ rhs)
     residual = np.abs(matrix @ x - rhs).max() / max(np.abs(rhs).max(), 1e-300)
@@ -228,7 +236,8 @@ def solve(*, center, pins, gradients, load_kind, load, ladder, radius):
     return PinSolution(force, force_matrix, pin_forces, pin_matrices, float(residual))
 
 
-def field_at(points, solution, *, center, pins, ladder):
+def field_at(points: np.ndarray, solution: PinSolution, *, center: np.ndarray, pins: np.ndarray,
+             ladder: Ladder) -> np.ndarray:
     """The pinned brush's displacement at ``points`` (N, 3), float64 (for residual reports)."""
     points = np.atleast_2d(points)
     u = np.einsum("pij,j->pi", grab_tensor(points - center, *ladder), solution.force)
@@ -240,9 +249,11 @@ def field_at(points, solution, *, center, pins, ladder):
     return u
 
 
-def thin(points, spacing):
+def thin(points: np.ndarray, spacing: float) -> np.ndarray:
+
     """Greedy subset of ``points`` (N, 3) with no two closer than ``spacing`` (grid hashing)."""
-    keep, cells = [], {}
+    keep: list[int] = []
+    cells: dict[tuple[int, ...], list[int]] = {}
     for i, p in enumerate(points):
         key = tuple(np.floor(p / spacing).astype(int))
         near = [j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)

@@ -7,6 +7,8 @@ import dataclasses
 import math
 import types
 import typing
+from collections.abc import Sequence
+from typing import Any, Literal, NoReturn, overload
 
 import numpy as np
 
@@ -17,11 +19,11 @@ from ..errors import BrushError, did_you_mean
 MAX_MAGNITUDE = 1e15
 
 
-def fail(key, value, allowed, reason="wrong type"):
+def fail(key: str, value: Any, allowed: str, reason: str = "wrong type") -> NoReturn:
     raise BrushError(reason, key=key, value=value, allowed=allowed)
 
 
-def _to_float(key, value):
+def _to_float(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         fail(key, value, "a number")
     value = float(value)
@@ -32,7 +34,7 @@ def _to_float(key, value):
     return value
 
 
-def _to_tuple(key, value, element, length=None):
+def _to_tuple(key: str, value: Any, element: Any, length: int | None = None) -> tuple:
     if isinstance(value, np.ndarray):
         value = value.tolist()
     if not isinstance(value, (list, tuple)):
@@ -42,7 +44,7 @@ def _to_tuple(key, value, element, length=None):
     return tuple(convert(f"{key}[{i}]", v, element) for i, v in enumerate(value))
 
 
-def _to_dataclass(key, value, cls):
+def _to_dataclass(key: str, value: Any, cls: Any) -> Any:
     if not isinstance(value, dict):
         fail(key, value, f"a table with keys {', '.join(f.name for f in dataclasses.fields(cls))}")
     hints = typing.get_type_hints(cls)
@@ -57,9 +59,9 @@ def _to_dataclass(key, value, cls):
     return cls(**{k: convert(f"{key}.{k}", v, hints[k]) for k, v in value.items()})
 
 
-def convert(key, value, annotation):
+def convert(key: str, value: Any, annotation: Any) -> Any:
     """Check ``value`` against ``annotation`` (float, int, str, bool, tuples, dataclasses, Optional)."""
-    if dataclasses.is_dataclass(annotation):
+    if isinstance(annotation, type) and dataclasses.is_dataclass(annotation):
         return value if isinstance(value, annotation) else _to_dataclass(key, value, annotation)
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
@@ -89,7 +91,14 @@ def convert(key, value, annotation):
     raise TypeError(f"unsupported annotation {annotation!r}")  # a programming error
 
 
-def exactly_one(brush, keys, *, required=True):
+@overload
+def exactly_one(brush: object, keys: Sequence[str], *, required: Literal[True] = ...) -> str: ...
+@overload
+def exactly_one(brush: object, keys: Sequence[str], *, required: bool) -> str | None: ...
+
+
+def exactly_one(brush: object, keys: Sequence[str], *, required: bool = True) -> str | None:
+
     given = [k for k in keys if getattr(brush, k) is not None]
     if len(given) > 1 or (required and not given):
         names = " or ".join(keys)
@@ -98,18 +107,19 @@ def exactly_one(brush, keys, *, required=True):
     return given[0] if given else None
 
 
-def check(condition, key, value, allowed, reason="out of range"):
+def check(condition: object, key: str, value: Any, allowed: str, reason: str = "out of range") -> None:
     if not condition:
         raise BrushError(reason, key=key, value=value, allowed=allowed)
 
 
-def unit_axis(key, axis):
+def unit_axis(key: str, axis: Sequence[float] | np.ndarray) -> np.ndarray:
     norm = math.sqrt(sum(c * c for c in axis))
     check(abs(norm - 1.0) <= 1e-6, key, list(axis), "a unit vector (|axis| = 1 within 1e-6)",
            "zero axis" if norm == 0.0 else f"not a unit vector (|axis| = {norm:.6g})")
     return np.asarray(axis, dtype=np.float64)
 
 
-def skew(v):
+def skew(v: Sequence[float] | np.ndarray) -> np.ndarray:
+
     x, y, z = v
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -1,13 +1,16 @@
 """Divergence-free vector-field brushes (von Funck, Theisel & Seidel 2006): v = ∇p × ∇q."""
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from .base import Brush, DragStroke, Vec3
 from .fields import VectorFieldTerm
 from .validation import check, unit_axis
+
+if TYPE_CHECKING:
+    from ..material import Material
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -22,13 +25,13 @@ class FieldBrush(Brush):
     inner_radius: float
     outer_radius: float
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         check(self.inner_radius >= 0.0, "inner_radius", self.inner_radius, "a length ≥ 0")
         check(self.outer_radius > self.inner_radius, "outer_radius", self.outer_radius,
                f"a length > inner_radius ({self.inner_radius})")
 
-    def _field(self, *, rotate, grad_e, direction):
+    def _field(self, *, rotate: bool, grad_e: np.ndarray, direction: np.ndarray) -> VectorFieldTerm:
         return VectorFieldTerm(rotate=rotate, grad_e=np.asarray(grad_e, np.float64),
                                direction=np.asarray(direction, np.float64), inner_radius=self.inner_radius,
                                outer_radius=self.outer_radius)
@@ -40,11 +43,12 @@ class FieldTranslate(DragStroke, FieldBrush):
 
     type: ClassVar[str] = "field.translate"
 
-    def _validate(self):
+    def _validate(self) -> None:
         FieldBrush._validate(self)
         self._validate_stroke()
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> VectorFieldTerm:
+
         d = self.center_velocity(time) * self.duration
         size = float(np.linalg.norm(d))
         if size == 0.0:
@@ -65,10 +69,11 @@ class FieldRotate(FieldBrush):
     axis: Vec3
     angle: float
 
-    def _validate(self):
+    def _validate(self) -> None:
         super()._validate()
         unit_axis("axis", self.axis)
 
-    def field_term(self, material, *, time):
+    def field_term(self, material: "Material", *, time: float) -> VectorFieldTerm:
+
         a = np.asarray(self.axis, np.float64)
         return self._field(rotate=True, grad_e=self.angle * a, direction=a)
