@@ -108,7 +108,8 @@ def test_bad_frame_is_an_input_error(tmp_path, capsys):
 def test_committed_figures_are_small():
     gallery = Path(__file__).parent.parent / "gallery"
     names = {p.stem for p in gallery.glob("*.png")}
-    assert names == {"grab_comparison", "twist_volume", "convergence", "volume_drift", "dynamic_wave"}
+    # fit_bunny.png comes from tools/fit_bunny.py (the fit's README picture), the rest from `warp-kelvin figures`
+    assert names == {"grab_comparison", "twist_volume", "convergence", "volume_drift", "dynamic_wave", "fit_bunny"}
     assert all(p.stat().st_size < 300 * 1024 for p in gallery.glob("*.png"))
 
 
