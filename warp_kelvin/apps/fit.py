@@ -64,8 +64,8 @@ def load_inputs(rest_path, target_path, *, markers=None, blend_shape=None):
         else:
             target = _mesh(target_path, "TARGET").rest_points
         if len(target) != rest.vertex_count:
-            raise SceneError("TARGET's vertex count differs from REST's", key="TARGET",
-                             value=f"{len(target)} vertices", allowed=f"{rest.vertex_count} (the same vertices, in order)")
+            raise SceneError("TARGET's vertex count differs from REST's", key="TARGET", value=f"{len(target)} vertices",
+                             allowed=f"{rest.vertex_count} (the same vertices, in order)")
     if markers is None:
         return rest, target, None
     index, positions = read_markers(markers, has_target=target is not None)
@@ -83,7 +83,8 @@ def read_markers(path, *, has_target):
     try:
         rows = [line.split("#")[0].replace(",", " ").split() for line in Path(path).read_text().splitlines()]
     except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(f"cannot read the marker file ({err.__class__.__name__})", key="--markers", value=str(path))
+        raise SceneError(f"cannot read the marker file ({err.__class__.__name__})", key="--markers",
+                         value=str(path)) from None
     rows = [r for r in rows if r]
     width = 1 if has_target else 4
     for n, r in enumerate(rows, 1):
@@ -174,7 +175,8 @@ class _Progress:
 
 
 def run(args):
-    for key, value, low in (("--count", args.count, 1), ("--steps", args.steps, 1), ("--iterations", args.iterations, 0)):
+    checks = (("--count", args.count, 1), ("--steps", args.steps, 1), ("--iterations", args.iterations, 0))
+    for key, value, low in checks:
         if value < low:
             raise SceneError("out of range", key=key, value=value, allowed=f"an integer ≥ {low}")
     if not (0.0 <= args.poisson_ratio < 0.5) or not math.isfinite(args.poisson_ratio):

@@ -13,6 +13,7 @@ re-solved by Gauss–Newton with the geometry fixed after every placement.
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from warp_kelvin.kernels.differentiable import FitFamily
 
 from ..errors import SceneError
@@ -91,11 +92,12 @@ class Layout:
         self.offsets = np.cumsum([0] + [4 + LOAD_SIZES[f] for f in self.families])
         self.size = int(self.offsets[-1])
         self.load_mask = np.zeros(self.size, dtype=bool)
-        for k, f in enumerate(self.families):
+        for k in range(len(self.families)):
             self.load_mask[self.offsets[k] + 4:self.offsets[k + 1]] = True
 
     def pack(self, geometry):
-        return np.concatenate([np.concatenate([g.center, [np.log(g.radius - self.min_radius)], _load_vector(g)]) for g in geometry])
+        return np.concatenate([np.concatenate([g.center, [np.log(g.radius - self.min_radius)], _load_vector(g)])
+                               for g in geometry])
 
     def unpack(self, theta):
         theta = np.asarray(theta, dtype=np.float64)

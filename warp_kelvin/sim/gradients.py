@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
+
 from warp_kelvin.kernels.differentiable import FitFamily, launch_field, launch_step
 
 from ..brushes.calibration import affine_force_matrix, scale_ladder
