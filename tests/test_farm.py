@@ -1,6 +1,7 @@
 """`warp-kelvin farm` / `wk.bake_many` on a Dask LocalCluster of 2 worker processes."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ distributed = pytest.importorskip("distributed", reason="the farm extra is not i
 
 import warp_kelvin as wk  # noqa: E402
 from warp_kelvin.apps.cli import main  # noqa: E402
-from warp_kelvin.apps.farm import apply_override, expand, parse_sweep  # noqa: E402
+from warp_kelvin.apps.farm import apply_override, expand, parse_sweep, up_to_date  # noqa: E402
 
 from .helpers import open_stage, write_scene  # noqa: E402
 
@@ -112,3 +113,138 @@ def test_bad_sweep_exits_2(tmp_path, capsys):
     assert main(["farm", str(path), "--sweep", "novalue"]) == 2
     assert main(["farm", str(path), "--sweep", "brush.7.radius=1"]) == 2
     assert not list(Path(tmp_path).glob("*.usdc"))
+
+
+# -- the up-to-date check trusts only complete outputs -----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    """One complete bake of a shot scene, and the scene as the farm resolves it."""
+    folder = tmp_path_factory.mktemp("baked")
+    scene = wk.load_scene(write_scene(folder / "shot.toml", shot_scene("shot", 1.0)))
+    wk.bake(scene, folder / "shot.usdc")
+    return scene, (folder / "shot.usdc").read_bytes()
+
+
+def zeroed(data, eighth):
+    n = len(data)
+    a, b = eighth * n // 8, (eighth + 1) * n // 8
+    return data[:a] + bytes(b - a) + data[b:]
+
+
+CORRUPTIONS = {
+    "empty": lambda data: b"",
+    "truncated": lambda data: data[: len(data) // 2],
+    "one byte short": lambda data: data[:-1],
+    "garbage": lambda data: np.random.default_rng(len(data)).integers(0, 256, len(data), np.uint8).tobytes(),
+    **{f"zeroed eighth {k}": (lambda data, k=k: zeroed(data, k)) for k in range(8)},
+}
+
+
+@pytest.mark.parametrize("corruption", list(CORRUPTIONS))
+def test_a_broken_output_is_not_up_to_date(baked, tmp_path, corruption):
+    scene, data = baked
+    path = tmp_path / "shot.usdc"
+    path.write_bytes(data)
+    assert up_to_date(path, scene)
+    path.write_bytes(CORRUPTIONS[corruption](data))
+    assert not up_to_date(path, scene)
+
+
+def test_a_partial_frame_range_or_another_scene_is_not_up_to_date(baked, tmp_path):
+    scene, _ = baked
+    wk.bake(scene, tmp_path / "part.usdc", frames=range(1, 4))
+    assert not up_to_date(tmp_path / "part.usdc", scene)
+    other = wk.Scene.from_dict(shot_scene("shot", 1.5))
+    wk.bake(other, tmp_path / "other.usdc")
+    assert not up_to_date(tmp_path / "other.usdc", scene) and not up_to_date(tmp_path / "missing.usdc", scene)
+
+
+def test_broken_and_partial_outputs_are_rebaked(client, scenes, tmp_path):
+    out = tmp_path / "farm"
+    assert [r["status"] for r in wk.bake_many(scenes, out_dir=out, client=client)] == ["baked"] * 3
+    complete = (out / "shot0.usdc").read_bytes()
+    (out / "shot0.usdc").write_bytes(complete[: len(complete) // 3])
+    (out / "shot1.usdc").write_bytes(zeroed((out / "shot1.usdc").read_bytes(), 4))
+    wk.bake(wk.load_scene(scenes[2]), out / "shot2.usdc", frames=range(1, 4))  # same scene hash, 3 of 6 frames
+    rows = wk.bake_many(scenes, out_dir=out, client=client)
+    assert [r["status"] for r in rows] == ["baked"] * 3, [r["error"] for r in rows]
+    for i, path in enumerate(scenes):
+        assert up_to_date(out / f"shot{i}.usdc", wk.load_scene(path))
+    assert (out / "shot0.usdc").read_bytes() == complete  # bakes are deterministic
+
+
+# -- faults: bad shots, other farms, bad options, Ctrl-C ----------------------------------------------------
+
+
+def test_missing_and_malformed_scenes_fail_as_their_shots(client, scenes, tmp_path):
+    (tmp_path / "malformed.toml").write_text("[scene\nfps = ")
+    paths = [scenes[0], str(tmp_path / "missing.toml"), str(tmp_path / "malformed.toml"), scenes[1]]
+    rows = wk.bake_many(paths, out_dir=tmp_path / "out", client=client)
+    assert [(r["shot"], r["status"]) for r in rows] == [("shot0", "baked"), ("missing", "failed"),
+                                                        ("malformed", "failed"), ("shot1", "baked")]
+    assert "missing.toml" in rows[1]["error"] and "not found" in rows[1]["error"]
+    assert "malformed.toml" in rows[2]["error"] and "TOML" in rows[2]["error"]
+
+
+def test_a_scene_name_outside_the_out_dir_fails_its_shot(client, tmp_path):
+    (tmp_path / "deep" / "er").mkdir(parents=True)
+    path = write_scene(tmp_path / "deep" / "er" / "s.toml", shot_scene("../../escaped", 1.0))
+    (row,) = wk.bake_many([str(path)], out_dir=tmp_path / "deep" / "er" / "out", client=client)
+    assert row["status"] == "failed" and "scene.name" in row["error"]
+    assert not list(tmp_path.rglob("*.usdc"))
+
+
+def test_only_temp_files_of_gone_processes_are_removed(tmp_path):
+    import subprocess
+
+    from warp_kelvin.apps.farm import Shot, _remove_orphans
+    from warp_kelvin.io.bake import HOST
+
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    live = tmp_path / f".shot0.{os.getpid()}@{HOST}.0123456789ab.tmp.usdc"  # another farm's bake, running
+    dead = tmp_path / f".shot0.{gone.pid}@{HOST}.0123456789ab.tmp.usdc"
+    for p in (live, dead):
+        p.write_bytes(b"partial")
+    _remove_orphans(tmp_path, [Shot("shot0", "s.toml")])
+    assert live.exists() and not dead.exists()
+
+
+@pytest.mark.parametrize("option", [["--workers", "0"], ["--workers", "-1"], ["--out-dir", "FILE"]])
+def test_bad_farm_options_exit_2_with_one_message(scenes, tmp_path, capsys, option):
+    (tmp_path / "FILE").write_text("not a folder")
+    option = [str(tmp_path / "FILE") if o == "FILE" else o for o in option]
+    listing = sorted(os.listdir(tmp_path))
+    assert main(["farm", scenes[0], *option, *(["--out-dir", str(tmp_path / "o")] if "--out-dir" not in option else [])]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert option[0] in line and option[1] in line
+    assert sorted(os.listdir(tmp_path)) == listing
+
+
+def test_ctrl_c_names_the_shots_that_were_written(client, scenes, tmp_path):
+    from warp_kelvin.apps.farm import Interrupted
+
+    def stop_after_the_first(row):
+        raise KeyboardInterrupt
+
+    out = tmp_path / "out"
+    with pytest.raises(Interrupted) as info:
+        wk.bake_many(scenes, out_dir=out, client=client, progress=stop_after_the_first)
+    written = info.value.written
+    assert written and all((out / f"{name}.usdc").is_file() for name in written)
+    assert not list(out.glob(".*.tmp.usdc")) or all(  # a cancelled shot may still be running on a worker
+        p.name.split(".")[1] not in written for p in out.glob(".*.tmp.usdc"))
+
+
+def test_cli_farm_ctrl_c_says_which_shots_were_written(scenes, tmp_path, monkeypatch, capsys):
+    from warp_kelvin.apps import farm
+
+    def interrupted(*args, **kwargs):
+        raise farm.Interrupted(["shot0", "shot2"])
+
+    monkeypatch.setattr(farm, "bake_many", interrupted)
+    assert main(["farm", *scenes, "--workers", "1", "--out-dir", str(tmp_path / "o")]) == 130
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line == f"warp-kelvin: interrupted (SIGINT); shots written to {tmp_path / 'o'}: shot0, shot2; the others were not"

@@ -251,8 +251,9 @@ def _figures(args):
 
 
 def _farm(args):
-    from .farm import bake_many, parse_sweep
+    from .farm import bake_many, check_options, parse_sweep
 
+    check_options(args.out_dir, args.workers, keys=("--out-dir", "--workers"))
     try:
         import distributed
     except ImportError:
@@ -272,6 +273,11 @@ def _farm(args):
     try:
         rows = bake_many(args.scenes, out_dir=args.out_dir, client=client, force=args.force, workers=args.workers,
                          sweeps=sweeps, progress=progress)
+    except KeyboardInterrupt as err:
+        written = getattr(err, "written", ())
+        args.outcome = (f"shots written to {args.out_dir}: {', '.join(written)}; the others were not" if written
+                        else "no shot was written")
+        raise
     finally:
         if client is not None:
             client.close()

@@ -1,8 +1,9 @@
 """Baking many shots on Dask distributed: ``warp-kelvin farm`` and ``wk.bake_many``.
 
 One task per shot (a scene file, optionally with swept overrides), each an idempotent bake into
-``OUT_DIR/<shot>.usdc``: a shot whose output already records the same scene hash is skipped. A
-failing shot is reported with its message and does not stop the others.
+``OUT_DIR/<shot>.usdc``: a shot whose output is up to date (it opens, records the same scene hash
+and frame range, and holds every frame of every mesh) is skipped. A failing shot (an unreadable
+scene included) is reported with its message and does not stop the others.
 """
 
 import itertools
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import SceneError
+from ..scene.scene import is_plain_name
 
 INSTALL_HINT = 'the farm needs Dask distributed: pip install "warp-kelvin[farm]"'
 
@@ -92,11 +94,20 @@ def _slug(value):
 
 
 def expand(scene_paths, sweeps=()):
-    """Every scene × the cartesian product of the sweeps -> shots with distinct names."""
+    """Every scene × the cartesian product of the sweeps -> shots with distinct names.
+
+    A scene that cannot be read is one shot named after its file, which fails when it runs.
+    """
     shots = []
     for path in scene_paths:
-        data = read_toml(path)
-        base = (data.get("scene") or {}).get("name") or Path(path).stem
+        try:
+            data = read_toml(path)
+        except SceneError:
+            shots.append(Shot(Path(path).stem, str(Path(path).resolve())))
+            continue
+        table = data.get("scene")
+        base = table.get("name") if isinstance(table, dict) else None
+        base = base if isinstance(base, str) and base else Path(path).stem  # a bad name fails in its shot
         combos = list(itertools.product(*[[(k, v) for v in values] for k, values in sweeps])) if sweeps else [()]
         for combo in combos:
             for k, v in combo:
@@ -116,6 +127,8 @@ def read_toml(path):
         return tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise SceneError("scene file not found", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"cannot read the scene file: {err}", file=str(path)) from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"not valid TOML: {err}", file=str(path)) from None
 
@@ -138,17 +151,51 @@ def _worker_device(requested):
     return None
 
 
-def existing_hash(path):
+def up_to_date(path, scene):
+    """True if ``path`` holds a complete bake of ``scene``; anything else is rebaked.
+
+    Complete: the file opens, records the scene's hash and frame range, every mesh has its topology
+    and a sample of each animated attribute at every frame, and those samples hash to the
+    ``samples_sha256`` the writer recorded when it finished. A missing, empty, truncated, zeroed or
+    foreign file, or a ``--frames`` bake of the same scene, is not up to date. Never raises for a
+    broken file.
+    """
+    import hashlib
+
+    import numpy as np
     from pxr import Sdf
 
     if not Path(path).is_file():
-        return None
-    layer = Sdf.Layer.FindOrOpen(str(path))
-    if not layer:
-        return None
-    layer.Reload(force=True)
-    record = dict(layer.customLayerData).get("warp_kelvin") or {}
-    return record.get("scene_hash")
+        return False
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))  # never a cached layer of an older file
+        if not layer:
+            return False
+        record = dict(layer.customLayerData).get("warp_kelvin") or {}
+        frames = [float(f) for f in scene.frames]
+        if (record.get("scene_hash") != scene.hash or layer.startTimeCode != frames[0]
+                or layer.endTimeCode != frames[-1] or not record.get("samples_sha256")):
+            return False
+        sampled = {}
+        for mesh in scene.meshes:
+            prim = f"/World/{mesh.name}"
+            for name, expected in (("faceVertexCounts", mesh.face_vertex_counts),
+                                   ("faceVertexIndices", mesh.face_vertex_indices)):
+                attr = layer.GetAttributeAtPath(f"{prim}.{name}")
+                if not attr or not np.array_equal(np.asarray(attr.default), expected):
+                    return False
+            sampled[mesh.name] = [Sdf.Path(f"{prim}.{name}") for name in ("points", "extent", "normals", "velocities")
+                                  if name in ("points", "extent") or layer.GetAttributeAtPath(f"{prim}.{name}")]
+            if any(list(layer.ListTimeSamplesForPath(p)) != frames for p in sampled[mesh.name]):
+                return False
+        digest = hashlib.sha256()
+        for frame in frames:  # the writer's order: frame by frame, mesh by mesh
+            for mesh in scene.meshes:
+                for attr in sampled[mesh.name]:
+                    digest.update(np.asarray(layer.QueryTimeSample(attr, frame), dtype=np.float32).tobytes())
+        return digest.hexdigest() == record["samples_sha256"]
+    except Exception:  # pxr raises Tf.ErrorException (a RuntimeError) for a corrupt file, and others
+        return False
 
 
 def bake_shot(shot, out_dir, force):
@@ -167,7 +214,7 @@ def bake_shot(shot, out_dir, force):
         data.setdefault("scene", {})["name"] = shot.name
         scene = Scene.from_dict(data, file=Path(shot.scene))
         row["vertices"], row["frames"] = scene.vertex_count, len(scene.frames)
-        if not force and existing_hash(out) == scene.hash:
+        if not force and up_to_date(out, scene):
             row["status"] = "skipped"
         else:
             bake(scene, out, device=_worker_device(scene.settings["device"]))
@@ -213,47 +260,91 @@ def bake_many(scenes, *, out_dir, client=None, force=False, workers=None, sweeps
         out_dir: where ``<shot>.usdc`` files go (created).
         client: a ``distributed.Client`` to submit to; default: a LocalCluster of ``workers``
             processes (one per core), shut down afterwards.
-        force: rebake shots whose output already holds the same scene hash.
+        force: rebake shots whose output is up to date (see ``up_to_date``).
         sweeps: ``[(dotted key, [values])]``: each scene becomes the cartesian product of variants.
         progress: optional ``callable(row)`` called as each shot finishes.
 
     Returns:
         list of summary rows (shot, status, vertices, frames, seconds, output, error), in shot order.
+
+    Raises:
+        SceneError: ``workers`` below 1, ``out_dir`` a file, a sweep path a scene lacks.
+        Interrupted: (a KeyboardInterrupt) Ctrl-C; its ``written`` names the shots written so far.
     """
     distributed = _distributed()
+    check_options(out_dir, workers)
     shots = expand(scenes, sweeps)
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    own = client is None
-    cluster = None
-    if own:
-        cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
-                                           processes=True, dashboard_address=":0")
-        client = distributed.Client(cluster)
-    futures = []
     try:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise SceneError(f"cannot create the output folder: {err.strerror}", key="out_dir", value=str(out_dir)) from None
+    before = {shot.name: _stat(Path(out_dir) / f"{shot.name}.usdc") for shot in shots}
+    own = client is None
+    cluster, futures, rows, failure = None, [], {}, None
+    try:
+        if own:
+            cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
+                                               processes=True, dashboard_address=":0")
+            client = distributed.Client(cluster)
         client.register_plugin(WarmWarp(), name=WarmWarp.name)
         futures = [client.submit(bake_shot, shot, str(out_dir), force, key=f"shot-{i}-{shot.name}", pure=False)
                    for i, shot in enumerate(shots)]
-        rows = {}
         for future in distributed.as_completed(futures):
             row = future.result()
             rows[row["shot"]] = row
             if progress is not None:
                 progress(row)
-        return [rows[s.name] for s in shots]
-    except BaseException:
+    except BaseException as err:  # Ctrl-C or a cluster failure: cancel, shut down and clean up first
+        failure = err
         if futures:
             client.cancel(futures)
-        raise
-    finally:
-        if own:
-            client.close()
-            cluster.close()
-        _remove_orphans(out_dir, shots)
+    if own:
+        for part in (client, cluster):
+            if part is not None:
+                part.close()
+    _remove_orphans(out_dir, shots)
+    if isinstance(failure, KeyboardInterrupt):
+        written = [s.name for s in shots if rows.get(s.name, {}).get("status") == "baked"
+                   or _stat(Path(out_dir) / f"{s.name}.usdc") not in (None, before[s.name])]
+        raise Interrupted(written) from None
+    if failure is not None:
+        raise failure
+    return [rows[s.name] for s in shots]
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) stopped ``bake_many``; ``written`` names the shots whose output was written."""
+
+    def __init__(self, written):
+        super().__init__(f"shots written: {', '.join(written) or 'none'}")
+        self.written = written
+
+
+def check_options(out_dir, workers, *, keys=("out_dir", "workers")):
+    """Refuse a worker count below 1 and an output folder that is a file (SceneError)."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SceneError("must be a whole number of at least 1", key=keys[1], value=workers,
+                         allowed="1, 2, … (default: one per core)")
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise SceneError("is a file, not a folder", key=keys[0], value=str(out_dir),
+                         allowed="a folder (created if missing)")
+
+
+def _stat(path):
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
 def _remove_orphans(out_dir, shots):
-    """A worker killed mid-bake cannot clean up: remove its temporary file (never a finished output)."""
+    """A worker killed mid-bake cannot clean up: remove its temporary file once its process is gone.
+
+    Live temporary files (another farm's, or a bake's, into the same folder) are kept.
+    """
+    from ..io.bake import remove_stale_temps
+
     for shot in shots:
-        for tmp in Path(out_dir).glob(f".{shot.name}.*.tmp.usdc"):
-            tmp.unlink(missing_ok=True)
+        if is_plain_name(shot.name):
+            remove_stale_temps(Path(out_dir) / f"{shot.name}.usdc")
