@@ -2,9 +2,12 @@
 
 import difflib
 import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, Self
 
 
-def shown(value):
+def shown(value: Any) -> Any:
     """A value as the user wrote it: NumPy scalars and arrays as plain numbers and lists, tuples as lists."""
     if hasattr(value, "tolist") and type(value).__module__ == "numpy":
         value = value.tolist()
@@ -18,11 +21,11 @@ def shown(value):
 
 
 class _Literal(str):
-    def __repr__(self):
+    def __repr__(self) -> str:
         return str(self)
 
 
-def did_you_mean(key, allowed):
+def did_you_mean(key: object, allowed: Iterable[object]) -> str:
     """``" (did you mean 'radius'?)"`` for a key close to one of ``allowed``, else ``""``."""
     close = difflib.get_close_matches(str(key), [str(a) for a in allowed], n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -41,7 +44,9 @@ class SceneError(ValueError):
 
     _UNSET = object()
 
-    def __init__(self, message, *, file=None, brush=None, key=None, value=_UNSET, allowed=None):
+    def __init__(self, message: str, *, file: str | Path | None = None,
+                 brush: tuple[int | None, str | None] | None = None, key: str | None = None, value: Any = _UNSET,
+                 allowed: str | None = None) -> None:
         self.reason = message
         self.file = file
         self.brush = brush
@@ -50,7 +55,7 @@ class SceneError(ValueError):
         self.allowed = allowed
         super().__init__(self._compose())
 
-    def _compose(self):
+    def _compose(self) -> str:
         parts = []
         if self.file is not None:
             parts.append(str(self.file))
@@ -70,7 +75,8 @@ class SceneError(ValueError):
             text += f" (allowed: {self.allowed})"
         return text
 
-    def located(self, *, file=None, brush=None, prefix=None):
+    def located(self, *, file: str | Path | None = None, brush: tuple[int | None, str | None] | None = None,
+                prefix: str | None = None) -> Self:
         """The same error with the file, the brush and a key prefix (``"brush"``, ``"mesh[0]"``) filled in."""
         key = self.key
         if prefix and key is not None:
@@ -101,7 +107,8 @@ class NonFiniteError(ConvergenceError):
         brushes: ``(index, name)`` of the brushes active since the previous frame.
     """
 
-    def __init__(self, message, *, frame, brushes):
+    def __init__(self, message: str, *, frame: int, brushes: list[tuple[int, str | None]]) -> None:
+
         self.frame = frame
         self.brushes = brushes
         super().__init__(message)

@@ -2,7 +2,9 @@
 
 import math
 import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, Self
 
 import numpy as np
 
@@ -24,7 +26,7 @@ class Material:
     poisson_ratio: float = 0.45
     density: float = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for key, value, ok, allowed in (
             ("shear_modulus", self.shear_modulus, lambda v: v > 0, "a finite number > 0"),
             ("poisson_ratio", self.poisson_ratio, lambda v: 0.0 <= v <= 0.5, "a number in [0, 0.5]"),
@@ -48,7 +50,8 @@ class Material:
         return self.a / (4.0 * (1.0 - self.poisson_ratio))
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+
         """Build from a ``[material]`` table; unknown keys are errors."""
         allowed = ("shear_modulus", "poisson_ratio", "density")
         for key in d:

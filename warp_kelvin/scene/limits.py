@@ -16,10 +16,16 @@ checks every frame before writing it (``check_finite_frame``): a NaN or an infin
 
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import NonFiniteError, SceneError
+
+if TYPE_CHECKING:
+    import warp as wp
+
+    from .scene import Scene
 
 MAX_FRAME = 2**53  # |frame|: time codes are doubles, exact up to 2⁵³
 MAX_VERTICES = 2**31 - 1  # vertex and face-vertex indices are int32
@@ -33,15 +39,16 @@ STATE_BYTES = 200  # host and device bytes per vertex outside the frame buffers 
 BUILD_BYTES = 100  # bytes per grid point while a primitive is built (float64 grids, index maps)
 
 
-def _bytes(n):
+def _bytes(n: float) -> str:
     """1.2 TB, 340 MB."""
-    for prefix in ("", "k", "M", "G", "T", "P"):
-        if n < 1000.0 or prefix == "P":
+    for prefix in ("", "k", "M", "G", "T"):
+        if n < 1000.0:
             return f"{n:.3g} {prefix}B"
         n /= 1000.0
+    return f"{n:.3g} PB"
 
 
-def available_memory():
+def available_memory() -> int | None:
     """Bytes of memory available to a new allocation (``MemAvailable``), or None where unknown."""
     try:
         with open("/proc/meminfo") as f:
@@ -53,7 +60,7 @@ def available_memory():
     return None
 
 
-def primitive_size(primitive, spec):
+def primitive_size(primitive: str, spec: dict[str, Any]) -> tuple[int, int]:
     """(vertices, grid points built) of a primitive table with normalised size keys."""
     if primitive == "box":
         nx, ny, nz = spec.get("resolution", (8, 8, 8))
@@ -72,7 +79,7 @@ def primitive_size(primitive, spec):
     return n, n
 
 
-def check_primitive(primitive, spec, *, key):
+def check_primitive(primitive: str, spec: dict[str, Any], *, key: str) -> None:
     """Refuse a primitive that cannot be indexed or built (a hard limit)."""
     vertices, grid = primitive_size(primitive, spec)
     size_key = f"{key}.resolution" if "resolution" in spec else key
@@ -87,7 +94,8 @@ def check_primitive(primitive, spec, *, key):
                          allowed=f"what fits in the {_bytes(memory)} available")
 
 
-def estimate(scene, frames, *, device="cpu", velocities=False):
+def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu",
+             velocities: bool = False) -> dict[str, Any]:
     """What a bake of ``frames`` (a range) costs.
 
     Returns:
@@ -111,13 +119,13 @@ def estimate(scene, frames, *, device="cpu", velocities=False):
             "memory_bytes": memory, "device": "cuda" if str(device).startswith("cuda") else "cpu"}
 
 
-def describe(cost):
+def describe(cost: dict[str, Any]) -> str:
     """One line: frames, steps, evaluations, output size."""
     return (f"{cost['frames']:,} frames, {cost['steps']:,} steps, {cost['evaluations']:.3g} brush evaluations, "
             f"~{_bytes(cost['output_bytes'])} of output")
 
 
-def check_bake(scene, cost, output):
+def check_bake(scene: "Scene", cost: dict[str, Any], output: str | Path) -> None:
     """Refuse a bake whose estimate ``cost`` exceeds a work or size limit, or cannot fit its disk or memory."""
     hint = "; pass --no-limits (wk.bake(..., limits=False)) to bake it anyway"
     where = str(scene.file) if scene.file is not None else None
@@ -146,7 +154,8 @@ def check_bake(scene, cost, output):
                          f"{_bytes(memory)} is available{hint}", file=where)
 
 
-def check_finite_frame(scene, frame, points, *, what="points"):
+def check_finite_frame(scene: "Scene", frame: int, points: np.ndarray, *, what: str = "points") -> None:
+
     """Raise NonFiniteError if ``points`` (a frame about to be written) hold a NaN or an infinity.
 
     The error names the frame and the brushes active since the previous frame (the likely cause:

@@ -7,7 +7,9 @@ objects, smoothing groups and materials are ignored (the USD output recomputes n
 are PLY's other properties and elements.
 """
 
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
@@ -15,12 +17,15 @@ from ..errors import SceneError
 
 POLYGON_SUFFIXES = (".obj", ".ply")
 
+MeshArrays = tuple[np.ndarray, np.ndarray, np.ndarray]  # points, face_vertex_counts, face_vertex_indices
+PlyProperty = tuple[str, str, str | None]  # name, dtype, count dtype of a list (None: a scalar)
+
 
 class MeshFileError(ValueError):
     """A malformed OBJ or PLY file; the message names the file and the line or element."""
 
 
-def read_mesh_file(path, key):
+def read_mesh_file(path: str | Path, key: str) -> MeshArrays:
     """(points (N, 3) float64, face_vertex_counts (F,) int32, face_vertex_indices int32) of an OBJ or PLY file.
 
     Raises SceneError (at ``key``, the file as the value) for an unreadable or empty file.
@@ -41,7 +46,7 @@ def read_mesh_file(path, key):
 # -- OBJ ------------------------------------------------------------------------------------
 
 
-def _obj_lines(text):
+def _obj_lines(text: str) -> Iterator[tuple[int, str, list[str]]]:
     """(line number, keyword, arguments) of the statements, comments stripped, ``\\`` continuations joined."""
     pending, first = "", None
     for number, line in enumerate(text.splitlines(), start=1):
@@ -57,7 +62,7 @@ def _obj_lines(text):
             yield start, words[0], words[1:]
 
 
-def _obj_index(token, vertex_count, name, number):
+def _obj_index(token: str, vertex_count: int, name: str, number: int) -> int:
     """A face corner ``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn`` as a 0-based vertex index."""
     try:
         i = int(token.split("/", 1)[0])
@@ -71,11 +76,13 @@ def _obj_index(token, vertex_count, name, number):
                         f"({vertex_count} vertices defined before this line)")
 
 
-def read_obj(path):
+def read_obj(path: str | Path) -> MeshArrays:
     """Positions (``v``) and polygons (``f``) of a Wavefront OBJ file, in file order."""
     path = Path(path)
     text = path.read_bytes().decode("utf-8", errors="replace")
-    points, counts, indices = [], [], []
+    points: list[list[float]] = []
+    counts: list[int] = []
+    indices: list[int] = []
     for number, keyword, args in _obj_lines(text):
         if keyword == "v":
             try:
@@ -107,20 +114,21 @@ PLY_TYPES = {
 FACE_LISTS = ("vertex_indices", "vertex_index")
 
 
-def _ply_type(name, where):
+def _ply_type(name: str, where: str) -> str:
     if name not in PLY_TYPES:
         raise MeshFileError(f"{where}: unknown property type {name!r} (allowed: {', '.join(PLY_TYPES)})")
     return PLY_TYPES[name]
 
 
-def _ply_header(data, name):
+def _ply_header(data: bytes, name: str) -> tuple[str, list[tuple[str, int, list[PlyProperty]]], int]:
     """(format, [(element, count, [(property, dtype, count dtype or None)])], body offset)."""
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise MeshFileError(f"{name}: not a PLY file (no 'ply' magic line or no 'end_header')")
     newline = data.find(b"\n", end)
     body = len(data) if newline < 0 else newline + 1
-    fmt, elements = None, []
+    fmt: str | None = None
+    elements: list[tuple[str, int, list[PlyProperty]]] = []
     for number, line in enumerate(data[:end].decode("ascii", errors="replace").splitlines(), start=1):
         words = line.split()
         where = f"{name} header line {number}"
@@ -155,18 +163,19 @@ def _ply_header(data, name):
 class _AsciiBody:
     """Element rows of an ascii PLY body: one line per element, tokens parsed per property."""
 
-    def __init__(self, data, offset, name):
+    def __init__(self, data: bytes, offset: int, name: str) -> None:
         self.lines = data[offset:].decode("ascii", errors="replace").splitlines()
         self.line = 0
         self.name = name
 
-    def rows(self, element, count, props):
+    def rows(self, element: str, count: int, props: list[PlyProperty]) -> Iterator[list[Any]]:
         for k in range(count):
             while self.line < len(self.lines) and not self.lines[self.line].strip():
                 self.line += 1
             if self.line >= len(self.lines):
                 raise MeshFileError(f"{self.name}: the file ends in {element} {k} of {count}")
-            tokens, t, row = self.lines[self.line].split(), 0, []
+            tokens, t = self.lines[self.line].split(), 0
+            row: list[Any] = []
             self.line += 1
             try:
                 for _, dtype, count_dtype in props:
@@ -188,21 +197,21 @@ class _AsciiBody:
 class _BinaryBody:
     """Element rows of a binary PLY body; all-scalar elements and uniform lists read in one piece."""
 
-    def __init__(self, data, offset, name, byteorder):
+    def __init__(self, data: bytes, offset: int, name: str, byteorder: Literal["<", ">"]) -> None:
         self.data, self.offset, self.name, self.order = data, offset, name, byteorder
 
-    def _take(self, dtype, count, element, k):
-        dtype = np.dtype(dtype).newbyteorder(self.order)
-        size = dtype.itemsize * count
+    def _take(self, dtype: str, count: int, element: str, k: int) -> np.ndarray:
+        typed = np.dtype(dtype).newbyteorder(self.order)
+        size = typed.itemsize * count
         if self.offset + size > len(self.data):
             raise MeshFileError(f"{self.name}: the file ends in {element} {k}")
-        out = np.frombuffer(self.data, dtype=dtype, count=count, offset=self.offset)
+        out = np.frombuffer(self.data, dtype=typed, count=count, offset=self.offset)
         self.offset += size
         return out
 
-    def table(self, element, count, props):
+    def table(self, element: str, count: int, props: list[PlyProperty]) -> np.ndarray | None:
         """A structured array of the element when every row has the same byte layout, else None."""
-        fields = []
+        fields: list[Any] = []
         for prop, dtype, count_dtype in props:
             if count_dtype is None:
                 fields.append((prop, np.dtype(dtype).newbyteorder(self.order)))
@@ -226,7 +235,7 @@ class _BinaryBody:
         self.offset += layout.itemsize * count
         return rows
 
-    def rows(self, element, count, props):
+    def rows(self, element: str, count: int, props: list[PlyProperty]) -> Iterator[list[Any]]:
         for k in range(count):
             row = []
             for _, dtype, count_dtype in props:
@@ -238,11 +247,12 @@ class _BinaryBody:
             yield row
 
 
-def _element_columns(body, element, count, props, name):
+def _element_columns(body: _AsciiBody | _BinaryBody, element: str, count: int, props: list[PlyProperty],
+                     name: str) -> dict[str, Any]:
     """{property: values} of one element: scalars as arrays, lists as (counts, flat items)."""
     rows = body.table(element, count, props) if isinstance(body, _BinaryBody) else None
+    out: dict[str, Any] = {}
     if rows is not None:
-        out = {}
         for prop, _, count_dtype in props:
             if count_dtype is None:
                 out[prop] = np.asarray(rows[prop])
@@ -250,11 +260,10 @@ def _element_columns(body, element, count, props, name):
                 items = np.asarray(rows[prop]).reshape(count, -1)
                 out[prop] = (np.full(count, items.shape[1], dtype=np.int64), items.ravel().astype(np.int64))
         return out
-    columns = [[] for _ in props]
+    columns: list[list[Any]] = [[] for _ in props]
     for row in body.rows(element, count, props):
         for c, value in zip(columns, row):
             c.append(value)
-    out = {}
     for (prop, _, count_dtype), values in zip(props, columns):
         if count_dtype is None:
             out[prop] = np.asarray(values, dtype=np.float64)
@@ -265,16 +274,20 @@ def _element_columns(body, element, count, props, name):
     return out
 
 
-def read_ply(path):
+def read_ply(path: str | Path) -> MeshArrays:
+
     """Vertex positions (x, y, z) and face polygons (``vertex_indices``) of a PLY file, in file order."""
     path = Path(path)
     data = path.read_bytes()
     fmt, elements, offset = _ply_header(data, path.name)
+    body: _AsciiBody | _BinaryBody
     if fmt == "ascii":
         body = _AsciiBody(data, offset, path.name)
     else:
         body = _BinaryBody(data, offset, path.name, "<" if fmt == "binary_little_endian" else ">")
-    points = counts = indices = None
+    points: np.ndarray | None = None
+    counts: np.ndarray | None = None
+    indices: np.ndarray | None = None
     for element, count, props in elements:
         names = [p[0] for p in props]
         columns = _element_columns(body, element, count, props, path.name)
@@ -290,7 +303,7 @@ def read_ply(path):
             counts, indices = columns[prop]
     if points is None:
         raise MeshFileError(f"{path.name}: no vertex element")
-    if counts is None:
+    if counts is None or indices is None:  # no face element (both are set together)
         counts, indices = np.zeros(0, np.int64), np.zeros(0, np.int64)
     small = np.nonzero(counts < 3)[0]
     if len(small):

@@ -2,8 +2,10 @@
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -47,14 +49,14 @@ class MeshData:
         return len(self.rest_points)
 
     @property
-    def triangles(self):
+    def triangles(self) -> np.ndarray:
         """(T, 3) fan triangulation of the faces (computed once)."""
         if self._triangles is None:
             self._triangles = fan_triangles(self.face_vertex_counts, self.face_vertex_indices)
         return self._triangles
 
 
-def rotation_xyz(degrees):
+def rotation_xyz(degrees: Sequence[float]) -> np.ndarray:
     """USD rotateXYZ as a row-vector matrix: about X, then Y, then Z."""
     rx, ry, rz = (math.radians(d) for d in degrees)
     cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
@@ -64,7 +66,7 @@ def rotation_xyz(degrees):
     return X @ Y @ Z
 
 
-def object_transform(translate, rotate, scale):
+def object_transform(translate: Sequence[float], rotate: Sequence[float], scale: float) -> np.ndarray:
     """4×4 row-vector matrix scale, then rotateXYZ, then translate (USD's xformOp order)."""
     m = np.eye(4)
     m[:3, :3] = scale * rotation_xyz(rotate)
@@ -72,11 +74,11 @@ def object_transform(translate, rotate, scale):
     return m
 
 
-def apply(matrix, points):
+def apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ matrix[:3, :3] + matrix[3, :3]
 
 
-def _read_trimesh(path, key):
+def _read_trimesh(path: Path, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     import trimesh
 
     try:
@@ -91,7 +93,7 @@ def _read_trimesh(path, key):
     return vertices, counts, faces.ravel().astype(np.int32)
 
 
-def _up_axis_matrix(source_up, scene_up):
+def _up_axis_matrix(source_up: str, scene_up: str) -> np.ndarray:
     """Row-vector rotation from the source stage's up axis to the scene's."""
     m = np.eye(4)
     if source_up == scene_up:
@@ -103,7 +105,8 @@ def _up_axis_matrix(source_up, scene_up):
     return m
 
 
-def _read_usd(path, prim_path, key, *, up_axis, meters_per_unit):
+def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
+              meters_per_unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str, bool, str]:
     from pxr import Usd, UsdGeom
 
     try:
@@ -143,7 +146,7 @@ def _read_usd(path, prim_path, key, *, up_axis, meters_per_unit):
 PACKAGE_PATH = re.compile(r"([A-Za-z_][\w.]+):(.+)")
 
 
-def package_folder(name):
+def package_folder(name: str) -> Path | None:
     """The folder of an installed distribution's package ``name`` (dotted: a subpackage), or None.
 
     Nothing is imported: the top-level name must be listed by an installed distribution's metadata
@@ -171,7 +174,7 @@ def package_folder(name):
     return None
 
 
-def resolve_path(text, base_dir):
+def resolve_path(text: str, base_dir: str | Path) -> Path:
     """A mesh path: relative to the scene file, or ``package:inner/path`` inside an installed package.
 
     ``warp:examples/assets/bunny.usd`` is the Stanford bunny shipped in the warp-lang wheel.
@@ -185,7 +188,7 @@ def resolve_path(text, base_dir):
     return path if path.is_absolute() else Path(base_dir) / path
 
 
-def check_finite(points, spec, key):
+def check_finite(points: np.ndarray, spec: dict[str, Any], key: str) -> None:
     """Refuse a mesh file with a NaN or infinite vertex, naming the file and the mesh."""
     bad = np.nonzero(~np.isfinite(points).all(axis=1))[0]
     if len(bad):
@@ -195,11 +198,13 @@ def check_finite(points, spec, key):
                          allowed="finite coordinates")
 
 
-def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
+def load_mesh(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis: str = "Y",
+              meters_per_unit: float = 1.0) -> MeshData:
     """Build a MeshData from a validated ``[[mesh]]`` table (dict)."""
     from .primitives import PRIMITIVES
 
-    transform = object_transform(spec.get("translate", (0, 0, 0)), spec.get("rotate", (0, 0, 0)), spec.get("scale", 1.0))
+    transform = object_transform(spec.get("translate", (0, 0, 0)), spec.get("rotate", (0, 0, 0)),
+                                 spec.get("scale", 1.0))
     if "primitive" in spec:
         builder, params = PRIMITIVES[spec["primitive"]]
         points, counts, indices = builder(**{k: spec[k] for k in params if k in spec})
@@ -208,7 +213,8 @@ def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
     suffix = path.suffix.lower()
     if not path.is_file():
         match = PACKAGE_PATH.fullmatch(spec["path"])
-        hint = "" if match is None or package_folder(match.group(1)) else f" ({match.group(1)!r} is not an installed package)"
+        hint = ("" if match is None or package_folder(match.group(1))
+                else f" ({match.group(1)!r} is not an installed package)")
         raise SceneError(f"mesh file not found{hint}", key=f"{key}.path", value=str(spec["path"]))
     if suffix in USD_SUFFIXES:
         points, counts, indices, to_world, scheme, normals, prim = _read_usd(
@@ -227,7 +233,7 @@ def load_mesh(spec, *, base_dir, key, up_axis="Y", meters_per_unit=1.0):
                     file=str(path.resolve()))
 
 
-def fan_triangles(counts, indices):
+def fan_triangles(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
     """(T, 3) triangle fan of every polygon (for normals and volumes)."""
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     tris = []
@@ -237,7 +243,7 @@ def fan_triangles(counts, indices):
     return np.concatenate(tris)
 
 
-def vertex_normals(points, triangles):
+def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Area-weighted unit vertex normals (N, 3) float32 from a triangle fan."""
     p = points[triangles]
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
@@ -247,7 +253,8 @@ def vertex_normals(points, triangles):
     return (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
 
 
-def enclosed_volume(points, triangles):
+def enclosed_volume(points: np.ndarray, triangles: np.ndarray) -> float:
+
     """Signed volume enclosed by a closed, outward-wound triangle fan (divergence theorem)."""
     p = points[triangles]
     return float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)

@@ -4,10 +4,15 @@ Each builder returns (points (N, 3) float64, face_vertex_counts (F,) int, face_v
 (Σ counts,) int), centred at the origin, Y up.
 """
 
+from collections.abc import Callable, Sequence
+from typing import Any
+
 import numpy as np
 
+MeshArrays = tuple[np.ndarray, np.ndarray, np.ndarray]  # points, face_vertex_counts, face_vertex_indices
 
-def _quads(index):
+
+def _quads(index: np.ndarray) -> np.ndarray:
     """Quads of a structured (nu+1, nv+1) index grid, counter-clockwise."""
     a = index[:-1, :-1].ravel()
     b = index[1:, :-1].ravel()
@@ -16,18 +21,18 @@ def _quads(index):
     return np.stack([a, b, c, d], axis=1)
 
 
-def _mesh(points, faces):
+def _mesh(points: Any, faces: Sequence[Any]) -> MeshArrays:
     counts = np.array([len(f) for f in faces], dtype=np.int32)
     indices = np.concatenate([np.asarray(f, dtype=np.int32) for f in faces]) if faces else np.zeros(0, np.int32)
     return np.asarray(points, dtype=np.float64), counts, indices
 
 
-def _from_rows(points, rows):
+def _from_rows(points: np.ndarray, rows: Sequence[np.ndarray]) -> MeshArrays:
     faces = [row for block in rows for row in block]
     return _mesh(points, faces)
 
 
-def box(size=(1.0, 1.0, 1.0), resolution=(8, 8, 8)):
+def box(size: Sequence[float] = (1.0, 1.0, 1.0), resolution: Sequence[int] = (8, 8, 8)) -> MeshArrays:
     """Closed box surface of quads: ``resolution`` cells along x, y, z."""
     nx, ny, nz = resolution
     grid = np.stack(np.meshgrid(*(np.linspace(-s / 2, s / 2, n + 1) for s, n in zip(size, resolution)),
@@ -45,7 +50,7 @@ def box(size=(1.0, 1.0, 1.0), resolution=(8, 8, 8)):
     return _from_rows(points, faces)
 
 
-def plane(size=(1.0, 1.0), resolution=(16, 16)):
+def plane(size: Sequence[float] = (1.0, 1.0), resolution: Sequence[int] = (16, 16)) -> MeshArrays:
     """Open quad grid in the XZ plane, facing +Y."""
     nx, nz = resolution
     x, z = np.meshgrid(np.linspace(-size[0] / 2, size[0] / 2, nx + 1), np.linspace(-size[1] / 2, size[1] / 2, nz + 1),
@@ -55,7 +60,8 @@ def plane(size=(1.0, 1.0), resolution=(16, 16)):
     return _from_rows(points, [_quads(index.T)])
 
 
-def _revolve(rings, sections, *, closed_profile=False):
+def _revolve(rings: Sequence[tuple[float, float]], sections: int, *,
+             closed_profile: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Points and quads of (radius, y) ``rings`` revolved about Y in ``sections`` segments.
 
     The surface wraps around the axis; with ``closed_profile`` it also wraps from the last ring
@@ -68,7 +74,7 @@ def _revolve(rings, sections, *, closed_profile=False):
     return points, _quads(index)
 
 
-def cylinder(radius=0.5, height=1.0, resolution=(32, 16)):
+def cylinder(radius: float = 0.5, height: float = 1.0, resolution: Sequence[int] = (32, 16)) -> MeshArrays:
     """Closed cylinder along Y: ``resolution`` = (sections around, segments along); n-gon caps."""
     sections, segments = resolution
     rings = [(radius, y) for y in np.linspace(height / 2, -height / 2, segments + 1)]  # top to bottom: outward
@@ -78,7 +84,7 @@ def cylinder(radius=0.5, height=1.0, resolution=(32, 16)):
     return _mesh(points, [*quads, bottom, top])
 
 
-def uv_sphere(radius=0.5, resolution=(32, 16)):
+def uv_sphere(radius: float = 0.5, resolution: Sequence[int] = (32, 16)) -> MeshArrays:
     """UV sphere: ``resolution`` = (segments around, rings pole to pole); triangle fans at the poles."""
     sections, stacks = resolution
     theta = np.linspace(0, np.pi, stacks + 1)[1:-1]
@@ -92,7 +98,7 @@ def uv_sphere(radius=0.5, resolution=(32, 16)):
     return _mesh(points, [*quads, *fans])
 
 
-def torus(major_radius=0.5, minor_radius=0.2, resolution=(48, 16)):
+def torus(major_radius: float = 0.5, minor_radius: float = 0.2, resolution: Sequence[int] = (48, 16)) -> MeshArrays:
     """Torus about Y: ``resolution`` = (segments around the axis, around the tube)."""
     sections, tube = resolution
     psi = -np.linspace(0, 2 * np.pi, tube, endpoint=False)  # this winding faces outward
@@ -101,21 +107,24 @@ def torus(major_radius=0.5, minor_radius=0.2, resolution=(48, 16)):
     return _mesh(points, list(quads))
 
 
-def icosphere(radius=0.5, subdivisions=3):
+def icosphere(radius: float = 0.5, subdivisions: int = 3) -> MeshArrays:
     """Geodesic triangle sphere (trimesh)."""
     import trimesh
 
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
     faces = np.asarray(sphere.faces)
-    return np.asarray(sphere.vertices, dtype=np.float64), np.full(len(faces), 3, np.int32), faces.ravel().astype(np.int32)
+    return (np.asarray(sphere.vertices, dtype=np.float64), np.full(len(faces), 3, np.int32),
+            faces.ravel().astype(np.int32))
 
 
 # primitive -> (builder, {key: (default, kind)}); kind is "length", "vec2", "vec3", "res2", "res3", "count"
-PRIMITIVES = {
+PRIMITIVES: dict[str, tuple[Callable[..., MeshArrays], dict[str, tuple[Any, str]]]] = {
     "box": (box, {"size": ((1.0, 1.0, 1.0), "vec3"), "resolution": ((8, 8, 8), "res3")}),
     "plane": (plane, {"size": ((1.0, 1.0), "vec2"), "resolution": ((16, 16), "res2")}),
     "cylinder": (cylinder, {"radius": (0.5, "length"), "height": (1.0, "length"), "resolution": ((32, 16), "res2")}),
     "uv-sphere": (uv_sphere, {"radius": (0.5, "length"), "resolution": ((32, 16), "res2")}),
-    "torus": (torus, {"major_radius": (0.5, "length"), "minor_radius": (0.2, "length"), "resolution": ((48, 16), "res2")}),
+    "torus": (torus, {"major_radius": (0.5, "length"), "minor_radius": (0.2, "length"),
+                      "resolution": ((48, 16), "res2")}),
+
     "icosphere": (icosphere, {"radius": (0.5, "length"), "subdivisions": (3, "count")}),
 }

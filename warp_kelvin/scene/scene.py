@@ -9,20 +9,30 @@ import dataclasses
 import hashlib
 import json
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
-from ..version import __version__
 from ..brushes import brush_from_dict
+from ..brushes.base import BrushBase
 from ..errors import BrushError, SceneError, did_you_mean
 from ..material import Material
 from ..sim.packing import pack
+from ..version import __version__
 from .limits import check_primitive
-from .meshes import load_mesh, resolve_path
+from .meshes import MeshData, load_mesh, resolve_path
 from .names import PRIM_NAME_RULE, prim_name_from, valid_prim_name
 from .primitives import PRIMITIVES
+
+if TYPE_CHECKING:
+    import pydantic
+    import warp as wp
+
+    from ..brushes.kelvinlet import PinsFrom
+    from .schema import MeshSection
 
 SIZE_KEYS = ("size", "radius", "height", "major_radius", "minor_radius", "resolution", "subdivisions")
 
@@ -32,7 +42,7 @@ _SHAPE_ERRORS = {"model_type", "list_type", "tuple_type", "dict_type"}
 _BOUNDS = {"gt": "greater than", "ge": "greater than or equal to", "lt": "less than", "le": "less than or equal to"}
 
 
-def _key_path(loc):
+def _key_path(loc: Sequence[int | str]) -> tuple[str, list[int | str]]:
     """A pydantic location as the user's key path (``mesh[0].size``) and its parts, without pydantic's
     union and type tags."""
     parts = [p for p in loc if isinstance(p, int) or (p not in _TYPE_TAGS and not any(c in p for c in "[-("))]
@@ -40,16 +50,17 @@ def _key_path(loc):
     return text, parts
 
 
-def _section_fields(names):
+def _section_fields(names: Sequence[str]) -> list[str]:
     """The keys allowed where an unknown key was found (``names``: the string parts of its path)."""
     from .schema import MaterialSection, MeshSection, SceneFile, SceneSection
 
-    model = {"scene": SceneSection, "mesh": MeshSection, "material": MaterialSection}.get(names[0]) \
-        if len(names) > 1 else SceneFile
+    sections: dict[str, type[pydantic.BaseModel]] = {"scene": SceneSection, "mesh": MeshSection,
+                                                     "material": MaterialSection}
+    model = sections.get(names[0]) if len(names) > 1 else SceneFile
     return list(model.model_fields) if model is not None else []
 
 
-def _pydantic_error(err, raw, file):
+def _pydantic_error(err: "pydantic.ValidationError", raw: Any, file: str | None) -> SceneError:
     """The most telling pydantic error as a SceneError with the user's key path and value.
 
     An unknown key wins (with the allowed keys and a did-you-mean); a shape mismatch of one branch
@@ -59,21 +70,21 @@ def _pydantic_error(err, raw, file):
     errors = err.errors(include_url=False)
     unknown = [e for e in errors if e["type"] == "extra_forbidden"]
     if unknown:
-        key, parts = _key_path(unknown[0]["loc"])
+        unknown_key, parts = _key_path(unknown[0]["loc"])
         names = [p for p in parts if isinstance(p, str)]
-        allowed = _section_fields(names)
+        fields = _section_fields(names)
         missing = [_key_path(e["loc"])[1][-1] for e in errors if e["type"] == "missing"]
-        hint = did_you_mean(names[-1], missing or allowed)
-        return SceneError(f"unknown key{hint}", file=file, key=key, allowed=", ".join(allowed))
+        hint = did_you_mean(names[-1], missing or fields)
+        return SceneError(f"unknown key{hint}", file=file, key=unknown_key, allowed=", ".join(fields))
     inner = [e for e in errors if e["type"] not in _SHAPE_ERRORS] or errors
     first = max(inner, key=lambda e: len(_key_path(e["loc"])[1]))  # the deepest: inside the branch taken
-    key = _key_path(first["loc"])[0] or None
+    text = _key_path(first["loc"])[0]
+    key = text or None
     kind = first["type"]
     if kind == "missing":
         parts = _key_path(first["loc"])[1]
         if parts and isinstance(parts[-1], int):  # a short list: the key is the list
-            key = key[: key.rindex("[")]
-            return SceneError(f"too few values (no item {parts[-1]})", file=file, key=key)
+            return SceneError(f"too few values (no item {parts[-1]})", file=file, key=text[: text.rindex("[")])
         return SceneError("missing key", file=file, key=key)
     allowed = first["msg"].removeprefix("Value error, ").removeprefix("Input should be ")
     if kind in ("model_type", "dict_type", "model_attributes_type"):
@@ -117,7 +128,7 @@ class Scene:
     # -- construction ------------------------------------------------------------------------------
 
     @classmethod
-    def from_dict(cls, d, *, file=None, base_dir=None):
+    def from_dict(cls, d: Any, *, file: str | Path | None = None, base_dir: str | Path | None = None) -> Self:
         """Validate a dict shaped like the TOML file; raises SceneError."""
         from pydantic import ValidationError
 
@@ -148,7 +159,7 @@ class Scene:
         material = Material(**model.material.model_dump())
         base = Path(base_dir) if base_dir is not None else (Path(file).parent if file is not None else Path.cwd())
         mesh_tables = model.mesh if isinstance(model.mesh, list) else [model.mesh]
-        notes = []
+        notes: list[str] = []
         specs = _mesh_specs(mesh_tables, where, notes)
         meshes = []
         for i, spec in enumerate(specs):
@@ -166,8 +177,9 @@ class Scene:
             try:
                 brush = brush_from_dict(table)
                 _check_references(brush, meshes)
-                if getattr(brush, "pins_from", None) is not None:
-                    pin_regions[i] = _pin_region(brush.pins_from, meshes, slices)
+                pins_from = getattr(brush, "pins_from", None)
+                if pins_from is not None:
+                    pin_regions[i] = _pin_region(pins_from, meshes, slices)
                 if brush.anchor is None:  # surface errors (a scale brush at ν = ½, singular pins) now
                     pack(brush, material, time=brush.start, velocity=False)
             except BrushError as err:
@@ -196,15 +208,15 @@ class Scene:
     def frames(self) -> range:
         return range(self.settings["frame_start"], self.settings["frame_end"] + 1)
 
-    def time_of(self, frame) -> float:
+    def time_of(self, frame: int) -> float:
         """t = (frame − frame_start)/fps, seconds."""
         return (frame - self.settings["frame_start"]) / self.settings["fps"]
 
-    def rest_points(self):
+    def rest_points(self) -> np.ndarray:
         """(N, 3) float64 rest positions of every mesh, in scene order."""
         return np.concatenate([m.rest_points for m in self.meshes])
 
-    def mesh_index(self):
+    def mesh_index(self) -> np.ndarray:
         """(N,) int32: the mesh each vertex belongs to."""
         return np.concatenate([np.full(m.vertex_count, i, np.int32) for i, m in enumerate(self.meshes)])
 
@@ -213,7 +225,7 @@ class Scene:
         """SHA-256 of the canonical JSON of the resolved scene."""
         return hashlib.sha256(canonical_json(self.resolved).encode()).hexdigest()
 
-    def provenance(self, *, device, precision):
+    def provenance(self, *, device: "str | wp.Device", precision: str) -> dict[str, Any]:
         import warp
 
         return {"package": "warp-kelvin", "version": __version__, "warp": warp.config.version, "device": str(device),
@@ -223,17 +235,17 @@ class Scene:
 PLAIN_NAME_RULE = "a file name without a folder: no '/', '\\' or NUL, not empty, '.' or '..'"
 
 
-def is_plain_name(name):
+def is_plain_name(name: object) -> bool:
     """A plain file stem: ``<name>.usdc`` stays in the folder it is put in."""
     return (isinstance(name, str) and name not in ("", ".", "..")
             and not any(c in name for c in ("/", "\\", "\0")))
 
 
-def canonical_json(obj):
+def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
 
 
-def _jsonable(obj):
+def _jsonable(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
@@ -243,12 +255,12 @@ def _jsonable(obj):
     return obj
 
 
-def _resolved_brush(brush, table):
+def _resolved_brush(brush: BrushBase, table: dict[str, Any]) -> dict[str, Any]:
     """A brush table as recorded in provenance: the keys the user gave, with their validated values."""
     return {"type": brush.type} | {key: _jsonable(getattr(brush, key)) for key in table if key != "type"}
 
 
-def _mesh_specs(tables, where, notes):
+def _mesh_specs(tables: Sequence["MeshSection"], where: str | None, notes: list[str]) -> list[dict[str, Any]]:
     """Check the source and size keys of each ``[[mesh]]`` and give every mesh a unique, valid prim name.
 
     A name given in the file must be a valid USD prim name; a default name (the file's stem or the
@@ -257,7 +269,8 @@ def _mesh_specs(tables, where, notes):
     if not tables:
         raise SceneError("a scene needs at least one mesh", file=where, key="mesh",
                          allowed="[[mesh]] tables with path or primitive")
-    specs, names = [], set()
+    specs: list[dict[str, Any]] = []
+    names: set[str] = set()
     for i, mt in enumerate(tables):
         spec = {k: v for k, v in mt.model_dump().items() if v is not None}
         key = f"mesh[{i}]"
@@ -273,7 +286,7 @@ def _mesh_specs(tables, where, notes):
                 if k in spec and k not in params:
                     raise SceneError(f"not a size key of {spec['primitive']}", file=where, key=f"{key}.{k}",
                                      value=spec[k], allowed=", ".join(params) or "none")
-            for k, (default, kind) in params.items():
+            for k, (_default, kind) in params.items():
                 if k in spec:
                     spec[k] = _size_value(spec[k], kind, where, f"{key}.{k}")
             try:
@@ -302,7 +315,7 @@ def _mesh_specs(tables, where, notes):
     return specs
 
 
-def _size_value(value, kind, where, key):
+def _size_value(value: Any, kind: str, where: str | None, key: str) -> Any:
     """Normalise a primitive size key to what the builder takes."""
     counts = {"vec2": 2, "vec3": 3, "res2": 2, "res3": 3}
     if kind in ("length", "count"):
@@ -317,7 +330,7 @@ def _size_value(value, kind, where, key):
     return value
 
 
-def _resolved_mesh(spec, base):
+def _resolved_mesh(spec: dict[str, Any], base: Path) -> dict[str, Any]:
     """The mesh table as recorded in provenance, with the file's SHA-256 for file sources."""
     out = _jsonable(dict(spec))
     if "path" in spec:
@@ -326,7 +339,7 @@ def _resolved_mesh(spec, base):
     return out
 
 
-def _check_references(brush, meshes):
+def _check_references(brush: BrushBase, meshes: Sequence[MeshData]) -> None:
     names = [m.name for m in meshes]
     for t in brush.targets or ():
         if t not in names:
@@ -336,17 +349,19 @@ def _check_references(brush, meshes):
         raise BrushError("no mesh of that name", key="pins_from.mesh", value=pins_from.mesh, allowed=", ".join(names))
     if brush.anchor is not None:
         if brush.anchor.mesh not in names:
-            raise BrushError("no mesh of that name", key="anchor.mesh", value=brush.anchor.mesh, allowed=", ".join(names))
+            raise BrushError("no mesh of that name", key="anchor.mesh", value=brush.anchor.mesh,
+                             allowed=", ".join(names))
         count = meshes[names.index(brush.anchor.mesh)].vertex_count
         if brush.anchor.vertex >= count:
             raise BrushError("vertex index out of range", key="anchor.vertex", value=brush.anchor.vertex,
                              allowed=f"0 … {count - 1}")
 
 
-def _pin_region(spec, meshes, slices):
+def _pin_region(spec: "PinsFrom", meshes: Sequence[MeshData], slices: dict[str, slice]) -> np.ndarray:
     """Global vertex indices of a ``pins_from`` region: rest points in a box, or a USD GeomSubset."""
     mesh = next(m for m in meshes if m.name == spec.mesh)
     offset = slices[mesh.name].start
+    value: Any
     if spec.box is not None:
         lo, hi = np.asarray(spec.box)
         local = np.nonzero(np.all((mesh.rest_points >= lo) & (mesh.rest_points <= hi), axis=1))[0]
@@ -359,7 +374,7 @@ def _pin_region(spec, meshes, slices):
     return offset + local
 
 
-def _subset_vertices(mesh, group):
+def _subset_vertices(mesh: MeshData, group: str | None) -> np.ndarray:
     """Vertices of the GeomSubset ``group`` of a USD source (face subsets give their faces' vertices)."""
     from pxr import Usd, UsdGeom
 
@@ -379,7 +394,8 @@ def _subset_vertices(mesh, group):
     return np.unique(np.concatenate([mesh.face_vertex_indices[starts[f]:starts[f + 1]] for f in indices]))
 
 
-def load_scene(path):
+def load_scene(path: str | Path) -> Scene:
+
     """Read and validate a TOML scene file; raises SceneError (a ValueError)."""
     path = Path(path)
     try:

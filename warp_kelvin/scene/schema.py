@@ -10,7 +10,7 @@ import functools
 import json
 import types
 import typing
-from typing import Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
 from pydantic import (
     BaseModel,
@@ -24,6 +24,7 @@ from pydantic import (
 )
 
 from ..brushes import BRUSH_TYPES
+from ..brushes.base import BrushBase
 from ..brushes.docs import CHOICES, description
 from ..brushes.validation import MAX_MAGNITUDE
 from ..sim.arguments import MAX_SUBSTEPS
@@ -32,7 +33,7 @@ from .limits import MAX_FRAME
 from .primitives import PRIMITIVES
 
 
-def _number(value):
+def _number(value: object) -> object:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError("a number")
     return value
@@ -45,10 +46,10 @@ Vec3 = tuple[Number, Number, Number]
 STRICT = ConfigDict(extra="forbid", use_attribute_docstrings=True)  # the docstrings describe the keys
 
 
-def _field_type(annotation, *, kind="", key=""):
+def _field_type(annotation: Any, *, kind: str = "", key: str = "") -> Any:
     """The pydantic type for a brush dataclass annotation (``key``: a name with fixed choices gets an
     enum; nested tables get their keys' descriptions, looked up for brush type ``kind``)."""
-    if dataclasses.is_dataclass(annotation):
+    if isinstance(annotation, type) and dataclasses.is_dataclass(annotation):
         return _nested_model(annotation, kind, key)
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
@@ -56,32 +57,33 @@ def _field_type(annotation, *, kind="", key=""):
         return _field_type(inner, kind=kind, key=key) | None
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple[_field_type(args[0]), ...]
-        return tuple[tuple(_field_type(a) for a in args)]
+            return types.GenericAlias(tuple, (_field_type(args[0]), ...))  # tuple[T, ...]
+        return types.GenericAlias(tuple, tuple(_field_type(a) for a in args))
     if annotation is str and key in CHOICES:
         return Literal[CHOICES[key]]
     return {float: Number, int: StrictInt, str: StrictStr, bool: StrictBool}[annotation]
 
 
-def _brush_field(cls, hints, f, kind, key):
+def _brush_field(cls: type, hints: dict[str, Any], f: dataclasses.Field, kind: str, key: str) -> tuple[Any, Any]:
     """(type, Field) of dataclass field ``f`` of ``cls``, described by brushes.docs."""
     default = ... if f.default is dataclasses.MISSING else f.default
     return _field_type(hints[f.name], kind=kind, key=key), Field(default, description=description(kind, key))
 
 
 @functools.cache
-def _nested_model(cls, kind, key):
+def _nested_model(cls: type, kind: str, key: str) -> type[BaseModel]:
     """The model of a nested table (``anchor``, ``pins_from``): one per table and family."""
     hints = typing.get_type_hints(cls)
-    fields = {f.name: _brush_field(cls, hints, f, kind, f"{key}.{f.name}") for f in dataclasses.fields(cls)}
+    fields: dict[str, Any] = {f.name: _brush_field(cls, hints, f, kind, f"{key}.{f.name}")
+                              for f in dataclasses.fields(cls)}
     return create_model(cls.__name__, __config__=STRICT, __doc__=(cls.__doc__ or "").strip(), **fields)
 
 
-def _brush_model(cls):
+def _brush_model(cls: type[BrushBase]) -> type[BaseModel]:
     hints = typing.get_type_hints(cls)
     kind = cls.type
     family = kind.split(".")[0]
-    fields = {"type": (Literal[kind], Field(..., description=f"The brush type: {kind}."))}
+    fields: dict[str, Any] = {"type": (Literal[kind], Field(..., description=f"The brush type: {kind}."))}
     for f in dataclasses.fields(cls):
         scope = family if f.name in ("anchor", "pins_from") else kind
         fields[f.name] = _brush_field(cls, hints, f, scope, f.name)
@@ -90,7 +92,14 @@ def _brush_model(cls):
 
 
 BRUSH_MODELS = {kind: _brush_model(cls) for kind, cls in BRUSH_TYPES.items()}
-BrushModel = Annotated[Union[tuple(BRUSH_MODELS.values())], Field(discriminator="type")]
+if TYPE_CHECKING:  # the types below are built at run time from the brush classes and the enums
+    BrushModel = Any
+    IntegratorName = str
+    PrimitiveName = str
+else:
+    BrushModel = Annotated[Union[tuple(BRUSH_MODELS.values())], Field(discriminator="type")]  # noqa: UP007
+    IntegratorName = Literal[tuple(i.value for i in Integrator)]
+    PrimitiveName = Literal[tuple(PRIMITIVES)]
 
 
 class SceneSection(BaseModel):
@@ -110,7 +119,7 @@ class SceneSection(BaseModel):
     substeps: Annotated[StrictInt, Field(ge=1, le=MAX_SUBSTEPS)] = 4
     """Integration steps per frame, h = 1/(fps·substeps) seconds (steps are also split at every event start, end, path
     knot and key)."""
-    integrator: Literal[tuple(i.value for i in Integrator)] = "rk4"
+    integrator: IntegratorName = "rk4"
     """Time integrator of dx/dt = Σ v(x, t): explicit Euler, RK4 or implicit Euler."""
     precision: Literal["float32", "float64"] = "float32"
     """Floating-point precision of the simulation (dynamic and sharp Kelvinlets are evaluated in float64 either way)."""
@@ -134,7 +143,7 @@ class MeshSection(BaseModel):
     installed Python package. Exactly one of `path` and `primitive`."""
     prim: StrictStr | None = None
     """USD input only: the UsdGeomMesh prim path (default: the first mesh in the file)."""
-    primitive: Literal[tuple(PRIMITIVES)] | None = None
+    primitive: PrimitiveName | None = None
     """A built-in mesh, centred at the origin, Y up: box (size [x, y, z], resolution [nx, ny, nz]), plane (size [x, z],
     resolution [nx, nz]), cylinder (radius, height, resolution [around, along]), uv-sphere (radius, resolution
     [around, rings]), torus (major_radius, minor_radius, resolution [around, tube]), icosphere (radius,
@@ -195,11 +204,11 @@ class SceneFile(BaseModel):
 class SceneFileSchema(SceneFile):
     """A warp-kelvin scene file (TOML)."""
 
-    brush: list[BrushModel] = []  # type: ignore[assignment]  # the schema's view of the same tables
+    brush: list[BrushModel] = []  # the schema's view of the same tables
     """`[[brush]]`: any number of brush events on the timeline."""
 
 
-def _describe_defaults(schema):
+def _describe_defaults(schema: dict[str, Any]) -> dict[str, Any]:
     """Append each key's default to its description (an editor shows the description on hover)."""
     for model in [schema, *schema.get("$defs", {}).values()]:
         for prop in model.get("properties", {}).values():
@@ -212,7 +221,8 @@ def _describe_defaults(schema):
     return schema
 
 
-def json_schema():
+def json_schema() -> dict[str, Any]:
+
     """JSON Schema (draft 2020-12) of the scene format: every key with its description (meaning,
     allowed values, units, default), the keys that take fixed names as enums."""
     schema = _describe_defaults(SceneFileSchema.model_json_schema())

@@ -1,5 +1,8 @@
 """Running a scene's timeline: frames, substeps, the device chosen once."""
 
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
+
 import numpy as np
 import warp as wp
 
@@ -10,20 +13,23 @@ from ..sim.closed_form import ClosedFormDynamics, closed_form_brushes
 from ..sim.model import BrushModel
 from ..sim.simulator import Simulator
 
+if TYPE_CHECKING:
+    from .scene import Scene
 
-def resolve_device(name, *, key="scene.device"):
+
+def resolve_device(name: "str | wp.Device | None", *, key: str = "scene.device") -> wp.Device:
     """A Warp device for ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA if present, else CPU); errors name ``key``."""
     return check_device(name, key=key)
 
 
-def brush_model(scene, *, rest=None, mesh_index=None):
+def brush_model(scene: "Scene", *, rest: np.ndarray | None = None, mesh_index: np.ndarray | None = None) -> BrushModel:
     """The ``BrushModel`` of a scene (optionally over extra points, such as volume probes)."""
     rest = scene.rest_points() if rest is None else rest
     return BrushModel(scene.brushes, material=scene.material, vertex_count=len(rest),
                       mesh_index=scene.mesh_index() if mesh_index is None else mesh_index,
                       mesh_names=tuple(m.name for m in scene.meshes),
                       mesh_offsets={name: s.start for name, s in scene.vertex_slices.items()},
-                      pin_regions=scene.pin_regions, scene_size=float(np.abs(rest).max(initial=0.0)))
+                      pin_regions=scene.pin_regions or {}, scene_size=float(np.abs(rest).max(initial=0.0)))
 
 
 class Run:
@@ -34,7 +40,8 @@ class Run:
     the axes follow each vertex (appended after the vertices, in the order +x, −x, +y, −y, +z, −z).
     """
 
-    def __init__(self, scene, *, device=None, probe_spacing=None):
+    def __init__(self, scene: "Scene", *, device: "str | wp.Device | None" = None,
+                 probe_spacing: float | None = None) -> None:
         self.scene = scene
         self.device = resolve_device(device, key="device") if device else resolve_device(scene.settings["device"])
         rest = scene.rest_points()
@@ -55,7 +62,7 @@ class Run:
             self._offset = self.simulator.state(rest)
             self._output = self.simulator.state(rest)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[tuple[int, float, wp.array]]:
         scene, sim = self.scene, self.simulator
         substeps = scene.settings["substeps"]
         onsets = self.dynamics.onsets if self.dynamics is not None else []
@@ -65,6 +72,7 @@ class Run:
                 t = scene.time_of(frame)
                 if previous is None:
                     for onset in (s for s in onsets if s <= t):
+                        assert self.dynamics is not None  # onsets come from it
                         self.dynamics.snapshot(onset, self.state)
                 else:
                     self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps,
@@ -79,10 +87,11 @@ class Run:
         finally:
             sim.close()
 
-    def _snapshot(self, t, state):
+    def _snapshot(self, t: float, state: wp.array) -> None:
+        assert self.dynamics is not None  # called only at its onsets
         self.dynamics.snapshot(t, state)
 
-    def velocity(self, t, out):
+    def velocity(self, t: float, out: wp.array) -> None:
         """Σ v (units/s) at frame time t: the velocity field at the current positions, plus the
         rate of the closed-form dynamic displacement."""
         self.simulator.velocity(self.state, t, out)
@@ -91,7 +100,9 @@ class Run:
             launch_add_displacement(out, self._offset, out, device=self.device)
 
 
-def simulate(scene, *, device=None):
+def simulate(scene: "Scene", *,
+             device: "str | wp.Device | None" = None) -> Iterator[tuple[int, float, np.ndarray]]:
+
     """Yield ``(frame, time, points)`` for every frame; points is an (N, 3) NumPy copy, all meshes in scene order.
 
     frame_start is the rest pose; ``scene.vertex_slices[name]`` picks one mesh.
