@@ -12,10 +12,25 @@ the strokes and the anchor vertices over time; pins (blue) stay where they hold.
 
 import os
 import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import SceneError
+
+if TYPE_CHECKING:
+    import warp as wp
+    from pxr import Usd
+
+    from ..brushes.base import Brush, BrushBase
+    from ..brushes.dynamic import DynamicBrush
+    from ..scene.scene import Scene
+
+MeshTuple = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, rest points, face vertex counts and indices
+FrameMeshes = dict[str, tuple[np.ndarray, np.ndarray | None]]  # mesh name -> (points, volume ratio or None)
 
 QUANTITIES = ("displacement", "volume")
 INSTALL_HINT = 'the preview needs pyvista: pip install "warp-kelvin[preview]"'
@@ -28,7 +43,7 @@ BRUSH_COLOUR, PIN_COLOUR = "#d62728", "#1f4e9c"
 VIEW_DIRECTIONS = {"Y": ((1.0, 0.7, 1.6), (0.0, 1.0, 0.0)), "Z": ((1.6, -1.0, 0.7), (0.0, 0.0, 1.0))}
 
 
-def require_pyvista():
+def require_pyvista() -> ModuleType:
     """The pyvista module (EGL off-screen rendering unless a window system is chosen); ImportError
     with the install hint when the ``preview`` extra is missing."""
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
@@ -40,14 +55,14 @@ def require_pyvista():
 
 
 
-def font_file():
+def font_file() -> str:
     """DejaVu Sans from matplotlib (VTK's built-in fonts lack ∂-style and bar glyphs)."""
     from matplotlib import font_manager
 
     return font_manager.findfont("DejaVu Sans")
 
 
-def _use_font(prop, size=None):
+def _use_font(prop: Any, size: int | None = None) -> None:
     """Render a vtkTextProperty in DejaVu Sans."""
     prop.SetFontFamily(4)  # VTK_FONT_FILE
     prop.SetFontFile(font_file())
@@ -55,7 +70,7 @@ def _use_font(prop, size=None):
         prop.SetFontSize(size)
 
 
-def colour_map(quantity):
+def colour_map(quantity: str) -> Any:
     """The matplotlib colour map of a quantity."""
     if quantity == "volume":
         return "coolwarm"
@@ -64,7 +79,7 @@ def colour_map(quantity):
     return LinearSegmentedColormap.from_list("kelvin_displacement", DISPLACEMENT_COLOURS)
 
 
-def polydata(points, counts, indices):
+def polydata(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> Any:
     pv = require_pyvista()
     faces = np.empty(len(counts) + len(indices), dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -94,8 +109,11 @@ class PreviewPyVista:
         scalar_bar: draw the colour bar.
     """
 
-    def __init__(self, meshes, *, quantity="displacement", markers=None, window_size=(960, 720), off_screen=False,
-                 volume_range=0.1, up_axis="Y", bounds=None, view=None, scalar_bar=True):
+    def __init__(self, meshes: Sequence[MeshTuple], *, quantity: str = "displacement",
+                 markers: Mapping[str, np.ndarray] | None = None, window_size: Sequence[int] = (960, 720),
+                 off_screen: bool = False, volume_range: float = 0.1, up_axis: str = "Y",
+                 bounds: np.ndarray | None = None, view: Sequence[float] | None = None,
+                 scalar_bar: bool = True) -> None:
         pv = require_pyvista()
         if quantity not in QUANTITIES:
             raise ValueError(f"quantity must be one of {', '.join(QUANTITIES)}, not {quantity!r}")
@@ -103,7 +121,9 @@ class PreviewPyVista:
         self.plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size))
         self.plotter.set_background("white", top="#e3e8ef")
         self.plotter.enable_lightkit()
-        self.meshes, self.actors, self.rest = {}, {}, {}
+        self.meshes: dict[str, Any] = {}
+        self.actors: dict[str, Any] = {}
+        self.rest: dict[str, np.ndarray] = {}
         lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
         for name, rest, counts, indices in meshes:
             rest = np.asarray(rest, np.float64)
@@ -121,17 +141,17 @@ class PreviewPyVista:
         self.bounds = np.array([lo, hi]) if bounds is None else np.asarray(bounds, np.float64)
         self._clim_max = 1e-12
         self._range_fixed = False
-        self.scalar_bar = None
+        self.scalar_bar: Any = None
         if scalar_bar and self.actors:
             self.scalar_bar = self.plotter.add_scalar_bar(
                 TITLES[quantity], mapper=next(iter(self.actors.values())).mapper, vertical=True, color="black",
                 position_x=0.84, position_y=0.22, width=0.04, height=0.56, n_labels=5, fmt="%.3g")
-            self.scalar_bar.SetUnconstrainedFontSize(True)  # sizes in points, not stretched to the bar
+            self.scalar_bar.UnconstrainedFontSizeOn()  # sizes in points, not stretched to the bar
             _use_font(self.scalar_bar.GetTitleTextProperty(), 15)
             _use_font(self.scalar_bar.GetLabelTextProperty(), 13)
             self.scalar_bar.GetTitleTextProperty().SetJustificationToCentered()
             self.scalar_bar.SetVerticalTitleSeparation(10)
-        self.marker_points = {}
+        self.marker_points: dict[str, Any] = {}
         for kind, colour, size in (("brushes", BRUSH_COLOUR, 14), ("pins", PIN_COLOUR, 9)):
             pts = np.asarray((markers or {}).get(kind, np.zeros((0, 3))), np.float64).reshape(-1, 3)
             if len(pts):
@@ -141,11 +161,11 @@ class PreviewPyVista:
         self.frame_camera(view=view, up_axis=up_axis)
         self.text = self.plotter.add_text("", position="upper_left", font_size=10, color="black", font_file=font_file())
 
-    def frame_camera(self, *, view=None, up_axis="Y"):
+    def frame_camera(self, *, view: Sequence[float] | None = None, up_axis: str = "Y") -> None:
         """Point the camera along ``view`` at the centre of ``self.bounds`` and fit them in the
         part of the window left of the colour bar."""
-        direction, up = VIEW_DIRECTIONS["Z" if up_axis == "Z" else "Y"]
-        direction = np.asarray(view if view is not None else direction, np.float64)
+        default, up = VIEW_DIRECTIONS["Z" if up_axis == "Z" else "Y"]
+        direction = np.asarray(view if view is not None else default, np.float64)
         centre = self.bounds.mean(axis=0)
         camera = self.plotter.camera
         camera.focal_point = tuple(centre)
@@ -159,10 +179,10 @@ class PreviewPyVista:
 
     # -- writer interface --------------------------------------------------------------------------
 
-    def begin_frame(self, frame, time):
+    def begin_frame(self, frame: int, time: float) -> None:
         self.text.SetText(2, f"frame {frame}   t = {time:.3f} s")
 
-    def log_mesh(self, name, points, *, volume=None):
+    def log_mesh(self, name: str, points: np.ndarray, *, volume: np.ndarray | None = None) -> None:
         """Update one mesh: (n, 3) points; ``volume`` (n,) det ∂x/∂X when the quantity is volume."""
         live = self.meshes[name]
         live.points[:] = points
@@ -177,34 +197,34 @@ class PreviewPyVista:
             live.point_data["volume"] = volume
         live.Modified()
 
-    def log_markers(self, brushes):
+    def log_markers(self, brushes: np.ndarray) -> None:
         """Move the brush-centre markers: (M, 3), in the order given at construction."""
         cloud = self.marker_points.get("brushes")
         if cloud is not None and len(brushes) == cloud.n_points:
             cloud.points[:] = np.asarray(brushes, np.float64)
             cloud.Modified()
 
-    def set_colour_range(self, high):
+    def set_colour_range(self, high: float) -> None:
         """Fix the displacement colour range to [0, high] (the largest |x − X| of the frames shown)."""
         self._clim_max = max(float(high), 1e-12)
         self._range_fixed = True
         for actor in self.actors.values():
             actor.mapper.scalar_range = (0.0, self._clim_max)
 
-    def end_frame(self):
+    def end_frame(self) -> None:
         self.plotter.render()
 
-    def close(self):
+    def close(self) -> None:
         self.plotter.close()
 
-    def screenshot(self, path):
+    def screenshot(self, path: str | Path) -> np.ndarray:
         return self.plotter.screenshot(str(path), return_img=True)
 
 
 # -- frame sources ---------------------------------------------------------------------------------------
 
 
-def _extent(source, quantity):
+def _extent(source: "SceneFrames | USDFrames", quantity: str) -> tuple[np.ndarray, float]:
     """((2, 3) bounds of every frame's points and markers, largest |x − X|) over all frames of a source."""
     rest = {name: np.asarray(r, np.float64) for name, r, _, _ in source.meshes()}
     lo, hi, high = np.full(3, np.inf), np.full(3, -np.inf), 0.0
@@ -227,7 +247,7 @@ class SceneFrames:
     simulation, for the volume ratio det ∂x/∂X by central differences.
     """
 
-    def __init__(self, scene, *, device=None, probes=False):
+    def __init__(self, scene: "Scene", *, device: "str | wp.Device | None" = None, probes: bool = False) -> None:
         from ..scene.timeline import Run
 
         self.scene = scene
@@ -237,19 +257,19 @@ class SceneFrames:
         self.h = 1e-3 * max(1e-9, float(np.ptp(scene.rest_points(), axis=0).max())) if probes else None
         run = Run(scene, device=device, probe_spacing=self.h)
         self._iter = iter(run)
-        self._cache = {}
-        self._points = {}
+        self._cache: dict[int, tuple[float, FrameMeshes]] = {}
+        self._points: dict[int, np.ndarray] = {}
         self._n = n
         self._pins = self._pin_markers()
 
     @property
-    def up_axis(self):
+    def up_axis(self) -> str:
         return self.scene.settings["up_axis"]
 
-    def meshes(self):
+    def meshes(self) -> list[MeshTuple]:
         return [(m.name, m.rest_points, m.face_vertex_counts, m.face_vertex_indices) for m in self.scene.meshes]
 
-    def _pin_markers(self):
+    def _pin_markers(self) -> np.ndarray:
         rest = self.scene.rest_points()
         pts = []
         for i, b in enumerate(self.scene.brushes):
@@ -259,10 +279,11 @@ class SceneFrames:
             pts += pins
         return np.array(pts, np.float64).reshape(-1, 3)
 
-    def _anchor_vertex(self, brush):
+    def _anchor_vertex(self, brush: "BrushBase") -> int:
+        assert brush.anchor is not None
         return self.scene.vertex_slices[brush.anchor.mesh].start + brush.anchor.vertex
 
-    def _brush_centre(self, brush, frame, t):
+    def _brush_centre(self, brush: "Brush | DynamicBrush", frame: int, t: float) -> np.ndarray | None:
         """Where a brush acts at ``frame`` (time t): its stroke centre, or its anchor vertex (a dynamic
         brush's anchor is fixed where the vertex was at its start)."""
         if brush.anchor is not None:
@@ -277,14 +298,14 @@ class SceneFrames:
         except (AttributeError, TypeError, ValueError):
             return None if brush.center is None else np.asarray(brush.center, np.float64)
 
-    def markers(self, frame):
+    def markers(self, frame: int) -> dict[str, np.ndarray]:
         """{"brushes": (M, 3) centres at ``frame``, "pins": (P, 3)}."""
         t, _ = self.get(frame)
         centres = [self._brush_centre(b, frame, t) for b in self.scene.brushes]
         brushes = np.array([c for c in centres if c is not None], np.float64).reshape(-1, 3)
         return {"brushes": brushes, "pins": self._pins}
 
-    def get(self, frame):
+    def get(self, frame: int) -> tuple[float, FrameMeshes]:
         """(time, {mesh name: (points, volume or None)}) at ``frame`` (simulating up to it if needed)."""
         while frame not in self._cache:
             f, t, state = next(self._iter)
@@ -293,9 +314,9 @@ class SceneFrames:
             self._cache[f] = (t, self._split(points))
         return self._cache[frame]
 
-    def _split(self, points):
+    def _split(self, points: np.ndarray) -> FrameMeshes:
         n = self._n
-        out = {}
+        out: FrameMeshes = {}
         volume = None
         if self.h is not None:
             probes = points[n:].reshape(n, 6, 3)
@@ -306,7 +327,7 @@ class SceneFrames:
         return out
 
 
-def open_usd(path):
+def open_usd(path: str | Path) -> "Usd.Stage":
     """A USD stage; SceneError naming the file (and pxr's reason) for a corrupt or foreign one."""
     from pxr import Usd
 
@@ -324,7 +345,7 @@ def open_usd(path):
 class USDFrames:
     """Frames of a baked USD file (every UsdGeomMesh, points at each time code)."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path) -> None:
         from pxr import UsdGeom
 
         self.stage = open_usd(path)
@@ -336,7 +357,7 @@ class USDFrames:
         self.fps = self.stage.GetFramesPerSecond()
         self.up_axis = UsdGeom.GetStageUpAxis(self.stage)
 
-    def meshes(self):
+    def meshes(self) -> list[MeshTuple]:
         out = []
         for m in self.prims:
             rest = np.asarray(m.GetPointsAttr().Get(self.frames[0]), np.float64)
@@ -344,10 +365,10 @@ class USDFrames:
                         np.asarray(m.GetFaceVertexIndicesAttr().Get())))
         return out
 
-    def markers(self, frame):
+    def markers(self, frame: int) -> dict[str, np.ndarray]:
         return {"brushes": np.zeros((0, 3)), "pins": np.zeros((0, 3))}
 
-    def get(self, frame):
+    def get(self, frame: int) -> tuple[float, FrameMeshes]:
         t = (frame - self.frames[0]) / self.time_codes_per_second
         return t, {m.GetPrim().GetName(): (np.asarray(m.GetPointsAttr().Get(frame), np.float64), None)
                    for m in self.prims}
@@ -363,8 +384,9 @@ class Player:
     displacement colours mean the same in every frame.
     """
 
-    def __init__(self, source, *, quantity="displacement", window_size=(960, 720), off_screen=False, view=None,
-                 scalar_bar=True):
+    def __init__(self, source: "SceneFrames | USDFrames", *, quantity: str = "displacement",
+                 window_size: Sequence[int] = (960, 720), off_screen: bool = False,
+                 view: Sequence[float] | None = None, scalar_bar: bool = True) -> None:
         self.source = source
         bounds, high = _extent(source, quantity)
         self.view = PreviewPyVista(source.meshes(), quantity=quantity, markers=source.markers(source.frames[0]),
@@ -374,9 +396,9 @@ class Player:
             self.view.set_colour_range(high)
         self.index = 0
         self.playing = False
-        self.slider = None
+        self.slider: Any = None
 
-    def show_frame(self, frame):
+    def show_frame(self, frame: int) -> None:
         t, meshes = self.source.get(frame)
         self.index = self.source.frames.index(frame)
         self.view.begin_frame(frame, t)
@@ -385,20 +407,20 @@ class Player:
         self.view.log_markers(self.source.markers(frame)["brushes"])
         self.view.end_frame()
 
-    def step(self, delta):
+    def step(self, delta: int) -> None:
         frames = self.source.frames
         self.show_frame(frames[(self.index + delta) % len(frames)])
         if self.slider is not None:
             self.slider.GetRepresentation().SetValue(frames[self.index])
 
-    def toggle(self):
+    def toggle(self) -> None:
         self.playing = not self.playing
 
-    def _tick(self, *_):
+    def _tick(self, *_: object) -> None:
         if self.playing:
             self.step(1)
 
-    def bind(self):
+    def bind(self) -> "Player":
         """Keys (space: play/pause, Right/Left: step) and a frame slider; a timer drives playback."""
         pl = self.view.plotter
         frames = self.source.frames
@@ -410,18 +432,19 @@ class Player:
                                            pointb=(0.75, 0.08), color="black")
         return self
 
-    def interact(self, fps=None):
+    def interact(self, fps: float | None = None) -> None:
         """Play in a window at ``fps`` (default: the source's)."""
         pl = self.view.plotter
         pl.show(interactive_update=True, auto_close=False)
         pl.add_timer_event(max_steps=10**9, duration=int(1000 / (fps or self.source.fps)), callback=self._tick)
         pl.show()
 
-    def screenshot(self, path, frame):
+    def screenshot(self, path: str | Path, frame: int) -> np.ndarray:
         self.show_frame(frame)
         return self.view.screenshot(path)
 
-    def movie(self, path):
+    def movie(self, path: str | Path) -> None:
+
         """Every frame into a GIF or an MP4 that plays at the source's fps (a GIF stores frame
         durations in hundredths of a second: 24 fps is written as 0.04 s a frame)."""
         pl = self.view.plotter

@@ -10,7 +10,10 @@ surface turns the camera. The scripted methods (``press``, ``move``, ``release``
 
 import copy
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -60,8 +63,9 @@ class Sculptor:
         radius: the starting brush radius (default: 12 % of the largest side of the bounding box).
     """
 
-    def __init__(self, source, *, output=None, window_size=(800, 600), off_screen=False, stroke_frames=6,
-                 radius=None):
+    def __init__(self, source: str | Path, *, output: str | Path | None = None,
+                 window_size: Sequence[int] = (800, 600), off_screen: bool = False, stroke_frames: int = 6,
+                 radius: float | None = None) -> None:
         pv = require_pyvista()
         self.session = SculptSession(source, stroke_frames=stroke_frames)
         self.output = Path(output) if output is not None else Path.cwd() / f"{Path(source).stem}_sculpted.toml"
@@ -70,8 +74,8 @@ class Sculptor:
         self.radius = float(radius) if radius is not None else 0.12 * self.size
         self.brush_index, self.scales, self.pin_mode = 0, 1, False
         self.message = ""
-        self.latencies = []  # per stroke move: {"compute", "upload", "render"} seconds
-        self._stroke = None
+        self.latencies: list[dict[str, float]] = []  # per stroke move: {"compute", "upload", "render"} seconds
+        self._stroke: dict[str, Any] | None = None
         theme = copy.deepcopy(pv.global_theme)
         theme.multi_samples = 1  # MSAA costs 3× the frame time in a software renderer
         self.plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), theme=theme)
@@ -84,10 +88,12 @@ class Sculptor:
 
     # -- scene objects ------------------------------------------------------------------------------
 
-    def _build_mesh(self, pv):
+    def _build_mesh(self, pv: ModuleType) -> None:
         import vtk
 
-        counts, indices, offset = [], [], 0
+        counts: list[np.ndarray] = []
+        indices: list[np.ndarray] = []
+        offset = 0
         for m in self.session.scene.meshes:
             counts.append(np.asarray(m.face_vertex_counts))
             indices.append(np.asarray(m.face_vertex_indices) + offset)
@@ -115,7 +121,7 @@ class Sculptor:
         self.picker.AddLocator(self.locator)
         self._rebuild_locator()
 
-    def _build_overlays(self, pv):
+    def _build_overlays(self, pv: ModuleType) -> None:
         self.ring = pv.PolyData(np.zeros((65, 3)), lines=np.concatenate([[65], np.arange(65)]))
         self.ring_actor = self.plotter.add_mesh(self.ring, color=RING_COLOUR, line_width=2, pickable=False)
         self.ring_actor.visibility = False
@@ -129,7 +135,7 @@ class Sculptor:
         self.help = self.plotter.add_text("1–8 brush · m scales · [ ] radius · p pins · u/y undo/redo · s save",
                                           position=(10, 8), font_size=7, color="#333333", font_file=font)
 
-    def _frame_camera(self):
+    def _frame_camera(self) -> None:
         direction, up = VIEW_DIRECTIONS["Z" if self.session.scene.settings["up_axis"] == "Z" else "Y"]
         lo, hi = self.rest.min(axis=0), self.rest.max(axis=0)
         centre = 0.5 * (lo + hi)
@@ -139,13 +145,13 @@ class Sculptor:
         camera.up = up
         self.plotter.reset_camera(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]))
 
-    def _rebuild_locator(self):
+    def _rebuild_locator(self) -> None:
         self.locator.SetDataSet(self.display)
         self.locator.BuildLocator()
 
     # -- the interactor style: the mouse and the keys --------------------------------------------------
 
-    def _install_style(self):
+    def _install_style(self) -> None:
         import vtk
 
         self.style = vtk.vtkInteractorStyleTrackballCamera()
@@ -159,16 +165,16 @@ class Sculptor:
         self.iren.SetInteractorStyle(self.style)
         self.style.SetCurrentRenderer(self.plotter.renderer)
 
-    def _position(self):
+    def _position(self) -> tuple[int, int]:
         return self.iren.GetEventPosition()
 
-    def _pick(self, x, y):
+    def _pick(self, x: float, y: float) -> np.ndarray | None:
         """The surface point (3,) under display pixel (x, y), or None."""
         if not self.picker.Pick(x, y, 0.0, self.plotter.renderer):
             return None
         return np.array(self.picker.GetPickPosition(), np.float64)
 
-    def _on_press(self, *_):
+    def _on_press(self, *_: object) -> None:
         x, y = self._position()
         hit = self._pick(x, y)
         if hit is None:
@@ -188,14 +194,14 @@ class Sculptor:
         self._stroke = {"centre": hit, "press": np.array([x, y], np.float64), "depth": depth,
                         "pixel": np.linalg.norm(self._world(x + 1.0, y, depth) - hit)}
 
-    def _world(self, x, y, depth):
+    def _world(self, x: float, y: float, depth: float) -> np.ndarray:
         renderer = self.plotter.renderer
         renderer.SetDisplayPoint(x, y, depth)
         renderer.DisplayToWorld()
         w = np.array(renderer.GetWorldPoint(), np.float64)
         return w[:3] / w[3]
 
-    def _on_move(self, *_):
+    def _on_move(self, *_: object) -> None:
         x, y = self._position()
         if self._stroke is None:
             self.style.OnMouseMove()  # turns the camera while a camera drag is on
@@ -223,12 +229,12 @@ class Sculptor:
         self.latencies.append({"compute": computed - started, "upload": uploaded - computed,
                                "render": time.perf_counter() - uploaded})
 
-    def _on_release(self, *_):
+    def _on_release(self, *_: object) -> None:
         if self._stroke is None:
             self.style.OnLeftButtonUp()
             return
         x, y = self._position()
-        table, _ = self._table(x, y)
+        table, _tip = self._table(x, y)
         self._stroke = None
         if table is not None:
             label = self._label()
@@ -243,7 +249,7 @@ class Sculptor:
         self._update_status()
         self.render()
 
-    def _on_wheel(self, obj, event):
+    def _on_wheel(self, obj: object, event: str) -> None:
         if self.iren.GetControlKey():
             self.set_radius(self.radius * (1.15 if event == "MouseWheelForwardEvent" else 1 / 1.15))
         elif event == "MouseWheelForwardEvent":
@@ -251,7 +257,7 @@ class Sculptor:
         else:
             self.style.OnMouseWheelBackward()
 
-    def _on_key(self, *_):
+    def _on_key(self, *_: object) -> None:
         key, ctrl = self.iren.GetKeySym(), bool(self.iren.GetControlKey())
         if key is None:
             return
@@ -289,19 +295,20 @@ class Sculptor:
         self._update_status()
         self.render()
 
-    def _after_history(self):
+    def _after_history(self) -> None:
         self._show(self.session.points)
         self._rebuild_locator()
 
     # -- strokes ------------------------------------------------------------------------------------
 
-    def _label(self):
+    def _label(self) -> str:
         return BRUSHES[self.brush_index][0]
 
-    def _table(self, x, y):
+    def _table(self, x: float, y: float) -> tuple[dict[str, Any], np.ndarray] | tuple[None, None]:
         """(the stroke's brush table, where to draw the ring) for the cursor at (x, y); (None, None)
         while the drag is shorter than MIN_DRAG_PIXELS."""
         s = self._stroke
+        assert s is not None  # only while a stroke is on
         drag = np.array([x, y], np.float64) - s["press"]
         length = float(np.linalg.norm(drag))
         if length < MIN_DRAG_PIXELS:
@@ -313,6 +320,7 @@ class Sculptor:
         kind = BRUSHES[self.brush_index][1]
         base = {"type": kind, "center": [float(c) for c in centre]}
         turn = float(drag[0] / radius_px)  # 1 radian per radius dragged sideways
+        extra: dict[str, Any]
         if kind in ("kelvinlet.grab", "classic.grab", "field.translate", "dynamic.grab"):
             extra = {"displacement": [float(d) for d in delta]}
             tip = centre + delta
@@ -339,7 +347,7 @@ class Sculptor:
 
     # -- drawing ------------------------------------------------------------------------------------
 
-    def _show(self, points):
+    def _show(self, points: np.ndarray) -> None:
         """Put (N, 3) points on the mesh (colours: |x − X| from the rest pose, normals recomputed)."""
         self.mesh.points[:] = points
         d = np.linalg.norm(points - self.rest, axis=1)
@@ -351,7 +359,7 @@ class Sculptor:
             self._clim = high
             self.actor.mapper.scalar_range = (0.0, high)
 
-    def _show_ring(self, centre):
+    def _show_ring(self, centre: np.ndarray | None) -> None:
         if centre is None:
             self.ring_actor.visibility = False
             return
@@ -365,7 +373,7 @@ class Sculptor:
         self.ring.Modified()
         self.ring_actor.visibility = True
 
-    def _show_pins(self):
+    def _show_pins(self) -> None:
         pins = np.asarray(self.session.pins, np.float64).reshape(-1, 3)
         self.pin_actor.visibility = bool(len(pins))
         if len(pins):
@@ -373,7 +381,7 @@ class Sculptor:
 
             self.pin_cloud.copy_from(pv.PolyData(pins.copy()))
 
-    def _update_status(self):
+    def _update_status(self) -> None:
         label, kind = BRUSHES[self.brush_index]
         scales = f" · scales {self.scales}" if kind.startswith("kelvinlet.") else ""
         nu = self.session.scene.material.poisson_ratio
@@ -382,21 +390,21 @@ class Sculptor:
                 f"strokes {len(self.session.strokes)} · pins {len(self.session.pins)}{mode}")
         self.status.SetInput(line + (f"\n{self.message}" if self.message else ""))
 
-    def render(self):
+    def render(self) -> None:
         """Render the window now (and wait until the frame is complete)."""
         self.plotter.ren_win.Render()
         self.plotter.ren_win.WaitForCompletion()
 
     # -- actions ------------------------------------------------------------------------------------
 
-    def set_radius(self, radius):
+    def set_radius(self, radius: float) -> None:
         self.radius = float(radius)
         self._update_status()
         if self.ring_actor.visibility:
             self._show_ring(np.asarray(self.ring.points, np.float64)[:-1].mean(axis=0))
         self.render()
 
-    def save(self, output=None):
+    def save(self, output: str | Path | None = None) -> Path:
         """Save the scene with every stroke (``output`` default: ``self.output``); returns the path."""
         path = self.session.save(output if output is not None else self.output)
         self.message = f"saved {len(self.session.strokes)} strokes to {path}"
@@ -404,37 +412,37 @@ class Sculptor:
         return path
 
     @property
-    def points(self):
+    def points(self) -> np.ndarray:
         """(N, 3) float64: the shape in the window once the strokes are committed."""
         return np.asarray(self.mesh.points, np.float64).copy()
 
     # -- scripted input: the VTK events a mouse and a keyboard send -----------------------------------
 
-    def _send(self, event, x, y, *, ctrl=False, shift=False):
+    def _send(self, event: str, x: float, y: float, *, ctrl: bool = False, shift: bool = False) -> None:
         self.iren.SetEventInformation(int(round(x)), int(round(y)), int(ctrl), int(shift), "\0", 0, None)
         self.iren.InvokeEvent(event)
 
-    def press(self, x, y):
+    def press(self, x: float, y: float) -> None:
         self._send("LeftButtonPressEvent", x, y)
 
-    def move(self, x, y):
+    def move(self, x: float, y: float) -> None:
         self._send("MouseMoveEvent", x, y)
 
-    def release(self, x, y):
+    def release(self, x: float, y: float) -> None:
         self._send("LeftButtonReleaseEvent", x, y)
 
-    def wheel(self, *, forward, ctrl=False):
+    def wheel(self, *, forward: bool, ctrl: bool = False) -> None:
         x, y = self._position()
         self._send("MouseWheelForwardEvent" if forward else "MouseWheelBackwardEvent", x, y, ctrl=ctrl)
 
-    def key(self, keysym, *, ctrl=False, shift=False):
+    def key(self, keysym: str, *, ctrl: bool = False, shift: bool = False) -> None:
         """Press a key (a VTK key symbol: ``"s"``, ``"2"``, ``"bracketright"``, ``"Tab"``)."""
         code = keysym if len(keysym) == 1 else "\0"
         self.iren.SetKeyEventInformation(int(ctrl), int(shift), code, 0, keysym)
         self.iren.InvokeEvent("KeyPressEvent")
         self.iren.InvokeEvent("CharEvent")
 
-    def drag(self, start, end, *, steps=12):
+    def drag(self, start: Sequence[float], end: Sequence[float], *, steps: int = 12) -> list[float]:
         """Press at ``start`` (display pixels, origin bottom left), move to ``end`` in ``steps`` moves,
         release; returns the seconds from each move event to the rendered frame."""
         self.press(*start)
@@ -447,7 +455,7 @@ class Sculptor:
         self.release(*end)
         return seconds
 
-    def project(self, point):
+    def project(self, point: Sequence[float] | np.ndarray) -> tuple[float, float]:
         """Display pixel (x, y) of a world point (3,)."""
         renderer = self.plotter.renderer
         renderer.SetWorldPoint(*np.asarray(point, np.float64), 1.0)
@@ -455,24 +463,26 @@ class Sculptor:
         x, y, _ = renderer.GetDisplayPoint()
         return float(x), float(y)
 
-    def screenshot(self, path=None):
+    def screenshot(self, path: str | Path | None = None) -> np.ndarray:
         """The window as an (H, W, 3) uint8 image (also written to ``path`` when given)."""
         self.render()
         return self.plotter.screenshot(str(path) if path is not None else None, return_img=True)
 
-    def show(self):
+    def show(self) -> None:
         """Open the window and run its event loop until it is closed."""
         self.plotter.show()
 
-    def close(self):
+    def close(self) -> None:
         self.plotter.close()
 
 
-def window_height(sculptor):
+def window_height(sculptor: Sculptor) -> int:
     return int(sculptor.plotter.window_size[1])
 
 
-def sculpt(source, *, output=None, window_size=(800, 600), stroke_frames=6):
+def sculpt(source: str | Path, *, output: str | Path | None = None, window_size: Sequence[int] = (800, 600),
+           stroke_frames: int = 6) -> Sculptor:
+
     """Open the sculpting window on a scene (its last frame) or a mesh; ``s`` saves to ``output``
     (default ``<source stem>_sculpted.toml`` in the current folder). Returns the ``Sculptor`` once it is closed."""
     sculptor = Sculptor(source, output=output, window_size=window_size, stroke_frames=stroke_frames)

@@ -17,7 +17,9 @@ import dataclasses
 import math
 import os
 import tomllib
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,12 +33,17 @@ from ..sim.displacement import displacement
 from ..sim.packing import pack
 from ..sim.simulator import Simulator
 
+if TYPE_CHECKING:
+    import warp as wp
+
+    from ..brushes.base import BrushBase
+
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".usd", ".usda", ".usdc")
 # The scene a bare mesh is sculpted in (every other setting takes the scene format's default).
 MESH_SCENE = {"fps": 24.0, "frame_start": 1, "substeps": 4}
 
 
-def _scene_source(path):
+def _scene_source(path: str | Path) -> tuple[dict[str, Any], Path]:
     """(raw TOML dict, base folder) of a scene file or of a bare mesh file."""
     text, path = str(path), Path(path)
     if path.suffix.lower() in MESH_SUFFIXES:
@@ -64,7 +71,7 @@ class SculptSession:
         pins: world positions pinned for the Kelvinlet strokes made from now on.
     """
 
-    def __init__(self, source, *, stroke_frames=6):
+    def __init__(self, source: str | Path, *, stroke_frames: int = 6) -> None:
         if not (isinstance(stroke_frames, int) and stroke_frames >= 1):
             raise SceneError("invalid value", key="stroke_frames", value=stroke_frames, allowed="an integer ≥ 1")
         self.source = Path(source)
@@ -77,29 +84,31 @@ class SculptSession:
         self.rest = self.scene.rest_points()
         self.full_rerun = bool(closed_form_brushes(self.scene.brushes))
         self.first_offset = self._first_offset()
-        self.strokes, self._redo, self.pins = [], [], []
+        self.strokes: list[dict[str, Any]] = []
+        self._redo: list[tuple[dict[str, Any], tuple[np.ndarray, Any]]] = []
+        self.pins: list[np.ndarray] = []
         self._commits = [self._initial_state()]  # (points, simulator state or None) after k strokes
 
     # -- the timeline ------------------------------------------------------------------------------
 
-    def _first_offset(self):
+    def _first_offset(self) -> int:
         """Frames after frame_start where the first stroke starts: after the scene's last frame and
         after every (finite) event end of its own brushes."""
         s = self.scene.settings
         ends = [b.end for b in self.scene.brushes if not b.dynamic and math.isfinite(b.end)]
         return max(s["frame_end"] - s["frame_start"], max((math.ceil(e * self.fps - 1e-9) for e in ends), default=0))
 
-    def timing(self, index):
+    def timing(self, index: int) -> tuple[float, float]:
         """(start, duration) in seconds of stroke ``index``: on frame boundaries, one after the other."""
         offset = self.first_offset + index * self.stroke_frames
         return offset / self.fps, self.stroke_frames / self.fps
 
     @property
-    def frame_end(self):
+    def frame_end(self) -> int:
         """The last frame of the saved scene: the end of the last stroke (or the scene's own)."""
         return self.frame_start + self.first_offset + len(self.strokes) * self.stroke_frames
 
-    def timed(self, table, index):
+    def timed(self, table: Mapping[str, Any], index: int) -> dict[str, Any]:
         """A stroke table placed on the timeline as stroke ``index`` (``start``, and ``duration`` for a
         static brush)."""
         start, duration = self.timing(index)
@@ -110,20 +119,21 @@ class SculptSession:
 
     # -- committing -------------------------------------------------------------------------------
 
-    def _scene_with(self, tables):
+    def _scene_with(self, tables: Sequence[Mapping[str, Any]]) -> Scene:
         brushes = list(self.scene.brushes) + [brush_from_dict(self.timed(t, i)) for i, t in enumerate(tables)]
         return dataclasses.replace(self.scene, brushes=brushes)
 
-    def _initial_state(self):
+    def _initial_state(self) -> tuple[np.ndarray, "wp.array | None"]:
         """The scene's last frame: (points, the integrated state to continue from)."""
         run = Run(self.scene)
         points, state = None, None
         for _, _, output in run:
             points = output.numpy().reshape(-1, 3).astype(np.float64)
             state = run.state
+        assert points is not None and state is not None  # a scene has at least one frame
         return points, (None if self.full_rerun else _copy(state))
 
-    def brush(self, table, *, index=None):
+    def brush(self, table: Mapping[str, Any], *, index: int | None = None) -> "BrushBase":
         """The validated brush of a stroke table placed as stroke ``index`` (default: the next one);
         raises BrushError (or SceneError) for a stroke that cannot be made, e.g. a pin on the centre."""
         index = len(self.strokes) if index is None else index
@@ -131,14 +141,14 @@ class SculptSession:
         pack(brush, self.scene.material, time=brush.start, velocity=False)  # singular pins fail here
         return brush
 
-    def preview(self, table):
+    def preview(self, table: Mapping[str, Any]) -> np.ndarray:
         """(N, 3) float64: the committed points plus the stroke's generator (float32), for the drag."""
         brush = self.brush(table)
         time = brush.start + self.stroke_frames / self.fps if brush.dynamic else None
         u = displacement(brush, self.points, material=self.scene.material, time=time, precision="float32")
         return self.points + u
 
-    def commit(self, table):
+    def commit(self, table: Mapping[str, Any]) -> np.ndarray:
         """Append a stroke (a ``[[brush]]`` table without start/duration) and simulate it; returns the
         new committed points. Clears the redo stack."""
         table = dict(table)
@@ -150,7 +160,7 @@ class SculptSession:
         self._redo.clear()
         return self.points
 
-    def _simulate(self, tables):
+    def _simulate(self, tables: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, "wp.array | None"]:
         """(points, state) after the strokes ``tables``, the last one simulated now."""
         scene = self._scene_with(tables)
         settings = scene.settings
@@ -159,8 +169,10 @@ class SculptSession:
             points = None
             for _, _, output in Run(scene):
                 points = output.numpy().reshape(-1, 3).astype(np.float64)
+            assert points is not None  # a stroke lasts at least one frame
             return points, None
         _, previous = self._commits[len(tables) - 1]
+        assert previous is not None  # every commit keeps its state unless full_rerun
         sim = Simulator(brush_model(scene), integrator=settings["integrator"], precision=settings["precision"],
                         device=_device(scene))
         state, scratch = _copy(previous), _copy(previous)
@@ -170,23 +182,23 @@ class SculptSession:
                                              steps=settings["substeps"])
         return state.numpy().reshape(-1, 3).astype(np.float64), state
 
-    def _end_of(self, count):
+    def _end_of(self, count: int) -> int:
         return self.frame_start + self.first_offset + count * self.stroke_frames
 
     @property
-    def points(self):
+    def points(self) -> np.ndarray:
         return self._commits[len(self.strokes)][0]
 
     # -- undo, redo, pins -------------------------------------------------------------------------
 
-    def undo(self):
+    def undo(self) -> bool:
         """Remove the last stroke (it can be redone); False when there is none."""
         if not self.strokes:
             return False
         self._redo.append((self.strokes.pop(), self._commits.pop()))
         return True
 
-    def redo(self):
+    def redo(self) -> bool:
         """Put back the last undone stroke; False when there is none."""
         if not self._redo:
             return False
@@ -195,7 +207,7 @@ class SculptSession:
         self._commits.append(commit)
         return True
 
-    def toggle_pin(self, point, *, tolerance):
+    def toggle_pin(self, point: Sequence[float] | np.ndarray, *, tolerance: float) -> bool:
         """Add a pin at ``point`` (3,), or remove the pin within ``tolerance`` of it; returns True when added."""
         point = np.asarray(point, np.float64)
         for i, p in enumerate(self.pins):
@@ -207,11 +219,12 @@ class SculptSession:
 
     # -- saving -----------------------------------------------------------------------------------
 
-    def scene_dict(self, output):
+    def scene_dict(self, output: str | Path) -> dict[str, Any]:
         """The scene to save at ``output``: the source's tables (mesh paths made relative to the
         output's folder), frame_end covering every stroke, and one ``[[brush]]`` per stroke."""
-        raw = {k: (dict(v) if isinstance(v, dict) else [dict(t) for t in v] if isinstance(v, list) else v)
-               for k, v in self.raw.items()}
+        raw: dict[str, Any] = {
+            k: (dict(v) if isinstance(v, dict) else [dict(t) for t in v] if isinstance(v, list) else v)
+            for k, v in self.raw.items()}
         raw["scene"] = dict(raw.get("scene", {}), frame_end=self.frame_end)
         if "name" not in raw["scene"] and self.source.suffix == ".toml":
             raw["scene"]["name"] = self.scene.name  # the saved file's stem would rename the bake
@@ -225,7 +238,7 @@ class SculptSession:
         raw["brush"] = list(raw.get("brush", [])) + [self.timed(t, i) for i, t in enumerate(self.strokes)]
         return raw
 
-    def save(self, output):
+    def save(self, output: str | Path) -> Path:
         """Write the scene with every stroke to ``output`` (TOML); returns its path."""
         output = Path(output)
         text = to_toml(self.scene_dict(output))
@@ -236,15 +249,15 @@ class SculptSession:
         return output
 
 
-def _takes_pins(table):
+def _takes_pins(table: Mapping[str, Any]) -> bool:
     return table["type"].startswith("kelvinlet.") and table.get("kernel", "regularized") == "regularized"
 
 
-def _device(scene):
+def _device(scene: Scene) -> "wp.Device":
     return resolve_device(scene.settings["device"])
 
 
-def _copy(state):
+def _copy(state: "wp.array") -> "wp.array":
     import warp as wp
 
     out = wp.empty_like(state)
@@ -255,7 +268,7 @@ def _copy(state):
 # -- TOML ---------------------------------------------------------------------------------------------
 
 
-def _value(v):
+def _value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -274,11 +287,12 @@ def _value(v):
     raise BrushError(f"cannot write {type(v).__name__} to TOML", value=v)
 
 
-def _key(k):
+def _key(k: str) -> str:
     return k if k.replace("_", "").replace("-", "").isalnum() else _value(k)
 
 
-def to_toml(data):
+def to_toml(data: Mapping[str, Any]) -> str:
+
     """A scene dict (tables and arrays of tables of plain values) as TOML text."""
     lines = []
     for section, value in data.items():

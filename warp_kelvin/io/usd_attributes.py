@@ -6,16 +6,21 @@ Normals are not copied: the writer recomputes them per frame.
 """
 
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pxr import Sdf, Usd, UsdGeom
 
 
 @lru_cache(maxsize=8)
-def _flattened(source_file):
+def _flattened(source_file: str) -> "Sdf.Layer":
     from pxr import Usd
 
     return Usd.Stage.Open(source_file).Flatten()
 
 
-def _copy_material(source_file, material_path, stage, copied):
+def _copy_material(source_file: str, material_path: "Sdf.Path", stage: "Usd.Stage",
+                   copied: dict[Any, Any]) -> "Sdf.Path | None":
     """Copy a bound material once into /World/Looks/<name>; returns its new path."""
     from pxr import Sdf
 
@@ -30,7 +35,8 @@ def _copy_material(source_file, material_path, stage, copied):
     return None
 
 
-def _carry_binding(source_prim, dest_prim, source_file, stage, copied):
+def _carry_binding(source_prim: "Usd.Prim", dest_prim: "Usd.Prim", source_file: str, stage: "Usd.Stage",
+                   copied: dict[Any, Any]) -> None:
     from pxr import UsdShade
 
     rel = UsdShade.MaterialBindingAPI(source_prim).GetDirectBindingRel()
@@ -42,7 +48,7 @@ def _carry_binding(source_prim, dest_prim, source_file, stage, copied):
         UsdShade.MaterialBindingAPI.Apply(dest_prim).Bind(UsdShade.Material(stage.GetPrimAtPath(new)))
 
 
-def carry_from_source(source, usd_mesh, stage):
+def carry_from_source(source: tuple[str, str], usd_mesh: "UsdGeom.Mesh", stage: "Usd.Stage") -> None:
     """Copy primvars, GeomSubsets and material bindings of ``source`` = (file, prim path) onto ``usd_mesh``."""
     from pxr import Usd, UsdGeom
 
@@ -59,7 +65,8 @@ def carry_from_source(source, usd_mesh, stage):
         new.Set(pv.Get(Usd.TimeCode.Default()))
         if pv.IsIndexed():
             new.SetIndices(pv.GetIndices())
-    copied = {}
+    copied: dict[Any, Any] = {}
+
     _carry_binding(src_prim, dest_prim, source_file, stage, copied)
     for subset in UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Imageable(src_prim)):
         new = UsdGeom.Subset.Define(stage, dest_prim.GetPath().AppendChild(subset.GetPrim().GetName()))
