@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from .scene import Scene
 
 
-def resolve_device(name: "str | wp.Device | None", *, key: str = "scene.device") -> wp.Device:
+def resolve_device(name: "str | wp.Device", *, key: str = "scene.device") -> wp.Device:
     """A Warp device for ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA if present, else CPU); errors name ``key``."""
     return check_device(name, key=key)
 
