@@ -162,6 +162,9 @@ def _check(args):
         when = (f"{b.profile} from t = {b.start:g} s, {b.evaluation}" if b.dynamic
                 else f"t = {b.start:g}–{b.end:g} s")
         print(f"brush {i}{label}: {b.type}, {when}")
+        warning = b.advection_warning(scene.material) if b.dynamic else None
+        if warning:
+            print(f"warning: brush {i}{label}: {warning}")
     for note in scene.notes or ():
         print(f"note: {note}")
     cost = estimate(scene, scene.frames, device=s["device"])
@@ -206,7 +209,6 @@ def _preview(args):
     except ImportError as err:  # the preview extra is not installed
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
         return 2
-
     target = Path(args.target)
     if target.suffix.lower() in (".usd", ".usda", ".usdc"):
         if not target.is_file():
