@@ -7,6 +7,7 @@ the argument, the value and what is allowed, and returns the value in the form t
 import math
 import numbers
 import re
+from typing import Any, Literal, overload
 
 import numpy as np
 import warp as wp
@@ -20,12 +21,16 @@ MAX_SUBSTEPS = 1_000_000  # steps of one integrate() call or one frame: each is 
 DEVICE_PATTERN = re.compile(r"cpu|cuda|cuda:\d+|auto")
 
 
-def _kind(value):
+def _kind(value: object) -> str:
     return "None" if value is None else f"a {type(value).__name__}"
 
 
-def check_brushes(brushes):
-    """A brush or a sequence of brushes -> list of brushes."""
+def check_brushes(brushes: object) -> list[Any]:
+    """A brush or a sequence of brushes -> list of brushes.
+
+    The items are ``BrushBase`` instances; typed ``Any`` because the simulation reads the timing methods
+    (``breakpoints``, ``end``, ``center_at``) that the static and dynamic families define separately.
+    """
     items = list(brushes) if isinstance(brushes, (list, tuple)) else [brushes]
     for i, b in enumerate(items):
         if not isinstance(b, BrushBase):
@@ -35,7 +40,7 @@ def check_brushes(brushes):
     return items
 
 
-def check_material(material):
+def check_material(material: object) -> Material:
     """A ``wk.Material``."""
     if not isinstance(material, Material):
         raise SceneError(f"not a material (got {_kind(material)})", key="material",
@@ -43,13 +48,13 @@ def check_material(material):
     return material
 
 
-def check_precision(precision):
+def check_precision(precision: str) -> str:
     if precision not in PRECISIONS:
         raise SceneError("unknown precision", key="precision", value=precision, allowed="float32, float64")
     return precision
 
 
-def check_points(points, *, key="points"):
+def check_points(points: object, *, key: str = "points") -> np.ndarray:
     """(N, 3) real, finite numbers -> float64 array."""
     try:
         pts = np.asarray(points)
@@ -69,7 +74,15 @@ def check_points(points, *, key="points"):
     return pts
 
 
-def check_time(value, *, key, optional=False):
+@overload
+def check_time(value: object, *, key: str, optional: Literal[False] = ...) -> float: ...
+
+
+@overload
+def check_time(value: object, *, key: str, optional: bool) -> float | None: ...
+
+
+def check_time(value: object, *, key: str, optional: bool = False) -> float | None:
     """A finite real number of seconds -> float (None passes when ``optional``)."""
     if value is None and optional:
         return None
@@ -81,22 +94,23 @@ def check_time(value, *, key, optional=False):
     return float(value)
 
 
-def check_count(value, *, key, low=1, high=None):
+def check_count(value: object, *, key: str, low: int = 1, high: int | None = None) -> int:
     """An integer in [low, high] -> int."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise SceneError(f"must be an integer (got {_kind(value)})", key=key, value=value,
                          allowed=f"an integer ≥ {low}")
-    if value < low or (high is not None and value > high):
+    number = int(value)
+    if number < low or (high is not None and number > high):
         allowed = f"an integer ≥ {low}" if high is None else f"an integer in [{low}, {high:,}]"
-        raise SceneError("out of range", key=key, value=int(value), allowed=allowed)
-    return int(value)
+        raise SceneError("out of range", key=key, value=number, allowed=allowed)
+    return number
 
 
-def check_steps(steps, *, key="steps"):
+def check_steps(steps: object, *, key: str = "steps") -> int:
     return check_count(steps, key=key, high=MAX_SUBSTEPS)
 
 
-def check_device(device, *, key="device"):
+def check_device(device: object, *, key: str = "device") -> wp.Device:
     """``cpu``, ``cuda``, ``cuda:N``, ``auto`` (CUDA if present, else CPU) or a Warp device -> wp.Device."""
     if isinstance(device, type(wp.get_device("cpu"))):  # a wp.Device (its class is not public)
         return device

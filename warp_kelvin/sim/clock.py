@@ -5,6 +5,8 @@ launch arguments: with the times in device memory, a frame's launches can be cap
 CUDA graph and replayed with new times.
 """
 
+from collections.abc import Sequence
+
 import numpy as np
 import warp as wp
 
@@ -21,15 +23,15 @@ class DeviceClock:
 
     stride = CLOCK_STRIDE
 
-    def __init__(self, scalar, device):
+    def __init__(self, scalar: type, device: wp.Device) -> None:
         self.scalar = scalar
         self.device = device
-        self.array = None
-        self._host = None
-        self._view = None
-        self._uploaded = None
+        self.array: wp.array | None = None
+        self._host: wp.array | None = None
+        self._view: np.ndarray | None = None
+        self._uploaded: wp.Event | None = None
 
-    def write(self, entries):
+    def write(self, entries: Sequence[Sequence[float]]) -> bool:
         """Write one entry per step; returns True when the array had to grow (a new allocation:
         graphs captured with the old one must be dropped).
 
@@ -44,12 +46,14 @@ class DeviceClock:
             self._host = wp.zeros(size, dtype=self.scalar, device="cpu", pinned=self.device.is_cuda)
             self._view = self.array.numpy() if not self.device.is_cuda else self._host.numpy()
             self._uploaded = None
+        view = self._view
+        assert view is not None  # allocated with the array
         if not self.device.is_cuda:
-            self._view[: len(values)] = values
+            view[: len(values)] = values
             return grown
         if self._uploaded is not None:
             wp.synchronize_event(self._uploaded)
-        self._view[: len(values)] = values
+        view[: len(values)] = values
         wp.copy(self.array, self._host, count=len(values))
         self._uploaded = self.device.stream.record_event()
         return grown

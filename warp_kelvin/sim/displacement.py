@@ -2,14 +2,16 @@
 
 import numpy as np
 import warp as wp
+
 from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
 
 from ..errors import SceneError
+from ..material import Material
 from .arguments import check_brushes, check_device, check_material, check_points, check_precision, check_time
 from .packing import PRECISIONS, compact_grabs, pack, to_device
 
 
-def _as_points(points, precision):
+def _as_points(points: object, precision: str) -> np.ndarray:
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise SceneError("points must have shape (N, 3)", key="points", value=pts.shape, allowed="(N, 3)")
@@ -18,7 +20,8 @@ def _as_points(points, precision):
     return np.ascontiguousarray(pts, dtype=PRECISIONS[precision].numpy)
 
 
-def displacement(brushes, points, *, material, time=None, device="cpu", precision="float64"):
+def displacement(brushes: object, points: object, *, material: Material, time: float | None = None,
+                 device: "str | wp.Device" = "cpu", precision: str = "float64") -> np.ndarray:
     """The summed displacement of ``brushes`` at ``points``.
 
     For a static brush this is its generator (velocity × duration) with the centre at

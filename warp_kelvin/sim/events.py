@@ -5,9 +5,15 @@ An ``anchor`` centre becomes the anchored vertex's simulated position at the eve
 brush radius apart (the residual of the pinned field over the whole region is kept).
 """
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+import warp as wp
 
 from ..brushes.pins import thin
+
+if TYPE_CHECKING:
+    from .model import BrushModel
 
 
 class Events:
@@ -17,19 +23,19 @@ class Events:
         model: the ``BrushModel`` (its brushes are copied; the model is not changed).
     """
 
-    def __init__(self, model):
+    def __init__(self, model: "BrushModel") -> None:
         self.brushes = list(model.brushes)
         self.material = model.material
         self.mesh_offsets = model.mesh_offsets
         self.pin_regions = model.pin_regions
-        self.pin_residuals = {}
+        self.pin_residuals: dict[str, float] = {}
 
-    def due(self, t):
+    def due(self, t: float) -> list[int]:
         """Indices of brushes starting by time t whose anchor or pin region is still unresolved."""
         return [i for i, b in enumerate(self.brushes)
                 if b.start <= t and (b.anchor is not None or getattr(b, "pins_from", None) is not None)]
 
-    def resolve(self, state, t):
+    def resolve(self, state: wp.array, t: float) -> bool:
         """Resolve every due brush from the positions in ``state``; returns True when a brush changed
         (packed records must then be rebuilt)."""
         due = self.due(t)

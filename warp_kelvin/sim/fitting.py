@@ -10,15 +10,22 @@ of the parameters, so three backward passes give every row; see ``gradients``). 
 re-solved by Gauss–Newton with the geometry fixed after every placement.
 """
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from warp_kelvin.kernels.differentiable import FitFamily
 
+from ..brushes.kelvinlet import KelvinletBrush
 from ..errors import SceneError
 from ..material import Material
 from .gradients import FAMILY_NAMES, INTEGRATORS, BrushArrays, BrushGeometry, DifferentiableBake
+
+if TYPE_CHECKING:
+    import warp as wp
 
 _S2 = np.sqrt(0.5)
 _S6 = np.sqrt(1.0 / 6.0)
@@ -50,10 +57,10 @@ class FitResult:
         material: the material of the fit.
     """
 
-    brushes: tuple
+    brushes: tuple[KelvinletBrush, ...]
     points: np.ndarray
     error: np.ndarray
-    history: tuple
+    history: tuple[float, ...]
     max_error: float
     rms_error: float
     integrator: str
@@ -61,7 +68,7 @@ class FitResult:
     material: Material = field(default_factory=Material)
 
 
-def _load_vector(g):
+def _load_vector(g: BrushGeometry) -> np.ndarray:
     if g.family is FitFamily.SCALE:
         return np.array([g.load], dtype=np.float64)
     if g.family is FitFamily.PINCH:
@@ -69,7 +76,7 @@ def _load_vector(g):
     return np.asarray(g.load, dtype=np.float64).reshape(-1)
 
 
-def _set_load(g, values):
+def _set_load(g: BrushGeometry, values: np.ndarray) -> None:
     if g.family is FitFamily.SCALE:
         g.load = float(values[0])
     elif g.family is FitFamily.PINCH:
@@ -85,7 +92,7 @@ class Layout:
     the loads. The radius stays above ``min_radius``: a brush shrunk onto one vertex would fit that vertex
     alone (a singular Kelvinlet), not the shape."""
 
-    def __init__(self, geometry, min_radius=0.0):
+    def __init__(self, geometry: Sequence[BrushGeometry], min_radius: float = 0.0) -> None:
         self.min_radius = min_radius
         self.families = [g.family for g in geometry]
         self.scales = [(g.scales, g.scale_ratio) for g in geometry]
@@ -95,11 +102,11 @@ class Layout:
         for k in range(len(self.families)):
             self.load_mask[self.offsets[k] + 4:self.offsets[k + 1]] = True
 
-    def pack(self, geometry):
+    def pack(self, geometry: Sequence[BrushGeometry]) -> np.ndarray:
         return np.concatenate([np.concatenate([g.center, [np.log(g.radius - self.min_radius)], _load_vector(g)])
                                for g in geometry])
 
-    def unpack(self, theta):
+    def unpack(self, theta: np.ndarray) -> list[BrushGeometry]:
         theta = np.asarray(theta, dtype=np.float64)
         out = []
         for k, f in enumerate(self.families):
@@ -113,21 +120,22 @@ class Layout:
 class Model:
     """The bake of a list of brushes at fixed sample points, its value and its Jacobian."""
 
-    def __init__(self, points, *, material, integrator, steps, device="cpu"):
+    def __init__(self, points: np.ndarray, *, material: Material, integrator: str, steps: int,
+                 device: "str | wp.Device" = "cpu") -> None:
         self.points = np.ascontiguousarray(points, dtype=np.float64)
         self.material, self.integrator, self.steps, self.device = material, integrator, steps, device
 
-    def _bake(self, geometry, replicas):
+    def _bake(self, geometry: Sequence[BrushGeometry], replicas: int) -> tuple[BrushArrays, DifferentiableBake]:
         params = BrushArrays(geometry, self.material, replicas=replicas, device=self.device)
         return params, DifferentiableBake(params, self.points, integrator=self.integrator, steps=self.steps)
 
-    def evaluate(self, geometry):
+    def evaluate(self, geometry: Sequence[BrushGeometry]) -> np.ndarray:
         """(M, 3) final positions."""
         if not geometry:
             return self.points.copy()
         return self._bake(geometry, 1)[1].forward().numpy().copy()
 
-    def jacobian(self, geometry, layout):
+    def jacobian(self, geometry: Sequence[BrushGeometry], layout: Layout) -> tuple[np.ndarray, np.ndarray]:
         """(positions (M, 3), J (3M, P)) with J = ∂x/∂θ for ``layout``'s θ: one backward pass per component."""
         M = len(self.points)
         params, bake = self._bake(geometry, M)
@@ -154,7 +162,8 @@ class Model:
                     J[:, c, load] = g["matrix"][:, k].reshape(M, 9)
         return x, J.reshape(3 * M, layout.size)
 
-    def field_basis(self, family, center, radius, scales, scale_ratio):
+    def field_basis(self, family: FitFamily, center: np.ndarray, radius: float, scales: int,
+                    scale_ratio: float) -> np.ndarray:
         """(3M, n): the static field at the points of one brush per unit load component (linear in the load)."""
         n = LOAD_SIZES[family]
         columns = []
@@ -170,35 +179,39 @@ class Model:
 class Problem:
     """The weighted residual r(θ) = √w (x(θ) − target) over the fitted vertices."""
 
-    def __init__(self, model, target, weights, scale, min_radius, history):
+    def __init__(self, model: Model, target: np.ndarray, weights: np.ndarray, scale: float, min_radius: float,
+                 history: list[float]) -> None:
         self.model, self.target, self.scale, self.min_radius = model, target, scale, min_radius
         self.sqrt_w = np.repeat(np.sqrt(weights), 3)
         self.history = history
         # Rounding level of the residual (float64 positions): no iteration can do better.
         self.floor = float(np.sum(weights)) * (1e-15 * scale) ** 2
 
-    def residual(self, geometry):
+    def residual(self, geometry: Sequence[BrushGeometry]) -> tuple[np.ndarray, np.ndarray]:
         x = self.model.evaluate(geometry)
         return x, self.sqrt_w * (x - self.target).reshape(-1)
 
-    def record(self, x):
+    def record(self, x: np.ndarray) -> None:
         err = np.linalg.norm(x - self.target, axis=1)
         self.history.append(float(np.sqrt(np.mean(err**2)) / self.scale))
 
-    def levenberg_marquardt(self, geometry, *, iterations, free=None, progress=None, tolerance=1e-13):
+    def levenberg_marquardt(self, geometry: list[BrushGeometry], *, iterations: int,
+                            free: Callable[[Layout], np.ndarray] | None = None,
+                            progress: Callable[[], object] | None = None,
+                            tolerance: float = 1e-13) -> list[BrushGeometry]:
         """Minimize |r|² over θ (the columns ``free`` only, default all); returns the new geometry."""
         if not geometry or iterations <= 0:
             return geometry
         layout = Layout(geometry, self.min_radius)
         theta = layout.pack(geometry)
-        free = np.ones(layout.size, bool) if free is None else free(layout)
+        mask = np.ones(layout.size, bool) if free is None else free(layout)
         lam = 1e-3
         x, J = self.model.jacobian(geometry, layout)
         r = self.sqrt_w * (x - self.target).reshape(-1)
         cost = r @ r
         for it in range(iterations):
             # Normal equations, equilibrated (Marquardt's scaling): (Â + λI) z = −ĝ, step = z/d.
-            Jf = self.sqrt_w[:, None] * J[:, free]
+            Jf = self.sqrt_w[:, None] * J[:, mask]
             A, g = Jf.T @ Jf, Jf.T @ r
             d = np.sqrt(np.diag(A))
             d = np.maximum(d, 1e-10 * max(d.max(), 1e-300))  # a column near zero must not take a huge step
@@ -206,7 +219,7 @@ class Problem:
             while True:
                 step = np.linalg.lstsq(A_hat + lam * np.eye(len(d)), -g_hat, rcond=None)[0] / d
                 trial = theta.copy()
-                trial[free] += step
+                trial[mask] += step
                 x_new, r_new = self.residual(layout.unpack(trial))
                 cost_new = r_new @ r_new if np.all(np.isfinite(r_new)) else np.inf
                 if cost_new < cost or lam > 1e12:
@@ -217,7 +230,7 @@ class Problem:
             if not cost_new < cost:
                 break
             done = (cost - cost_new <= tolerance**2 * max(cost, 1e-300) or cost_new <= self.floor
-                    or np.linalg.norm(step) <= tolerance * (1.0 + np.linalg.norm(theta[free])))
+                    or np.linalg.norm(step) <= tolerance * (1.0 + np.linalg.norm(theta[mask])))
             theta, r, cost, lam = trial, r_new, cost_new, max(lam / 3.0, 1e-12)
             self.record(x_new)
             if done or it + 1 == iterations:
@@ -226,12 +239,13 @@ class Problem:
         return layout.unpack(theta)
 
 
-def _greedy_brush(problem, geometry, families, radii, *, scales, scale_ratio):
+def _greedy_brush(problem: Problem, geometry: Sequence[BrushGeometry], families: Sequence[FitFamily],
+                  radii: Sequence[float], *, scales: int, scale_ratio: float) -> BrushGeometry:
     """The family, radius and load at the largest residual that best reduce it (linear least squares)."""
     x, r = problem.residual(geometry)
     per_vertex = np.linalg.norm(r.reshape(-1, 3), axis=1)
     center = problem.model.points[int(np.argmax(per_vertex))]
-    best = None
+    best: tuple[float, FitFamily, float, np.ndarray] | None = None
     for family in families:
         for radius in radii:
             basis = problem.sqrt_w[:, None] * problem.model.field_basis(family, center, radius, scales, scale_ratio)
@@ -239,17 +253,20 @@ def _greedy_brush(problem, geometry, families, radii, *, scales, scale_ratio):
             cost = float(np.sum((r + basis @ load) ** 2))
             if best is None or cost < best[0]:
                 best = (cost, family, radius, load)
+    assert best is not None  # fit() places brushes only with families to place (and radii are never empty)
     _, family, radius, load = best
     g = BrushGeometry(family, center.copy(), float(radius), None, scales, scale_ratio)
     _set_load(g, load)
     return g
 
 
-def _check_inputs(rest, target, markers, weights):
+def _check_inputs(rest: ArrayLike, target: ArrayLike, markers: ArrayLike | None,
+                  weights: ArrayLike | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     rest = np.asarray(rest, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
     if rest.ndim != 2 or rest.shape[1] != 3 or len(rest) == 0:
-        raise SceneError("the rest shape must be an (N, 3) array", key="rest", value=rest.shape, allowed="(N, 3), N ≥ 1")
+        raise SceneError("the rest shape must be an (N, 3) array", key="rest", value=rest.shape,
+                         allowed="(N, 3), N ≥ 1")
     if not np.all(np.isfinite(rest)):
         raise SceneError("the rest shape has NaN or infinite coordinates", key="rest", allowed="finite numbers")
     if markers is None:
@@ -289,9 +306,11 @@ def _check_inputs(rest, target, markers, weights):
     return rest, target, index, w
 
 
-def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=None, weights=None, integrator="rk4",
-        steps=4, material=None, max_iterations=50, scales=1, scale_ratio=1.1, min_radius=None, sample=1500,
-        progress=None, device="cpu"):
+def fit(rest: ArrayLike, target: ArrayLike, *, markers: ArrayLike | None = None, brushes: Sequence[Any] | None = None,
+        types: str | Sequence[str] = DEFAULT_TYPES, count: int | None = None, weights: ArrayLike | None = None,
+        integrator: str = "rk4", steps: int = 4, material: Material | None = None, max_iterations: int = 50,
+        scales: int = 1, scale_ratio: float = 1.1, min_radius: float | None = None, sample: int = 1500,
+        progress: Callable[[int, int], object] | None = None, device: "str | wp.Device" = "cpu") -> FitResult:
     """Static Kelvinlets whose bake moves ``rest`` onto ``target``.
 
     Args:
@@ -331,9 +350,9 @@ def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=
     elif any(g.radius <= min_radius for g in geometry):
         raise SceneError("a starting brush's radius is not above min_radius", key="min_radius", value=min_radius)
     scale = max(float(np.linalg.norm(target.max(0) - target.min(0))), 1e-300)
-    history = []
+    history: list[float] = []
 
-    def problem(rows):
+    def problem(rows: np.ndarray) -> Problem:
         model = Model(rest[index[rows]], material=material, integrator=integrator, steps=int(steps), device=device)
         return Problem(model, target[rows], w[rows], scale, float(min_radius), history)
 
@@ -344,7 +363,7 @@ def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=
     placing = count - len(geometry)
     total, done = placing * (LOADS_ONLY + JOINT) + max_iterations, [0]
 
-    def tick():
+    def tick() -> None:
         done[0] = min(done[0] + 1, total)
         if progress is not None:
             progress(done[0], total)
@@ -368,7 +387,7 @@ def fit(rest, target, *, markers=None, brushes=None, types=DEFAULT_TYPES, count=
                      material=material)
 
 
-def _families(types):
+def _families(types: str | Sequence[str]) -> list[FitFamily]:
     if isinstance(types, str):
         types = [t.strip() for t in types.split(",") if t.strip()]
     out = []

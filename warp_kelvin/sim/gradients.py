@@ -8,7 +8,9 @@ the forward pass keeps every ``checkpoint_every``-th state only, and the backwar
 each segment's states from its checkpoint under a fresh tape.
 """
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, Self
 
 import numpy as np
 import warp as wp
@@ -16,10 +18,18 @@ import warp as wp
 from warp_kelvin.kernels.differentiable import FitFamily, launch_field, launch_step
 
 from ..brushes.calibration import affine_force_matrix, scale_ladder
-from ..brushes.kelvinlet import KelvinletAffine, KelvinletGrab, KelvinletPinch, KelvinletScale, KelvinletTwist
+from ..brushes.kelvinlet import (
+    KelvinletAffine,
+    KelvinletBrush,
+    KelvinletGrab,
+    KelvinletPinch,
+    KelvinletScale,
+    KelvinletTwist,
+)
 from ..errors import SceneError
+from ..material import Material
 
-FAMILY_CLASSES = {
+FAMILY_CLASSES: dict[FitFamily, type[KelvinletBrush]] = {
     FitFamily.GRAB: KelvinletGrab,
     FitFamily.TWIST: KelvinletTwist,
     FitFamily.SCALE: KelvinletScale,
@@ -30,7 +40,7 @@ FAMILY_NAMES = {f: f.name.lower() for f in FitFamily}
 INTEGRATORS = ("euler", "rk4")
 
 
-def _skew(v):
+def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
@@ -49,13 +59,14 @@ class BrushGeometry:
     family: FitFamily
     center: np.ndarray
     radius: float
-    load: object
+    load: np.ndarray | float | None  # None: not set yet
     scales: int = 1
     scale_ratio: float = 1.1
 
     @classmethod
-    def from_brush(cls, brush, material):
-        """A static Kelvinlet brush (raw load, or a calibrated twist, scale, pinch or affine) as geometry."""
+    def from_brush(cls, brush: Any, material: Material) -> Self:
+        """A static Kelvinlet brush (raw load, or a calibrated twist, scale, pinch or affine) as geometry; any
+        other brush raises SceneError (hence ``Any``)."""
         family = next((f for f, c in FAMILY_CLASSES.items() if type(brush) is c), None)
         if family is None:
             raise SceneError("only static Kelvinlets (grab, twist, scale, pinch, affine) are differentiable",
@@ -71,24 +82,28 @@ class BrushGeometry:
             eps, weights = brush._ladder()
             load = affine_force_matrix(load, material.a, material.b, eps, weights)
         F = np.asarray(load, dtype=np.float64)
-        load = {FitFamily.GRAB: lambda: F, FitFamily.TWIST: lambda: 0.5 * np.array(
-            [F[2, 1] - F[1, 2], F[0, 2] - F[2, 0], F[1, 0] - F[0, 1]]), FitFamily.SCALE: lambda: float(np.trace(F)) / 3.0,
-            FitFamily.PINCH: lambda: F, FitFamily.AFFINE: lambda: F}[family]()
-        return cls(family, np.asarray(brush.center, np.float64), float(brush.radius), load, brush.scales,
+        loads: dict[FitFamily, Callable[[], np.ndarray | float]] = {
+            FitFamily.GRAB: lambda: F, FitFamily.TWIST: lambda: 0.5 * np.array(
+                [F[2, 1] - F[1, 2], F[0, 2] - F[2, 0], F[1, 0] - F[0, 1]]),
+            FitFamily.SCALE: lambda: float(np.trace(F)) / 3.0, FitFamily.PINCH: lambda: F,
+            FitFamily.AFFINE: lambda: F}
+        return cls(family, np.asarray(brush.center, np.float64), float(brush.radius), loads[family](), brush.scales,
                    float(brush.scale_ratio))
 
-    def to_brush(self, *, name=None):
+    def to_brush(self, *, name: str | None = None) -> KelvinletBrush:
         """The equivalent scene brush: raw load, fixed centre, start 0, duration 1."""
-        keys = dict(center=tuple(map(float, self.center)), radius=float(self.radius), scales=int(self.scales),
-                    scale_ratio=float(self.scale_ratio), name=name, start=0.0, duration=1.0)
-        load = self.load
+        keys: dict[str, Any] = dict(center=tuple(map(float, self.center)), radius=float(self.radius),
+                                    scales=int(self.scales), scale_ratio=float(self.scale_ratio), name=name, start=0.0,
+                                    duration=1.0)
+        load: Any = self.load  # an array or, for scale, a float
         matrix = lambda: tuple(tuple(map(float, row)) for row in np.asarray(load))  # noqa: E731
-        extra = {FitFamily.GRAB: lambda: {"force": tuple(map(float, load))},
-                 FitFamily.TWIST: lambda: {"torque": tuple(map(float, load))},
-                 FitFamily.SCALE: lambda: {"strength": float(load)},
-                 FitFamily.PINCH: lambda: {"force_matrix": matrix()},
-                 FitFamily.AFFINE: lambda: {"force_matrix": matrix()}}[self.family]()
-        return FAMILY_CLASSES[self.family](**keys, **extra)
+        extra: dict[FitFamily, Callable[[], dict[str, Any]]] = {
+            FitFamily.GRAB: lambda: {"force": tuple(map(float, load))},
+            FitFamily.TWIST: lambda: {"torque": tuple(map(float, load))},
+            FitFamily.SCALE: lambda: {"strength": float(load)},
+            FitFamily.PINCH: lambda: {"force_matrix": matrix()},
+            FitFamily.AFFINE: lambda: {"force_matrix": matrix()}}
+        return FAMILY_CLASSES[self.family](**keys, **extra[self.family]())
 
 
 class BrushArrays:
@@ -99,7 +114,8 @@ class BrushArrays:
         a, b: (1,) float64 arrays with gradients, a = 1/(4πμ), b = a/(4(1−ν)).
     """
 
-    def __init__(self, brushes, material, *, replicas=1, device="cpu"):
+    def __init__(self, brushes: Sequence[BrushGeometry], material: Material, *, replicas: int = 1,
+                 device: "str | wp.Device" = "cpu") -> None:
         self.device = device
         self.replicas = replicas
         B = len(brushes)
@@ -133,21 +149,21 @@ class BrushArrays:
         self.a = wp.array([material.a], dtype=wp.float64, **grad)
         self.b = wp.array([material.b], dtype=wp.float64, **grad)
 
-    def inputs(self):
+    def inputs(self) -> list[Any]:
         """The kernels' parameter arguments, in order."""
         return [int(self.replicas > 1), self.families, self.scale_counts, self.ladders, self.weights, self.center,
                 self.radius, self.vector, self.scalar, self.matrix, self.a, self.b]
 
-    def differentiable(self):
+    def differentiable(self) -> dict[str, wp.array]:
         """name -> array for every parameter that has a gradient."""
         return {"center": self.center, "radius": self.radius, "vector": self.vector, "scalar": self.scalar,
                 "matrix": self.matrix, "a": self.a, "b": self.b}
 
-    def gradients(self):
+    def gradients(self) -> dict[str, np.ndarray]:
         """name -> NumPy copy of the accumulated gradient of every parameter."""
         return {k: v.grad.numpy().copy() for k, v in self.differentiable().items()}
 
-    def zero_gradients(self):
+    def zero_gradients(self) -> None:
         for v in self.differentiable().values():
             v.grad.zero_()
 
@@ -162,7 +178,8 @@ class DifferentiableBake:
         checkpoint_every: states kept by the forward pass (every k-th); the backward pass recomputes the rest.
     """
 
-    def __init__(self, params, points, *, integrator="rk4", steps=4, checkpoint_every=8):
+    def __init__(self, params: BrushArrays, points: np.ndarray, *, integrator: str = "rk4", steps: int = 4,
+                 checkpoint_every: int = 8) -> None:
         if integrator not in INTEGRATORS:
             raise SceneError("unknown integrator", key="integrator", value=integrator, allowed=", ".join(INTEGRATORS))
         self.params, self.device = params, params.device
@@ -170,15 +187,15 @@ class DifferentiableBake:
         self.every = max(1, int(checkpoint_every))
         self.h = 1.0 / self.steps
         self.rest = wp.array(np.ascontiguousarray(points, np.float64), dtype=wp.vec3d, device=self.device)
-        self.checkpoints = {}
+        self.checkpoints: dict[int, wp.array] = {}
 
-    def field(self):
+    def field(self) -> wp.array:
         """The static field Σ u_k at the rest points, (N, 3) (differentiable: call it under a tape)."""
         out = wp.zeros_like(self.rest, requires_grad=True)
         launch_field(self.rest, self.params, out, device=self.device)
         return out
 
-    def forward(self):
+    def forward(self) -> wp.array:
         """Final positions (N, 3) as a Warp array; keeps the checkpoints for ``backward``."""
         x = wp.clone(self.rest)
         scratch = wp.empty_like(x)
@@ -190,7 +207,7 @@ class DifferentiableBake:
                 self.checkpoints[k + 1] = wp.clone(x)
         return x
 
-    def backward(self, adjoint):
+    def backward(self, adjoint: np.ndarray | wp.array) -> np.ndarray:
         """Add d(⟨adjoint, x_final⟩)/dθ to the parameters' gradients; returns the gradient at the rest points.
 
         ``adjoint``: (N, 3) NumPy or Warp float64. Call ``forward`` first.

@@ -1,6 +1,7 @@
 """The brush model: what a simulation is made of, independent of how it is stepped."""
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ class BrushModel:
         scene_size: largest |coordinate| of the rest pose (≥ 1 is used), for tolerances.
     """
 
-    brushes: list
+    brushes: list[Any]
     material: Material
     vertex_count: int
     mesh_index: np.ndarray | None = None
@@ -31,7 +32,7 @@ class BrushModel:
     pin_regions: dict[int, np.ndarray] = field(default_factory=dict)
     scene_size: float = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.brushes = list(self.brushes)
         self.mesh_names = tuple(self.mesh_names)
         if self.mesh_index is None:

@@ -4,8 +4,9 @@ Brushes describe their fields as terms (``warp_kelvin.brushes.fields``); one fun
 maps a term to the host-side image of its record (``Packed``), and ``to_device`` uploads them.
 """
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import warp as wp
@@ -14,6 +15,7 @@ from warp_kelvin.kernels import GRAB_ROWS, BrushF32, BrushF64
 from warp_kelvin.kernels.constants import BrushKind, SharpKernel
 
 from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
+from ..material import Material
 
 
 # precision -> (brush record, vec3 type, NumPy dtype, Warp scalar type)
@@ -27,7 +29,7 @@ class Precision(NamedTuple):
     scalar: type
 
 
-PRECISIONS = {
+PRECISIONS: dict[str, Precision] = {
     "float32": Precision("float32", BrushF32, wp.vec3f, np.float32, wp.float32),
     "float64": Precision("float64", BrushF64, wp.vec3d, np.float64, wp.float64),
 }
@@ -60,54 +62,59 @@ class Packed:
     beta: float = 0.0
     density: float = 1.0
 
-    def scaled(self, factor):
+    def scaled(self, factor: float) -> "Packed":
         """The record with its field multiplied by ``factor`` (1/duration turns it into a velocity)."""
         self.vector = self.vector * factor
         self.matrix = self.matrix * factor
         return self
 
 
-def pack_kelvinlet(term):
+def pack_kelvinlet(term: KelvinletTerm) -> Packed:
     """A regularized, compound or sharp Kelvinlet (grab or affine)."""
-    common = dict(eps=term.eps, weights=term.weights, scale_count=term.scale_count, a=term.a, b=term.b,
-                  fixed=term.fixed)
+    common: dict[str, Any] = dict(eps=term.eps, weights=term.weights, scale_count=term.scale_count, a=term.a,
+                                  b=term.b, fixed=term.fixed)
     if term.force is not None:
         return Packed(kind=BrushKind.KELVINLET_GRAB, vector=term.force, kernel=int(term.kernel), **common)
-    return Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=term.force_matrix, **common)
+    # a term holds a force or a force matrix
+    return Packed(kind=BrushKind.KELVINLET_AFFINE, matrix=cast(np.ndarray, term.force_matrix), **common)
 
 
-def pack_classic(term):
+def pack_classic(term: ClassicTerm) -> Packed:
     """A classic falloff brush."""
     return Packed(kind=BrushKind.CLASSIC, vector=term.translation, matrix=term.generator, falloff=int(term.falloff),
                   inv_radius=1.0 / term.radius)
 
 
-def pack_vector_field(term):
+def pack_vector_field(term: VectorFieldTerm) -> Packed:
     """A divergence-free vector-field brush (the record's eps holds the inner and outer radius)."""
     return Packed(kind=BrushKind.FIELD_ROTATE if term.rotate else BrushKind.FIELD_TRANSLATE, vector=term.grad_e,
                   direction=term.direction, eps=np.array([term.inner_radius, term.outer_radius, 0.0]))
 
 
-def pack_dynamic(term):
+def pack_dynamic(term: DynamicTerm) -> Packed:
     """One load term of a dynamic Kelvinlet."""
-    common = dict(response=int(term.response), pressure=term.pressure, onset=term.onset, alpha=term.alpha,
-                  beta=term.beta, density=term.density, eps=np.array([term.radius, 0.0, 0.0]),
-                  weights=np.array([1.0, 0.0, 0.0]), a=term.a, b=term.b)
+    common: dict[str, Any] = dict(response=int(term.response), pressure=term.pressure, onset=term.onset,
+                                  alpha=term.alpha, beta=term.beta, density=term.density,
+                                  eps=np.array([term.radius, 0.0, 0.0]), weights=np.array([1.0, 0.0, 0.0]), a=term.a,
+                                  b=term.b)
     if term.force is not None:
         return Packed(kind=BrushKind.DYNAMIC_GRAB, vector=term.force, **common)
-    return Packed(kind=BrushKind.DYNAMIC_AFFINE, matrix=term.force_matrix, **common)
+    # a term holds a force or a force matrix
+    return Packed(kind=BrushKind.DYNAMIC_AFFINE, matrix=cast(np.ndarray, term.force_matrix), **common)
 
 
-PACKERS = {KelvinletTerm: pack_kelvinlet, ClassicTerm: pack_classic, VectorFieldTerm: pack_vector_field,
-           DynamicTerm: pack_dynamic}
+# term type -> its family's function
+PACKERS: dict[type, Callable[[Any], Packed]] = {KelvinletTerm: pack_kelvinlet, ClassicTerm: pack_classic,
+                                               VectorFieldTerm: pack_vector_field, DynamicTerm: pack_dynamic}
 
 
-def pack_terms(terms):
+def pack_terms(terms: Sequence[object]) -> list[Packed]:
     """Host-side records of a list of field terms, one family function each."""
     return [PACKERS[type(term)](term) for term in terms]
 
 
-def pack(brush, material, *, time, velocity, inside=None, targeted=False):
+def pack(brush: Any, material: Material, *, time: float, velocity: bool, inside: float | None = None,
+         targeted: bool = False) -> list[Packed]:
     """Pack one brush (one or more records) with its centre where it is at absolute ``time``.
 
     Args:
@@ -135,13 +142,13 @@ def pack(brush, material, *, time, velocity, inside=None, targeted=False):
     return records
 
 
-def is_plain_grab(p):
+def is_plain_grab(p: Packed) -> bool:
     """A record the compact grab kernel can take: single-scale regularized grab on every mesh."""
     return (p.kind == BrushKind.KELVINLET_GRAB and p.scale_count == 1 and p.kernel == SharpKernel.REGULARIZED
             and not p.targeted)
 
 
-def grabs_to_device(packed_list, *, precision, device):
+def grabs_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
     """The compact records of plain grabs (all must be) as a ``wp.array`` of vec4f/vec4d rows,
     GRAB_ROWS per grab: (centre, ε²), (centre velocity, a − b), (force, aε²/2), (b, 0, 0, 0)."""
     rows = np.zeros((len(packed_list), GRAB_ROWS, 4), dtype=np.float64)
@@ -155,7 +162,8 @@ def grabs_to_device(packed_list, *, precision, device):
     return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
 
 
-def compact_grabs(packed_list, *, precision, device):
+def compact_grabs(packed_list: Sequence[Packed], *, precision: str,
+                  device: "str | wp.Device") -> wp.array | None:
     """The compact grab records of ``packed_list`` when every record is a plain grab (the kernels of
     kernels/grab.py take them), else None."""
     if packed_list and all(is_plain_grab(p) for p in packed_list):
@@ -163,7 +171,8 @@ def compact_grabs(packed_list, *, precision, device):
     return None
 
 
-def to_device(packed_list, *, precision, device, segment_start=0.0):
+def to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device",
+              segment_start: float = 0.0) -> wp.array:
     """A ``wp.array`` of brush records (one per packed brush) on ``device``; dynamic onsets are
     stored relative to ``segment_start`` (the time the kernels' tau counts from)."""
     p_types = PRECISIONS[precision]

@@ -1,5 +1,8 @@
 """When the fields change, and the steps that cover a span of time (pure: no device, no state)."""
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 
@@ -11,23 +14,23 @@ class Schedule:
     brushes is fixed (a *segment*).
     """
 
-    def __init__(self, brushes):
+    def __init__(self, brushes: Sequence[Any]) -> None:
         self.breakpoints = np.array(sorted({t for b in brushes for t in b.breakpoints()}), dtype=np.float64)
         self._spans = [(b.start, b.end) for b in brushes]
 
-    def segment_index(self, t):
+    def segment_index(self, t: float) -> int:
         """The segment holding time t (−1 before the first breakpoint)."""
         return int(np.searchsorted(self.breakpoints, t, side="right")) - 1
 
-    def segment_start(self, index):
+    def segment_start(self, index: int) -> float:
         """Absolute start time of segment ``index`` (0 for the segment before every breakpoint)."""
         return float(self.breakpoints[index]) if index >= 0 else 0.0
 
-    def is_idle(self, t0, t1):
+    def is_idle(self, t0: float, t1: float) -> bool:
         """True when no brush is active anywhere in [t0, t1)."""
         return not any(start < t1 and end > t0 for start, end in self._spans)
 
-    def substeps(self, t0, t1, steps):
+    def substeps(self, t0: float, t1: float, steps: int) -> list[tuple[float, float]]:
         """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint;
         idle steps (no active brush) are left out."""
         edges = np.linspace(t0, t1, steps + 1)

@@ -5,10 +5,21 @@ brushes are packed once (cached) and a step is one kernel launch. A pinned strok
 moves re-solves its pins at every stage time: its segment is packed per stage instead.
 """
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import warp as wp
 
-from .packing import compact_grabs, pack, to_device
+from .packing import Packed, compact_grabs, pack, to_device
+
+if TYPE_CHECKING:
+    from ..material import Material
+    from .events import Events
+    from .schedule import Schedule
+
+# the clock entry of one step: (tau_a, tau_b, tau_c, h)
+ClockEntry = tuple[float, float, float, float]
 
 
 class Segment:
@@ -22,7 +33,8 @@ class Segment:
         grabs: compact grab rows (``packing.grabs_to_device``) when every record is a plain grab.
     """
 
-    def __init__(self, start, records, targets, active=None, grabs=None):
+    def __init__(self, start: float, records: wp.array, targets: wp.array, active: list[Any] | None = None,
+                 grabs: wp.array | None = None) -> None:
         self.start = start
         self.records = records
         self.targets = targets
@@ -40,16 +52,18 @@ class Packer:
         device: the Warp device.
     """
 
-    def __init__(self, material, mesh_names, *, precision, device):
+    def __init__(self, material: "Material", mesh_names: Sequence[str], *, precision: str, device: wp.Device) -> None:
         self.material = material
         self.mesh_names = list(mesh_names)
         self.precision = precision
         self.device = device
 
-    def pack(self, brushes, *, time, inside=None, velocity=True):
+    def pack(self, brushes: Sequence[Any], *, time: float, inside: float | None = None,
+             velocity: bool = True) -> tuple[wp.array, list[Any], wp.array | None]:
         """(device records, the brush each record belongs to, compact grab rows or None) of
         ``brushes`` with their centres where they are at ``time``."""
-        records, owners = [], []
+        records: list[Packed] = []
+        owners: list[Any] = []
         for b in brushes:
             mine = pack(b, self.material, time=time, inside=inside, velocity=velocity, targeted=b.targets is not None)
             records += mine
@@ -58,7 +72,7 @@ class Packer:
         device_records = to_device(records, precision=self.precision, device=self.device, segment_start=time)
         return device_records, owners, grabs
 
-    def target_table(self, owners):
+    def target_table(self, owners: Sequence[Any]) -> wp.array:
         """(records, meshes) uint8 on the device: 1 where the record's brush acts on the mesh (one row
         per record: a pinned or keyed brush packs several)."""
         table = np.ones((len(owners), len(self.mesh_names)), dtype=np.uint8)
@@ -77,16 +91,16 @@ class Segments:
         packer: the ``Packer``.
     """
 
-    def __init__(self, events, schedule, packer):
+    def __init__(self, events: "Events", schedule: "Schedule", packer: Packer) -> None:
         self.events = events
         self.schedule = schedule
         self.packer = packer
-        self._cache = {}
+        self._cache: dict[int, Segment] = {}
 
-    def clear(self):
+    def clear(self) -> None:
         self._cache.clear()
 
-    def at(self, t_mid):
+    def at(self, t_mid: float) -> Segment:
         """The segment holding time ``t_mid``."""
         k = self.schedule.segment_index(t_mid)
         if k not in self._cache:
@@ -98,8 +112,8 @@ class Segments:
                                      active=active if moving else None, grabs=grabs)
         return self._cache[k]
 
-    def stages(self, t, h):
-        """(segment, its record arrays at t, t + h/2, t + h, the step's clock entry) of one step."""
+    def stages(self, t: float, h: float) -> tuple[Segment, tuple[wp.array, ...], ClockEntry]:
+        """(segment, its three record arrays at t, t + h/2, t + h, the step's clock entry) of one step."""
         mid = t + 0.5 * h
         segment = self.at(mid)
         if segment.active is None:
@@ -108,7 +122,7 @@ class Segments:
         return segment, records, (0.0, 0.0, 0.0, h)
 
 
-def entry(segment, t, h):
+def entry(segment: Segment, t: float, h: float) -> ClockEntry:
     """The clock entry of a step inside a segment packed once: its stage times since the segment
     start, and h."""
     return t - segment.start, t + 0.5 * h - segment.start, t + h - segment.start, h

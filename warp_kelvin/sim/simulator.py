@@ -6,12 +6,16 @@ substeps), the ``Events`` (anchors and pin regions resolved when their events st
 kernel steps a segment), the ``SliceRunner`` (CPU threads) and the ``GraphCache`` (CUDA graphs).
 """
 
+from collections.abc import Callable, Sequence
+from typing import Self
+
 import numpy as np
 import warp as wp
 
 from warp_kelvin.kernels import launch_evaluate
 
 from ..errors import SceneError
+from ..material import Material
 from .arguments import check_brushes, check_count, check_device, check_material, check_points, check_steps, check_time
 from .clock import DeviceClock
 from .displacement import _as_points, check_precision
@@ -40,8 +44,9 @@ class Simulator:
         graphs: on CUDA, replay each frame's substeps as one captured CUDA graph (see ``advance``).
     """
 
-    def __init__(self, model, *, integrator="rk4", precision="float32", device="cpu", max_iterations=100,
-                 threads=1, graphs=True):
+    def __init__(self, model: BrushModel, *, integrator: str = "rk4", precision: str = "float32",
+                 device: "str | wp.Device" = "cpu", max_iterations: int = 100, threads: int = 1,
+                 graphs: bool = True) -> None:
         check_precision(precision)
         try:
             self.integrator = Integrator(integrator)
@@ -68,36 +73,36 @@ class Simulator:
         self.graphs = bool(graphs)
         self.graph_cache = GraphCache(self.device)
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def close(self):
+    def close(self) -> None:
         """Shut down the CPU thread pool (the simulator stays usable; a later step starts a new one)."""
         self.runner.close()
 
     @property
-    def pin_residuals(self) -> dict:
+    def pin_residuals(self) -> dict[str, float]:
         """Brush name -> max |u| over its ``pins_from`` region relative to the brush's scale."""
         return self.events.pin_residuals
 
-    def state(self, points):
+    def state(self, points: np.ndarray) -> wp.array:
         """A device array (N,) of vec3 holding ``points`` ((N, 3), scene units)."""
         return wp.array(_as_points(points, self.precision.name), dtype=self.precision.vec3, device=self.device)
 
-    def resolve(self, state, t):
+    def resolve(self, state: wp.array, t: float) -> None:
         """Resolve the events starting by time t (anchors, pin regions) from the positions in ``state``."""
         if self.events.resolve(state, t):
             self.segments.clear()
             self.graph_cache.clear()
 
-    def _write_clock(self, entries):
+    def _write_clock(self, entries: Sequence[Sequence[float]]) -> None:
         if self.clock.write(entries):
             self.graph_cache.clear()
 
-    def step(self, state_in, state_out, t, h):
+    def step(self, state_in: wp.array, state_out: wp.array, t: float, h: float) -> None:
         """One step from absolute time t to t + h, written to ``state_out`` (the caller swaps).
 
         The step must not straddle a breakpoint (``advance`` splits steps so that none does).
@@ -109,7 +114,9 @@ class Simulator:
         launch(state_in, state_out, 0)
         self.stepper.check(t, h)
 
-    def advance(self, state, scratch, t0, t1, *, steps, stops=(), on_stop=None):
+    def advance(self, state: wp.array, scratch: wp.array, t0: float, t1: float, *, steps: int,
+                stops: Sequence[float] = (),
+                on_stop: Callable[[float, wp.array], object] | None = None) -> tuple[wp.array, wp.array]:
         """Integrate from t0 to t1 in ``steps`` substeps; returns (state, scratch) after swapping.
 
         ``on_stop(t, state)`` is called at each time of ``stops`` inside (t0, t1] with the state at
@@ -123,19 +130,23 @@ class Simulator:
         """
         plan = self.schedule.substeps(t0, t1, steps)
         pending = sorted(s for s in stops if t0 < s <= t1)
+        if pending and on_stop is None:
+            raise TypeError("advance(): stops inside (t0, t1] need on_stop")
         if not pending and self.graphs and self.device.is_cuda and plan and \
                 self.integrator is not Integrator.IMPLICIT_EULER and self._advance_graph(state, scratch, plan):
             return (state, scratch) if len(plan) % 2 == 0 else (scratch, state)
         for t, h in plan:
             while pending and t >= pending[0] - 1e-12 * max(1.0, abs(pending[0])):
+                assert on_stop is not None  # checked above
                 on_stop(pending.pop(0), state)
             self.step(state, scratch, t, h)
             state, scratch = scratch, state
         for s in pending:
+            assert on_stop is not None  # checked above
             on_stop(s, state)
         return state, scratch
 
-    def _advance_graph(self, state, scratch, plan):
+    def _advance_graph(self, state: wp.array, scratch: wp.array, plan: list[tuple[float, float]]) -> bool:
         """advance() as a CUDA graph; False when the span does not qualify."""
         first, last = (t + 0.5 * h for t, h in (plan[0], plan[-1]))
         self.resolve(state, first)
@@ -146,7 +157,7 @@ class Simulator:
         self._write_clock([entry(segment, t, h) for t, h in plan])
         launches = [self.stepper.launch(*self.segments.stages(t, h)[:2]) for t, h in plan]
 
-        def launch_all():
+        def launch_all() -> None:
             a, b = state, scratch
             for s, launch in enumerate(launches):
                 launch(a, b, s * self.clock.stride)
@@ -155,7 +166,7 @@ class Simulator:
         self.graph_cache.run((k, len(plan), state.ptr, scratch.ptr), launch_all)
         return True
 
-    def velocity(self, state, t, out):
+    def velocity(self, state: wp.array, t: float, out: wp.array) -> None:
         """Write Σ v(x, t) (units/s) at the positions in ``state`` to ``out`` (right-continuous in t)."""
         self.resolve(state, t)
         segment, records, clock_entry = self.segments.stages(t, 0.0)
@@ -163,8 +174,9 @@ class Simulator:
                         out, device=self.device)
 
 
-def integrate(brushes, points, *, material, t0=0.0, t1=None, steps=1, integrator="rk4",
-              precision="float64", device="cpu", max_iterations=100):
+def integrate(brushes: object, points: object, *, material: Material, t0: float = 0.0, t1: float | None = None,
+              steps: int = 1, integrator: str = "rk4", precision: str = "float64", device: "str | wp.Device" = "cpu",
+              max_iterations: int = 100) -> np.ndarray:
     """Move ``points`` through the brushes' velocity fields from t0 to t1 (default: the last event end).
 
     Returns:

@@ -1,12 +1,23 @@
 """One step's launch for each integrator: which kernel runs a segment, and implicit Euler's check."""
 
+from collections.abc import Callable
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import warp as wp
 
 from warp_kelvin.kernels import launch_euler, launch_implicit_euler, launch_rk4, launch_rk4_grabs
 
 from ..errors import ConvergenceError
+
+if TYPE_CHECKING:
+    from .clock import DeviceClock
+    from .packing import Precision
+    from .segments import Segment
+    from .threads import SliceRunner
+
+# launch(state_in, state_out, slot): one step whose times are at clock[slot : slot + 4]
+Launch = Callable[[wp.array, wp.array, int], None]
 
 
 class Integrator(StrEnum):
@@ -36,7 +47,8 @@ class Stepper:
         max_iterations: implicit Euler's cap.
     """
 
-    def __init__(self, integrator, *, precision, mesh_index, clock, runner, scene_size, max_iterations):
+    def __init__(self, integrator: Integrator, *, precision: "Precision", mesh_index: wp.array, clock: "DeviceClock",
+                 runner: "SliceRunner", scene_size: float, max_iterations: int) -> None:
         self.integrator = integrator
         self.mesh_index = mesh_index
         self.clock = clock
@@ -45,34 +57,35 @@ class Stepper:
         self.max_iterations = max_iterations
         self.max_iterations_used = 0
         self.tolerance = precision.scalar(IMPLICIT_RELATIVE_TOLERANCE[precision.name] * max(1.0, float(scene_size)))
-        self.iterations = None
+        self.iterations: wp.array | None = None
         if integrator is Integrator.IMPLICIT_EULER:
             self.iterations = wp.zeros(runner.vertex_count, dtype=wp.int32, device=self.device)
 
-    def launch(self, segment, records):
+    def launch(self, segment: "Segment", records: tuple[wp.array, ...]) -> Launch:
         """``launch(state_in, state_out, slot)`` of one step whose times are at clock[slot : slot + 4]."""
         targets, device, mesh_index, run = segment.targets, self.device, self.mesh_index, self.runner
         if self.integrator is Integrator.IMPLICIT_EULER:
             iterations, cap = self.iterations, self.max_iterations
+            assert iterations is not None  # allocated for implicit Euler
 
-            def launch(a, b, slot):
+            def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_implicit_euler(records, targets, mesh_index[sl], self.clock.array, slot,
                                                      self.tolerance, cap, a[sl], b[sl], iterations[sl],
                                                      device=device))
         elif self.integrator is Integrator.RK4 and segment.grabs is not None and segment.active is None:
             grabs = (segment.grabs,) * 3
 
-            def launch(a, b, slot):
+            def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_rk4_grabs(grabs, self.clock.array, slot, a[sl], b[sl], device=device))
         else:
             kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
 
-            def launch(a, b, slot):
+            def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: kernel(records, targets, mesh_index[sl], self.clock.array, slot, a[sl], b[sl],
                                       device=device))
         return launch
 
-    def check(self, t, h):
+    def check(self, t: float, h: float) -> None:
         """After an implicit Euler step: raise ConvergenceError if a vertex hit the iteration cap."""
         if self.iterations is None:
             return

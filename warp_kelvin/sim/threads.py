@@ -5,6 +5,7 @@ from threads run in parallel and give bitwise the result of one launch. Slice ed
 multiples of the CPU lane kernels' block (16 vertices): every vertex keeps its SIMD lane.
 """
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -22,15 +23,15 @@ class SliceRunner:
         device: the Warp device (CUDA launches are never split).
     """
 
-    def __init__(self, vertex_count, *, threads, device):
+    def __init__(self, vertex_count: int, *, threads: int, device: wp.Device) -> None:
         self.vertex_count = vertex_count
         self.threads = int(threads)
         self.device = device
-        self._pool = None
+        self._pool: ThreadPoolExecutor | None = None
         if self.threads > 1 and not device.is_cuda:
             wp.load_module("warp_kelvin.kernels", device=device, recursive=True)  # before any thread
 
-    def __call__(self, launch):
+    def __call__(self, launch: Callable[[slice], object]) -> None:
         n = self.vertex_count
         if self.threads <= 1 or self.device.is_cuda or n < self.threads * CPU_LANES:
             launch(slice(0, n))
@@ -43,7 +44,7 @@ class SliceRunner:
         for f in futures:
             f.result()
 
-    def close(self):
+    def close(self) -> None:
         """Shut the thread pool down (a later call starts a new one)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
