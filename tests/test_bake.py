@@ -290,3 +290,66 @@ def test_long_bakes_are_saved_periodically(tmp_path):
     wk.bake(wk.Scene.from_dict(scene_dict([TWIST])), tmp_path / "out.usdc", progress=progress, save_every=2)
     assert sizes[1] > 0 and sizes[3] > sizes[1]
     assert [p.name for p in tmp_path.iterdir()] == ["out.usdc"]
+
+
+class RecordingWriter:
+    """A writer of our own (the protocol only): keeps every frame's points per mesh."""
+
+    def __init__(self):
+        self.frames, self.closed = {}, False
+
+    def begin_frame(self, frame, time):
+        self.current = self.frames.setdefault(frame, {})
+
+    def log_mesh(self, mesh, points, *, velocities=None, volume=None):
+        self.current[mesh.name] = np.array(points)
+
+    def end_frame(self):
+        pass
+
+    def close(self):
+        self.closed = True
+
+
+def test_bake_drives_any_writer_frame_by_frame(tmp_path):
+    scene = wk.Scene.from_dict(scene_dict([TWIST]))
+    recorder = RecordingWriter()
+    assert isinstance(recorder, wk.Writer)
+    summary = wk.bake(scene, writer=recorder)
+    assert summary["output"] is None and not recorder.closed  # a caller's writer is left open
+    frames = {frame: points for frame, _, points in wk.simulate(scene)}
+    assert sorted(recorder.frames) == sorted(frames)
+    for frame, meshes in recorder.frames.items():
+        np.testing.assert_array_equal(meshes["bar"], frames[frame][scene.vertex_slices["bar"]])
+    null = wk.WriterNull()
+    wk.bake(scene, writer=null, frames=range(2, 4))
+    assert null.frames == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bake_takes_exactly_one_of_output_and_writer(tmp_path):
+    scene = wk.Scene.from_dict(scene_dict([TWIST]))
+    with pytest.raises(wk.SceneError, match="exactly one of output and writer"):
+        wk.bake(scene)
+    with pytest.raises(wk.SceneError, match="exactly one of output and writer"):
+        wk.bake(scene, tmp_path / "out.usdc", writer=wk.WriterNull())
+    with pytest.raises(wk.SceneError, match="not a writer"):
+        wk.bake(scene, writer=object())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_preview_window_is_a_writer(tmp_path):
+    pytest.importorskip("pyvista")
+    import os
+
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    from warp_kelvin.io.preview import PreviewPyVista
+
+    scene = wk.Scene.from_dict(scene_dict([TWIST]))
+    meshes = [(m.name, m.rest_points, m.face_vertex_counts, m.face_vertex_indices) for m in scene.meshes]
+    window = PreviewPyVista(meshes, off_screen=True, window_size=(160, 128))
+    assert isinstance(window, wk.Writer)
+    wk.bake(scene, writer=window)
+    *_, (_, _, last) = wk.simulate(scene)
+    np.testing.assert_allclose(window.meshes["bar"].points, last, rtol=0, atol=1e-6)
+    window.close()

@@ -3,6 +3,8 @@
 ``import warp_kelvin as wk`` needs only warp and numpy.
 """
 
+from typing import Any
+
 import warp as wp
 
 # Keep stdout clean for machine-readable output (Warp prints its banner otherwise).
@@ -35,9 +37,8 @@ from .material import Material  # noqa: E402
 from .sim.displacement import displacement  # noqa: E402
 from .sim.fitting import FitResult, fit  # noqa: E402
 from .sim.model import BrushModel  # noqa: E402
-from .version import __version__  # noqa: E402
 from .sim.simulator import Integrator, Simulator, integrate  # noqa: E402
-
+from .version import __version__  # noqa: E402
 
 # Imported on first use: they pull in pydantic, pxr or trimesh.
 _LAZY = {
@@ -47,6 +48,7 @@ _LAZY = {
     "bake": ("io.bake", "bake"),
     "WriterUSD": ("io.writers", "WriterUSD"),
     "WriterNull": ("io.writers", "WriterNull"),
+    "Writer": ("io.writers", "Writer"),
     "json_schema": ("scene.schema", "json_schema"),
     "bake_many": ("apps.farm", "bake_many"),
     "Sculptor": ("io.sculpt", "Sculptor"),
@@ -54,7 +56,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 
@@ -92,6 +94,7 @@ __all__ = [
     "SceneError",
     "Sculptor",
     "Simulator",
+    "Writer",
     "WriterNull",
     "WriterUSD",
     "bake",

@@ -15,7 +15,7 @@ import warp as wp
 from ..errors import SceneError
 from ..scene.limits import check_bake, check_finite_frame, estimate
 from ..scene.timeline import Run
-from .writers import WriterUSD
+from .writers import Writer, WriterUSD
 
 USD_OUTPUT_SUFFIXES = (".usd", ".usda", ".usdc")
 HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:64] or "host"
@@ -124,16 +124,19 @@ def _file_system_error(err, output):
     return None
 
 
-def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=False, progress=None, save_every=32,
-         timings=None, limits=True):
-    """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file.
+def bake(scene, output=None, *, writer=None, device=None, frames=None, overlay=False, velocities=False, progress=None,
+         save_every=32, timings=None, limits=True):
+    """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
+    its frames to ``writer``.
 
     Args:
         scene: a ``Scene``.
-        output: target path (``.usdc`` recommended).
+        output: target path (``.usdc`` recommended); or None with ``writer``.
+        writer: any ``Writer`` (``WriterUSD``, ``WriterNull``, the preview's ``PreviewPyVista``)
+            to drive frame by frame instead of writing a file; it is left open (close it yourself).
         device: overrides the scene's device (``cpu``, ``cuda``, ``cuda:N``, ``auto``).
         frames: ``range`` of frames to write (default: all); the simulation starts at frame_start.
-        overlay: write an overlay layer over the single USD source (DESIGN.md).
+        overlay: write an overlay layer over the single USD source (see the README's USD output).
         velocities: also sample ``velocities`` (units per second).
         progress: optional ``callable(done, total)`` called after each written frame.
         save_every: save the stage every this many frames.
@@ -147,70 +150,52 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
         NonFiniteError: a frame's points are not finite; nothing is written.
 
     Returns:
-        dict summary: output, scene, scene_hash, frames, vertices, seconds, device, precision.
+        dict summary: output (None with ``writer``), scene, scene_hash, frames, vertices, seconds,
+        device, precision, pin_residuals.
     """
-    output = _check_output(output, scene, overlay)
+    if (output is None) == (writer is None):
+        raise SceneError("give exactly one of output and writer", key="output" if output is None else "writer",
+                         allowed="an output path, or a writer (wk.WriterUSD, wk.WriterNull, a preview window)")
+    if writer is not None and not isinstance(writer, Writer):
+        raise SceneError("not a writer", key="writer", value=type(writer).__name__,
+                         allowed="an object with begin_frame, log_mesh, end_frame and close")
     frames = scene.frames if frames is None else frames
+    if output is not None:
+        output = _check_output(output, scene, overlay)
     if limits:
         check_bake(scene, estimate(scene, frames, device=device or scene.settings["device"], velocities=velocities),
                    output)
     run = Run(scene, device=device)
     precision = scene.settings["precision"]
-    remove_stale_temps(output)
-    tmp = temp_path(output)
     started = time.perf_counter()
-    velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
     clock = {"kernels": 0.0, "usd": 0.0}
-    try:
-        t0 = time.perf_counter()
-        writer = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
-                           provenance=scene.provenance(device=run.device, precision=precision))
-        clock["usd"] += time.perf_counter() - t0
-        frames_iter = iter(run)
-        while True:
+    if writer is not None:
+        _write_frames(run, frames, writer, velocities=velocities, progress=progress, clock=clock)
+    else:
+        remove_stale_temps(output)
+        tmp = temp_path(output)
+        try:
             t0 = time.perf_counter()
-            step = next(frames_iter, None)
-            if step is None:
-                break
-            frame, t, state = step
-            if frame not in frames:
-                clock["kernels"] += time.perf_counter() - t0
-                continue
-            points = state.numpy().reshape(-1, 3)
-            check_finite_frame(scene, frame, points)
-            if velocity is not None:
-                run.velocity(t, velocity)
-            v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
-            if v is not None:
-                check_finite_frame(scene, frame, v, what="velocities")
-            t1 = time.perf_counter()
-            clock["kernels"] += t1 - t0
-            writer.begin_frame(frame, t)
-            for mesh in scene.meshes:
-                s = scene.vertex_slices[mesh.name]
-                writer.log_mesh(mesh, points[s], velocities=None if v is None else v[s])
-            writer.end_frame()
-            clock["usd"] += time.perf_counter() - t1
-            if progress is not None:
-                progress(frame - frames.start + 1, len(frames))
-            if frame == frames.stop - 1:
-                break
-        t0 = time.perf_counter()
-        writer.close()
-        del writer
-        os.replace(tmp, output)
-        clock["usd"] += time.perf_counter() - t0
-    except BaseException as err:
-        tmp.unlink(missing_ok=True)
-        written = _file_system_error(err, output)
-        if written is not None:
-            raise written from None
-        raise
+            usd = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
+                            provenance=scene.provenance(device=run.device, precision=precision))
+            clock["usd"] += time.perf_counter() - t0
+            _write_frames(run, frames, usd, velocities=velocities, progress=progress, clock=clock)
+            t0 = time.perf_counter()
+            usd.close()
+            del usd
+            os.replace(tmp, output)
+            clock["usd"] += time.perf_counter() - t0
+        except BaseException as err:
+            tmp.unlink(missing_ok=True)
+            written = _file_system_error(err, output)
+            if written is not None:
+                raise written from None
+            raise
     wp.synchronize_device(run.device)
     if timings is not None:
         timings.update(clock)
     return {
-        "output": str(output),
+        "output": None if output is None else str(output),
         "scene": scene.name,
         "scene_hash": scene.hash,
         "frames": [frames.start, frames.stop - 1],
@@ -220,3 +205,39 @@ def bake(scene, output, *, device=None, frames=None, overlay=False, velocities=F
         "precision": precision,
         "pin_residuals": dict(run.simulator.pin_residuals),
     }
+
+
+def _write_frames(run, frames, writer, *, velocities, progress, clock):
+    """Simulate up to the last of ``frames`` and hand each of them to ``writer`` (every frame's points
+    checked finite first); ``clock`` accumulates seconds in ``kernels`` and ``usd`` (the writer)."""
+    scene = run.scene
+    velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
+    frames_iter = iter(run)
+    while True:
+        t0 = time.perf_counter()
+        step = next(frames_iter, None)
+        if step is None:
+            break
+        frame, t, state = step
+        if frame not in frames:
+            clock["kernels"] += time.perf_counter() - t0
+            continue
+        points = state.numpy().reshape(-1, 3)
+        check_finite_frame(scene, frame, points)
+        if velocity is not None:
+            run.velocity(t, velocity)
+        v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
+        if v is not None:
+            check_finite_frame(scene, frame, v, what="velocities")
+        t1 = time.perf_counter()
+        clock["kernels"] += t1 - t0
+        writer.begin_frame(frame, t)
+        for mesh in scene.meshes:
+            s = scene.vertex_slices[mesh.name]
+            writer.log_mesh(mesh, points[s], velocities=None if v is None else v[s])
+        writer.end_frame()
+        clock["usd"] += time.perf_counter() - t1
+        if progress is not None:
+            progress(frame - frames.start + 1, len(frames))
+        if frame == frames.stop - 1:
+            break

@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
     from ..brushes.base import Brush, BrushBase
     from ..brushes.dynamic import DynamicBrush
+    from ..scene.meshes import MeshData
     from ..scene.scene import Scene
 
 MeshTuple = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, rest points, face vertex counts and indices
@@ -182,8 +183,11 @@ class PreviewPyVista:
     def begin_frame(self, frame: int, time: float) -> None:
         self.text.SetText(2, f"frame {frame}   t = {time:.3f} s")
 
-    def log_mesh(self, name: str, points: np.ndarray, *, volume: np.ndarray | None = None) -> None:
-        """Update one mesh: (n, 3) points; ``volume`` (n,) det ∂x/∂X when the quantity is volume."""
+    def log_mesh(self, mesh: "MeshData | str", points: np.ndarray, *, velocities: np.ndarray | None = None,
+                 volume: np.ndarray | None = None) -> None:
+        """Update one mesh (a ``MeshData`` or its name): (n, 3) points; ``volume`` (n,) det ∂x/∂X when
+        the quantity is volume; ``velocities`` are not drawn."""
+        name = mesh if isinstance(mesh, str) else mesh.name
         live = self.meshes[name]
         live.points[:] = points
         if self.quantity == "displacement":

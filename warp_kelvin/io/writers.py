@@ -1,10 +1,16 @@
-"""Writers: where simulated frames go. One interface: begin_frame, log_mesh, end_frame, close."""
+"""Writers: where simulated frames go. One protocol, ``Writer``: begin_frame, log_mesh, end_frame, close.
+
+``WriterUSD`` writes USD time samples, ``WriterNull`` discards the frames, and the preview window
+(``warp_kelvin.io.preview.PreviewPyVista``) draws them; ``wk.bake(scene, writer=w)`` drives any of
+them.
+"""
 
 import hashlib
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..scene.meshes import apply, vertex_normals
+from ..scene.meshes import MeshData, apply, vertex_normals
 
 # A save of a .usdc rewrites every sampled attribute's time-sample index (about 16 bytes per sample
 # written so far) after the data it appends: saving only once the unsaved samples are this many
@@ -14,19 +20,43 @@ SAVE_INDEX_RATIO = 4
 INDEX_BYTES_PER_SAMPLE = 16
 
 
+@runtime_checkable
+class Writer(Protocol):
+    """Where a simulation's frames go, frame by frame: ``begin_frame``, one ``log_mesh`` per mesh,
+    ``end_frame``; ``close`` when the last frame is in.
+
+    ``log_mesh`` takes the mesh (a scene's ``MeshData``; the preview also takes a mesh name), its
+    (n, 3) world-space points, and optionally its (n, 3) velocities in units per second and its
+    (n,) local volume ratio det ∂x/∂X. A writer uses what it can show and ignores the rest.
+    """
+
+    def begin_frame(self, frame: int, time: float) -> None: ...
+
+    def log_mesh(self, mesh: "MeshData", points: np.ndarray, *, velocities: np.ndarray | None = None,
+                 volume: np.ndarray | None = None) -> None: ...
+
+    def end_frame(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class WriterNull:
-    """Discards every frame (benchmarks, dry runs)."""
+    """Discards every frame (benchmarks, dry runs); counts them in ``frames``."""
 
-    def begin_frame(self, frame, time):
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def begin_frame(self, frame: int, time: float) -> None:
         pass
 
-    def log_mesh(self, mesh, points, *, velocities=None):
+    def log_mesh(self, mesh: "MeshData", points: np.ndarray, *, velocities: np.ndarray | None = None,
+                 volume: np.ndarray | None = None) -> None:
         pass
 
-    def end_frame(self):
-        pass
+    def end_frame(self) -> None:
+        self.frames += 1
 
-    def close(self):
+    def close(self) -> None:
         pass
 
 
@@ -126,13 +156,14 @@ class WriterUSD:
     def begin_frame(self, frame, time):
         self._time = self._Usd.TimeCode(frame)
 
-    def log_mesh(self, mesh, points, *, velocities=None):
+    def log_mesh(self, mesh, points, *, velocities=None, volume=None):
         """Sample one mesh at the current frame.
 
         Args:
             mesh: its ``MeshData``.
             points: (n, 3) world-space positions of its vertices.
             velocities: optional (n, 3) velocities, units per second.
+            volume: ignored (the USD output holds no volume ratio).
         """
         from pxr import Vt
 

@@ -125,7 +125,7 @@ def describe(cost: dict[str, Any]) -> str:
             f"~{_bytes(cost['output_bytes'])} of output")
 
 
-def check_bake(scene: "Scene", cost: dict[str, Any], output: str | Path) -> None:
+def check_bake(scene: "Scene", cost: dict[str, Any], output: str | Path | None) -> None:
     """Refuse a bake whose estimate ``cost`` exceeds a work or size limit, or cannot fit its disk or memory."""
     hint = "; pass --no-limits (wk.bake(..., limits=False)) to bake it anyway"
     where = str(scene.file) if scene.file is not None else None
@@ -143,9 +143,12 @@ def check_bake(scene: "Scene", cost: dict[str, Any], output: str | Path) -> None
         if not ok:
             raise SceneError(f"too large to bake: {amount}{hint}", file=where, key=key,
                              **({} if key is None else {"value": value}))
-    folder = Path(output).resolve().parent
-    free = shutil.disk_usage(folder).free
-    if cost["output_bytes"] > free:
+    if output is None:  # frames handed to a writer: no file of ours to fit on a disk
+        free = None
+    else:
+        folder = Path(output).resolve().parent
+        free = shutil.disk_usage(folder).free
+    if free is not None and cost["output_bytes"] > free:
         raise SceneError(f"the output would need ~{_bytes(cost['output_bytes'])}, {folder} has "
                          f"{_bytes(free)} free{hint}", file=where, key="output", value=str(output))
     memory = available_memory()
