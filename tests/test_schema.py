@@ -202,3 +202,22 @@ def test_readme_lists_every_section_key(schema):
     for section, name in SECTIONS.items():
         for key in schema["$defs"][name]["properties"]:
             assert f"| `{key}` |" in scenes, f"{section}.{key} missing from the README"
+
+
+def test_scene_settings_are_a_typed_object_with_the_schema_keys():
+    """``scene.settings`` is a frozen SceneSettings whose fields are exactly the [scene] keys, with the
+    same defaults."""
+    import dataclasses
+
+    from warp_kelvin.scene.scene import SceneSettings
+    from warp_kelvin.scene.schema import SceneSection
+
+    fields = {f.name: f.default for f in dataclasses.fields(SceneSettings)}
+    assert set(fields) == set(SceneSection.model_fields)
+    for key, info in SceneSection.model_fields.items():
+        if key != "name":  # None in the schema: the default name is the file's stem
+            assert fields[key] == info.default, key
+    scene = wk.Scene.from_dict({"mesh": [{"primitive": "box"}], "scene": {"fps": 30.0}})
+    assert isinstance(scene.settings, SceneSettings) and scene.settings.fps == 30.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        scene.settings.fps = 1.0  # type: ignore[misc]

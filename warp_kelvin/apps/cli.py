@@ -151,8 +151,8 @@ def _check(args):
 
     scene = _load(args.scene)
     s = scene.settings
-    print(f"scene {scene.name!r}: frames {s['frame_start']}–{s['frame_end']} at {s['fps']:g} fps, "
-          f"{s['substeps']} substeps, {s['integrator']}, {s['precision']}, device {s['device']}")
+    print(f"scene {scene.name!r}: frames {s.frame_start}–{s.frame_end} at {s.fps:g} fps, "
+          f"{s.substeps} substeps, {s.integrator}, {s.precision}, device {s.device}")
     m = scene.material
     print(f"material: shear_modulus {m.shear_modulus:g}, poisson_ratio {m.poisson_ratio:g}, density {m.density:g}")
     for mesh in scene.meshes:
@@ -167,7 +167,7 @@ def _check(args):
             print(f"warning: brush {i}{label}: {warning}")
     for note in scene.notes or ():
         print(f"note: {note}")
-    cost = estimate(scene, scene.frames, device=s["device"])
+    cost = estimate(scene, scene.frames, device=s.device)
     print(f"estimate: {describe(cost)}")
     try:
         check_bake(scene, cost, Path.cwd() / (scene.name + ".usdc"))

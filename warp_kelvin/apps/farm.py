@@ -217,7 +217,7 @@ def bake_shot(shot, out_dir, force):
         if not force and up_to_date(out, scene):
             row["status"] = "skipped"
         else:
-            bake(scene, out, device=_worker_device(scene.settings["device"]))
+            bake(scene, out, device=_worker_device(scene.settings.device))
             row["status"] = "baked"
     except Exception as err:  # a failing shot is reported, not raised: the others go on
         row["error"] = f"{type(err).__name__}: {err}" if not isinstance(err, SceneError) else str(err)

@@ -163,10 +163,10 @@ def bake(scene, output=None, *, writer=None, device=None, frames=None, overlay=F
     if output is not None:
         output = _check_output(output, scene, overlay)
     if limits:
-        check_bake(scene, estimate(scene, frames, device=device or scene.settings["device"], velocities=velocities),
+        check_bake(scene, estimate(scene, frames, device=device or scene.settings.device, velocities=velocities),
                    output)
     run = Run(scene, device=device)
-    precision = scene.settings["precision"]
+    precision = scene.settings.precision
     started = time.perf_counter()
     clock = {"kernels": 0.0, "usd": 0.0}
     if writer is not None:

@@ -256,7 +256,7 @@ class SceneFrames:
 
         self.scene = scene
         self.frames = list(scene.frames)
-        self.fps = float(scene.settings["fps"])
+        self.fps = float(scene.settings.fps)
         n = scene.vertex_count
         self.h = 1e-3 * max(1e-9, float(np.ptp(scene.rest_points(), axis=0).max())) if probes else None
         run = Run(scene, device=device, probe_spacing=self.h)
@@ -268,7 +268,7 @@ class SceneFrames:
 
     @property
     def up_axis(self) -> str:
-        return self.scene.settings["up_axis"]
+        return self.scene.settings.up_axis
 
     def meshes(self) -> list[MeshTuple]:
         return [(m.name, m.rest_points, m.face_vertex_counts, m.face_vertex_indices) for m in self.scene.meshes]

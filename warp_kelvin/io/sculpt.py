@@ -136,7 +136,7 @@ class Sculptor:
                                           position=(10, 8), font_size=7, color="#333333", font_file=font)
 
     def _frame_camera(self) -> None:
-        direction, up = VIEW_DIRECTIONS["Z" if self.session.scene.settings["up_axis"] == "Z" else "Y"]
+        direction, up = VIEW_DIRECTIONS["Z" if self.session.scene.settings.up_axis == "Z" else "Y"]
         lo, hi = self.rest.min(axis=0), self.rest.max(axis=0)
         centre = 0.5 * (lo + hi)
         camera = self.plotter.camera

@@ -79,8 +79,8 @@ class SculptSession:
         self.scene = Scene.from_dict(self.raw, file=self.source if self.source.suffix == ".toml" else None,
                                      base_dir=self.base_dir)
         self.stroke_frames = stroke_frames
-        self.fps = float(self.scene.settings["fps"])
-        self.frame_start = self.scene.settings["frame_start"]
+        self.fps = float(self.scene.settings.fps)
+        self.frame_start = self.scene.settings.frame_start
         self.rest = self.scene.rest_points()
         self.full_rerun = bool(closed_form_brushes(self.scene.brushes))
         self.first_offset = self._first_offset()
@@ -96,7 +96,7 @@ class SculptSession:
         after every (finite) event end of its own brushes."""
         s = self.scene.settings
         ends = [b.end for b in self.scene.brushes if not b.dynamic and math.isfinite(b.end)]
-        return max(s["frame_end"] - s["frame_start"], max((math.ceil(e * self.fps - 1e-9) for e in ends), default=0))
+        return max(s.frame_end - s.frame_start, max((math.ceil(e * self.fps - 1e-9) for e in ends), default=0))
 
     def timing(self, index: int) -> tuple[float, float]:
         """(start, duration) in seconds of stroke ``index``: on frame boundaries, one after the other."""
@@ -173,13 +173,13 @@ class SculptSession:
             return points, None
         _, previous = self._commits[len(tables) - 1]
         assert previous is not None  # every commit keeps its state unless full_rerun
-        sim = Simulator(brush_model(scene), integrator=settings["integrator"], precision=settings["precision"],
+        sim = Simulator(brush_model(scene), integrator=settings.integrator, precision=settings.precision,
                         device=_device(scene))
         state, scratch = _copy(previous), _copy(previous)
         with sim:
             for frame in range(self._end_of(len(tables) - 1) + 1, self._end_of(len(tables)) + 1):
                 state, scratch = sim.advance(state, scratch, scene.time_of(frame - 1), scene.time_of(frame),
-                                             steps=settings["substeps"])
+                                             steps=settings.substeps)
         return state.numpy().reshape(-1, 3).astype(np.float64), state
 
     def _end_of(self, count: int) -> int:
@@ -254,7 +254,7 @@ def _takes_pins(table: Mapping[str, Any]) -> bool:
 
 
 def _device(scene: Scene) -> "wp.Device":
-    return resolve_device(scene.settings["device"])
+    return resolve_device(scene.settings.device)
 
 
 def _copy(state: "wp.array") -> "wp.array":

@@ -103,14 +103,14 @@ class WriterUSD:
         layer.customLayerData = data
         self.stage.SetStartTimeCode(frames.start)
         self.stage.SetEndTimeCode(frames.stop - 1)
-        self.stage.SetTimeCodesPerSecond(scene.settings["fps"])
-        self.stage.SetFramesPerSecond(scene.settings["fps"])
+        self.stage.SetTimeCodesPerSecond(scene.settings.fps)
+        self.stage.SetFramesPerSecond(scene.settings.fps)
         self._meshes = {}
         if overlay:
             self._open_overlay(path)
         else:
-            UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y if scene.settings["up_axis"] == "Y" else UsdGeom.Tokens.z)
-            UsdGeom.SetStageMetersPerUnit(self.stage, scene.settings["meters_per_unit"])
+            UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y if scene.settings.up_axis == "Y" else UsdGeom.Tokens.z)
+            UsdGeom.SetStageMetersPerUnit(self.stage, scene.settings.meters_per_unit)
             world = UsdGeom.Xform.Define(self.stage, "/World")
             self.stage.SetDefaultPrim(world.GetPrim())
             for mesh in scene.meshes:

@@ -103,11 +103,11 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
         stage), ``output_bytes`` (the USD file), ``memory_bytes`` (host memory while baking).
     """
     s = scene.settings
-    simulated = frames.stop - s["frame_start"]  # the simulation starts at frame_start
+    simulated = frames.stop - s.frame_start  # the simulation starts at frame_start
     written = frames.stop - frames.start
-    steps = max(simulated - 1, 0) * s["substeps"]
+    steps = max(simulated - 1, 0) * s.substeps
     n = scene.vertex_count
-    evaluations = n * max(len(scene.brushes), 1) * steps * STAGES[s["integrator"]]
+    evaluations = n * max(len(scene.brushes), 1) * steps * STAGES[s.integrator]
     per_vertex = POINT_BYTES * (1 + bool(velocities)) + sum(POINT_BYTES * m.vertex_count for m in scene.meshes
                                                              if m.has_normals) / max(n, 1)
     attributes = 2 + bool(velocities) + any(m.has_normals for m in scene.meshes)
@@ -132,9 +132,9 @@ def check_bake(scene: "Scene", cost: dict[str, Any], output: str | Path | None) 
     s = scene.settings
     device = cost["device"]
     checks = [
-        (cost["frames"] <= MAX_FRAMES, "scene.frame_end", s["frame_end"],
+        (cost["frames"] <= MAX_FRAMES, "scene.frame_end", s.frame_end,
          f"{cost['frames']:,} frames to simulate (limit {MAX_FRAMES:,})"),
-        (cost["steps"] <= MAX_STEPS, "scene.substeps", s["substeps"],
+        (cost["steps"] <= MAX_STEPS, "scene.substeps", s.substeps,
          f"{cost['steps']:,} integration steps (limit {MAX_STEPS:,})"),
         (cost["evaluations"] <= MAX_EVALUATIONS[device], None, None,
          f"~{cost['evaluations']:.3g} brush evaluations (limit {MAX_EVALUATIONS[device]:.0e} on {device})"),
@@ -168,7 +168,7 @@ def check_finite_frame(scene: "Scene", frame: int, points: np.ndarray, *, what: 
     if finite.all():
         return
     t = scene.time_of(frame)
-    t_prev = scene.time_of(max(frame - 1, scene.settings["frame_start"]))
+    t_prev = scene.time_of(max(frame - 1, scene.settings.frame_start))
     active = [(i, b.name) for i, b in enumerate(scene.brushes)
               if b.start <= t and (b.dynamic or b.end > t_prev)]
     names = ", ".join(f"brush {i}" + (f" ({name!r})" if name else "") for i, name in active) or "no brush"

@@ -99,12 +99,42 @@ def _pydantic_error(err: "pydantic.ValidationError", raw: Any, file: str | None)
     return SceneError("invalid value", file=file, key=key, value=first.get("input"), allowed=allowed)
 
 
+@dataclass(frozen=True)
+class SceneSettings:
+    """The ``[scene]`` table, validated, with its defaults filled in.
+
+    Attributes:
+        format: the scene format version (1).
+        name: the scene's name (default: the file's stem): the default output is ``<name>.usdc``.
+        fps: frames per second; frame f is at t = (f − frame_start)/fps seconds.
+        frame_start, frame_end: the frame range, inclusive; frame_start is the rest pose.
+        substeps: integration steps per frame (also cut at every breakpoint).
+        integrator: ``euler``, ``rk4`` or ``implicit-euler``.
+        precision: ``float32`` or ``float64``.
+        device: ``cpu``, ``cuda``, ``cuda:N`` or ``auto``.
+        up_axis: ``Y`` or ``Z``.
+        meters_per_unit: the stage's scale.
+    """
+
+    format: int = 1
+    name: str = "scene"
+    fps: float = 24.0
+    frame_start: int = 1
+    frame_end: int = 48
+    substeps: int = 4
+    integrator: str = "rk4"
+    precision: str = "float32"
+    device: str = "cpu"
+    up_axis: str = "Y"
+    meters_per_unit: float = 1.0
+
+
 @dataclass
 class Scene:
     """A validated scene.
 
     Attributes:
-        settings: the ``[scene]`` table with defaults filled in (dict).
+        settings: the ``[scene]`` table with defaults filled in (``SceneSettings``).
         material: ``wk.Material``.
         meshes: list of ``MeshData`` in scene order.
         brushes: the brush events, in file order.
@@ -115,7 +145,7 @@ class Scene:
         notes: what loading changed that the user should know (names made valid), one line each.
     """
 
-    settings: dict
+    settings: "SceneSettings"
     material: Material
     meshes: list
     brushes: list
@@ -141,19 +171,20 @@ class Scene:
             model = SceneFile.model_validate(d)
         except ValidationError as err:
             raise _pydantic_error(err, d, where) from None
-        settings = model.scene.model_dump()
-        if settings["name"] is None:
-            settings["name"] = Path(file).stem if file is not None else "scene"
-        if not is_plain_name(settings["name"]):
+        values = model.scene.model_dump()
+        if values["name"] is None:
+            values["name"] = Path(file).stem if file is not None else "scene"
+        settings = SceneSettings(**values)
+        if not is_plain_name(settings.name):
             raise SceneError("the scene name names the output file, so it must be a plain file name", file=where,
-                             key="scene.name", value=settings["name"], allowed=PLAIN_NAME_RULE)
-        if settings["frame_end"] < settings["frame_start"]:
+                             key="scene.name", value=settings.name, allowed=PLAIN_NAME_RULE)
+        if settings.frame_end < settings.frame_start:
             raise SceneError("frame_end is before frame_start", file=where, key="scene.frame_end",
-                             value=settings["frame_end"], allowed=f"≥ frame_start ({settings['frame_start']})")
+                             value=settings.frame_end, allowed=f"≥ frame_start ({settings.frame_start})")
         from .timeline import resolve_device
 
         try:
-            resolve_device(settings["device"])
+            resolve_device(settings.device)
         except SceneError as err:
             raise err.located(file=where) from None
         material = Material(**model.material.model_dump())
@@ -164,8 +195,8 @@ class Scene:
         meshes = []
         for i, spec in enumerate(specs):
             try:
-                meshes.append(load_mesh(spec, base_dir=base, key=f"mesh[{i}]", up_axis=settings["up_axis"],
-                                        meters_per_unit=settings["meters_per_unit"]))
+                meshes.append(load_mesh(spec, base_dir=base, key=f"mesh[{i}]", up_axis=settings.up_axis,
+                                        meters_per_unit=settings.meters_per_unit))
             except SceneError as err:
                 raise err.located(file=where) from None
         slices, offset = {}, 0
@@ -186,7 +217,7 @@ class Scene:
                 raise err.located(file=where, brush=(i, table.get("name"))) from None
             brushes.append(brush)
         resolved = {
-            "scene": settings,
+            "scene": dataclasses.asdict(settings),
             "material": model.material.model_dump(),
             "mesh": [_resolved_mesh(spec, base) for spec in specs],
             "brush": [_resolved_brush(brush, table) for brush, table in zip(brushes, model.brush)],
@@ -198,7 +229,7 @@ class Scene:
 
     @property
     def name(self) -> str:
-        return self.settings["name"]
+        return self.settings.name
 
     @property
     def vertex_count(self) -> int:
@@ -206,11 +237,11 @@ class Scene:
 
     @property
     def frames(self) -> range:
-        return range(self.settings["frame_start"], self.settings["frame_end"] + 1)
+        return range(self.settings.frame_start, self.settings.frame_end + 1)
 
     def time_of(self, frame: int) -> float:
         """t = (frame − frame_start)/fps, seconds."""
-        return (frame - self.settings["frame_start"]) / self.settings["fps"]
+        return (frame - self.settings.frame_start) / self.settings.fps
 
     def rest_points(self) -> np.ndarray:
         """(N, 3) float64 rest positions of every mesh, in scene order."""

@@ -43,7 +43,7 @@ class Run:
     def __init__(self, scene: "Scene", *, device: "str | wp.Device | None" = None,
                  probe_spacing: float | None = None) -> None:
         self.scene = scene
-        self.device = resolve_device(device, key="device") if device else resolve_device(scene.settings["device"])
+        self.device = resolve_device(device, key="device") if device else resolve_device(scene.settings.device)
         rest = scene.rest_points()
         mesh_index = scene.mesh_index()
         if probe_spacing is not None:
@@ -52,7 +52,7 @@ class Run:
             mesh_index = np.concatenate([mesh_index, np.repeat(mesh_index, 6)])
         settings = scene.settings
         self.simulator = Simulator(brush_model(scene, rest=rest, mesh_index=mesh_index),
-                                   integrator=settings["integrator"], precision=settings["precision"],
+                                   integrator=settings.integrator, precision=settings.precision,
                                    device=self.device)
         self.state = self.simulator.state(rest)
         self._scratch = self.simulator.state(rest)
@@ -64,7 +64,7 @@ class Run:
 
     def __iter__(self) -> Iterator[tuple[int, float, wp.array]]:
         scene, sim = self.scene, self.simulator
-        substeps = scene.settings["substeps"]
+        substeps = scene.settings.substeps
         onsets = self.dynamics.onsets if self.dynamics is not None else []
         previous = None
         try:
