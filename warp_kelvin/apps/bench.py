@@ -16,16 +16,22 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import warp as wp
+
 from warp_kelvin.kernels import launch_evaluate_grabs
 
 from ..brushes import DynamicAffine, DynamicGrab, KelvinletGrab
 from ..material import Material
-from ..sim.packing import PRECISIONS, grabs_to_device, pack
 from ..sim.model import BrushModel
+from ..sim.packing import PRECISIONS, grabs_to_device, pack
 from ..sim.simulator import Simulator
+
+if TYPE_CHECKING:
+    from ..scene.scene import Scene
 
 MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
 H = 1.0 / 96.0
@@ -53,7 +59,7 @@ QUICK = {
 }
 
 
-def _median_time(fn, repeats):
+def _median_time(fn: Callable[[], object], repeats: int) -> float:
     fn()  # warm-up (compiles or loads the kernels)
     times = []
     for _ in range(repeats):
@@ -63,7 +69,7 @@ def _median_time(fn, repeats):
     return statistics.median(times)
 
 
-def _graph_median(one, device, repeats):
+def _graph_median(one: Callable[[], object], device: "str | wp.Device", repeats: int) -> float:
     """Median seconds of ``one()`` (CUDA work, no host syncs) as one of GRAPH_STEPS calls captured
     once and replayed as a CUDA graph."""
     one()  # loads the modules before the capture
@@ -71,14 +77,14 @@ def _graph_median(one, device, repeats):
         for _ in range(GRAPH_STEPS):
             one()
 
-    def run():
+    def run() -> None:
         wp.capture_launch(capture.graph)
         wp.synchronize_device(device)
 
     return _median_time(run, repeats) / GRAPH_STEPS
 
 
-def _problem(n, b, seed=0):
+def _problem(n: int, b: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     return rng.random((n, 3)), rng.random((b, 3)), rng.normal(size=(b, 3))
 
@@ -86,7 +92,7 @@ def _problem(n, b, seed=0):
 # -- the NumPy baseline, written as a user would -------------------------------------------------------
 
 
-def numpy_field(x, centers, forces, eps, a, b):
+def numpy_field(x: np.ndarray, centers: np.ndarray, forces: np.ndarray, eps: float, a: float, b: float) -> np.ndarray:
     """Σ of regularized grabs at x (N, 3), float64."""
     u = np.zeros_like(x)
     for c, f in zip(centers, forces):
@@ -99,7 +105,8 @@ def numpy_field(x, centers, forces, eps, a, b):
     return u
 
 
-def numpy_rk4_step(x, centers, forces, eps, a, b, h):
+def numpy_rk4_step(x: np.ndarray, centers: np.ndarray, forces: np.ndarray, eps: float, a: float, b: float,
+                   h: float) -> np.ndarray:
     k1 = numpy_field(x, centers, forces, eps, a, b)
     k2 = numpy_field(x + 0.5 * h * k1, centers, forces, eps, a, b)
     k3 = numpy_field(x + 0.5 * h * k2, centers, forces, eps, a, b)
@@ -110,7 +117,7 @@ def numpy_rk4_step(x, centers, forces, eps, a, b, h):
 LIBIGL_TIMEOUT_S = 60
 
 
-def _igl_median(n, b, repeats, *, timeout):
+def _igl_median(n: int, b: int, repeats: int, *, timeout: float) -> float | None:
     """Median seconds of igl.kelvinlets over b brushes, in a subprocess (it can stall; see README)."""
     code = f"""
 import statistics, time, numpy as np, igl
@@ -137,12 +144,12 @@ print(statistics.median(times))
 # -- workloads -------------------------------------------------------------------------------------------
 
 
-def _field_brushes(centers, forces):
+def _field_brushes(centers: np.ndarray, forces: np.ndarray) -> list[KelvinletGrab]:
     return [KelvinletGrab(center=tuple(c), radius=RADIUS, force=tuple(f)) for c, f in zip(centers, forces)]
 
 
-def _dynamic_brushes(centers, forces):
-    out = []
+def _dynamic_brushes(centers: np.ndarray, forces: np.ndarray) -> list[DynamicGrab | DynamicAffine]:
+    out: list[DynamicGrab | DynamicAffine] = []
     for i, (c, f) in enumerate(zip(centers, forces)):
         if i % 2 == 0:
             out.append(DynamicGrab(center=tuple(c), radius=RADIUS, force=tuple(f)))
@@ -151,12 +158,13 @@ def _dynamic_brushes(centers, forces):
     return out
 
 
-def _warp_step(brushes, x, *, device, precision, threads, t):
+def _warp_step(brushes: list[Any], x: np.ndarray, *, device: str, precision: str, threads: int,
+               t: float) -> tuple[Callable[[], None], Callable[[], np.ndarray]]:
     sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision, device=device,
                     threads=threads)
     a, b = sim.state(x), sim.state(x)
 
-    def run():
+    def run() -> None:
         sim.step(a, b, t, H)
         wp.synchronize_device(sim.device)
 
@@ -164,16 +172,17 @@ def _warp_step(brushes, x, *, device, precision, threads, t):
 
 
 
-def _warp_graph_frame(brushes, x, *, precision, t, graphs=True):
+def _warp_graph_frame(brushes: list[Any], x: np.ndarray, *, precision: str, t: float,
+                      graphs: bool = True) -> tuple[Callable[..., None], Callable[[], np.ndarray]]:
     """(run, read): ``run(frames=1)`` advances that many frames of GRAPH_STEPS substeps through
     ``Simulator.advance`` on CUDA, launched back to back, then synchronizes (frames replay as CUDA
     graphs once captured; ``graphs=False`` launches every substep from Python)."""
     sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision,
                     device="cuda:0", graphs=graphs)
     a, b = sim.state(x), sim.state(x)
-    result = {}
+    result: dict[str, wp.array] = {}
 
-    def run(frames=1):
+    def run(frames: int = 1) -> None:
         for _ in range(frames):
             result["state"], _ = sim.advance(a, b, t, t + GRAPH_STEPS * H, steps=GRAPH_STEPS)
         wp.synchronize_device(sim.device)
@@ -181,7 +190,7 @@ def _warp_graph_frame(brushes, x, *, precision, t, graphs=True):
     return run, lambda: result["state"].numpy().reshape(-1, 3)
 
 
-def run_displacement(backend, n, b, *, precision="float32", repeats=5):
+def run_displacement(backend: str, n: int, b: int, *, precision: str = "float32", repeats: int = 5) -> dict[str, Any]:
     """One pass of the summed displacement of b plain grabs over n points (the kernel behind
     ``wk.displacement``; one evaluation per vertex and brush), device arrays in and out. On CUDA,
     timed per pass of GRAPH_STEPS passes replayed as a CUDA graph."""
@@ -193,13 +202,13 @@ def run_displacement(backend, n, b, *, precision="float32", repeats=5):
     points = wp.array(x.astype(dtype), dtype=vec, device=device)
     out = wp.zeros_like(points)
 
-    def one():
+    def one() -> None:
         launch_evaluate_grabs(grabs, 0.0, points, out, device=device)
 
     if device.is_cuda:
         median = _graph_median(one, device, repeats)
     else:
-        def run():
+        def run() -> None:
             one()
             wp.synchronize_device(device)
 
@@ -210,14 +219,16 @@ def run_displacement(backend, n, b, *, precision="float32", repeats=5):
             "evals_per_s": n * b / median, "bytes_per_s": 2 * vec_bytes * n / median}
 
 
-def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
+def run_workload(workload: str, backend: str, n: int, b: int, *, precision: str = "float32",
+                 repeats: int = 5) -> dict[str, Any] | None:
     """One (workload, backend, size) measurement -> result dict (None when the backend is absent)."""
     if backend == "warp-cuda" and not wp.is_cuda_available():
         return None
     if workload == "displacement":
         return run_displacement(backend, n, b, precision=precision, repeats=repeats)
     x, centers, forces = _problem(n, b)
-    result = {"workload": workload, "backend": backend, "vertices": n, "brushes": b, "precision": precision}
+    result: dict[str, Any] = {"workload": workload, "backend": backend, "vertices": n, "brushes": b,
+                              "precision": precision}
     if backend == "numpy":
         result["precision"] = "float64"
         median = _median_time(lambda: numpy_rk4_step(x, centers, forces, RADIUS, MATERIAL.a, MATERIAL.b, H), repeats)
@@ -228,16 +239,17 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
             return None
         result["precision"] = "float64"
         result["note"] = "igl.kelvinlets per brush (its own integrator and calibration)"
-        median = _igl_median(n, b, repeats, timeout=LIBIGL_TIMEOUT_S)
-        if median is None:
+        igl_median = _igl_median(n, b, repeats, timeout=LIBIGL_TIMEOUT_S)
+        if igl_median is None:
             result.update(median_s=None, evals_per_s=None,
                           note=f"igl.kelvinlets did not return within {LIBIGL_TIMEOUT_S} s")
             return result
+        median = igl_median
     else:
         device = "cuda:0" if backend == "warp-cuda" else "cpu"
         if backend == "warp-cuda" and not wp.is_cuda_available():
             return None
-        threads = os.cpu_count() if backend == "warp-cpu-threads" else 1
+        threads = (os.cpu_count() or 1) if backend == "warp-cpu-threads" else 1  # cpu_count() may be None
         brushes = (_field_brushes if workload == "field" else _dynamic_brushes)(centers, forces)
         t = 0.0 if workload == "field" else 0.5
         run, read = _warp_step(brushes, x, device=device, precision=precision, threads=threads, t=t)
@@ -265,7 +277,7 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
                 for _ in range(3):
                     check()
                 results.append(read_check())
-            result["graph_bitwise_identical"] = bool(np.array_equal(*results))
+            result["graph_bitwise_identical"] = bool(np.array_equal(results[0], results[1]))
         result["threads"] = threads
         result["device"] = str(wp.get_device(device).name) if backend == "warp-cuda" else platform.processor()
         if backend == "warp-cpu-threads":
@@ -283,7 +295,7 @@ def run_workload(workload, backend, n, b, *, precision="float32", repeats=5):
     return result
 
 
-def copy_bandwidth(n=16_000_000, *, device="cuda:0", repeats=10):
+def copy_bandwidth(n: int = 16_000_000, *, device: str = "cuda:0", repeats: int = 10) -> dict[str, Any]:
     """Device-to-device copy of n vec3f: (read + write) bytes per second, timed like the CUDA
     field steps (GRAPH_STEPS copies replayed as a CUDA graph, per copy)."""
     src = wp.zeros(n, dtype=wp.vec3f, device=device)
@@ -296,7 +308,7 @@ def copy_bandwidth(n=16_000_000, *, device="cuda:0", repeats=10):
 # -- bake ----------------------------------------------------------------------------------------------
 
 
-def _dense_showcase(vertex_target, frames, workdir):
+def _dense_showcase(vertex_target: int, frames: int, workdir: str) -> "Scene":
     """The showcase scene on the bunny subdivided to about ``vertex_target`` vertices (midpoint
     subdivision keeps the original vertices first, so the showcase's anchors stay valid)."""
     import tomllib
@@ -323,7 +335,7 @@ def _dense_showcase(vertex_target, frames, workdir):
     return Scene.from_dict(data, base_dir=workdir)
 
 
-def _peak_rss_bytes():
+def _peak_rss_bytes() -> int:
     """This process's peak resident memory. VmHWM, not getrusage: Linux carries ru_maxrss across
     fork and exec, so a child of a large parent would report the parent's size."""
     import resource
@@ -338,7 +350,7 @@ def _peak_rss_bytes():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def bake_child(vertex_target, frames):
+def bake_child(vertex_target: int, frames: int) -> None:
     """Run in a fresh process: bake, and print timings and the peak resident memory as JSON."""
     import tempfile
 
@@ -346,7 +358,7 @@ def bake_child(vertex_target, frames):
 
     with tempfile.TemporaryDirectory() as workdir:
         scene = _dense_showcase(vertex_target, frames, workdir)
-        timings = {}
+        timings: dict[str, float] = {}
         summary = bake(scene, os.path.join(workdir, "out.usdc"), timings=timings)
         size = os.path.getsize(os.path.join(workdir, "out.usdc"))
     peak = _peak_rss_bytes()
@@ -358,7 +370,7 @@ def bake_child(vertex_target, frames):
                       "peak_rss_bytes": peak, "output_bytes": size}))
 
 
-def run_bake(vertex_target, frames):
+def run_bake(vertex_target: int, frames: int) -> dict[str, Any]:
     out = subprocess.run([sys.executable, "-m", "warp_kelvin", "bench", "--bake-child", str(vertex_target),
                           str(frames)], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -367,15 +379,15 @@ def run_bake(vertex_target, frames):
 # -- driver ----------------------------------------------------------------------------------------------
 
 
-def machine_info():
-    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+def machine_info() -> dict[str, Any]:
+    info: dict[str, Any] = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpu_count": os.cpu_count(), "python": platform.python_version()}
     if wp.is_cuda_available():
         info["gpu"] = wp.get_device("cuda:0").name
     return info
 
 
-def versions():
+def versions() -> dict[str, str]:
     from ..version import __version__
 
     out = {"warp-kelvin": __version__, "warp": wp.config.version, "numpy": np.__version__}
@@ -397,21 +409,23 @@ LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (di
           "G evals/s: 10⁹ brush evaluations per second (vertices × brushes, × 4 per RK4 step)")
 
 
-def table_row(*cells):
+def table_row(*cells: object) -> str:
     """One aligned console row of the COLUMNS (then any note)."""
     text = " ".join(f"{str(c):{align}{width}}" for c, (_, width, align) in zip(cells, COLUMNS))
     return (text + ("  " + " ".join(map(str, cells[len(COLUMNS):])) if len(cells) > len(COLUMNS) else "")).rstrip()
 
 
-def table_header():
+def table_header() -> list[str]:
     return [table_row(*(name for name, _, _ in COLUMNS)), "-" * len(table_row(*(name for name, _, _ in COLUMNS)))]
 
 
-def run(*, quick=False, workloads=WORKLOADS, backends=None, out=print):
+def run(*, quick: bool = False, workloads: Sequence[str] = WORKLOADS, backends: Sequence[str] | None = None,
+        out: Callable[[str], object] = print) -> dict[str, Any]:
     """Run the benchmarks, printing a table; returns the JSON-ready report."""
     plan = QUICK if quick else FULL
     repeats = 3 if quick else 5
-    results = []
+    results: list[dict[str, Any]] = []
+    r: dict[str, Any] | None
     for line in LEGEND + tuple(table_header()):
         out(line)
     for workload in workloads:

@@ -2,22 +2,23 @@
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
-from ..brushes import KelvinletGrab, KelvinletTwist
+from ..brushes import Brush, KelvinletGrab, KelvinletTwist
 from ..material import Material
 from ..sim.simulator import integrate
 
 
-def bar_points(n=24):
+def bar_points(n: int = 24) -> np.ndarray:
     """A 1 × 0.25 × 0.25 bar of n × n/4 × n/4 grid points, centred at the origin."""
     xs = np.linspace(-0.5, 0.5, n)
     ys = np.linspace(-0.125, 0.125, max(2, n // 4))
     return np.stack(np.meshgrid(xs, ys, ys, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def centre_volume_change(brush, material, *, integrator, steps, h=1e-5):
+def centre_volume_change(brush: Brush, material: Material, *, integrator: str, steps: int, h: float = 1e-5) -> float:
     """det of the flow map's Jacobian at the brush centre (1: volume kept)."""
     c = np.asarray(brush.center)
     pts = np.array([c + s * h * e for e in np.eye(3) for s in (1, -1)])
@@ -26,7 +27,7 @@ def centre_volume_change(brush, material, *, integrator, steps, h=1e-5):
     return float(np.linalg.det(J))
 
 
-def run(out=print):
+def run(out: Callable[[str], object] = print) -> None:
     material = Material(shear_modulus=1.0, poisson_ratio=0.5)
     twist = KelvinletTwist(center=(0.25, 0, 0), radius=0.2, scales=2, axis=(1, 0, 0), angle=math.pi / 4)
     grab = KelvinletGrab(center=(-0.5, 0, 0), radius=0.15, scales=3, displacement=(0, 0.2, 0), start=1.0)

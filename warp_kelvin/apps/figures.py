@@ -1,7 +1,10 @@
 """``warp-kelvin figures OUTDIR``: the README's pictures (pyvista, off-screen) and plots (matplotlib)."""
 
 import math
+from collections.abc import Callable, Collection
 from pathlib import Path
+from types import ModuleType
+from typing import Any, cast
 
 import numpy as np
 
@@ -11,7 +14,8 @@ from ..scene.meshes import enclosed_volume
 from ..sim.simulator import integrate
 
 
-def _render(scene_dict, *, quantity="displacement", frame=None, size=(640, 480), view=None):
+def _render(scene_dict: dict[str, Any], *, quantity: str = "displacement", frame: int | None = None,
+            size: tuple[int, int] = (640, 480), view: tuple[float, float, float] | None = None) -> np.ndarray:
     """One frame off-screen; the camera looks along ``view`` and is framed on every frame's bounds."""
     from ..io.preview import Player, SceneFrames
     from ..scene.scene import Scene
@@ -27,34 +31,36 @@ def _render(scene_dict, *, quantity="displacement", frame=None, size=(640, 480),
     return image
 
 
-def _save(path, image):
+def _save(path: Path, image: np.ndarray) -> None:
     import imageio.v3 as iio
 
     iio.imwrite(path, image, optimize=True)
 
 
-def _label(image, text):
+def _label(image: np.ndarray, text: str) -> np.ndarray:
     """Burn a caption into the top of an image (matplotlib text, no extra dependency)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     h, w = image.shape[:2]
     fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
     fig.figimage(image, 0, 0)
     fig.text(0.5, 0.95, text, ha="center", va="top", fontsize=13)
-    fig.canvas.draw()
-    out = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    canvas = cast(FigureCanvasAgg, fig.canvas)  # the Agg backend, chosen above
+    canvas.draw()
+    out = np.asarray(canvas.buffer_rgba())[..., :3].copy()
     plt.close(fig)
     return out
 
 
-def _sheet(name, resolution=48):
+def _sheet(name: str, resolution: int = 48) -> dict[str, Any]:
     return {"name": name, "primitive": "plane", "size": [1.0, 1.0], "resolution": [resolution, resolution]}
 
 
-def grab_comparison(out):
+def grab_comparison(out: Path) -> None:
     """Classic grab vs regularized Kelvinlet vs tri-scale Kelvinlet, same drag, same sheet."""
     drag = {"center": [0.0, 0.0, 0.0], "radius": 0.3, "displacement": [0.0, 0.35, 0.0], "duration": 1.0}
     panels = [("classic.grab (smooth falloff)", {"type": "classic.grab", **drag}),
@@ -68,7 +74,7 @@ def grab_comparison(out):
     _save(out / "grab_comparison.png", np.hstack(images))
 
 
-def twist_volume(out):
+def twist_volume(out: Path) -> None:
     """The local volume ratio of the same 45°-per-step twist, explicit Euler vs RK4 (one step a frame)."""
     twist = {"type": "kelvinlet.twist", "center": [0.0, 0.0, 0.0], "radius": 0.25, "axis": [1.0, 0.0, 0.0],
              "angle": math.pi / 2, "duration": 2 / 24}
@@ -82,7 +88,7 @@ def twist_volume(out):
     _save(out / "twist_volume.png", np.hstack(images))
 
 
-def _exact_twist(pts, center, eps, angle):
+def _exact_twist(pts: np.ndarray, center: np.ndarray, eps: float, angle: float) -> np.ndarray:
     """Exact flow of a calibrated single-scale twist about x (MATH.md §1.2, §4)."""
     r = pts - center
     re = np.sqrt((r * r).sum(1) + eps * eps)
@@ -91,7 +97,7 @@ def _exact_twist(pts, center, eps, angle):
     return center + np.stack([r[:, 0], c * r[:, 1] - s * r[:, 2], s * r[:, 1] + c * r[:, 2]], axis=1)
 
 
-def _plt():
+def _plt() -> ModuleType:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -100,7 +106,7 @@ def _plt():
     return plt
 
 
-def convergence(out):
+def convergence(out: Path) -> None:
     """Error vs step size on the exact twist flow: Euler slope 1, RK4 slope 4 (log-log)."""
     plt = _plt()
     material = Material(poisson_ratio=0.4)
@@ -120,14 +126,14 @@ def convergence(out):
     ax.set_xlabel("step size h (s)")
     ax.set_ylabel("max position error")
     ax.set_title("Convergence on the exact twist flow")
-    ax.grid(True, which="both", alpha=0.3)
+    ax.grid(visible=True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "convergence.png")
     plt.close(fig)
 
 
-def volume_drift(out):
+def volume_drift(out: Path) -> None:
     """Enclosed volume of a closed sphere over a drag: classic grab vs Kelvinlet grab at ν = ½.
 
     The drag and the mesh are the accuracy table's (tests/test_vector_fields.py): classic.grab ends
@@ -156,14 +162,14 @@ def volume_drift(out):
     ax.set_xlabel("time (s)")
     ax.set_ylabel("enclosed volume change (%)")
     ax.set_title("Volume over a drag (icosphere, 40,962 vertices, RK4)")
-    ax.grid(True, alpha=0.3)
+    ax.grid(visible=True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "volume_drift.png")
     plt.close(fig)
 
 
-def dynamic_wave(out):
+def dynamic_wave(out: Path) -> None:
     """Frames of the poke wave (a dynamic Kelvinlet impulse) running along a bar, with a colour legend."""
     from ..io.preview import Player, SceneFrames, colour_map
     from ..scene.scene import Scene
@@ -203,11 +209,13 @@ def dynamic_wave(out):
     plt.close(fig)
 
 
-FIGURES = {"grab_comparison": grab_comparison, "twist_volume": twist_volume, "convergence": convergence,
-           "volume_drift": volume_drift, "dynamic_wave": dynamic_wave}
+FIGURES: dict[str, Callable[[Path], None]] = {
+    "grab_comparison": grab_comparison, "twist_volume": twist_volume, "convergence": convergence,
+    "volume_drift": volume_drift, "dynamic_wave": dynamic_wave}
 
 
-def make_all(outdir, *, only=None, out=print):
+def make_all(outdir: str | Path, *, only: Collection[str] | None = None,
+             out: Callable[[str], object] = print) -> None:
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     for name, make in FIGURES.items():

@@ -5,17 +5,24 @@ import os
 import re
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
 from ..errors import SceneError
 from ..material import Material
-from ..scene.meshes import PACKAGE_PATH, load_mesh
-from ..sim.fitting import DEFAULT_TYPES, fit
+from ..scene.meshes import PACKAGE_PATH, MeshData, load_mesh
+from ..sim.fitting import DEFAULT_TYPES, FitResult, fit
+
+if TYPE_CHECKING:
+    import argparse
+
+    from rich.progress import Progress, TaskID
 
 
-def add_parser(sub):
+def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> "argparse.ArgumentParser":
     """The ``fit`` subcommand of ``build_parser``."""
     p = sub.add_parser("fit", help="fit Kelvinlet brushes to a target shape and write them as a scene")
     p.add_argument("rest", metavar="REST", help="rest mesh (any supported format; USD: may hold the blend shape)")
@@ -40,19 +47,21 @@ def add_parser(sub):
     return p
 
 
-def _mesh(path, key):
+def _mesh(path: str, key: str) -> MeshData:
     return load_mesh({"name": _name(path), "path": path}, base_dir=Path.cwd(), key=key)
 
 
-def _name(path):
+def _name(path: str | Path) -> str:
     stem = Path(str(path).split(":")[-1]).stem
     return re.sub(r"[^A-Za-z0-9_]", "_", stem) or "mesh"
 
 
-def load_inputs(rest_path, target_path, *, markers=None, blend_shape=None):
+def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None = None,
+                blend_shape: str | None = None) -> tuple[MeshData, np.ndarray, np.ndarray | None]:
     """(rest MeshData, target (M, 3), marker indices or None) from the command line's files."""
     from ..io.blend_shapes import blend_shapes, read_blend_shape
 
+    target: np.ndarray | None
     if target_path is None and markers is None:
         rest, target, _ = read_blend_shape(rest_path, shape=blend_shape, key="REST")
         return rest, target, None
@@ -67,6 +76,7 @@ def load_inputs(rest_path, target_path, *, markers=None, blend_shape=None):
             raise SceneError("TARGET's vertex count differs from REST's", key="TARGET", value=f"{len(target)} vertices",
                              allowed=f"{rest.vertex_count} (the same vertices, in order)")
     if markers is None:
+        assert target is not None  # the blend shape in REST is read above
         return rest, target, None
     index, positions = read_markers(markers, has_target=target is not None)
     if target is not None:
@@ -75,10 +85,11 @@ def load_inputs(rest_path, target_path, *, markers=None, blend_shape=None):
             raise SceneError("marker vertex index out of range", key="--markers", value=int(bad[0]),
                              allowed=f"0 … {len(target) - 1}")
         positions = target[index]
+    assert positions is not None  # from the marker file when there is no TARGET
     return rest, positions, index
 
 
-def read_markers(path, *, has_target):
+def read_markers(path: str | Path, *, has_target: bool) -> tuple[np.ndarray, np.ndarray | None]:
     """(indices, positions or None) from a marker file: 'index x y z' or 'index' per line, # comments."""
     try:
         rows = [line.split("#")[0].replace(",", " ").split() for line in Path(path).read_text().splitlines()]
@@ -101,7 +112,7 @@ def read_markers(path, *, has_target):
     return index, positions
 
 
-def _toml(v):
+def _toml(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, bool):
@@ -113,14 +124,17 @@ def _toml(v):
     return repr(float(v))  # round-trips exactly
 
 
-def scene_toml(result, rest_spec, *, name, header=()):
+def scene_toml(result: FitResult, rest_spec: dict[str, Any], *, name: str,
+               header: Sequence[str] = ()) -> str:
     """The scene file of a FitResult: its brushes on [0, 1), one frame, ``steps`` substeps, float64."""
     m = result.material
-    tables = [("scene", {"format": 1, "name": name, "fps": 1.0, "frame_start": 0, "frame_end": 1,
-                         "substeps": result.steps, "integrator": result.integrator, "precision": "float64"}),
-              ("mesh", rest_spec),
-              ("material", {"shear_modulus": m.shear_modulus, "poisson_ratio": m.poisson_ratio, "density": m.density})]
+    tables: list[tuple[str, dict[str, Any]]] = [
+        ("scene", {"format": 1, "name": name, "fps": 1.0, "frame_start": 0, "frame_end": 1,
+                   "substeps": result.steps, "integrator": result.integrator, "precision": "float64"}),
+        ("mesh", rest_spec),
+        ("material", {"shear_modulus": m.shear_modulus, "poisson_ratio": m.poisson_ratio, "density": m.density})]
     for b in result.brushes:
+        assert b.center is not None  # fitted brushes have fixed centres
         keys = {"type": b.type, "name": b.name, "center": list(b.center), "radius": b.radius, "scales": b.scales,
                 "scale_ratio": b.scale_ratio, "start": 0.0, "duration": 1.0}
         for load in ("force", "torque", "strength", "force_matrix"):
@@ -134,9 +148,10 @@ def scene_toml(result, rest_spec, *, name, header=()):
     return "\n".join(lines) + "\n"
 
 
-def _rest_spec(rest_path, rest, output):
+def _rest_spec(rest_path: str, rest: MeshData, output: Path) -> dict[str, Any]:
     path = str(rest_path)
     if not (PACKAGE_PATH.fullmatch(path) and not Path(path).exists()):
+        assert rest.file is not None  # REST is read from a file
         path = Path(os.path.relpath(rest.file, output.resolve().parent)).as_posix()
     spec = {"name": rest.name, "path": path}
     if rest.source is not None:
@@ -147,10 +162,12 @@ def _rest_spec(rest_path, rest, output):
 class _Progress:
     """A rich bar on a terminal, plain ``iteration n/N`` lines in a pipe, nothing when quiet."""
 
-    def __init__(self, quiet):
-        self.quiet, self.bar, self.task, self.last = quiet, None, None, 0
+    def __init__(self, *, quiet: bool) -> None:
+        self.quiet, self.last = quiet, 0
+        self.bar: Progress | None = None
+        self.task: TaskID | None = None
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         if not self.quiet and sys.stderr.isatty():
             from rich.progress import Progress
 
@@ -158,7 +175,7 @@ class _Progress:
             self.bar.start()
         return self
 
-    def __call__(self, done, total):
+    def __call__(self, done: int, total: int) -> None:
         if self.quiet or done == self.last:
             return
         self.last = done
@@ -169,12 +186,12 @@ class _Progress:
         else:
             print(f"iteration {done}/{total}", file=sys.stderr, flush=True)
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         if self.bar is not None:
             self.bar.stop()
 
 
-def run(args):
+def run(args: "argparse.Namespace") -> int:
     checks = (("--count", args.count, 1), ("--steps", args.steps, 1), ("--iterations", args.iterations, 0))
     for key, value, low in checks:
         if value < low:
@@ -187,7 +204,7 @@ def run(args):
     rest, target, markers = load_inputs(args.rest, args.target, markers=args.markers, blend_shape=args.blend_shape)
     material = Material(poisson_ratio=args.poisson_ratio)
     started = time.perf_counter()
-    with _Progress(args.quiet) as progress:
+    with _Progress(quiet=args.quiet) as progress:
         result = fit(rest.rest_points, target, markers=markers, types=args.types, count=args.count,
                      steps=args.steps, material=material, max_iterations=args.iterations, progress=progress)
     seconds = time.perf_counter() - started

@@ -1,16 +1,20 @@
 """Blend shapes (``UsdSkelBlendShape``) as fitting targets: the bound mesh's points plus the offsets."""
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import SceneError
-from ..scene.meshes import load_mesh
+from ..scene.meshes import MeshData, load_mesh
+
+if TYPE_CHECKING:
+    from pxr import Usd
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
 
-def _open(path, key):
+def _open(path: str | Path, key: str) -> "Usd.Stage":
     from pxr import Usd
 
     try:
@@ -22,7 +26,7 @@ def _open(path, key):
     return stage
 
 
-def blend_shapes(path, *, key="target"):
+def blend_shapes(path: str | Path, *, key: str = "target") -> dict[str, str | None]:
     """{blend shape prim path: the UsdGeomMesh path it is bound to (or None)} of a USD file ({} if none)."""
     from pxr import UsdGeom, UsdSkel
 
@@ -30,7 +34,7 @@ def blend_shapes(path, *, key="target"):
     if path.suffix.lower() not in USD_SUFFIXES or not path.is_file():
         return {}
     stage = _open(path, key)
-    shapes = {str(p.GetPath()): None for p in stage.Traverse() if p.IsA(UsdSkel.BlendShape)}
+    shapes: dict[str, str | None] = {str(p.GetPath()): None for p in stage.Traverse() if p.IsA(UsdSkel.BlendShape)}
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.Mesh) and prim.HasAPI(UsdSkel.BindingAPI):
             for target in UsdSkel.BindingAPI(prim).GetBlendShapeTargetsRel().GetTargets():
@@ -43,7 +47,7 @@ def blend_shapes(path, *, key="target"):
     return shapes
 
 
-def _pick(shapes, name, path, key):
+def _pick(shapes: dict[str, str | None], name: str | None, path: Path, key: str) -> str:
     if not shapes:
         raise SceneError("the USD file holds no UsdSkelBlendShape", key=key, value=str(path))
     if name is None:
@@ -57,7 +61,7 @@ def _pick(shapes, name, path, key):
     return match[0]
 
 
-def blend_shape_offsets(path, shape, vertex_count, *, key="target"):
+def blend_shape_offsets(path: str | Path, shape: str, vertex_count: int, *, key: str = "target") -> np.ndarray:
     """(vertex_count, 3) float64 offsets of one blend shape in its mesh's local space (sparse ones expanded)."""
     from pxr import UsdSkel
 
@@ -82,7 +86,8 @@ def blend_shape_offsets(path, shape, vertex_count, *, key="target"):
     return out
 
 
-def read_blend_shape(path, *, shape=None, rest=None, key="target"):
+def read_blend_shape(path: str | Path, *, shape: str | None = None, rest: MeshData | None = None,
+                     key: str = "target") -> tuple[MeshData, np.ndarray, str]:
     """Rest and target positions from a blend shape.
 
     Args:
