@@ -39,8 +39,10 @@ def render(mesh, rest, target, fitted, error, diag, path):
     plotter = pv.Plotter(shape=(1, 3), off_screen=True, window_size=(1536, 560), border=False)
     panels = [(target, np.linalg.norm(target - rest, axis=1), "target: classic.grab stroke", "displacement", (0, moved),
                "viridis"),
-              (fitted, np.linalg.norm(fitted - rest, axis=1), "fit: 8 Kelvinlets", "displacement ", (0, moved), "viridis"),
-              (fitted, 100 * error / diag, "per-vertex error: fit vs target", "error, % of bbox diagonal", None, "magma")]
+              (fitted, np.linalg.norm(fitted - rest, axis=1), "fit: 8 Kelvinlets", "displacement ", (0, moved),
+               "viridis"),
+              (fitted, 100 * error / diag, "per-vertex error: fit vs target", "error, % of bbox diagonal", None,
+               "magma")]
     for k, (points, scalars, title, bar, clim, cmap) in enumerate(panels):
         plotter.subplot(0, k)
         surf = pv.PolyData(points, faces)
