@@ -175,3 +175,17 @@ def test_a_mesh_file_is_sculpted_in_a_new_scene(tmp_path):
     out = s.save(tmp_path / "out" / "shot.toml")
     assert tomllib.loads(out.read_text())["mesh"][0]["path"] == "../tri.obj"
     assert np.linalg.norm(final_points(out) - s.points, axis=1).max() <= 1e-6
+
+
+def test_a_scene_with_a_closed_form_brush_is_sculpted_by_rerunning_it(tmp_path):
+    """A closed-form dynamic brush keeps no state to continue from: each commit reruns the scene."""
+    from warp_kelvin.io.sculpt_session import SculptSession
+
+    jiggle = {"type": "dynamic.grab", "center": [0.0, 0.0, 0.0], "radius": 0.4, "displacement": [0.0, -0.05, 0.0],
+              "profile": "hold", "hold": 0.05, "evaluation": "rest"}
+    path = write_scene(tmp_path / "jiggle.toml", {**SCENE, "brush": [jiggle]})
+    s = SculptSession(path)
+    assert s.full_rerun
+    s.commit({"type": "kelvinlet.grab", "center": [0.3, 0.3, 0.0], "radius": 0.3, "displacement": [0.0, 0.1, 0.0]})
+    out = s.save(tmp_path / "shot.toml")
+    assert np.linalg.norm(final_points(out) - s.points, axis=1).max() <= 1e-6

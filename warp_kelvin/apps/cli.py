@@ -7,35 +7,41 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from ..errors import ConvergenceError, SceneError, did_you_mean
 
+if TYPE_CHECKING:
+    from ..scene.scene import Scene
 
-_received = []  # the signals (SIGINT, SIGTERM) received while main() runs
+_received: list[int] = []  # the signals (SIGINT, SIGTERM) received while main() runs
 
 
-def _on_signal(signum, frame):
+def _on_signal(signum: int, frame: FrameType | None) -> None:
     """SIGINT and SIGTERM: stop with KeyboardInterrupt (clean-up runs); later signals only wait for it."""
     _received.append(signum)
     if len(_received) == 1:
         raise KeyboardInterrupt
 
 
-def check_interrupted():
+def check_interrupted() -> None:
     """Raise KeyboardInterrupt if a signal came and code in between swallowed it (``import pxr`` can)."""
     if _received:
         raise KeyboardInterrupt
 
 
-def _interruption():
+def _interruption() -> type[BaseException]:
     """What counts as an interruption: after a signal, any error (code on the way may have wrapped the
     KeyboardInterrupt in its own, as pydantic does in a SchemaError); before one, KeyboardInterrupt."""
     return BaseException if _received else KeyboardInterrupt
 
 
-def _import_pxr():
+def _import_pxr() -> None:
     """Import pxr with its diagnostics held back: a signal during the import makes pxr print the
     KeyboardInterrupt as warnings (and swallow it); those are dropped, any others are passed on."""
     import os
@@ -61,20 +67,20 @@ def _import_pxr():
     check_interrupted()
 
 
-def _unraisable(hook):
+def _unraisable(hook: Callable[["sys.UnraisableHookArgs"], object]) -> Callable[["sys.UnraisableHookArgs"], None]:
     """``sys.unraisablehook`` that drops a KeyboardInterrupt raised in a ``__del__`` (it is recorded)."""
-    def quiet(unraisable):
+    def quiet(unraisable: "sys.UnraisableHookArgs") -> None:
         if not issubclass(unraisable.exc_type, KeyboardInterrupt):
             hook(unraisable)
     return quiet
 
 
-def showcase_path():
+def showcase_path() -> Traversable:
     """The built-in showcase scene, packaged with the wheel."""
     return resources.files("warp_kelvin") / "scenes" / "showcase.toml"
 
 
-def _load(path):
+def _load(path: str | Path | None) -> "Scene":
     from ..scene.scene import load_scene
 
     if path is None:
@@ -86,13 +92,13 @@ def _load(path):
 class _Progress:
     """A rich progress bar on a terminal, plain ``frame n/N`` lines otherwise, nothing when quiet."""
 
-    def __init__(self, *, quiet, label):
+    def __init__(self, *, quiet: bool, label: str) -> None:
         self.quiet = quiet
         self.label = label
-        self.bar = None
-        self.task = None
+        self.bar: Any = None  # a rich Progress
+        self.task: Any = None
 
-    def __enter__(self):
+    def __enter__(self) -> "_Progress":
         if not self.quiet and sys.stderr.isatty():
             from rich.progress import Progress
 
@@ -100,7 +106,7 @@ class _Progress:
             self.bar.start()
         return self
 
-    def __call__(self, done, total):
+    def __call__(self, done: int, total: int) -> None:
         check_interrupted()
         if self.quiet:
             return
@@ -111,12 +117,12 @@ class _Progress:
         else:
             print(f"frame {done}/{total}", file=sys.stderr, flush=True)
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         if self.bar is not None:
             self.bar.stop()
 
 
-def _bake(args):
+def _bake(args: argparse.Namespace) -> int:
     from ..io.bake import bake, parse_frames
 
     _import_pxr()
@@ -138,7 +144,7 @@ def _bake(args):
     return 0
 
 
-def _check_device_option(device):
+def _check_device_option(device: str | None) -> None:
     """A ``--device`` value, checked before the scene is read (errors name ``--device``)."""
     if device is not None:
         from ..scene.timeline import resolve_device
@@ -146,7 +152,7 @@ def _check_device_option(device):
         resolve_device(device, key="--device")
 
 
-def _check(args):
+def _check(args: argparse.Namespace) -> int:
     from ..scene.limits import check_bake, describe, estimate
 
     scene = _load(args.scene)
@@ -177,14 +183,14 @@ def _check(args):
     return 0
 
 
-def _schema(args):
+def _schema(args: argparse.Namespace) -> int:
     from ..scene.schema import json_schema
 
     print(json.dumps(json_schema(), indent=2))
     return 0
 
 
-def _bench(args):
+def _bench(args: argparse.Namespace) -> int:
     from . import bench
 
     if args.bake_child:
@@ -201,7 +207,7 @@ def _bench(args):
     return 0
 
 
-def _preview(args):
+def _preview(args: argparse.Namespace) -> int:
     from ..io.preview import Player, SceneFrames, USDFrames, require_pyvista
 
     try:
@@ -210,6 +216,7 @@ def _preview(args):
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
         return 2
     target = Path(args.target)
+    source: USDFrames | SceneFrames
     if target.suffix.lower() in (".usd", ".usda", ".usdc"):
         if not target.is_file():
             raise SceneError("USD file not found", file=str(target))
@@ -225,7 +232,8 @@ def _preview(args):
                          allowed=f"{source.frames[0]} … {source.frames[-1]}")
     headless = bool(args.screenshot or args.movie)
     if headless:
-        args.outcome = " and ".join(str(p) for p in (args.screenshot, args.movie) if p) + " may be missing or incomplete"
+        args.outcome = (" and ".join(str(p) for p in (args.screenshot, args.movie) if p)
+                        + " may be missing or incomplete")
     player = Player(source, quantity=args.quantity, window_size=tuple(args.window_size), off_screen=headless)
     if args.screenshot:
         frame = args.frame if args.frame is not None else source.frames[-1]
@@ -240,7 +248,7 @@ def _preview(args):
     return 0
 
 
-def _figures(args):
+def _figures(args: argparse.Namespace) -> int:
     from .figures import FIGURES, make_all
 
     only = tuple(args.only.split(",")) if args.only else None
@@ -252,7 +260,7 @@ def _figures(args):
     return 0
 
 
-def _farm(args):
+def _farm(args: argparse.Namespace) -> int:
     from .farm import bake_many, check_options, parse_sweep
 
     check_options(args.out_dir, args.workers, keys=("--out-dir", "--workers"))
@@ -266,7 +274,7 @@ def _farm(args):
     sweeps = [parse_sweep(text) for text in args.sweep or ()]
     client = distributed.Client(args.scheduler) if args.scheduler else None
 
-    def progress(row):
+    def progress(row: dict[str, Any]) -> None:
         if not args.quiet:
             detail = row["error"] if row["status"] == "failed" else f"{row['seconds']:.1f} s"
             print(f"shot {row['shot']}: {row['status']} ({detail})", file=sys.stderr, flush=True)
@@ -295,7 +303,7 @@ def _farm(args):
     return 0 if all(r["status"] in ("baked", "skipped") for r in rows) else 1
 
 
-def _sculpt(args):
+def _sculpt(args: argparse.Namespace) -> int:
     from ..io.preview import require_pyvista
 
     try:
@@ -317,7 +325,7 @@ def _sculpt(args):
     return 0
 
 
-def _demo(args):
+def _demo(args: argparse.Namespace) -> int:
     from .demo import run
 
     run()
@@ -327,20 +335,21 @@ def _demo(args):
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (and a did-you-mean for an unknown option) instead of usage + error."""
 
-    def error(self, message):
+    def error(self, message: str) -> NoReturn:
         unknown = re.fullmatch(r"unrecognized arguments: (\S+).*", message)
         if unknown:
             options = [o for a in self._actions for o in a.option_strings]
             for action in self._actions:  # the subcommands' options too
-                for sub in getattr(action, "choices", None) or {}:
-                    if isinstance(action.choices[sub], argparse.ArgumentParser):
-                        options += [o for a in action.choices[sub]._actions for o in a.option_strings]
+                choices = action.choices if isinstance(action.choices, dict) else {}
+                for sub in choices.values():
+                    if isinstance(sub, argparse.ArgumentParser):
+                        options += [o for a in sub._actions for o in a.option_strings]
             message += did_you_mean(unknown.group(1), sorted(set(options)))
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(2)
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="warp-kelvin", description="Kelvinlet brushes in Warp, baked to USD.")
     sub = parser.add_subparsers(dest="command", required=True)
     bake = sub.add_parser("bake", help="simulate a scene and write USD time samples")
@@ -407,7 +416,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; exit status 0 on success, 2 on bad input, 1 on an internal error, 130 on Ctrl-C (SIGINT)
     and 143 on SIGTERM (both clean up the same way)."""
     handled = (signal.SIGINT, signal.SIGTERM) if threading.current_thread() is threading.main_thread() else ()
@@ -422,7 +431,7 @@ def main(argv=None):
             signal.signal(s, handler)
 
 
-def _run(argv):
+def _run(argv: Sequence[str] | None) -> int:
     args = argparse.Namespace(outcome="nothing was written")
     try:
         args = build_parser().parse_args(argv, namespace=args)

@@ -11,16 +11,27 @@ import os
 import re
 import time
 import tomllib
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from ..errors import SceneError
 from ..scene.scene import is_plain_name
 
+if TYPE_CHECKING:
+    from distributed import Client, Worker
+
+    from ..scene.scene import Scene
+
+Sweep = tuple[str, Sequence[Any]]  # (dotted key, [values])
+Row = dict[str, Any]  # a shot's summary: shot, status, vertices, frames, seconds, output, error
+
 INSTALL_HINT = 'the farm needs Dask distributed: pip install "warp-kelvin[farm]"'
 
 
-def _distributed():
+def _distributed() -> ModuleType:
     try:
         import distributed
     except ImportError as err:
@@ -34,19 +45,20 @@ class Shot:
 
     name: str
     scene: str
-    overrides: tuple = field(default_factory=tuple)  # ((dotted key, value), ...)
+    overrides: tuple[tuple[str, Any], ...] = field(default_factory=tuple)  # ((dotted key, value), ...)
 
 
 # -- sweeps --------------------------------------------------------------------------------------------
 
 
-def parse_sweep(text):
+def parse_sweep(text: str) -> Sweep:
     """``KEY=V1,V2,...`` -> (key, [values]); values are TOML (numbers, strings, arrays)."""
     if "=" not in text:
         raise SceneError("a sweep is KEY=V1,V2,...", key="--sweep", value=text,
                          allowed="e.g. material.poisson_ratio=0.3,0.45")
     key, raw = text.split("=", 1)
-    values, depth, current = [], 0, ""
+    values: list[str] = []
+    depth, current = 0, ""
     for ch in raw:  # split on commas outside brackets
         if ch in "[{":
             depth += 1
@@ -58,7 +70,7 @@ def parse_sweep(text):
         else:
             current += ch
     values.append(current)
-    parsed = []
+    parsed: list[Any] = []
     for v in values:
         try:
             parsed.append(tomllib.loads(f"v = {v.strip()}")["v"])
@@ -69,10 +81,10 @@ def parse_sweep(text):
     return key.strip(), parsed
 
 
-def apply_override(data, key, value):
+def apply_override(data: dict[str, Any], key: str, value: Any) -> None:
     """Set a dotted key (``material.poisson_ratio``, ``brush.0.radius``) in a scene dict."""
     parts = key.split(".")
-    node = data
+    node: Any = data
     for i, part in enumerate(parts[:-1]):
         nxt = node[int(part)] if isinstance(node, list) and part.isdigit() and int(part) < len(node) else (
             node.get(part) if isinstance(node, dict) else None)
@@ -88,17 +100,17 @@ def apply_override(data, key, value):
         node[last] = value
 
 
-def _slug(value):
+def _slug(value: Any) -> str:
     text = value if isinstance(value, str) else repr(value)
     return re.sub(r"[^A-Za-z0-9.+-]+", "_", text).strip("_")
 
 
-def expand(scene_paths, sweeps=()):
+def expand(scene_paths: Iterable[str | Path], sweeps: Sequence[Sweep] = ()) -> list[Shot]:
     """Every scene × the cartesian product of the sweeps -> shots with distinct names.
 
     A scene that cannot be read is one shot named after its file, which fails when it runs.
     """
-    shots = []
+    shots: list[Shot] = []
     for path in scene_paths:
         try:
             data = read_toml(path)
@@ -122,7 +134,7 @@ def expand(scene_paths, sweeps=()):
     return shots
 
 
-def read_toml(path):
+def read_toml(path: str | Path) -> dict[str, Any]:
     try:
         return tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -136,7 +148,7 @@ def read_toml(path):
 # -- one shot (runs on a worker) -----------------------------------------------------------------------
 
 
-def _worker_device(requested):
+def _worker_device(requested: str) -> str | None:
     """GPU workers are pinned one per device: worker k of a LocalCluster takes cuda:(k mod count)."""
     import warp as wp
 
@@ -151,7 +163,7 @@ def _worker_device(requested):
     return None
 
 
-def up_to_date(path, scene):
+def up_to_date(path: str | Path, scene: "Scene") -> bool:
     """True if ``path`` holds a complete bake of ``scene``; anything else is rebaked.
 
     Complete: the file opens, records the scene's hash and frame range, every mesh has its topology
@@ -198,14 +210,14 @@ def up_to_date(path, scene):
         return False
 
 
-def bake_shot(shot, out_dir, force):
+def bake_shot(shot: Shot, out_dir: str | Path, *, force: bool) -> Row:
     """Bake one shot; never raises: returns its summary row."""
     from ..io.bake import bake
     from ..scene.scene import Scene
 
     started = time.perf_counter()
     out = Path(out_dir) / f"{shot.name}.usdc"
-    row = {"shot": shot.name, "status": "failed", "vertices": None, "frames": None, "seconds": 0.0,
+    row: Row = {"shot": shot.name, "status": "failed", "vertices": None, "frames": None, "seconds": 0.0,
            "output": str(out), "error": None}
     try:
         data = read_toml(shot.scene)
@@ -225,10 +237,13 @@ def bake_shot(shot, out_dir, force):
     return row
 
 
-try:  # the farm extra; the rest of this module works without it
+if TYPE_CHECKING:
     from distributed import WorkerPlugin as _WorkerPlugin
-except ImportError:
-    _WorkerPlugin = object
+else:
+    try:  # the farm extra; the rest of this module works without it
+        from distributed import WorkerPlugin as _WorkerPlugin
+    except ImportError:
+        _WorkerPlugin = object
 
 
 class WarmWarp(_WorkerPlugin):
@@ -236,11 +251,11 @@ class WarmWarp(_WorkerPlugin):
 
     name = "warp-kelvin-warm"
 
-    def setup(self, worker=None):
+    def setup(self, worker: "Worker | None" = None) -> None:
         warm_kernels()
 
 
-def warm_kernels():
+def warm_kernels() -> None:
     import warp as wp
 
     from warp_kelvin import kernels  # noqa: F401  (defines the modules)
@@ -252,7 +267,9 @@ def warm_kernels():
 # -- the driver ----------------------------------------------------------------------------------------
 
 
-def bake_many(scenes, *, out_dir, client=None, force=False, workers=None, sweeps=(), progress=None):
+def bake_many(scenes: Iterable[str | Path], *, out_dir: str | Path, client: "Client | None" = None, force: bool = False,
+              workers: int | None = None, sweeps: Sequence[Sweep] = (),
+              progress: Callable[[Row], object] | None = None) -> list[Row]:
     """Bake every shot of ``scenes`` (paths) × ``sweeps`` on a Dask cluster.
 
     Args:
@@ -277,18 +294,19 @@ def bake_many(scenes, *, out_dir, client=None, force=False, workers=None, sweeps
     try:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise SceneError(f"cannot create the output folder: {err.strerror}", key="out_dir", value=str(out_dir)) from None
+        raise SceneError(f"cannot create the output folder: {err.strerror}", key="out_dir",
+                         value=str(out_dir)) from None
     before = {shot.name: _stat(Path(out_dir) / f"{shot.name}.usdc") for shot in shots}
     own = client is None
     cluster, futures, rows, failure = None, [], {}, None
     try:
-        if own:
+        if client is None:  # own
             cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
                                                processes=True, dashboard_address=":0")
             client = distributed.Client(cluster)
         client.register_plugin(WarmWarp(), name=WarmWarp.name)
-        futures = [client.submit(bake_shot, shot, str(out_dir), force, key=f"shot-{i}-{shot.name}", pure=False)
-                   for i, shot in enumerate(shots)]
+        futures = [client.submit(bake_shot, shot, str(out_dir), force=force, key=f"shot-{i}-{shot.name}",
+                                 pure=False) for i, shot in enumerate(shots)]
         for future in distributed.as_completed(futures):
             row = future.result()
             rows[row["shot"]] = row
@@ -296,7 +314,7 @@ def bake_many(scenes, *, out_dir, client=None, force=False, workers=None, sweeps
                 progress(row)
     except BaseException as err:  # Ctrl-C or a cluster failure: cancel, shut down and clean up first
         failure = err
-        if futures:
+        if futures and client is not None:  # futures were submitted: the client exists
             client.cancel(futures)
     if own:
         for part in (client, cluster):
@@ -315,12 +333,12 @@ def bake_many(scenes, *, out_dir, client=None, force=False, workers=None, sweeps
 class Interrupted(KeyboardInterrupt):
     """Ctrl-C (or SIGTERM) stopped ``bake_many``; ``written`` names the shots whose output was written."""
 
-    def __init__(self, written):
+    def __init__(self, written: list[str]) -> None:
         super().__init__(f"shots written: {', '.join(written) or 'none'}")
         self.written = written
 
 
-def check_options(out_dir, workers, *, keys=("out_dir", "workers")):
+def check_options(out_dir: str | Path, workers: int | None, *, keys: tuple[str, str] = ("out_dir", "workers")) -> None:
     """Refuse a worker count below 1 and an output folder that is a file (SceneError)."""
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SceneError("must be a whole number of at least 1", key=keys[1], value=workers,
@@ -330,7 +348,7 @@ def check_options(out_dir, workers, *, keys=("out_dir", "workers")):
                          allowed="a folder (created if missing)")
 
 
-def _stat(path):
+def _stat(path: Path) -> tuple[int, int, int] | None:
     try:
         st = path.stat()
     except OSError:
@@ -338,7 +356,7 @@ def _stat(path):
     return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
-def _remove_orphans(out_dir, shots):
+def _remove_orphans(out_dir: str | Path, shots: Sequence[Shot]) -> None:
     """A worker killed mid-bake cannot clean up: remove its temporary file once its process is gone.
 
     Live temporary files (another farm's, or a bake's, into the same folder) are kept.

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
 
 
-def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> "argparse.ArgumentParser":
+def add_parser(sub: "argparse._SubParsersAction[Any]") -> "argparse.ArgumentParser":
     """The ``fit`` subcommand of ``build_parser``."""
     p = sub.add_parser("fit", help="fit Kelvinlet brushes to a target shape and write them as a scene")
     p.add_argument("rest", metavar="REST", help="rest mesh (any supported format; USD: may hold the blend shape)")

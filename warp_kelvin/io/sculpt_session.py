@@ -165,7 +165,8 @@ class SculptSession:
         scene = self._scene_with(tables)
         settings = scene.settings
         if self.full_rerun:
-            scene = dataclasses.replace(scene, settings=dict(settings, frame_end=self._end_of(len(tables))))
+            settings = dataclasses.replace(settings, frame_end=self._end_of(len(tables)))
+            scene = dataclasses.replace(scene, settings=settings)
             points = None
             for _, _, output in Run(scene):
                 points = output.numpy().reshape(-1, 3).astype(np.float64)

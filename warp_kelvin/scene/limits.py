@@ -141,8 +141,8 @@ def check_bake(scene: "Scene", cost: dict[str, Any], output: str | Path | None) 
     ]
     for ok, key, value, amount in checks:
         if not ok:
-            raise SceneError(f"too large to bake: {amount}{hint}", file=where, key=key,
-                             **({} if key is None else {"value": value}))
+            extra: dict[str, Any] = {} if key is None else {"value": value}  # no key: no value to name
+            raise SceneError(f"too large to bake: {amount}{hint}", file=where, key=key, **extra)
     if output is None:  # frames handed to a writer: no file of ours to fit on a disk
         free = None
     else:
