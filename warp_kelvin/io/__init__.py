@@ -1,1 +1,2 @@
-"""Input and output: the writer protocol and its USD and null writers, USD attribute carry-over, baking, the preview window."""
+"""Input and output: the writer protocol and its USD and null writers, USD attribute carry-over, baking,
+the preview window."""

@@ -7,7 +7,9 @@ import re
 import socket
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import warp as wp
@@ -16,6 +18,9 @@ from ..errors import SceneError
 from ..scene.limits import check_bake, check_finite_frame, estimate
 from ..scene.timeline import Run
 from .writers import Writer, WriterUSD
+
+if TYPE_CHECKING:
+    from ..scene.scene import Scene
 
 USD_OUTPUT_SUFFIXES = (".usd", ".usda", ".usdc")
 HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:64] or "host"
@@ -29,11 +34,11 @@ class WriteError(OSError):
     ``errno`` is the cause; the message is one line naming the cause and the output.
     """
 
-    def __str__(self):
-        return self.strerror
+    def __str__(self) -> str:
+        return self.strerror or super().__str__()  # always made with (errno, message)
 
 
-def parse_frames(text, scene):
+def parse_frames(text: str, scene: "Scene") -> range:
     """``A:B`` (inclusive) within the scene's frame range -> range."""
     first, last = scene.frames.start, scene.frames.stop - 1
     try:
@@ -47,7 +52,7 @@ def parse_frames(text, scene):
     return range(a, b + 1)
 
 
-def _check_output(output, scene, overlay):
+def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
     output = Path(output)
     if output.suffix.lower() not in USD_OUTPUT_SUFFIXES:
         raise SceneError("the output must be a USD file", key="output", value=str(output),
@@ -72,27 +77,28 @@ def _check_output(output, scene, overlay):
     return output
 
 
-def _same_file(a, b):
+def _same_file(a: str | Path, b: str | Path) -> bool:
     try:
         return os.path.samefile(a, b)
     except OSError:  # b does not exist yet
         return False
 
 
-def temp_path(output):
+def temp_path(output: Path) -> Path:
     """``.<stem>.<pid>@<host>.<random>.tmp<suffix>`` beside ``output``: its owner is in its name."""
     return output.with_name(f".{output.stem}.{os.getpid()}@{HOST}.{uuid.uuid4().hex[:12]}.tmp{output.suffix}")
 
 
-def remove_stale_temps(output):
+def remove_stale_temps(output: str | Path) -> list[Path]:
     """Remove the temporary files of ``output`` whose owner (a process of this host) is gone.
 
     A bake killed outright (SIGKILL, a power cut) cannot clean up; a live bake's file, and files
     made on other hosts (a shared folder), are left alone. Returns the removed paths.
     """
     output = Path(output)
-    name = re.compile(rf"\.{re.escape(output.stem)}\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{{12}}\.tmp{re.escape(output.suffix)}")
-    removed = []
+    name = re.compile(rf"\.{re.escape(output.stem)}\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{{12}}"
+                      rf"\.tmp{re.escape(output.suffix)}")
+    removed: list[Path] = []
     for tmp in output.parent.glob(f".{glob.escape(output.stem)}.*.tmp{glob.escape(output.suffix)}"):
         match = name.fullmatch(tmp.name)
         if match and match.group(2) == HOST and not _alive(int(match.group(1))):
@@ -101,7 +107,7 @@ def remove_stale_temps(output):
     return removed
 
 
-def _alive(pid):
+def _alive(pid: int) -> bool:
     if pid <= 0:
         return True
     try:
@@ -113,7 +119,7 @@ def _alive(pid):
     return True
 
 
-def _file_system_error(err, output):
+def _file_system_error(err: BaseException, output: Path) -> "WriteError | None":
     """A one-line WriteError for a USD write the file system refused (pxr reports it as text), else None."""
     if not type(err).__module__.startswith("pxr"):
         return None
@@ -124,8 +130,10 @@ def _file_system_error(err, output):
     return None
 
 
-def bake(scene, output=None, *, writer=None, device=None, frames=None, overlay=False, velocities=False, progress=None,
-         save_every=32, timings=None, limits=True):
+def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | None = None,
+         device: str | wp.Device | None = None, frames: range | None = None, overlay: bool = False,
+         velocities: bool = False, progress: Callable[[int, int], object] | None = None, save_every: int = 32,
+         timings: dict[str, float] | None = None, limits: bool = True) -> dict[str, Any]:
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
     its frames to ``writer``.
 
@@ -161,7 +169,7 @@ def bake(scene, output=None, *, writer=None, device=None, frames=None, overlay=F
                          allowed="an object with begin_frame, log_mesh, end_frame and close")
     frames = scene.frames if frames is None else frames
     if output is not None:
-        output = _check_output(output, scene, overlay)
+        output = _check_output(output, scene, overlay=overlay)
     if limits:
         check_bake(scene, estimate(scene, frames, device=device or scene.settings.device, velocities=velocities),
                    output)
@@ -172,6 +180,7 @@ def bake(scene, output=None, *, writer=None, device=None, frames=None, overlay=F
     if writer is not None:
         _write_frames(run, frames, writer, velocities=velocities, progress=progress, clock=clock)
     else:
+        assert output is not None  # exactly one of output and writer
         remove_stale_temps(output)
         tmp = temp_path(output)
         try:
@@ -207,7 +216,8 @@ def bake(scene, output=None, *, writer=None, device=None, frames=None, overlay=F
     }
 
 
-def _write_frames(run, frames, writer, *, velocities, progress, clock):
+def _write_frames(run: Run, frames: range, writer: Writer, *, velocities: bool,
+                  progress: Callable[[int, int], object] | None, clock: dict[str, float]) -> None:
     """Simulate up to the last of ``frames`` and hand each of them to ``writer`` (every frame's points
     checked finite first); ``clock`` accumulates seconds in ``kernels`` and ``usd`` (the writer)."""
     scene = run.scene

@@ -6,11 +6,15 @@ them.
 """
 
 import hashlib
-from typing import Protocol, runtime_checkable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..scene.meshes import MeshData, apply, vertex_normals
+
+if TYPE_CHECKING:
+    from ..scene.scene import Scene
 
 # A save of a .usdc rewrites every sampled attribute's time-sample index (about 16 bytes per sample
 # written so far) after the data it appends: saving only once the unsaved samples are this many
@@ -82,7 +86,8 @@ class WriterUSD:
             long bakes without growing the file quadratically).
     """
 
-    def __init__(self, path, scene, *, frames, provenance, overlay=False, save_every=32):
+    def __init__(self, path: str | Path, scene: "Scene", *, frames: range, provenance: dict[str, Any],
+                 overlay: bool = False, save_every: int = 32) -> None:
         from pxr import Sdf, Usd, UsdGeom
 
         self._Usd, self._UsdGeom, self._Sdf = Usd, UsdGeom, Sdf
@@ -96,7 +101,7 @@ class WriterUSD:
         self._unsaved_bytes = 0
         self._samples = 0
         self._digest = hashlib.sha256()
-        self._time = None
+        self._time: Any = None  # the current frame's Usd.TimeCode
         layer = self.stage.GetRootLayer()
         data = dict(layer.customLayerData)
         data["warp_kelvin"] = provenance
@@ -105,7 +110,7 @@ class WriterUSD:
         self.stage.SetEndTimeCode(frames.stop - 1)
         self.stage.SetTimeCodesPerSecond(scene.settings.fps)
         self.stage.SetFramesPerSecond(scene.settings.fps)
-        self._meshes = {}
+        self._meshes: dict[str, tuple[Any, np.ndarray | None]] = {}  # name -> (UsdGeom.Mesh, to local)
         if overlay:
             self._open_overlay(path)
         else:
@@ -118,7 +123,7 @@ class WriterUSD:
 
     # -- set-up ------------------------------------------------------------------------------------
 
-    def _define_mesh(self, mesh):
+    def _define_mesh(self, mesh: MeshData) -> None:
         from pxr import Vt
 
         UsdGeom = self._UsdGeom
@@ -132,7 +137,7 @@ class WriterUSD:
             carry_from_source(mesh.source, usd_mesh, self.stage)
         self._meshes[mesh.name] = (usd_mesh, None)
 
-    def _open_overlay(self, path):
+    def _open_overlay(self, path: str | Path) -> None:
         import os
 
         from pxr import Usd, UsdGeom
@@ -153,10 +158,11 @@ class WriterUSD:
 
     # -- frames ------------------------------------------------------------------------------------
 
-    def begin_frame(self, frame, time):
+    def begin_frame(self, frame: int, time: float) -> None:
         self._time = self._Usd.TimeCode(frame)
 
-    def log_mesh(self, mesh, points, *, velocities=None, volume=None):
+    def log_mesh(self, mesh: MeshData, points: np.ndarray, *, velocities: np.ndarray | None = None,
+                 volume: np.ndarray | None = None) -> None:
         """Sample one mesh at the current frame.
 
         Args:
@@ -193,7 +199,7 @@ class WriterUSD:
             usd_mesh.GetVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
             self._digest.update(velocities32.tobytes())
 
-    def end_frame(self):
+    def end_frame(self) -> None:
         self._frames_since_save += 1
         index_bytes = INDEX_BYTES_PER_SAMPLE * self._samples
         if self._frames_since_save >= self.save_every and self._unsaved_bytes >= SAVE_INDEX_RATIO * index_bytes:
@@ -201,7 +207,7 @@ class WriterUSD:
             self._frames_since_save = 0
             self._unsaved_bytes = 0
 
-    def close(self):
+    def close(self) -> None:
         layer = self.stage.GetRootLayer()
         data = dict(layer.customLayerData)
         data["warp_kelvin"] = {**data["warp_kelvin"], "samples_sha256": self._digest.hexdigest()}
