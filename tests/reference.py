@@ -1,8 +1,8 @@
 """Independent float64 NumPy reference of the static brushes, written straight from the papers' closed forms.
 
 Nothing here imports warp_kelvin: the affine Kelvinlets are built from the separate twist, scale
-and pinch formulas (de Goes & James 2017, Eqs. 15–17; the kernels use the single general-F form), and the compound weights
-and calibrations are re-derived from the compound forms (Eqs. 8, 10).
+and pinch formulas (de Goes & James 2017, Eqs. 15–17; the kernels use the single general-F form),
+and the compound weights and calibrations are re-derived from the compound forms (Eqs. 8, 10).
 """
 
 import math
@@ -103,7 +103,9 @@ def falloff(d, kind):
     return np.where(d < 1, w, 0.0)
 
 
-def classic(r, radius, kind, translation=np.zeros(3), L=np.zeros((3, 3))):
+def classic(r, radius, kind, translation=None, L=None):
+    translation = np.zeros(3) if translation is None else translation
+    L = np.zeros((3, 3)) if L is None else L
     r = np.atleast_2d(r)
     w = falloff(np.linalg.norm(r, axis=1) / radius, kind)
     return w[:, None] * (translation + r @ np.asarray(L, float).T)
@@ -129,7 +131,8 @@ def brush_displacement(d, points, mu, nu):
     if kind == "kelvinlet.grab":
         f = np.asarray(d["force"], float) if "force" in d else calibrated_grab_force(d["displacement"], eps, w, a, b)
         return compound(grab, r, f, eps, w, a, b)
-    raw = {"torque": lambda v: skew(v), "strength": lambda s: s * np.eye(3), "force_matrix": lambda m: np.asarray(m, float)}
+    raw = {"torque": lambda v: skew(v), "strength": lambda s: s * np.eye(3),
+           "force_matrix": lambda m: np.asarray(m, float)}
     calibrated = {"angle": lambda _: d["angle"] * skew(np.asarray(d["axis"], float)),
                   "factor": lambda f: math.log(1 + f) * np.eye(3),
                   "matrix": lambda m: np.asarray(m, float), "gradient": lambda m: np.asarray(m, float)}
@@ -157,20 +160,26 @@ def twist_flow(table, pts, mu, nu):
 
 
 def sharp_AB(kind, r, eps, a, b):
-    """The sharp Kelvinlets' A(r), B(r) exactly as printed (de Goes & James 2019) (accurate near the centre; the cusp B diverges at 0)."""
+    """The sharp Kelvinlets' A(r), B(r) exactly as printed (de Goes & James 2019) (accurate near the
+    centre; the cusp B diverges at 0)."""
     r = np.asarray(r, float)
     re = np.sqrt(r * r + eps * eps)
     if kind == "laplacian":
-        return (b * re**2 * (5 * eps**2 + 2 * r**2) - 7.5 * a * eps**4) / re**7, -3 * b * (7 * eps**2 + 2 * r**2) / re**7
+        return ((b * re**2 * (5 * eps**2 + 2 * r**2) - 7.5 * a * eps**4) / re**7,
+                -3 * b * (7 * eps**2 + 2 * r**2) / re**7)
     if kind == "bilaplacian":
         return 52.5 * eps**4 * (3 * a * (eps**2 - 2 * r**2) - 2 * b * re**2) / re**11, 945 * b * eps**4 / re**11
     if kind == "cusp":
-        return (a / eps**2) * (r**2 / re + 3 * re - 4 * r) + (2 * b / eps**2) * (r - re), (2 * b / eps**2) * (1 / r - 1 / re)
+        return ((a / eps**2) * (r**2 / re + 3 * re - 4 * r) + (2 * b / eps**2) * (r - re),
+                (2 * b / eps**2) * (1 / r - 1 / re))
     R = r / eps
     R1 = np.sqrt(R * R + 1)
-    A = 9 * (a * ((((((512 * R**2 + 2304) * R**2 + 4032) * R**2 + 3360) * R**2 + 1260) * R**2 + 105) * R1 - 512 * R * R1**10)
-             + 2 * b * (128 * R * R1**10 - ((((128 * R**2 + 448) * R**2 + 560) * R**2 + 280) * R**2 + 35) * R1**3)) / (eps**5 * R1**10)
-    B = 18 * b * (128 * R1**9 - ((((128 * R**2 + 576) * R**2 + 1008) * R**2 + 840) * R**2 + 315) * R) / (eps**7 * R * R1**9)
+    A = 9 * (a * ((((((512 * R**2 + 2304) * R**2 + 4032) * R**2 + 3360) * R**2 + 1260) * R**2 + 105) * R1
+                  - 512 * R * R1**10)
+             + 2 * b * (128 * R * R1**10 - ((((128 * R**2 + 448) * R**2 + 560) * R**2 + 280) * R**2 + 35) * R1**3)
+             ) / (eps**5 * R1**10)
+    B = (18 * b * (128 * R1**9 - ((((128 * R**2 + 576) * R**2 + 1008) * R**2 + 840) * R**2 + 315) * R)
+         / (eps**7 * R * R1**9))
     return A, B
 
 

@@ -151,7 +151,8 @@ SCENE = {
     "mesh: box resolution 3000": (put("mesh", 0, resolution=3000), ["'mesh[0].resolution'", "memory to build"]),
     "mesh: size key of another primitive": (put("mesh", 0, radius=2.0), ["'mesh[0].radius'", "not a size key of box"]),
     "mesh: unknown primitive": (put("mesh", 0, primitive="cube"), ["'mesh[0].primitive'", "'cube'", "'box'"]),
-    "mesh: both path and primitive": (put("mesh", 0, path="bar.obj"), ["'mesh[0]'", "exactly one of path or primitive"]),
+    "mesh: both path and primitive": (put("mesh", 0, path="bar.obj"),
+                                      ["'mesh[0]'", "exactly one of path or primitive"]),
     "mesh: neither path nor primitive": (drop("mesh", "primitive", 0), ["'mesh[0]'", "exactly one"]),
     "mesh: subdivisions 8": (put("mesh", 0, primitive="icosphere", size=None, resolution=None, subdivisions=8),
                              ["'mesh[0].subdivisions'", "8"]),
@@ -215,16 +216,19 @@ SCENE = {
     "brush: targets string": (brush(targets="bar"), ["'targets'"]),
     "brush: anchor out of range": (brush(center=None, anchor={"mesh": "bar", "vertex": 100000}),
                                    ["'anchor.vertex'", "100000"]),
-    "brush: anchor unknown mesh": (brush(center=None, anchor={"mesh": "nose", "vertex": 0}), ["'anchor.mesh'", "'nose'"]),
+    "brush: anchor unknown mesh": (brush(center=None, anchor={"mesh": "nose", "vertex": 0}),
+                                   ["'anchor.mesh'", "'nose'"]),
     "brush: anchor misspelt key": (brush(center=None, anchor={"mesh": "bar", "vertx": 0}),
                                    ["'anchor.vertx'", "did you mean 'vertex'"]),
     "brush: anchor negative vertex": (brush(center=None, anchor={"mesh": "bar", "vertex": -1}), ["'anchor.vertex'"]),
     "brush: center and anchor": (brush(anchor={"mesh": "bar", "vertex": 0}), ["center", "anchor"]),
     "brush: grab without displacement": (brush(type="kelvinlet.grab", radius=0.2), ["displacement"]),
-    "brush: grab displacement 1e19": (brush(**GRAB | {"displacement": [0.0, 1e19, 0.0]}), ["'displacement[1]'", "1e+15"]),
+    "brush: grab displacement 1e19": (brush(**GRAB | {"displacement": [0.0, 1e19, 0.0]}),
+                                      ["'displacement[1]'", "1e+15"]),
     "brush: grab displacement and force": (brush(**GRAB | {"force": [0.0, 1.0, 0.0]}), ["displacement", "force"]),
     "brush: grab unknown kernel": (brush(**GRAB | {"kernel": "sharp"}), ["'kernel'", "'sharp'"]),
-    "brush: grab path too short": (brush(**GRAB | {"displacement": None, "center": None, "path": [[0.0, 0.0, 0.0, 0.0]]}),
+    "brush: grab path too short": (brush(**GRAB | {"displacement": None, "center": None,
+                                                   "path": [[0.0, 0.0, 0.0, 0.0]]}),
                                    ["'path'"]),
     "brush: grab path bad first time": (brush(**GRAB | {"displacement": None, "center": None,
                                                         "path": [[0.5, 0, 0, 0], [1.0, 0, 0.1, 0]]}), ["'path[0][0]'"]),
@@ -549,7 +553,8 @@ def test_a_default_name_from_a_file_stem_is_made_a_valid_prim_name(tmp_path, cap
     d["mesh"] = [{"path": "my-cube.obj"}]
     path = prepare(tmp_path, d)
     code, out, _ = run(tmp_path, capsys, ["check", path])
-    assert code == 0 and "mesh 'my_cube'" in out and "note: mesh[0]: named 'my_cube' (from the file name 'my-cube.obj'" in out
+    assert code == 0 and "mesh 'my_cube'" in out
+    assert "note: mesh[0]: named 'my_cube' (from the file name 'my-cube.obj'" in out
     code, _, err = run(tmp_path, capsys, ["bake", path, "--quiet", "-o", tmp_path / "new.usdc"])
     assert code == 0, err
     from .helpers import open_stage

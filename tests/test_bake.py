@@ -153,7 +153,8 @@ def test_simulate_yields_copies_over_all_meshes():
     assert frames[0][1] == 0.0 and frames[-1][1] == pytest.approx(5 / 24)
     assert frames[0][2].shape == (scene.vertex_count, 3)
     assert not np.shares_memory(frames[0][2], frames[1][2])
-    np.testing.assert_array_equal(frames[0][2][scene.vertex_slices["b"]], scene.meshes[1].rest_points.astype(np.float32))
+    np.testing.assert_array_equal(frames[0][2][scene.vertex_slices["b"]],
+                                  scene.meshes[1].rest_points.astype(np.float32))
 
 
 # -- failures never leave a partial file ----------------------------------------------------------------

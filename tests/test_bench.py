@@ -2,12 +2,12 @@
 
 import json
 
+import numpy as np
+
 from warp_kelvin.apps.bench import numpy_rk4_step, run_workload
 from warp_kelvin.apps.cli import main
 
 from .reference import rk4_grab_step
-
-import numpy as np
 
 
 def test_quick_bench_writes_the_documented_json(tmp_path, capsys):

@@ -7,7 +7,8 @@ from warp_kelvin.apps.cli import main
 
 
 def test_bench_prints_an_aligned_table_with_units_and_threads(capsys):
-    assert main(["bench", "--quick", "--workload", "field,dynamic", "--backend", "numpy,warp-cpu,warp-cpu-threads"]) == 0
+    assert main(["bench", "--quick", "--workload", "field,dynamic",
+                 "--backend", "numpy,warp-cpu,warp-cpu-threads"]) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
     header = next(i for i, line in enumerate(lines) if line.startswith("workload"))
     names = lines[header].split()

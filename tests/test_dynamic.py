@@ -296,7 +296,7 @@ def test_rest_mode_is_the_closed_form_at_the_rest_positions():
              "profile": "hold", "hold": 0.4, "evaluation": "rest", "start": 0.1}
     scene = wk.Scene.from_dict(bar_scene(brush))
     X = scene.rest_points()
-    for frame, t, points in wk.simulate(scene):
+    for _frame, t, points in wk.simulate(scene):
         expected = X + wk.displacement(scene.brushes, X, material=scene.material, time=t)
         np.testing.assert_allclose(points, expected, rtol=0, atol=1e-12)
 

@@ -88,7 +88,8 @@ def test_cli_exit_status_and_json(scenes, tmp_path, capsys):
     bad = shot_scene("broken", 1.0)
     bad["material"]["poisson_ratio"] = 0.9
     paths = scenes[:1] + [str(write_scene(tmp_path / "bad.toml", bad))]
-    code = main(["farm", *paths, "--workers", "1", "--out-dir", str(tmp_path / "o"), "--json", str(tmp_path / "s.json")])
+    code = main(["farm", *paths, "--workers", "1", "--out-dir", str(tmp_path / "o"),
+                 "--json", str(tmp_path / "s.json")])
     assert code == 1
     summary = json.loads((tmp_path / "s.json").read_text())
     assert [s["status"] for s in summary["shots"]] == ["baked", "failed"]
@@ -217,7 +218,8 @@ def test_bad_farm_options_exit_2_with_one_message(scenes, tmp_path, capsys, opti
     (tmp_path / "FILE").write_text("not a folder")
     option = [str(tmp_path / "FILE") if o == "FILE" else o for o in option]
     listing = sorted(os.listdir(tmp_path))
-    assert main(["farm", scenes[0], *option, *(["--out-dir", str(tmp_path / "o")] if "--out-dir" not in option else [])]) == 2
+    out_dir = ["--out-dir", str(tmp_path / "o")] if "--out-dir" not in option else []
+    assert main(["farm", scenes[0], *option, *out_dir]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert option[0] in line and option[1] in line
     assert sorted(os.listdir(tmp_path)) == listing
@@ -247,4 +249,5 @@ def test_cli_farm_ctrl_c_says_which_shots_were_written(scenes, tmp_path, monkeyp
     monkeypatch.setattr(farm, "bake_many", interrupted)
     assert main(["farm", *scenes, "--workers", "1", "--out-dir", str(tmp_path / "o")]) == 130
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert line == f"warp-kelvin: interrupted (SIGINT); shots written to {tmp_path / 'o'}: shot0, shot2; the others were not"
+    assert line == (f"warp-kelvin: interrupted (SIGINT); shots written to {tmp_path / 'o'}: shot0, shot2; "
+                    "the others were not")

@@ -304,7 +304,8 @@ def test_fit_command_writes_a_scene_that_bakes_to_the_target(tmp_path, capsys, m
     target = wk.integrate(TRUTH, points, material=wk.Material(), t0=0.0, t1=1.0, steps=4)
     _write_obj(tmp_path / "rest.obj", points, faces)
     _write_obj(tmp_path / "target.obj", target, faces)
-    assert main(["fit", "rest.obj", "target.obj", "-o", "out/fitted.toml", "--count", "2", "--types", "grab,twist"]) == 0
+    assert main(["fit", "rest.obj", "target.obj", "-o", "out/fitted.toml", "--count", "2",
+                 "--types", "grab,twist"]) == 0
     captured = capsys.readouterr()
     assert "residual max" in captured.out and "RMS" in captured.out
     lines = [line for line in captured.err.splitlines() if line.startswith("iteration ")]

@@ -125,7 +125,8 @@ def test_rerun_is_bit_identical(device):
     brushes = [wk.brush_from_dict(twist_table(0.9, scales=3)),
                wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0.2, 0, 0), start=0.2, duration=0.6)]
     pts = np.random.default_rng(5).normal(scale=0.5, size=(300, 3))
-    runs = [wk.integrate(brushes, pts, material=MATERIAL, steps=9, precision="float32", device=device) for _ in range(2)]
+    runs = [wk.integrate(brushes, pts, material=MATERIAL, steps=9, precision="float32", device=device)
+            for _ in range(2)]
     assert np.array_equal(runs[0], runs[1])
 
 
@@ -135,7 +136,8 @@ def test_compact_grab_kernel_matches_the_general_kernel(precision, device):
     They agree to rounding (the CUDA build of the compact kernel uses fast math)."""
     rng = np.random.default_rng(12)
     pts = rng.normal(scale=0.5, size=(500, 3))
-    common = [dict(center=tuple(rng.normal(size=3) * 0.3), radius=0.3, force=tuple(rng.normal(size=3))) for _ in range(5)]
+    common = [dict(center=tuple(rng.normal(size=3) * 0.3), radius=0.3, force=tuple(rng.normal(size=3)))
+              for _ in range(5)]
     plain = [wk.KelvinletGrab(**c) for c in common]
     targeted = [wk.KelvinletGrab(**c, targets=("mesh",)) for c in common]
     a = wk.integrate(plain, pts, material=MATERIAL, steps=3, precision=precision, device=device)

@@ -1,4 +1,5 @@
-"""Reference values of the static Kelvinlets and compounds (computed at 40 digits from the closed forms) (μ = 1, ν = 0.4, ε = 0.5, x0 = 0, r = (0.3, 0.2, −0.1))."""
+"""Reference values of the static Kelvinlets and compounds (computed at 40 digits from the closed forms)
+(μ = 1, ν = 0.4, ε = 0.5, x0 = 0, r = (0.3, 0.2, −0.1))."""
 
 import numpy as np
 import pytest
@@ -11,7 +12,8 @@ BASE = {"center": [0.0, 0.0, 0.0], "radius": 0.5}
 
 CASES = [
     ({"type": "kelvinlet.grab", "force": [0, 1, 0]}, (0.00816832923277529, 0.120618995003982, -0.0027227764109251)),
-    ({"type": "kelvinlet.grab", "displacement": [0, 1, 0]}, (0.0473751934334577, 0.699573689700726, -0.0157917311444859)),
+    ({"type": "kelvinlet.grab", "displacement": [0, 1, 0]},
+     (0.0473751934334577, 0.699573689700726, -0.0157917311444859)),
     ({"type": "kelvinlet.twist", "torque": [0, 0, 1]}, (0.128179935652781, -0.192269903479172, 0)),
     ({"type": "kelvinlet.scale", "strength": 1.0}, (-0.0320449839131954, -0.0213633226087969, 0.0106816613043985)),
     ({"type": "kelvinlet.pinch", "force_matrix": [[1, 0, 0], [0, -1, 0], [0, 0, 0]]},

@@ -26,8 +26,8 @@ def shell_points(rng, n=300):
 
 
 def jacobian(brush, pts, h=1e-5):
-    cols = [(wk.displacement(brush, pts + h * e, material=MATERIAL) - wk.displacement(brush, pts - h * e, material=MATERIAL))
-            / (2 * h) for e in np.eye(3)]
+    cols = [(wk.displacement(brush, pts + h * e, material=MATERIAL)
+             - wk.displacement(brush, pts - h * e, material=MATERIAL)) / (2 * h) for e in np.eye(3)]
     return np.stack(cols, axis=-1)  # (N, i, j) = ∂v_i/∂x_j
 
 
