@@ -16,7 +16,7 @@ repos:
         pass_filenames: false
       - id: compileall
         name: compileall
-        entry: python -m compileall -q warp_kelvin kernels tests tools
+        entry: python -m compileall -q warp_kelvin warp_kelvin_cli.py kernels tests tools
         language: system
         types: [python]
         pass_filenames: false

@@ -178,3 +178,24 @@ def test_periodic_saves_do_not_grow_the_file_with_the_square_of_the_frames(tmp_p
     periodic, once = ((tmp_path / f"{n}.usdc").stat().st_size for n in ("periodic", "once"))
     assert len(set(sizes)) >= 4  # saved several times on the way (memory stays bounded)
     assert periodic < 1.25 * once, (periodic, once)
+
+
+@pytest.mark.parametrize("delay", [0.2, 0.35])
+def test_ctrl_c_while_the_console_script_starts_is_one_line(tmp_path, delay):
+    """A SIGINT while ``warp-kelvin`` is still importing Warp (the first few tenths of a second) exits 130
+    with one line and no traceback, like one later in the run."""
+    import shutil
+    import signal as signal_module
+    import subprocess
+    import time
+
+    script = shutil.which("warp-kelvin", path=os.path.dirname(sys.executable))
+    assert script is not None
+    proc = subprocess.Popen([script, "schema"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tmp_path,
+                            text=True)
+    time.sleep(delay)
+    proc.send_signal(signal_module.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    lines = [line for line in err.splitlines() if "CUDA driver" not in line]
+    assert proc.returncode == 130, err
+    assert len(lines) == 1 and lines[0].startswith("warp-kelvin: interrupted (SIGINT)") and "Traceback" not in err

@@ -1,0 +1,36 @@
+"""The ``warp-kelvin`` console script: a launcher with no imports of its own.
+
+The command line lives in ``warp_kelvin.apps.cli``; importing it loads Warp and NumPy, which takes
+a few tenths of a second. A Ctrl-C (or SIGTERM) in that time would print Python's traceback, so
+this launcher handles both signals from its first line and exits 130 (143) with one line, as the
+command line itself does once it runs.
+"""
+
+import signal
+import sys
+
+
+def main() -> int:
+    """Import the command line under a signal handler, then run it (it installs its own)."""
+    received = []
+
+    def during_import(signum: int, frame: object) -> None:
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, during_import) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        from warp_kelvin.apps.cli import main as cli_main
+    except KeyboardInterrupt:
+        signum = received[0] if received else signal.SIGINT
+        print(f"warp-kelvin: interrupted ({signal.Signals(signum).name}) while starting; nothing was written",
+              file=sys.stderr)
+        return 128 + signum
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return cli_main()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
