@@ -117,14 +117,14 @@ for _name in ("translate", "rotate"):
 # -- the production forward path -------------------------------------------------------------------------------
 
 
-def _production(brushes, pts, mode, material=MATERIAL):
+def _production(brushes, pts, mode, material=MATERIAL, integrator="rk4"):
     if mode == "field":
         return wk.displacement(brushes, pts, material=material)
-    return wk.integrate(brushes, pts, material=material, t0=0.0, t1=1.0, steps=mode, integrator="rk4")
+    return wk.integrate(brushes, pts, material=material, t0=0.0, t1=1.0, steps=mode, integrator=integrator)
 
 
-def _loss(brushes, pts, weights, mode, material=MATERIAL):
-    return float(np.sum(weights * (_production(brushes, pts, mode, material) - pts)))
+def _loss(brushes, pts, weights, mode, material=MATERIAL, integrator="rk4"):
+    return float(np.sum(weights * (_production(brushes, pts, mode, material, integrator) - pts)))
 
 
 def _moved(g, tau):
@@ -202,14 +202,15 @@ def _step(name, g):
     return 1e-6 * (size if name not in ("center", "radius", "outer") and size > 0 else 1.0)
 
 
-def _material_losses(brush, pts, weights, mode, key, h):
+def _material_losses(brush, pts, weights, mode, key, h, integrator):
     values = dataclasses.asdict(MATERIAL)
     plus = wk.Material(**{**values, key: values[key] + h})
     minus = wk.Material(**{**values, key: values[key] - h})
-    return (_loss([brush], pts, weights, mode, plus) - _loss([brush], pts, weights, mode, minus)) / (2 * h)
+    return (_loss([brush], pts, weights, mode, plus, integrator)
+            - _loss([brush], pts, weights, mode, minus, integrator)) / (2 * h)
 
 
-def gradient_errors(case, mode):
+def gradient_errors(case, mode, integrator="rk4"):
     """{parameter group: (relative error, max |central difference|)} for one case and mode."""
     rng = np.random.default_rng(seed("scene-gradient", case, mode))
     brush = CASES[case](rng)
@@ -217,14 +218,15 @@ def gradient_errors(case, mode):
     pts = _points(g, rng, mode)
     weights = rng.normal(size=pts.shape)
     params = SceneArrays([g], MATERIAL)
-    bake = SceneBake(params, pts, integrator="rk4", steps=1 if mode == "field" else mode, checkpoint_every=3)
+    bake = SceneBake(params, pts, integrator=integrator, steps=1 if mode == "field" else mode, checkpoint_every=3)
     if mode == "field":
         moved = bake.field().numpy()
         bake.field_backward(weights)
     else:
         moved = bake.forward().numpy() - pts
         bake.backward(weights)
-    np.testing.assert_allclose(moved + (0 if mode == "field" else pts), _production([brush], pts, mode),
+    np.testing.assert_allclose(moved + (0 if mode == "field" else pts), _production([brush], pts, mode,
+                                                                                    integrator=integrator),
                                rtol=0, atol=1e-13)
     assert np.abs(moved).max() > 1e-3  # a real deformation
     grads = params.gradients()
@@ -235,8 +237,8 @@ def gradient_errors(case, mode):
         analytic, numeric = [], []
         for E in _directions(g, name):
             analytic.append(float(np.sum(grads[name][0] * E)))
-            plus = _loss([g.to_brush(**{name: value + h * E})], pts, weights, mode)
-            minus = _loss([g.to_brush(**{name: value - h * E})], pts, weights, mode)
+            plus = _loss([g.to_brush(**{name: value + h * E})], pts, weights, mode, integrator=integrator)
+            minus = _loss([g.to_brush(**{name: value - h * E})], pts, weights, mode, integrator=integrator)
             numeric.append((plus - minus) / (2 * h))
         errors[g.keys[name]] = _relative(analytic, numeric)
     if g.kind in (SceneKind.CLASSIC, SceneKind.FIELD_TRANSLATE, SceneKind.FIELD_ROTATE):
@@ -244,7 +246,8 @@ def gradient_errors(case, mode):
     else:
         material = params.material_gradients(MATERIAL)
         for key in ("poisson_ratio", "shear_modulus"):
-            errors[key] = _relative([material[key]], [_material_losses(brush, pts, weights, mode, key, 1e-5)])
+            numeric = _material_losses(brush, pts, weights, mode, key, 1e-5, integrator)
+            errors[key] = _relative([material[key]], [numeric])
     return errors
 
 
@@ -265,6 +268,13 @@ def test_scene_gradient_matches_central_differences_of_the_production_path(case,
             assert error < 1e-9, key
         else:
             assert error <= TOLERANCE, (key, error)
+
+
+@pytest.mark.parametrize("case", ["kelvinlet.grab.displacement.x2", "kelvinlet.affine.gradient.x3",
+                                  "sharp.cusp.displacement", "classic.grab.gaussian", "field.translate"])
+def test_scene_gradient_through_8_euler_steps(case):
+    for key, (error, scale) in gradient_errors(case, 8, integrator="euler").items():
+        assert error < 1e-9 if scale < 1e-9 else error <= TOLERANCE, (key, error)
 
 
 def test_mixed_scene_directional_derivative_through_8_steps():
