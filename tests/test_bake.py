@@ -354,3 +354,11 @@ def test_the_preview_window_is_a_writer(tmp_path):
     *_, (_, _, last) = wk.simulate(scene)
     np.testing.assert_allclose(window.meshes["bar"].points, last, rtol=0, atol=1e-6)
     window.close()
+
+
+def test_a_baked_file_is_a_mesh_input_whose_rest_pose_is_its_first_frame(tmp_path):
+    """A mesh cache has only time samples of its points: its first sample is the rest pose."""
+    scene, _, _ = bake(tmp_path, scene_dict([TWIST]), name="first.usdc")
+    again = wk.Scene.from_dict({"mesh": [{"name": "bar", "path": "first.usdc"}]}, base_dir=tmp_path)
+    np.testing.assert_allclose(again.rest_points(), scene.rest_points(), rtol=0, atol=1e-6)
+    assert again.meshes[0].face_vertex_counts.tolist() == scene.meshes[0].face_vertex_counts.tolist()

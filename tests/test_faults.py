@@ -199,3 +199,24 @@ def test_ctrl_c_while_the_console_script_starts_is_one_line(tmp_path, delay):
     lines = [line for line in err.splitlines() if "CUDA driver" not in line]
     assert proc.returncode == 130, err
     assert len(lines) == 1 and lines[0].startswith("warp-kelvin: interrupted (SIGINT)") and "Traceback" not in err
+
+
+def test_a_signal_just_after_the_rename_reports_the_output_as_written(tmp_path, capsys, monkeypatch):
+    """SIGINT arriving right after the finished file is renamed into place: the one line says it was
+    written (the signal waits until the outcome is known), exit 130, no temporary file."""
+    import warp_kelvin.io.bake as bake_module
+
+    path = write_scene(tmp_path / "s.toml", {"scene": {"frame_end": 3, "substeps": 1},
+                                            "mesh": [{"name": "bar", "primitive": "box", "resolution": 2}]})
+    out = tmp_path / "out.usdc"
+    real_replace = os.replace
+
+    def replace_then_signal(a, b):
+        real_replace(a, b)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(bake_module.os, "replace", replace_then_signal)
+    assert main(["bake", str(path), "-o", str(out), "--quiet"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"warp-kelvin: interrupted (SIGINT); {out} was written"]
+    assert out.is_file() and [p.name for p in tmp_path.iterdir() if ".tmp" in p.name] == []

@@ -120,3 +120,22 @@ def test_check_warns_when_advected_carries_a_large_load(tmp_path, capsys):
     path = write_scene(tmp_path / "poke.toml", bar_scene({**IMPULSE, "displacement": [0.0, 0.06, 0.0]}))
     assert main(["check", str(path)]) == 0
     assert "warning" not in capsys.readouterr().out  # onset (the default) is exact at any load
+
+
+def test_advance_stops_at_any_time_once_each_with_the_state_then():
+    """Stops that are not breakpoints cut the steps there; duplicates are reported once."""
+    grab = wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0, 0.2, 0))
+    pts = np.random.default_rng(4).normal(scale=0.3, size=(50, 3))
+    seen = []
+    model = wk.BrushModel([grab], material=wk.Material(), vertex_count=len(pts))
+    with wk.Simulator(model, precision="float64") as sim:
+        state, scratch = sim.state(pts), sim.state(pts)
+        sim.advance(state, scratch, 0.0, 1.0, steps=4, stops=[0.3, 0.3, 0.7],
+                    on_stop=lambda t, s: seen.append((t, s.numpy().copy())))
+    assert [t for t, _ in seen] == [0.3, 0.7]
+    expected, x = {}, pts
+    for a, b in ((0.0, 0.25), (0.25, 0.3), (0.3, 0.5), (0.5, 0.7)):  # the cut steps, taken one by one
+        x = wk.integrate(grab, x, material=wk.Material(), t0=a, t1=b, steps=1)
+        expected[b] = x
+    for t, points in seen:
+        np.testing.assert_allclose(points, expected[t], rtol=0, atol=1e-12)

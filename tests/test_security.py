@@ -152,3 +152,32 @@ def test_api_bake_refuses_its_source_and_writes_beside_it(tmp_path):
         wk.bake(scene, tmp_path / "m.usda")
     wk.bake(scene, tmp_path / "other.usda")
     assert (tmp_path / "other.usda").is_file()
+
+
+def test_bake_refuses_to_overwrite_a_layer_its_usd_mesh_reads(tmp_path, capsys):
+    """A USD mesh that references (or sublayers) another file: that file is an input too."""
+    from pxr import Usd, UsdGeom
+
+    inner = tmp_path / "in.usda"
+    stage = Usd.Stage.CreateNew(str(inner))
+    mesh = UsdGeom.Mesh.Define(stage, "/Geo")
+    mesh.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (0, 1, 0)])
+    mesh.CreateFaceVertexCountsAttr([3])
+    mesh.CreateFaceVertexIndicesAttr([0, 1, 2])
+    stage.SetDefaultPrim(mesh.GetPrim())
+    stage.Save()
+    wrap = Usd.Stage.CreateNew(str(tmp_path / "wrap.usda"))
+    wrap.DefinePrim("/Wrapped").GetReferences().AddReference("./in.usda")
+    wrap.GetRootLayer().Save()
+    (tmp_path / "side.usda").write_text("#usda 1.0\n")
+    sub = Usd.Stage.CreateNew(str(tmp_path / "sub.usda"))
+    sub.GetRootLayer().subLayerPaths.append("./in.usda")
+    sub.GetRootLayer().Save()
+    before = inner.read_bytes()
+    for source in ("wrap.usda", "sub.usda"):
+        scene = write_scene(tmp_path / "s.toml", {"mesh": [{"name": "m", "path": source}],
+                                                  "scene": {"frame_end": 2, "substeps": 1}})
+        assert main(["bake", str(scene), "-o", str(inner)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "never replaces its input" in err and "in.usda" in err
+        assert inner.read_bytes() == before

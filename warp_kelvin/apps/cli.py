@@ -131,10 +131,13 @@ def _bake(args: argparse.Namespace) -> int:
     output = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.usdc"
     frames = parse_frames(args.frames, scene) if args.frames else None
     args.outcome = f"{output} was not written" + (" (the existing file is unchanged)" if output.exists() else "")
+
+    def written(path: Path) -> None:  # runs with the signals held back from the rename
+        args.outcome = f"{path} was written"
+
     with _Progress(quiet=args.quiet, label=f"baking {scene.name}") as progress:
         summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
-                       velocities=args.velocities, progress=progress, limits=not args.no_limits)
-    args.outcome = f"{summary['output']} was written"
+                       velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written)
     if not args.quiet:
         first, last = summary["frames"]
         print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}, "

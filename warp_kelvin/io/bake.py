@@ -1,13 +1,16 @@
 """Baking a scene to USD, atomically: a temporary file beside the target, renamed when complete."""
 
+import contextlib
 import errno
 import glob
 import os
 import re
+import signal
 import socket
+import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -74,6 +77,12 @@ def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
         if mesh.file is not None and (Path(mesh.file) == output.resolve() or _same_file(mesh.file, output)):
             raise SceneError(f"the output is the file mesh {mesh.name!r} is read from; a bake never replaces its "
                              "input", key="output", value=str(output), allowed="another path")
+        for dependency in mesh.dependencies:
+            if Path(dependency) == output.resolve() or _same_file(dependency, output):
+                via = Path(mesh.file or "").name
+                raise SceneError(f"the output is a file that mesh {mesh.name!r} reads (through {via}: a sublayer, "
+                                 "reference or payload); a bake never replaces its input", key="output",
+                                 value=str(output), allowed="another path")
     return output
 
 
@@ -130,10 +139,24 @@ def _file_system_error(err: BaseException, output: Path) -> "WriteError | None":
     return None
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back (main thread, where the handlers run) until the block ends."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held) if main else None
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | None = None,
          device: str | wp.Device | None = None, frames: range | None = None, overlay: bool = False,
          velocities: bool = False, progress: Callable[[int, int], object] | None = None, save_every: int = 32,
-         timings: dict[str, float] | None = None, limits: bool = True) -> dict[str, Any]:
+         timings: dict[str, float] | None = None, limits: bool = True,
+         on_written: Callable[[Path], object] | None = None) -> dict[str, Any]:
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
     its frames to ``writer``.
 
@@ -152,6 +175,9 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             device sync) and in ``usd`` (the writer).
         limits: refuse (SceneError) a bake whose estimated frames, steps, brush evaluations,
             output size or memory exceed the limits (``warp_kelvin.scene.limits``); False bakes it anyway.
+        on_written: called with the output path right after the finished file is renamed into
+            place, with SIGINT and SIGTERM held back from the rename until it returns (so whoever
+            reports an interruption knows whether the output was replaced).
 
     Raises:
         SceneError: bad output path or device, or over a limit; nothing is written.
@@ -192,7 +218,10 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             t0 = time.perf_counter()
             usd.close()
             del usd
-            os.replace(tmp, output)
+            with _signals_held():
+                os.replace(tmp, output)
+                if on_written is not None:
+                    on_written(output)
             clock["usd"] += time.perf_counter() - t0
         except BaseException as err:
             tmp.unlink(missing_ok=True)

@@ -16,6 +16,7 @@ The preview of a stroke still being dragged is cheaper: the generator of the str
 import dataclasses
 import math
 import os
+import tempfile
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -239,14 +240,38 @@ class SculptSession:
         raw["brush"] = list(raw.get("brush", [])) + [self.timed(t, i) for i, t in enumerate(self.strokes)]
         return raw
 
-    def save(self, output: str | Path) -> Path:
-        """Write the scene with every stroke to ``output`` (TOML); returns its path."""
+    def check_output(self, output: str | Path) -> Path:
+        """``output`` as a Path if the scene may be saved there: a ``.toml`` file that is none of the
+        scene's mesh inputs (a mesh file, or a file a USD mesh reads); else SceneError."""
         output = Path(output)
+        if output.suffix.lower() != ".toml":
+            raise SceneError("the sculpted scene is saved as TOML", key="output", value=str(output),
+                             allowed="a path ending in .toml")
+        inputs = [m.file for m in self.scene.meshes if m.file] + [d for m in self.scene.meshes for d in m.dependencies]
+        for path in inputs:
+            if Path(path) == output.resolve() or (output.exists() and os.path.samefile(path, output)):
+                raise SceneError("the output is one of the scene's mesh files; saving never replaces an input",
+                                 key="output", value=str(output), allowed="another path")
+        return output
+
+    def save(self, output: str | Path) -> Path:
+        """Write the scene with every stroke to ``output`` (a ``.toml`` file that is none of the scene's
+        mesh inputs: not a mesh file, nor a file a USD mesh reads); returns its path.
+
+        The text is checked to load back first, then written to a fresh temporary file beside the
+        target (``tempfile.mkstemp``: never through a planted name or link) and renamed into place.
+        """
+        output = self.check_output(output)
         text = to_toml(self.scene_dict(output))
         Scene.from_dict(tomllib.loads(text), file=output, base_dir=output.resolve().parent)  # loads back
-        tmp = output.with_name(output.name + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(output)
+        handle, name = tempfile.mkstemp(prefix=f".{output.stem}.", suffix=".tmp.toml", dir=output.resolve().parent)
+        try:
+            with os.fdopen(handle, "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(name, output)
+        except BaseException:
+            Path(name).unlink(missing_ok=True)
+            raise
         return output
 
 

@@ -31,6 +31,8 @@ class MeshData:
         has_normals: the source had normals (the output recomputes them per frame).
         source: the USD file and prim path the mesh came from, or None.
         file: the mesh file it was read from (absolute, symlinks resolved), or None for a primitive.
+        dependencies: every other file a USD source reads (its sublayers, references, payloads;
+            absolute, symlinks resolved): a bake must not replace any of them either.
     """
 
     name: str
@@ -42,6 +44,7 @@ class MeshData:
     has_normals: bool = False
     source: tuple | None = None
     file: str | None = None
+    dependencies: tuple[str, ...] = ()
     _triangles: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -128,7 +131,12 @@ def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
             raise SceneError(f"no UsdGeomMesh at this path in {path.name}", key=key.rsplit(".", 1)[0] + ".prim",
                              value=prim_path, allowed=", ".join(meshes[:10]) or "no meshes in the file")
     mesh = UsdGeom.Mesh(prim)
-    points = np.asarray(mesh.GetPointsAttr().Get(Usd.TimeCode.Default()) or [], dtype=np.float64).reshape(-1, 3)
+    points_attr = mesh.GetPointsAttr()
+    # A mesh cache (a bake's own output among them) has only time samples: its rest pose is the first.
+    value = points_attr.Get(Usd.TimeCode.Default())
+    if value is None and points_attr.GetNumTimeSamples() > 0:
+        value = points_attr.Get(Usd.TimeCode.EarliestTime())
+    points = np.asarray(value or [], dtype=np.float64).reshape(-1, 3)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int32)
     indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int32)
     if len(points) == 0 or len(counts) == 0:
@@ -223,7 +231,7 @@ def load_mesh(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis: 
         to_world = to_world @ transform
         return MeshData(spec["name"], apply(to_world, points), counts, indices, to_world=to_world,
                         subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim),
-                        file=str(path.resolve()))
+                        file=str(path.resolve()), dependencies=usd_dependencies(path))
     if spec.get("prim") is not None:
         raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
     reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons
@@ -231,6 +239,25 @@ def load_mesh(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis: 
     check_finite(points, spec, key)
     return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform,
                     file=str(path.resolve()))
+
+
+def usd_dependencies(path: Path) -> tuple[str, ...]:
+    """The files (absolute, symlinks resolved) of every layer the USD stage at ``path`` uses, but the
+    root layer itself: sublayers, references and payloads, recursively."""
+    from pxr import Usd
+
+    root = str(Path(path).resolve())
+    found = set()
+    stage = Usd.Stage.Open(str(path))  # held: its layers expire with it
+    for layer in stage.GetUsedLayers():
+        if not layer or layer.anonymous:
+            continue
+        real = layer.realPath
+        if real:
+            resolved = str(Path(real).resolve())
+            if resolved != root:
+                found.add(resolved)
+    return tuple(sorted(found))
 
 
 def fan_triangles(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:

@@ -30,14 +30,15 @@ class Schedule:
         """True when no brush is active anywhere in [t0, t1)."""
         return not any(start < t1 and end > t0 for start, end in self._spans)
 
-    def substeps(self, t0: float, t1: float, steps: int) -> list[tuple[float, float]]:
-        """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint;
-        idle steps (no active brush) are left out."""
+    def substeps(self, t0: float, t1: float, steps: int, *, cuts: Sequence[float] = ()) -> list[tuple[float, float]]:
+        """The (t, h) steps covering [t0, t1]: ``steps`` equal steps, each cut at every breakpoint and
+        at every time of ``cuts``; idle steps (no active brush) are left out."""
         edges = np.linspace(t0, t1, steps + 1)
-        inside = self.breakpoints[(self.breakpoints > t0) & (self.breakpoints < t1)]
-        cuts = np.union1d(edges, inside)
+        marks = np.union1d(self.breakpoints, np.asarray(cuts, dtype=np.float64))
+        inside = marks[(marks > t0) & (marks < t1)]
+        times = np.union1d(edges, inside)
         out = []
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in zip(times[:-1], times[1:]):
             if b - a > 1e-12 * max(1.0, abs(b)) and not self.is_idle(a, b):
                 out.append((float(a), float(b - a)))
         return out

@@ -119,8 +119,8 @@ class Simulator:
                 on_stop: Callable[[float, wp.array], object] | None = None) -> tuple[wp.array, wp.array]:
         """Integrate from t0 to t1 in ``steps`` substeps; returns (state, scratch) after swapping.
 
-        ``on_stop(t, state)`` is called at each time of ``stops`` inside (t0, t1] with the state at
-        that time (stops must be breakpoints, so that no step straddles one).
+        ``on_stop(t, state)`` is called once for each distinct time of ``stops`` inside (t0, t1], with
+        the state at that time (the steps are cut there).
 
         On CUDA (with ``graphs``), a span with no stops whose substeps all lie in one segment packed
         once (no per-stage pin solves) is launched as a CUDA graph: the second time such a span
@@ -128,8 +128,8 @@ class Simulator:
         on every such span is one clock upload and one graph launch. Same kernels, same clock
         values: the result is bitwise that of the step-by-step launches.
         """
-        plan = self.schedule.substeps(t0, t1, steps)
-        pending = sorted(s for s in stops if t0 < s <= t1)
+        pending = sorted({float(s) for s in stops if t0 < s <= t1})
+        plan = self.schedule.substeps(t0, t1, steps, cuts=pending)
         if pending and on_stop is None:
             raise TypeError("advance(): stops inside (t0, t1] need on_stop")
         if not pending and self.graphs and self.device.is_cuda and plan and \
