@@ -139,3 +139,21 @@ def test_advance_stops_at_any_time_once_each_with_the_state_then():
         expected[b] = x
     for t, points in seen:
         np.testing.assert_allclose(points, expected[t], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("profile", [{"profile": "hold", "hold": 0.1},
+                                     {"profile": "keys", "keys": [[0.0, 1.0], [0.05, -0.5], [0.1, 0.0]]}])
+def test_held_and_keyed_loads_starting_between_frames_after_a_sculpt(profile):
+    """Onsets between frames (the simulation stops there for the snapshot), after a stroke: every term
+    is the closed form at the sculpted shape, added to it."""
+    stroke = {"type": "kelvinlet.grab", "center": [0.5, 0.0, 0.0], "radius": 0.3, "displacement": [0.0, 0.2, 0.0],
+              "duration": 0.25}
+    poke = {**IMPULSE, **profile, "start": 0.2637}
+    sculpt_only = frames_of(wk.Scene.from_dict(bar_scene(stroke)))
+    scene = wk.Scene.from_dict(bar_scene(stroke) | {"brush": [stroke, poke]})
+    sculpted = sculpt_only[max(sculpt_only)][1]  # the stroke ended at 0.25 s: the shape from then on
+    for t, points in frames_of(scene).values():
+        if t < 0.25:
+            continue
+        expected = sculpted + wk.displacement([scene.brushes[1]], sculpted, material=scene.material, time=t)
+        np.testing.assert_allclose(points, expected, rtol=0, atol=1e-12)

@@ -181,3 +181,10 @@ def test_bake_refuses_to_overwrite_a_layer_its_usd_mesh_reads(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "never replaces its input" in err and "in.usda" in err
         assert inner.read_bytes() == before
+
+
+@pytest.mark.parametrize("name", [".hidden", ".x.999999@host.0123456789ab.tmp"])
+def test_a_scene_name_may_not_start_with_a_dot(name):
+    """A hidden name could match another output's temporary-file pattern (and be removed as stale)."""
+    with pytest.raises(wk.SceneError, match="not starting with '.'"):
+        wk.Scene.from_dict({"scene": {"name": name}, "mesh": [{"primitive": "box"}]})

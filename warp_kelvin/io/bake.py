@@ -251,7 +251,13 @@ def _write_frames(run: Run, frames: range, writer: Writer, *, velocities: bool,
     checked finite first); ``clock`` accumulates seconds in ``kernels`` and ``usd`` (the writer)."""
     scene = run.scene
     velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
-    frames_iter = iter(run)
+    with contextlib.closing(iter(run)) as frames_iter:  # closing it stops the simulator's threads now
+        _drive(frames_iter, scene, frames, writer, velocity, run, progress, clock)
+
+
+def _drive(frames_iter: Iterator[tuple[int, float, "wp.array"]], scene: "Scene", frames: range, writer: Writer,
+           velocity: "wp.array | None", run: Run, progress: Callable[[int, int], object] | None,
+           clock: dict[str, float]) -> None:
     while True:
         t0 = time.perf_counter()
         step = next(frames_iter, None)

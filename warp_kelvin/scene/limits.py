@@ -107,14 +107,19 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     written = frames.stop - frames.start
     steps = max(simulated - 1, 0) * s.substeps
     n = scene.vertex_count
-    evaluations = n * max(len(scene.brushes), 1) * steps * STAGES[s.integrator]
+    # Every load term of a dynamic brush is one more record evaluated at every step (advected) or
+    # frame (closed form); each onset time of an onset-mode brush keeps a snapshot of the positions.
+    terms = sum(len(b.breakpoints()) if b.dynamic else 1 for b in scene.brushes)
+    snapshots = len({t for b in scene.brushes if b.dynamic and b.evaluation == "onset" for t in b.breakpoints()})
+    evaluations = n * max(terms, 1) * steps * STAGES[s.integrator]
     per_vertex = POINT_BYTES * (1 + bool(velocities)) + sum(POINT_BYTES * m.vertex_count for m in scene.meshes
                                                              if m.has_normals) / max(n, 1)
     attributes = 2 + bool(velocities) + any(m.has_normals for m in scene.meshes)
     topology = sum(4 * (len(m.face_vertex_counts) + len(m.face_vertex_indices)) + POINT_BYTES * m.vertex_count
                    for m in scene.meshes)
     output = int(written * (n * per_vertex + attributes * len(scene.meshes) * SAMPLE_BYTES) + topology)
-    memory = int(n * STATE_BYTES + 32 * n * per_vertex)  # the stage holds up to 32 unsaved frames
+    # the stage holds up to 32 unsaved frames; onset snapshots are float64 positions at most
+    memory = int(n * STATE_BYTES + 32 * n * per_vertex + snapshots * n * 24)
     return {"frames": simulated, "steps": steps, "evaluations": evaluations, "output_bytes": output,
             "memory_bytes": memory, "device": "cuda" if str(device).startswith("cuda") else "cpu"}
 

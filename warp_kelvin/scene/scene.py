@@ -263,12 +263,12 @@ class Scene:
                 "precision": precision, "scene": canonical_json(self.resolved), "scene_hash": self.hash}
 
 
-PLAIN_NAME_RULE = "a file name without a folder: no '/', '\\' or NUL, not empty, '.' or '..'"
+PLAIN_NAME_RULE = "a file name without a folder: no '/', '\\' or NUL, not empty, not starting with '.'"
 
 
 def is_plain_name(name: object) -> bool:
     """A plain file stem: ``<name>.usdc`` stays in the folder it is put in."""
-    return (isinstance(name, str) and name not in ("", ".", "..")
+    return (isinstance(name, str) and name != "" and not name.startswith(".")  # hidden: a bake's temp names
             and not any(c in name for c in ("/", "\\", "\0")))
 
 
