@@ -251,8 +251,13 @@ def _write_frames(run: Run, frames: range, writer: Writer, *, velocities: bool,
     checked finite first); ``clock`` accumulates seconds in ``kernels`` and ``usd`` (the writer)."""
     scene = run.scene
     velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
-    with contextlib.closing(iter(run)) as frames_iter:  # closing it stops the simulator's threads now
+    frames_iter = iter(run)
+    try:
         _drive(frames_iter, scene, frames, writer, velocity, run, progress, clock)
+    finally:  # closing the generator stops the simulator's threads now, not at garbage collection
+        close = getattr(frames_iter, "close", None)
+        if close is not None:
+            close()
 
 
 def _drive(frames_iter: Iterator[tuple[int, float, "wp.array"]], scene: "Scene", frames: range, writer: Writer,
