@@ -50,7 +50,8 @@ CHILD = ("import sys\nfrom warp_kelvin.apps.cli import main\nprint('ready', flus
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_at_a_random_moment_removes_the_temp_file_and_keeps_the_output(tmp_path, signum):
     """From the command's start (imports of pxr included) to the last frame: exit 128 + signal, one line."""
-    scene = write_scene(tmp_path / "s.toml", bar_scene(frames=1500))  # about 3 s of baking
+    # Much longer than the latest signal (1.85 s): each trial ends at its signal, so this costs nothing.
+    scene = write_scene(tmp_path / "s.toml", bar_scene(frames=12000))
     out = tmp_path / "out.usdc"
     out.write_bytes(PREVIOUS)
     rng = random.Random(seed("signal", int(signum)))
