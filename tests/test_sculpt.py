@@ -164,6 +164,107 @@ def test_keys_and_the_wheel_set_the_brush(tmp_path):
     sculptor.close()
 
 
+def test_the_live_preview_field_is_wk_displacement(tmp_path):
+    """The window's preview keeps the committed points on the device between moves: the same numbers
+    as wk.displacement in float32, for a grab (compact kernel), a twist and a dynamic grab (the general
+    one), after a commit and after an undo."""
+    from warp_kelvin.io.sculpt import PreviewField
+    from warp_kelvin.io.sculpt_session import SculptSession
+
+    s = SculptSession(write_scene(tmp_path / "ball.toml", SCENE))
+    field = PreviewField(s)
+    tables = [{"type": "kelvinlet.grab", "center": [0.2, 0.3, 0.35], "radius": 0.2, "displacement": [0.05, 0.0, 0.02]},
+              {"type": "kelvinlet.twist", "center": [0.3, 0.1, 0.3], "radius": 0.2, "axis": [0.0, 0.0, 1.0],
+               "angle": 0.4, "scales": 2},
+              {"type": "dynamic.grab", "center": [0.0, 0.4, 0.3], "radius": 0.2, "displacement": [0.0, 0.05, 0.0],
+               "evaluation": "advected"}]
+
+    def check():
+        for table in tables:
+            brush = s.brush(table)
+            time = brush.start + s.stroke_frames / s.fps if brush.dynamic else None
+            expected = wk.displacement(brush, s.points, material=s.scene.material, time=time, precision="float32")
+            np.testing.assert_array_equal(field(table), expected)
+            np.testing.assert_array_equal(field.committed(), s.points.astype(np.float32))
+
+    check()
+    s.commit(tables[0])
+    check()
+    s.undo()
+    check()
+
+
+def test_the_drawn_mesh_is_the_full_shape_with_its_normals_and_colours(tmp_path):
+    """While dragging, the VTK arrays themselves hold every vertex of the preview (float32), unit
+    area-weighted vertex normals and |x − X|; on release, the committed points."""
+    import vtk
+
+    from warp_kelvin.io.sculpt import Sculptor
+    from warp_kelvin.scene.meshes import fan_triangles, vertex_normals
+
+    sculptor = Sculptor(write_scene(tmp_path / "ball.toml", SCENE), window_size=(320, 240), off_screen=True)
+    sculptor.render()
+    a, b = sculptor.project(surface((1.0, 0.7, 1.6))), sculptor.project(surface((1.5, 1.3, 1.6)))
+    sculptor.press(*a)
+    sculptor.move(*b)
+    mesh = sculptor.mesh
+    shown = np.asarray(mesh.GetPoints().GetData())
+    committed = sculptor.session.points
+    assert sculptor._preview is not None
+    np.testing.assert_array_equal(shown, committed.astype(np.float32) + sculptor._preview)
+    np.testing.assert_array_equal(sculptor.points, committed + sculptor._preview)
+    assert np.linalg.norm(shown - committed, axis=1).max() > 1e-3  # the drag moved it
+    normals = np.asarray(mesh.GetPointData().GetNormals())
+    m = sculptor.session.scene.meshes[0]
+    reference = vertex_normals(shown.astype(np.float64), fan_triangles(np.asarray(m.face_vertex_counts),
+                                                                       np.asarray(m.face_vertex_indices)))
+    np.testing.assert_allclose(normals, reference, atol=1e-5)
+    colours = np.asarray(mesh.GetPointData().GetScalars())
+    np.testing.assert_allclose(colours, np.linalg.norm(shown - sculptor.rest, axis=1), atol=1e-6)
+    vtk_normals = vtk.vtkPolyDataNormals()  # what the window used to draw with: the same shading
+    vtk_normals.SetInputData(mesh)
+    vtk_normals.SplittingOff()
+    vtk_normals.Update()
+    cosine = np.einsum("ij,ij->i", normals, np.asarray(vtk_normals.GetOutput().GetPointData().GetNormals()))
+    assert cosine.min() > np.cos(np.radians(2.0))
+    sculptor.release(*b)
+    assert sculptor._preview is None
+    np.testing.assert_array_equal(sculptor.points, sculptor.session.points)
+    np.testing.assert_array_equal(np.asarray(mesh.GetPoints().GetData()), sculptor.session.points.astype(np.float32))
+    sculptor.close()
+
+
+def test_back_faces_are_culled_only_where_none_can_be_seen(tmp_path):
+    """Culling is on for a closed, outward-wound mesh seen from outside, and the picture is the same
+    without it; off for an open sheet, an inward-wound mesh and a camera inside the bounds."""
+    from warp_kelvin.io.sculpt import Sculptor, closed_outward
+
+    tetra = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    outward = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    assert closed_outward(outward, [4], tetra)
+    assert not closed_outward(outward[:, ::-1], [4], tetra)  # inward
+    assert not closed_outward(outward[:3], [4], tetra)  # open
+    assert not closed_outward(np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 3, 2]]), [4], tetra)  # one flipped
+    sculptor = Sculptor(write_scene(tmp_path / "ball.toml", SCENE), window_size=(320, 240), off_screen=True)
+    prop = sculptor.actor.GetProperty()
+    culled = sculptor.screenshot()
+    assert sculptor.surface.closed and prop.GetBackfaceCulling()
+    sculptor.surface.closed = False
+    drawn = sculptor.screenshot()
+    assert not prop.GetBackfaceCulling()
+    assert np.mean(np.any(culled != drawn, axis=2)) < 1e-3  # the same picture
+    sculptor.surface.closed = True
+    sculptor.plotter.camera.position = (0.05, 0.0, 0.1)  # inside the ball
+    sculptor.render()
+    assert not prop.GetBackfaceCulling()
+    sculptor.close()
+    sheet = dict(SCENE, mesh=[{"name": "sheet", "primitive": "plane", "resolution": [8, 8]}], brush=[])
+    sculptor = Sculptor(write_scene(tmp_path / "sheet.toml", sheet), window_size=(160, 128), off_screen=True)
+    sculptor.render()
+    assert not sculptor.surface.closed and not sculptor.actor.GetProperty().GetBackfaceCulling()
+    sculptor.close()
+
+
 def test_a_mesh_file_is_sculpted_in_a_new_scene(tmp_path):
     from warp_kelvin.io.sculpt_session import SculptSession
 

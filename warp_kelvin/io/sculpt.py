@@ -10,14 +10,19 @@ surface turns the camera. The scripted methods (``press``, ``move``, ``release``
 
 import copy
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import warp as wp
+
+from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
 
 from ..errors import BrushError, SceneError
+from ..scene.meshes import enclosed_volume, fan_triangles
+from ..sim.packing import PRECISIONS, compact_grabs, pack, to_device
 from .preview import VIEW_DIRECTIONS, colour_map, font_file, polydata, require_pyvista
 from .sculpt_session import SculptSession
 
@@ -50,6 +55,143 @@ KEYS = (
 MIN_DRAG_PIXELS = 2.0
 RING_COLOUR, PIN_COLOUR = "#1f77b4", "#1f4e9c"
 
+if TYPE_CHECKING:  # Warp compiles the kernels from their annotations; to the type checkers they are opaque
+    _add_face_normals: Any
+    _vertex_shading: Any
+else:
+    Vec3s, Vec3is, Floats = wp.array(dtype=wp.vec3), wp.array(dtype=wp.vec3i), wp.array(dtype=wp.float32)
+
+    @wp.kernel
+    def _add_face_normals(points: Vec3s, triangles: Vec3is, normals: Vec3s):
+        t = wp.tid()
+        tri = triangles[t]
+        a = points[tri[0]]
+        n = wp.cross(points[tri[1]] - a, points[tri[2]] - a)  # twice the area, along the normal
+        wp.atomic_add(normals, tri[0], n)
+        wp.atomic_add(normals, tri[1], n)
+        wp.atomic_add(normals, tri[2], n)
+
+    @wp.kernel
+    def _vertex_shading(points: Vec3s, rest: Vec3s, normals: Vec3s, distance: Floats):
+        i = wp.tid()
+        n = normals[i]
+        length = wp.length(n)
+        if length > 0.0:
+            normals[i] = n / length
+        distance[i] = wp.length(points[i] - rest[i])
+
+
+class PreviewField:
+    """The live preview's field: a stroke's generator at the committed points, float32 on the CPU.
+
+    The same records and kernels as ``wk.displacement(brush, points, precision="float32")`` (so the
+    same numbers), but the committed points stay on the device between moves (copied once per
+    committed state) and the output buffer is reused: a move costs the brush's packing and one kernel.
+    """
+
+    def __init__(self, session: SculptSession) -> None:
+        self.session = session
+        self._key: object = None
+        self.points32 = np.empty((0, 3), np.float32)  # the committed points, float32
+        self._points = self._out = self._mesh_index = wp.empty(0, dtype=wp.vec3, device="cpu")
+
+    def committed(self) -> np.ndarray:
+        """(N, 3) float32: the committed points as the kernels see them (refreshed after a commit,
+        an undo or a redo)."""
+        commit = self.session._commits[len(self.session.strokes)]
+        if commit is not self._key:
+            self.points32 = np.ascontiguousarray(commit[0], dtype=np.float32)
+            self._points = wp.array(self.points32, dtype=wp.vec3, device="cpu")
+            self._out = wp.zeros(len(self.points32), dtype=wp.vec3, device="cpu")
+            self._mesh_index = wp.zeros(len(self.points32), dtype=wp.int32, device="cpu")
+            self._key = commit
+        return self.points32
+
+    def __call__(self, table: Mapping[str, Any]) -> np.ndarray:
+        """(N, 3) float32: the stroke's displacement at the committed points; a view of a buffer that
+        the next call overwrites. Raises BrushError or SceneError for a stroke that cannot be made."""
+        s = self.session
+        brush = s.brush(table)
+        self.committed()
+        time = brush.start + s.stroke_frames / s.fps if brush.dynamic else 0.0
+        packed = pack(brush, s.scene.material, time=brush.start, velocity=False)
+        self._out.zero_()
+        grabs = compact_grabs(packed, precision="float32", device="cpu")
+        if grabs is not None:  # plain grabs are static: the time does not enter
+            launch_evaluate_grabs(grabs, 0.0, self._points, self._out, device="cpu")
+        else:
+            records = to_device(packed, precision="float32", device="cpu")
+            targets = wp.zeros((len(packed), 1), dtype=wp.uint8, device="cpu")
+            launch_evaluate(records, targets, self._mesh_index, PRECISIONS["float32"].scalar(time), self._points,
+                            self._out, device="cpu")
+        return self._out.numpy().reshape(-1, 3)
+
+
+class Surface:
+    """The drawn mesh, written in place: float32 points, unit vertex normals (area-weighted over the
+    triangle fans the renderer draws) and |x − X| for the colours, through NumPy and Warp views of
+    the VTK arrays (no VTK filter runs on a move, no array is reallocated).
+
+    ``closed``: every mesh of the scene is closed, consistently wound and encloses a positive volume
+    (outward normals); then no back face can be seen from outside and the renderer culls them.
+    """
+
+    def __init__(self, points: np.ndarray, rest: np.ndarray, counts: np.ndarray, indices: np.ndarray,
+                 vertex_counts: Sequence[int]) -> None:
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        self.mesh = polydata(points, counts, indices)
+        self.mesh.points = np.ascontiguousarray(points, dtype=np.float32)
+        n = len(points)
+        self.mesh.point_data["Normals"] = np.zeros((n, 3), np.float32)
+        self.mesh.point_data["displacement"] = np.zeros(n, np.float32)
+        data = self.mesh.GetPointData()
+        data.SetNormals(data.GetArray("Normals"))
+        data.SetActiveScalars("displacement")
+        self._vtk = (self.mesh.GetPoints().GetData(), data.GetArray("Normals"), data.GetArray("displacement"))
+        self.points, self.normals, self.distance = (vtk_to_numpy(a) for a in self._vtk)  # views, not copies
+        triangles = fan_triangles(counts, indices).astype(np.int32)
+        self._triangles = wp.array(triangles, dtype=wp.vec3i, device="cpu")
+        self._rest = wp.array(np.ascontiguousarray(rest, dtype=np.float32), dtype=wp.vec3, device="cpu")
+        self._views = tuple(wp.array(a, dtype=dtype, device="cpu", copy=False) for a, dtype in
+                            ((self.points, wp.vec3), (self.normals, wp.vec3), (self.distance, wp.float32)))
+        for view, array in zip(self._views, (self.points, self.normals, self.distance)):
+            assert view.ptr == array.ctypes.data  # Warp writes the VTK arrays themselves
+        self.closed = closed_outward(triangles, vertex_counts, rest)
+
+    def update(self, points: np.ndarray | None = None, *, base: np.ndarray | None = None,
+               delta: np.ndarray | None = None) -> float:
+        """Put (N, 3) ``points`` (or ``base + delta``, added in float32 into the VTK array) on the mesh,
+        with their normals and colours; returns the largest |x − X|."""
+        if points is not None:
+            self.points[:] = points
+        else:
+            assert base is not None and delta is not None
+            np.add(base, delta, out=self.points)
+        pts, normals, distance = self._views
+        normals.zero_()  # the CPU runs the triangles in order: the sums are the same on every move
+        wp.launch(_add_face_normals, dim=self._triangles.shape[0], inputs=[pts, self._triangles], outputs=[normals],
+                  device="cpu")
+        wp.launch(_vertex_shading, dim=pts.shape[0], inputs=[pts, self._rest, normals, distance], device="cpu")
+        for array in self._vtk:
+            array.Modified()
+        return float(self.distance.max()) if len(self.distance) else 0.0
+
+
+def closed_outward(triangles: np.ndarray, vertex_counts: Sequence[int], points: np.ndarray) -> bool:
+    """True when the triangles (T, 3) over the meshes' vertex ranges (``vertex_counts``, in order) are
+    closed and consistently wound (every directed edge once, and its reverse once) and each mesh
+    encloses a positive volume with them (outward normals)."""
+    if not len(triangles):
+        return False
+    a, b = triangles.ravel(), triangles[:, [1, 2, 0]].ravel()
+    n = np.int64(len(points))
+    forward, backward = np.sort(a * n + b), np.sort(b * n + a)
+    if not (np.array_equal(forward, backward) and np.all(np.diff(forward) > 0)):
+        return False
+    owner = np.searchsorted(np.cumsum(vertex_counts), triangles[:, 0], side="right")
+    return all(enclosed_volume(points, triangles[owner == k]) > 0.0 for k in range(len(vertex_counts)))
+
 
 class Sculptor:
     """The sculpting window.
@@ -76,10 +218,16 @@ class Sculptor:
         self.message = ""
         self.latencies: list[dict[str, float]] = []  # per stroke move: {"compute", "upload", "render"} seconds
         self._stroke: dict[str, Any] | None = None
+        self.field = PreviewField(self.session)
+        self._preview: np.ndarray | None = None  # the stroke's displacement on screen while dragging
         theme = copy.deepcopy(pv.global_theme)
         theme.multi_samples = 1  # MSAA costs 3× the frame time in a software renderer
-        self.plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), theme=theme)
-        self.plotter.set_background("white", top="#e3e8ef")
+        # One headlight (with the material's ambient term): pyvista's default light kit is five lights
+        # in every fragment, a third of the frame in a software renderer.
+        self.plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), theme=theme, lighting="none")
+        self.plotter.add_light(pv.Light(light_type="headlight"))
+        self.plotter.renderer.GetCullers().RemoveAllItems()  # one mesh: frustum culling only recomputes its bounds
+        self.plotter.set_background("#eef1f5")  # plain: a gradient is one more full-window pass (4 ms here)
         self._build_mesh(pv)
         self._build_overlays(pv)
         self._frame_camera()
@@ -98,21 +246,14 @@ class Sculptor:
             counts.append(np.asarray(m.face_vertex_counts))
             indices.append(np.asarray(m.face_vertex_indices) + offset)
             offset += m.vertex_count
-        self.mesh = polydata(self.session.points, np.concatenate(counts), np.concatenate(indices))
-        self.mesh.point_data["displacement"] = np.linalg.norm(self.session.points - self.rest, axis=1)
-        self.mesh.set_active_scalars("displacement")
-        self._normals = vtk.vtkPolyDataNormals()  # smooth shading: point normals recomputed each frame
-        self._normals.SetInputData(self.mesh)
-        for off in (self._normals.SplittingOff, self._normals.ConsistencyOff, self._normals.ComputeCellNormalsOff,
-                    self._normals.AutoOrientNormalsOff):
-            off()
-        self._normals.Update()
-        self.display = pv.wrap(self._normals.GetOutput())
-        self._clim = max(float(self.mesh.point_data["displacement"].max()), 1e-3 * self.size)
-        self.actor = self.plotter.add_mesh(self.display, scalars="displacement", cmap=colour_map("displacement"),
+        self.surface = Surface(self.session.points, self.rest, np.concatenate(counts), np.concatenate(indices),
+                               [m.vertex_count for m in self.session.scene.meshes])
+        self.mesh = self.display = self.surface.mesh
+        self._clim = max(self.surface.update(self.session.points), 1e-3 * self.size)
+        self.actor = self.plotter.add_mesh(self.mesh, scalars="displacement", cmap=colour_map("displacement"),
                                            clim=(0.0, self._clim), show_scalar_bar=False, specular=0.2,
                                            ambient=0.15, smooth_shading=False)
-        self.actor.prop.interpolation = "gouraud"
+        self.actor.prop.interpolation = "gouraud"  # with the point normals the Surface writes
         self.locator = vtk.vtkStaticCellLocator()
         self.picker = vtk.vtkCellPicker()
         self.picker.SetTolerance(0.0)
@@ -148,6 +289,9 @@ class Sculptor:
     def _rebuild_locator(self) -> None:
         self.locator.SetDataSet(self.display)
         self.locator.BuildLocator()
+        lo, hi = self.session.points.min(axis=0), self.session.points.max(axis=0)
+        pad = 0.25 * self.size  # the preview may reach out of the committed bounds
+        self._bounds = (lo - pad, hi + pad)
 
     # -- the interactor style: the mouse and the keys --------------------------------------------------
 
@@ -215,14 +359,15 @@ class Sculptor:
         if table is None:
             return
         try:
-            points = self.session.preview(table)
+            delta = self.field(table)
         except (BrushError, SceneError) as err:
             self.message = f"cannot make this stroke: {err}"
             self._update_status()
             self.render()
             return
         computed = time.perf_counter()
-        self._show(points)
+        self._preview = delta
+        self._set_clim(self.surface.update(base=self.field.committed(), delta=delta))
         self._show_ring(tip)
         uploaded = time.perf_counter()
         self.render()
@@ -349,12 +494,10 @@ class Sculptor:
 
     def _show(self, points: np.ndarray) -> None:
         """Put (N, 3) points on the mesh (colours: |x − X| from the rest pose, normals recomputed)."""
-        self.mesh.points[:] = points
-        d = np.linalg.norm(points - self.rest, axis=1)
-        self.mesh.point_data["displacement"][:] = d
-        self.mesh.Modified()
-        self._normals.Update()
-        high = float(d.max())
+        self._preview = None
+        self._set_clim(self.surface.update(points))
+
+    def _set_clim(self, high: float) -> None:
         if high > self._clim:
             self._clim = high
             self.actor.mapper.scalar_range = (0.0, high)
@@ -372,6 +515,15 @@ class Sculptor:
         self.ring.points[:] = centre + self.radius * (np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2)
         self.ring.Modified()
         self.ring_actor.visibility = True
+
+    def _cull(self) -> None:
+        """Cull back faces when the mesh is closed with outward normals and the camera is outside its
+        bounds (padded): from outside, the first surface along every ray is a front face, so the
+        picture is the same, and the rasterizer skips about half of the triangles."""
+        camera = np.asarray(self.plotter.camera.position, np.float64)
+        lo, hi = self._bounds
+        outside = bool(np.any(camera < lo) or np.any(camera > hi))
+        self.actor.GetProperty().SetBackfaceCulling(self.surface.closed and outside)
 
     def _show_pins(self) -> None:
         pins = np.asarray(self.session.pins, np.float64).reshape(-1, 3)
@@ -392,6 +544,7 @@ class Sculptor:
 
     def render(self) -> None:
         """Render the window now (and wait until the frame is complete)."""
+        self._cull()
         self.plotter.ren_win.Render()
         self.plotter.ren_win.WaitForCompletion()
 
@@ -413,8 +566,11 @@ class Sculptor:
 
     @property
     def points(self) -> np.ndarray:
-        """(N, 3) float64: the shape in the window once the strokes are committed."""
-        return np.asarray(self.mesh.points, np.float64).copy()
+        """(N, 3) float64: the shape in the window: the committed points, plus the stroke's
+        displacement while a stroke is being dragged (the window draws them in float32)."""
+        if self._preview is not None:
+            return self.session.points + self._preview
+        return self.session.points.copy()
 
     # -- scripted input: the VTK events a mouse and a keyboard send -----------------------------------
 
