@@ -290,3 +290,31 @@ def test_a_scene_with_a_closed_form_brush_is_sculpted_by_rerunning_it(tmp_path):
     s.commit({"type": "kelvinlet.grab", "center": [0.3, 0.3, 0.0], "radius": 0.3, "displacement": [0.0, 0.1, 0.0]})
     out = s.save(tmp_path / "shot.toml")
     assert np.linalg.norm(final_points(out) - s.points, axis=1).max() <= 1e-6
+
+
+def test_saving_never_replaces_a_mesh_input_and_writes_toml_only(tmp_path):
+    from warp_kelvin.io.sculpt_session import SculptSession
+
+    mesh = tmp_path / "tri.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    before = mesh.read_bytes()
+    s = SculptSession(mesh)
+    (tmp_path / "link.toml").symlink_to(mesh)
+    for target, match in ((mesh, "TOML"), (tmp_path / "link.toml", "never replaces an input")):
+        with pytest.raises(wk.SceneError, match=match):
+            s.save(target)
+    assert mesh.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.toml", "tri.obj"]  # no temporary file left
+    assert s.save(tmp_path / "shot.toml").is_file()
+
+
+def test_sculpt_refuses_an_output_that_is_its_mesh_before_opening(tmp_path, capsys):
+    from warp_kelvin.apps.cli import main
+
+    mesh = tmp_path / "tri.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    before = mesh.read_bytes()
+    assert main(["sculpt", str(mesh), "-o", str(mesh), "--screenshot", str(tmp_path / "s.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "TOML" in err
+    assert mesh.read_bytes() == before and not (tmp_path / "s.png").exists()

@@ -211,6 +211,7 @@ class Sculptor:
         pv = require_pyvista()
         self.session = SculptSession(source, stroke_frames=stroke_frames)
         self.output = Path(output) if output is not None else Path.cwd() / f"{Path(source).stem}_sculpted.toml"
+        self.session.check_output(self.output)  # refused before the window opens, not at the first save
         self.rest = self.session.rest
         self.size = float(np.ptp(self.rest, axis=0).max()) or 1.0
         self.radius = float(radius) if radius is not None else 0.12 * self.size
