@@ -54,6 +54,7 @@ KEYS = (
 )
 MIN_DRAG_PIXELS = 2.0
 RING_COLOUR, PIN_COLOUR = "#1f77b4", "#1f4e9c"
+RING = tuple(f(np.linspace(0.0, 2.0 * np.pi, 65))[:, None] for f in (np.cos, np.sin))  # the ring's polyline
 
 if TYPE_CHECKING:  # Warp compiles the kernels from their annotations; to the type checkers they are opaque
     _add_face_normals: Any
@@ -115,7 +116,6 @@ class PreviewField:
         self.committed()
         time = brush.start + s.stroke_frames / s.fps if brush.dynamic else 0.0
         packed = pack(brush, s.scene.material, time=brush.start, velocity=False)
-        self._out.zero_()
         grabs = compact_grabs(packed, precision="float32", device="cpu")
         if grabs is not None:  # plain grabs are static: the time does not enter
             launch_evaluate_grabs(grabs, 0.0, self._points, self._out, device="cpu")
@@ -264,7 +264,9 @@ class Sculptor:
         self._rebuild_locator()
 
     def _build_overlays(self, pv: ModuleType) -> None:
-        self.ring = pv.PolyData(np.zeros((65, 3)), lines=np.concatenate([[65], np.arange(65)]))
+        self.ring = pv.PolyData(np.zeros((len(RING[0]), 3)), lines=np.concatenate([[len(RING[0])],
+                                                                                   np.arange(len(RING[0]))]))
+        self._ring_points = self.ring.points  # a view of the VTK array
         self.ring_actor = self.plotter.add_mesh(self.ring, color=RING_COLOUR, line_width=2, pickable=False)
         self.ring_actor.visibility = False
         self.pin_cloud = pv.PolyData(np.zeros((1, 3)))
@@ -507,14 +509,14 @@ class Sculptor:
         if centre is None:
             self.ring_actor.visibility = False
             return
-        camera = self.plotter.camera
-        forward, up = np.asarray(camera.direction, np.float64), np.asarray(camera.up, np.float64)
+        camera = self.plotter.renderer.GetActiveCamera()
+        forward, up = np.array(camera.GetDirectionOfProjection()), np.array(camera.GetViewUp())
         e1 = np.cross(forward, up)
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(e1, forward)
-        theta = np.linspace(0.0, 2.0 * np.pi, 65)
-        self.ring.points[:] = centre + self.radius * (np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2)
-        self.ring.Modified()
+        cos, sin = RING
+        self._ring_points[:] = centre + self.radius * (cos * e1 + sin * e2)
+        self.ring.GetPoints().Modified()
         self.ring_actor.visibility = True
 
     def _cull(self) -> None:
