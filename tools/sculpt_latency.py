@@ -56,14 +56,15 @@ def stats(values):
             "count": int(len(ms))}
 
 
-def run_once(label, resolution, moves, folder):
-    """One window, one drag: the raw per-move seconds."""
+def run_once(label, resolution, moves, folder, *, cull=True):
+    """One window, one drag: the raw per-move seconds (``cull=False``: drawn as an open mesh is)."""
     from warp_kelvin.io.sculpt import Sculptor
 
     path = Path(folder) / f"ball_{label}.toml"
     path.write_text(scene_text(resolution))
     load = os.getloadavg()[0]
     sculptor = Sculptor(path, output=Path(folder) / f"out_{label}.toml", off_screen=True)
+    sculptor.surface.closed = sculptor.surface.closed and cull
     sculptor.render()
     w, h = sculptor.plotter.window_size
     sculptor.drag((w / 2, h / 2), (w / 2 + 20, h / 2 + 10), steps=4)  # warm-up: kernels loaded, buffers sized
@@ -111,6 +112,8 @@ def main():
     parser.add_argument("--json", help="also write the results here")
     parser.add_argument("--moves", type=int, default=40)
     parser.add_argument("--repeat", type=int, default=3, help="runs of every size, in turn (default 3)")
+    parser.add_argument("--no-cull", action="store_true",
+                        help="draw the back faces too, as for an open mesh (the sphere is closed: culled by default)")
     args = parser.parse_args()
     import pyvista as pv
 
@@ -120,7 +123,7 @@ def main():
     with tempfile.TemporaryDirectory() as folder:
         for _ in range(args.repeat):
             for label, resolution in SIZES.items():
-                r = run_once(label, resolution, args.moves, folder)
+                r = run_once(label, resolution, args.moves, folder, cull=not args.no_cull)
                 runs[label].append(r)
                 print(f"{label}: median {np.median(r['event_to_frame']) * 1e3:.1f} ms "
                       f"(load {r['load']:.2f})", flush=True)

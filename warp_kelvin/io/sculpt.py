@@ -99,9 +99,9 @@ class PreviewField:
     def committed(self) -> np.ndarray:
         """(N, 3) float32: the committed points as the kernels see them (refreshed after a commit,
         an undo or a redo)."""
-        commit = self.session._commits[len(self.session.strokes)]
+        commit = self.session.points  # the same array object until the committed state changes
         if commit is not self._key:
-            self.points32 = np.ascontiguousarray(commit[0], dtype=np.float32)
+            self.points32 = np.ascontiguousarray(commit, dtype=np.float32)
             self._points = wp.array(self.points32, dtype=wp.vec3, device="cpu")
             self._out = wp.zeros(len(self.points32), dtype=wp.vec3, device="cpu")
             self._mesh_index = wp.zeros(len(self.points32), dtype=wp.int32, device="cpu")
