@@ -13,6 +13,7 @@ from .integrators import (
     launch_rk4,
     rk4_step,
 )
+from .shading import launch_vertex_shading
 
 __all__ = [
     "BrushF32",
@@ -28,5 +29,6 @@ __all__ = [
     "launch_implicit_euler",
     "launch_rk4",
     "launch_rk4_grabs",
+    "launch_vertex_shading",
     "rk4_step",
 ]

@@ -149,3 +149,23 @@ def test_the_contract_catches_an_upward_import(tmp_path, monkeypatch):
     found = [t for t, _, _ in imports("warp_kelvin.brushes.classic", fake)]
     assert "warp_kelvin.sim.packing" in found
     assert layer("warp_kelvin.sim.packing") > layer("warp_kelvin.brushes.classic")
+
+
+def test_every_warp_kernel_and_function_lives_in_kernels():
+    """``@wp.kernel`` and ``@wp.func`` (and ``wp.launch``'s launchers) belong in kernels/: the host
+    packages only call the launchers there."""
+    wrong = []
+    for module, path in modules().items():
+        if module.startswith("warp_kelvin.kernels"):
+            continue
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for dec in node.decorator_list:
+                    target = dec.func if isinstance(dec, ast.Call) else dec
+                    name = ast.unparse(target)
+                    if name.startswith("wp.") and name.split(".")[-1].startswith(("kernel", "func")):
+                        wrong.append(f"{path.relative_to(ROOT)}:{node.lineno}: @{name} {node.name}")
+            if isinstance(node, ast.Call) and ast.unparse(node.func) == "wp.launch":
+                wrong.append(f"{path.relative_to(ROOT)}:{node.lineno}: wp.launch")
+    assert not wrong, "\n".join(wrong)

@@ -13,12 +13,12 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs
+from warp_kelvin.kernels import launch_evaluate, launch_evaluate_grabs, launch_vertex_shading
 
 from ..errors import BrushError, SceneError
 from ..scene.meshes import enclosed_volume, fan_triangles
@@ -55,32 +55,6 @@ KEYS = (
 MIN_DRAG_PIXELS = 2.0
 RING_COLOUR, PIN_COLOUR = "#1f77b4", "#1f4e9c"
 RING = tuple(f(np.linspace(0.0, 2.0 * np.pi, 65))[:, None] for f in (np.cos, np.sin))  # the ring's polyline
-
-if TYPE_CHECKING:  # Warp compiles the kernels from their annotations; to the type checkers they are opaque
-    _add_face_normals: Any
-    _vertex_shading: Any
-else:
-    Vec3s, Vec3is, Floats = wp.array(dtype=wp.vec3), wp.array(dtype=wp.vec3i), wp.array(dtype=wp.float32)
-
-    @wp.kernel
-    def _add_face_normals(points: Vec3s, triangles: Vec3is, normals: Vec3s):
-        t = wp.tid()
-        tri = triangles[t]
-        a = points[tri[0]]
-        n = wp.cross(points[tri[1]] - a, points[tri[2]] - a)  # twice the area, along the normal
-        wp.atomic_add(normals, tri[0], n)
-        wp.atomic_add(normals, tri[1], n)
-        wp.atomic_add(normals, tri[2], n)
-
-    @wp.kernel
-    def _vertex_shading(points: Vec3s, rest: Vec3s, normals: Vec3s, distance: Floats):
-        i = wp.tid()
-        n = normals[i]
-        length = wp.length(n)
-        if length > 0.0:
-            normals[i] = n / length
-        distance[i] = wp.length(points[i] - rest[i])
-
 
 class PreviewField:
     """The live preview's field: a stroke's generator at the committed points, float32 on the CPU.
@@ -169,10 +143,8 @@ class Surface:
             assert base is not None and delta is not None
             np.add(base, delta, out=self.points)
         pts, normals, distance = self._views
-        normals.zero_()  # the CPU runs the triangles in order: the sums are the same on every move
-        wp.launch(_add_face_normals, dim=self._triangles.shape[0], inputs=[pts, self._triangles], outputs=[normals],
-                  device="cpu")
-        wp.launch(_vertex_shading, dim=pts.shape[0], inputs=[pts, self._rest, normals, distance], device="cpu")
+        # The CPU runs the triangles in order: the normals are the same on every move.
+        launch_vertex_shading(pts, self._triangles, self._rest, normals, distance, device="cpu")
         for array in self._vtk:
             array.Modified()
         return float(self.distance.max()) if len(self.distance) else 0.0
