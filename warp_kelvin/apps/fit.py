@@ -4,6 +4,7 @@ import math
 import os
 import re
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -214,7 +215,15 @@ def run(args: "argparse.Namespace") -> int:
     header = [f"warp-kelvin fit: {len(result.brushes)} brushes fitted to {fitted} of {args.rest}",
               summary, f"bake it with: warp-kelvin bake {output.name} (frame 1 is the fitted shape)"]
     output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(scene_toml(result, _rest_spec(args.rest, rest, output), name=_name(output), header=header))
+    text = scene_toml(result, _rest_spec(args.rest, rest, output), name=_name(output), header=header)
+    handle, tmp = tempfile.mkstemp(prefix=f".{output.stem}.", suffix=".tmp.toml", dir=output.resolve().parent)
+    try:  # a fresh temporary file renamed into place: never a partial scene file
+        with os.fdopen(handle, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, output)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     if not args.quiet:
         print(f"fitted {len(result.brushes)} brushes to {fitted} in {seconds:.1f} s: {summary}")
         print(f"wrote {output}")
