@@ -212,9 +212,14 @@ def test_a_signal_just_after_the_rename_reports_the_output_as_written(tmp_path, 
     out = tmp_path / "out.usdc"
     real_replace = os.replace
 
+    import threading
+
+    other = threading.Thread(target=threading.Event().wait, args=(30,), daemon=True)
+    other.start()  # the signal goes to another thread, as it may when Warp's or Dask's threads run
+
     def replace_then_signal(a, b):
         real_replace(a, b)
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.pthread_kill(other.ident, signal.SIGINT)
 
     monkeypatch.setattr(bake_module.os, "replace", replace_then_signal)
     assert main(["bake", str(path), "-o", str(out), "--quiet"]) == 130

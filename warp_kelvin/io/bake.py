@@ -141,15 +141,29 @@ def _file_system_error(err: BaseException, output: Path) -> "WriteError | None":
 
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back (main thread, where the handlers run) until the block ends."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held) if main else None
+    """Hold SIGINT and SIGTERM back until the block ends, then pass the first one held to the handler
+    that was in place. Python runs signal handlers in the main thread, whichever thread the signal
+    reached, so swapping the handlers (not the thread's signal mask) is what holds them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[signal.Signals] = []
+
+    def hold(signum: int, frame: object) -> None:
+        held.append(signal.Signals(signum))
+
+    previous = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        if previous is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if held:
+            handler = previous[held[0]]
+            if callable(handler):
+                handler(held[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(held[0])
 
 
 def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | None = None,
