@@ -18,7 +18,8 @@ def main() -> int:
         received.append(signum)
         raise KeyboardInterrupt
 
-    previous = {s: signal.signal(s, during_import) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, during_import)
     try:
         from warp_kelvin.apps.cli import main as cli_main
     except KeyboardInterrupt:
@@ -26,10 +27,14 @@ def main() -> int:
         print(f"warp-kelvin: interrupted ({signal.Signals(signum).name}) while starting; nothing was written",
               file=sys.stderr)
         return 128 + signum
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return cli_main()
+    # The handler stays until the command line installs its own (no moment without one).
+    try:
+        return cli_main()
+    except KeyboardInterrupt:  # a signal in the instant before cli_main's handlers are in place
+        signum = received[-1] if received else signal.SIGINT
+        print(f"warp-kelvin: interrupted ({signal.Signals(signum).name}) while starting; nothing was written",
+              file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":
