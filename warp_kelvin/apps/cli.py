@@ -137,10 +137,13 @@ def _bake(args: argparse.Namespace) -> int:
 
     with _Progress(quiet=args.quiet, label=f"baking {scene.name}") as progress:
         summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
-                       velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written)
+                       velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written,
+                       rest=not args.no_rest, displacement_primvar=args.displacement_primvar,
+                       normals=not args.no_normals)
     if not args.quiet:
         first, last = summary["frames"]
-        print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}, "
+        every = f" every {summary['step']}" if summary["step"] > 1 else ""
+        print(f"wrote {summary['output']} ({scene.vertex_count} vertices, frames {first}–{last}{every}, "
               f"{summary['seconds']:.1f} s on {summary['device']})")
         for name, residual in summary["pin_residuals"].items():
             print(f"  {name}: pinned region residual max |u|/|load| = {residual:.3g}")
@@ -359,9 +362,15 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("scene", nargs="?", help="scene file (TOML); default: the built-in showcase")
     bake.add_argument("-o", "--output", help="output .usdc/.usda/.usd (default: ./<scene name>.usdc)")
     bake.add_argument("--device", help="cpu, cuda, cuda:N or auto (overrides the scene)")
-    bake.add_argument("--frames", help="A:B, inclusive: write only these frames")
+    bake.add_argument("--frames", help="A:B or A:B:S, inclusive: write only frames A, A+S, … ≤ B "
+                      "(the simulation still runs every frame)")
     bake.add_argument("--overlay", action="store_true", help="write a layer over the USD source")
     bake.add_argument("--velocities", action="store_true", help="also write velocities (units/s)")
+    bake.add_argument("--no-rest", action="store_true", help="do not write the rest points (primvars:rest)")
+    bake.add_argument("--displacement-primvar", action="store_true",
+                      help="also write |x − X| per vertex and frame (primvars:displacement)")
+    bake.add_argument("--no-normals", action="store_true",
+                      help="do not write the recomputed normals, even where the source had normals")
     bake.add_argument("--quiet", action="store_true", help="print nothing on success")
     bake.add_argument("--no-limits", action="store_true",
                       help="bake even when the estimated work, output size or memory exceeds the limits")

@@ -166,11 +166,13 @@ def _worker_device(requested: str) -> str | None:
 def up_to_date(path: str | Path, scene: "Scene") -> bool:
     """True if ``path`` holds a complete bake of ``scene``; anything else is rebaked.
 
-    Complete: the file opens, records the scene's hash and frame range, every mesh has its topology
-    and a sample of each animated attribute at every frame, and those samples hash to the
-    ``samples_sha256`` the writer recorded when it finished. A missing, empty, truncated, zeroed or
-    foreign file, or a ``--frames`` bake of the same scene, is not up to date. Never raises for a
-    broken file.
+    Complete: the file opens, records the scene's hash and frame range, every mesh has its topology,
+    its rest points and a sample of each animated attribute at every frame (normals wherever the
+    source had them), and those hash to the ``samples_sha256`` the writer recorded when it
+    finished. A missing, empty, truncated, zeroed or foreign file, or a ``--frames`` bake of the
+    same scene (a stepped one too, even when its first and last frames are the scene's), or one
+    baked with ``--no-rest`` or ``--no-normals`` (it lacks what the farm writes), is not up to date.
+    Never raises for a broken file.
     """
     import hashlib
 
@@ -189,6 +191,7 @@ def up_to_date(path: str | Path, scene: "Scene") -> bool:
                 or layer.endTimeCode != frames[-1] or not record.get("samples_sha256")):
             return False
         sampled = {}
+        digest = hashlib.sha256()
         for mesh in scene.meshes:
             prim = f"/World/{mesh.name}"
             for name, expected in (("faceVertexCounts", mesh.face_vertex_counts),
@@ -196,11 +199,15 @@ def up_to_date(path: str | Path, scene: "Scene") -> bool:
                 attr = layer.GetAttributeAtPath(f"{prim}.{name}")
                 if not attr or not np.array_equal(np.asarray(attr.default), expected):
                     return False
-            sampled[mesh.name] = [Sdf.Path(f"{prim}.{name}") for name in ("points", "extent", "normals", "velocities")
+            rest = layer.GetAttributeAtPath(f"{prim}.primvars:rest")
+            if not rest or bool(layer.GetAttributeAtPath(f"{prim}.normals")) != mesh.has_normals:
+                return False
+            digest.update(np.asarray(rest.default, dtype=np.float32).tobytes())  # the writer's first
+            names = ("points", "extent", "normals", "velocities", "primvars:displacement")
+            sampled[mesh.name] = [Sdf.Path(f"{prim}.{name}") for name in names
                                   if name in ("points", "extent") or layer.GetAttributeAtPath(f"{prim}.{name}")]
             if any(list(layer.ListTimeSamplesForPath(p)) != frames for p in sampled[mesh.name]):
                 return False
-        digest = hashlib.sha256()
         for frame in frames:  # the writer's order: frame by frame, mesh by mesh
             for mesh in scene.meshes:
                 for attr in sampled[mesh.name]:

@@ -42,17 +42,36 @@ class WriteError(OSError):
 
 
 def parse_frames(text: str, scene: "Scene") -> range:
-    """``A:B`` (inclusive) within the scene's frame range -> range."""
+    """``A:B`` or ``A:B:S`` (inclusive; every S-th frame from A) within the scene's frame range -> range.
+
+    The range ends at the last frame written (A + kS ≤ B), so ``range.stop - 1`` is that frame.
+    """
     first, last = scene.frames.start, scene.frames.stop - 1
+    allowed = f"A:B or A:B:S with {first} ≤ A ≤ B ≤ {last} and a step S ≥ 1"
+    parts = text.split(":")
     try:
-        a, b = (int(v) for v in text.split(":"))
+        if len(parts) not in (2, 3):
+            raise ValueError
+        a, b, step = (int(v) for v in parts + ["1"] * (3 - len(parts)))
     except ValueError:
-        raise SceneError("must be A:B with integer frames", key="--frames", value=text,
-                         allowed=f"A:B with {first} ≤ A ≤ B ≤ {last}") from None
+        raise SceneError("must be A:B or A:B:S with integer frames and step", key="--frames", value=text,
+                         allowed=allowed) from None
+    if step < 1:
+        raise SceneError("the step must be at least 1", key="--frames", value=text, allowed=allowed)
     if not first <= a <= b <= last:
-        raise SceneError("outside the scene's frames", key="--frames", value=text,
-                         allowed=f"A:B with {first} ≤ A ≤ B ≤ {last}")
-    return range(a, b + 1)
+        raise SceneError("outside the scene's frames", key="--frames", value=text, allowed=allowed)
+    return range(a, a + (b - a) // step * step + 1, step)
+
+
+def _check_frames(frames: object, scene: "Scene") -> range:
+    """``frames`` for ``bake``: a non-empty range of step ≥ 1 within the scene's frames."""
+    scene_frames = scene.frames
+    if (not isinstance(frames, range) or len(frames) == 0 or frames.step < 1 or frames[0] < scene_frames.start
+            or frames[-1] >= scene_frames.stop):
+        raise SceneError("must be a non-empty range of the scene's frames, step ≥ 1", key="frames",
+                         value=repr(frames), allowed=f"range(A, B + 1, S) with {scene_frames.start} ≤ A ≤ B ≤ "
+                                                     f"{scene_frames.stop - 1}, S ≥ 1")
+    return frames
 
 
 def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
@@ -170,7 +189,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
          device: str | wp.Device | None = None, frames: range | None = None, overlay: bool = False,
          velocities: bool = False, progress: Callable[[int, int], object] | None = None, save_every: int = 32,
          timings: dict[str, float] | None = None, limits: bool = True,
-         on_written: Callable[[Path], object] | None = None) -> dict[str, Any]:
+         on_written: Callable[[Path], object] | None = None, rest: bool = True, displacement_primvar: bool = False,
+         normals: bool = True) -> dict[str, Any]:
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
     its frames to ``writer``.
 
@@ -180,7 +200,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         writer: any ``Writer`` (``WriterUSD``, ``WriterNull``, the preview's ``PreviewPyVista``)
             to drive frame by frame instead of writing a file; it is left open (close it yourself).
         device: overrides the scene's device (``cpu``, ``cuda``, ``cuda:N``, ``auto``).
-        frames: ``range`` of frames to write (default: all); the simulation starts at frame_start.
+        frames: ``range`` of frames to write (default: all), any step ≥ 1 (``range(1, 101, 4)``
+            writes 1, 5, …, 97); the simulation starts at frame_start and runs every frame.
         overlay: write an overlay layer over the single USD source (see the README's USD output).
         velocities: also sample ``velocities`` (units per second).
         progress: optional ``callable(done, total)`` called after each written frame.
@@ -192,14 +213,22 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         on_written: called with the output path right after the finished file is renamed into
             place, with SIGINT and SIGTERM held back from the rename until it returns (so whoever
             reports an interruption knows whether the output was replaced).
+        rest: author the rest points once as ``primvars:rest`` (vertex interpolation; on by
+            default, Houdini's Pref). ``--no-rest``.
+        displacement_primvar: also sample ``primvars:displacement`` = |x − X| per vertex.
+            ``--displacement-primvar``.
+        normals: write the recomputed normals where the source had them; False writes none.
+            ``--no-normals``.
+        (With ``writer``, give these three to the writer: passing other than their defaults here
+        is a SceneError.)
 
     Raises:
-        SceneError: bad output path or device, or over a limit; nothing is written.
+        SceneError: bad output path, frames or device, or over a limit; nothing is written.
         NonFiniteError: a frame's points are not finite; nothing is written.
 
     Returns:
-        dict summary: output (None with ``writer``), scene, scene_hash, frames, vertices, seconds,
-        device, precision, pin_residuals.
+        dict summary: output (None with ``writer``), scene, scene_hash, frames (the first and last
+        written), step, vertices, seconds, device, precision, pin_residuals.
     """
     if (output is None) == (writer is None):
         raise SceneError("give exactly one of output and writer", key="output" if output is None else "writer",
@@ -207,12 +236,16 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
     if writer is not None and not isinstance(writer, Writer):
         raise SceneError("not a writer", key="writer", value=type(writer).__name__,
                          allowed="an object with begin_frame, log_mesh, end_frame and close")
-    frames = scene.frames if frames is None else frames
+    if writer is not None and (not rest or displacement_primvar or not normals):
+        raise SceneError("rest, displacement_primvar and normals are options of the USD output; give them to "
+                         "the writer", key="writer", value=type(writer).__name__,
+                         allowed="wk.WriterUSD(..., rest=, displacement=, normals=)")
+    frames = scene.frames if frames is None else _check_frames(frames, scene)
     if output is not None:
         output = _check_output(output, scene, overlay=overlay)
     if limits:
-        check_bake(scene, estimate(scene, frames, device=device or scene.settings.device, velocities=velocities),
-                   output)
+        check_bake(scene, estimate(scene, frames, device=device or scene.settings.device, velocities=velocities,
+                                   normals=normals, rest=rest, displacement=displacement_primvar), output)
     run = Run(scene, device=device)
     precision = scene.settings.precision
     started = time.perf_counter()
@@ -226,7 +259,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         try:
             t0 = time.perf_counter()
             usd = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
-                            provenance=scene.provenance(device=run.device, precision=precision))
+                            provenance=scene.provenance(device=run.device, precision=precision), rest=rest,
+                            displacement=displacement_primvar, normals=normals)
             clock["usd"] += time.perf_counter() - t0
             _write_frames(run, frames, usd, velocities=velocities, progress=progress, clock=clock)
             t0 = time.perf_counter()
@@ -250,7 +284,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         "output": None if output is None else str(output),
         "scene": scene.name,
         "scene_hash": scene.hash,
-        "frames": [frames.start, frames.stop - 1],
+        "frames": [frames[0], frames[-1]],
+        "step": frames.step,
         "vertices": scene.vertex_count,
         "seconds": time.perf_counter() - started,
         "device": str(run.device),
@@ -302,6 +337,6 @@ def _drive(frames_iter: Iterator[tuple[int, float, "wp.array"]], scene: "Scene",
         writer.end_frame()
         clock["usd"] += time.perf_counter() - t1
         if progress is not None:
-            progress(frame - frames.start + 1, len(frames))
-        if frame == frames.stop - 1:
+            progress(frames.index(frame) + 1, len(frames))
+        if frame == frames[-1]:
             break

@@ -2,7 +2,8 @@
 
 Primvars (UVs, display colour, …) with their interpolation and indices, GeomSubsets, and material
 bindings (the bound materials are copied under ``/World/Looks``) go to the output as authored.
-Normals are not copied: the writer recomputes them per frame.
+Normals are not copied: the writer recomputes them per frame; nor are the primvars the writer
+authors itself (``rest``, ``displacement`` when it writes them).
 """
 
 from functools import lru_cache
@@ -48,8 +49,10 @@ def _carry_binding(source_prim: "Usd.Prim", dest_prim: "Usd.Prim", source_file: 
         UsdShade.MaterialBindingAPI.Apply(dest_prim).Bind(UsdShade.Material(stage.GetPrimAtPath(new)))
 
 
-def carry_from_source(source: tuple[str, str], usd_mesh: "UsdGeom.Mesh", stage: "Usd.Stage") -> None:
-    """Copy primvars, GeomSubsets and material bindings of ``source`` = (file, prim path) onto ``usd_mesh``."""
+def carry_from_source(source: tuple[str, str], usd_mesh: "UsdGeom.Mesh", stage: "Usd.Stage", *,
+                      exclude: tuple[str, ...] = ("normals",)) -> None:
+    """Copy primvars (but those named in ``exclude``), GeomSubsets and material bindings of
+    ``source`` = (file, prim path) onto ``usd_mesh``."""
     from pxr import Usd, UsdGeom
 
     source_file, prim_path = source
@@ -58,7 +61,7 @@ def carry_from_source(source: tuple[str, str], usd_mesh: "UsdGeom.Mesh", stage: 
     dest_prim = usd_mesh.GetPrim()
     dest_primvars = UsdGeom.PrimvarsAPI(dest_prim)
     for pv in UsdGeom.PrimvarsAPI(src_prim).GetPrimvarsWithValues():
-        if pv.GetPrimvarName() == "normals":
+        if pv.GetPrimvarName() in exclude:
             continue
         new = dest_primvars.CreatePrimvar(pv.GetPrimvarName(), pv.GetTypeName(), pv.GetInterpolation(),
                                           pv.GetElementSize())

@@ -67,33 +67,44 @@ class WriterNull:
 class WriterUSD:
     """Writes a scene's frames as USD time samples (time code = frame number).
 
-    Topology is authored once as default values; ``points`` and ``extent`` (and ``normals`` when
-    the input had them, ``velocities`` in units/s when given) are sampled per frame. ``close``
-    records the SHA-256 of every sample as written (float32 bytes, frame by frame, mesh by mesh,
-    in that attribute order) as ``samples_sha256`` beside the provenance, so a reader can tell a
-    complete file from a damaged one. With
-    ``overlay`` the layer sublayers the single USD source and holds only the animated attributes
-    over the source prim, in its local space.
+    Topology and ``primvars:rest`` (the rest points, vertex interpolation) are authored once as
+    default values; ``points`` and ``extent`` (and ``normals`` when the input had them,
+    ``velocities`` in units/s when given, ``primvars:displacement`` = |x − X| when asked) are
+    sampled per frame. ``close`` records the SHA-256 of everything sampled as written (float32
+    bytes: first each mesh's rest points, then frame by frame, mesh by mesh, in that attribute
+    order) as ``samples_sha256`` beside the provenance, so a reader can tell a complete file from a
+    damaged one. With ``overlay`` the layer sublayers the single USD source and holds only the
+    animated attributes (and the rest primvar) over the source prim, in its local space.
 
     Args:
         path: file to create (must not exist; ``.usd``, ``.usda`` or ``.usdc``).
         scene: the ``Scene``.
-        frames: the frames that will be written (``range``), for the stage's time range.
+        frames: the frames that will be written (``range``, any step), for the stage's time range
+            (its first and last frame).
         provenance: dict stored in the root layer's ``customLayerData["warp_kelvin"]``.
         overlay: write an overlay over the source instead of a standalone stage.
         save_every: save the stage at most every this many frames, and only once the unsaved
             samples outweigh ``SAVE_INDEX_RATIO`` times the index a save rewrites (bounds memory on
             long bakes without growing the file quadratically).
+        rest: author ``primvars:rest`` (point3f[], vertex interpolation, the rest points in the
+            output's space: world space, or the prim's local space for an overlay).
+        displacement: sample ``primvars:displacement`` (float[], vertex interpolation) = |x − X|,
+            in the output's space, at every frame.
+        normals: write the recomputed normals where the source had normals; False writes none
+            (an overlay then also blocks the source's own, which the deformed points would not
+            match).
     """
 
     def __init__(self, path: str | Path, scene: "Scene", *, frames: range, provenance: dict[str, Any],
-                 overlay: bool = False, save_every: int = 32) -> None:
+                 overlay: bool = False, save_every: int = 32, rest: bool = True, displacement: bool = False,
+                 normals: bool = True) -> None:
         from pxr import Sdf, Usd, UsdGeom
 
         self._Usd, self._UsdGeom, self._Sdf = Usd, UsdGeom, Sdf
         self.scene = scene
         self.overlay = overlay
         self.save_every = save_every
+        self.rest, self.displacement, self.normals = rest, displacement, normals
         self.stage = Usd.Stage.CreateNew(str(path))
         if self.stage is None:
             raise OSError(f"cannot create {path}")
@@ -106,11 +117,12 @@ class WriterUSD:
         data = dict(layer.customLayerData)
         data["warp_kelvin"] = provenance
         layer.customLayerData = data
-        self.stage.SetStartTimeCode(frames.start)
-        self.stage.SetEndTimeCode(frames.stop - 1)
+        self.stage.SetStartTimeCode(frames[0])
+        self.stage.SetEndTimeCode(frames[-1])
         self.stage.SetTimeCodesPerSecond(scene.settings.fps)
         self.stage.SetFramesPerSecond(scene.settings.fps)
         self._meshes: dict[str, tuple[Any, np.ndarray | None]] = {}  # name -> (UsdGeom.Mesh, to local)
+        self._rest: dict[str, np.ndarray] = {}  # name -> rest points in the output's space (float64)
         if overlay:
             self._open_overlay(path)
         else:
@@ -134,8 +146,26 @@ class WriterUSD:
         if mesh.source is not None:
             from .usd_attributes import carry_from_source
 
-            carry_from_source(mesh.source, usd_mesh, self.stage)
+            carry_from_source(mesh.source, usd_mesh, self.stage, exclude=self._authored_primvars())
         self._meshes[mesh.name] = (usd_mesh, None)
+        self._author_rest(mesh, usd_mesh, np.asarray(mesh.rest_points, dtype=np.float64))
+
+    def _authored_primvars(self) -> tuple[str, ...]:
+        """The primvars this writer authors itself (a source's own are not carried over them)."""
+        return ("normals",) + ("rest",) * self.rest + ("displacement",) * self.displacement
+
+    def _author_rest(self, mesh: MeshData, usd_mesh: Any, rest: np.ndarray) -> None:
+        """Keep ``rest`` (output space) for the displacement primvar; author ``primvars:rest`` once."""
+        from pxr import Vt
+
+        self._rest[mesh.name] = rest
+        if not self.rest:
+            return
+        rest32 = np.ascontiguousarray(rest, dtype=np.float32)
+        primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
+            "rest", self._Sdf.ValueTypeNames.Point3fArray, self._UsdGeom.Tokens.vertex)
+        primvar.Set(Vt.Vec3fArray.FromNumpy(rest32))
+        self._digest.update(rest32.tobytes())
 
     def _open_overlay(self, path: str | Path) -> None:
         import os
@@ -154,7 +184,11 @@ class WriterUSD:
         prim = self.stage.OverridePrim(prim_path)
         if prim.HasAttribute("primvars:normals") and mesh.has_normals:
             prim.GetAttribute("primvars:normals").Block()  # would shadow the recomputed normals
-        self._meshes[mesh.name] = (UsdGeom.Mesh(prim), np.linalg.inv(mesh.to_world))
+        if prim.HasAttribute("normals") and mesh.has_normals and not self.normals:
+            prim.GetAttribute("normals").Block()  # the rest pose's normals would not match the points
+        to_local = np.linalg.inv(mesh.to_world)
+        self._meshes[mesh.name] = (UsdGeom.Mesh(prim), to_local)
+        self._author_rest(mesh, UsdGeom.Mesh(prim), apply(to_local, np.asarray(mesh.rest_points, np.float64)))
 
     # -- frames ------------------------------------------------------------------------------------
 
@@ -186,9 +220,11 @@ class WriterUSD:
         usd_mesh.GetExtentAttr().Set(extent, self._time)
         self._digest.update(points32.tobytes())
         self._digest.update(np.asarray(extent, dtype=np.float32).tobytes())
-        self._samples += 2 + mesh.has_normals + (velocities is not None)
-        self._unsaved_bytes += (12 + 12 * mesh.has_normals + 12 * (velocities is not None)) * len(pts) + 24
-        if mesh.has_normals:
+        write_normals = mesh.has_normals and self.normals
+        self._samples += 2 + write_normals + (velocities is not None) + self.displacement
+        self._unsaved_bytes += (12 + 12 * write_normals + 12 * (velocities is not None)
+                                + 4 * self.displacement) * len(pts) + 24
+        if write_normals:
             normals = vertex_normals(pts, mesh.triangles)
             self._digest.update(normals.tobytes())
             attr = usd_mesh.GetNormalsAttr()
@@ -198,6 +234,12 @@ class WriterUSD:
             velocities32 = np.ascontiguousarray(velocities, dtype=np.float32)
             usd_mesh.GetVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
             self._digest.update(velocities32.tobytes())
+        if self.displacement:
+            magnitude = np.ascontiguousarray(np.linalg.norm(pts - self._rest[mesh.name], axis=1), dtype=np.float32)
+            primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
+                "displacement", self._Sdf.ValueTypeNames.FloatArray, self._UsdGeom.Tokens.vertex)
+            primvar.Set(Vt.FloatArray.FromNumpy(magnitude), self._time)
+            self._digest.update(magnitude.tobytes())
 
     def end_frame(self) -> None:
         self._frames_since_save += 1

@@ -94,17 +94,18 @@ def check_primitive(primitive: str, spec: dict[str, Any], *, key: str) -> None:
                          allowed=f"what fits in the {_bytes(memory)} available")
 
 
-def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu",
-             velocities: bool = False) -> dict[str, Any]:
-    """What a bake of ``frames`` (a range) costs.
+def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu", velocities: bool = False,
+             normals: bool = True, rest: bool = True, displacement: bool = False) -> dict[str, Any]:
+    """What a bake of ``frames`` (a range, any step: the simulation runs every frame up to the
+    last written, the file holds only the written ones) costs, with the bake's output options.
 
     Returns:
         dict: ``frames`` simulated, ``steps`` (substeps in all), ``evaluations`` (vertex × brush ×
         stage), ``output_bytes`` (the USD file), ``memory_bytes`` (host memory while baking).
     """
     s = scene.settings
-    simulated = frames.stop - s.frame_start  # the simulation starts at frame_start
-    written = frames.stop - frames.start
+    simulated = (frames[-1] + 1 if len(frames) else frames.start) - s.frame_start  # from frame_start, every frame
+    written = len(frames)
     steps = max(simulated - 1, 0) * s.substeps
     n = scene.vertex_count
     # Every load term of a dynamic brush is one more record evaluated at every step (advected) or
@@ -112,11 +113,11 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     terms = sum(len(b.breakpoints()) if b.dynamic else 1 for b in scene.brushes)
     snapshots = len({t for b in scene.brushes if b.dynamic and b.evaluation == "onset" for t in b.breakpoints()})
     evaluations = n * max(terms, 1) * steps * STAGES[s.integrator]
-    per_vertex = POINT_BYTES * (1 + bool(velocities)) + sum(POINT_BYTES * m.vertex_count for m in scene.meshes
-                                                             if m.has_normals) / max(n, 1)
-    attributes = 2 + bool(velocities) + any(m.has_normals for m in scene.meshes)
-    topology = sum(4 * (len(m.face_vertex_counts) + len(m.face_vertex_indices)) + POINT_BYTES * m.vertex_count
-                   for m in scene.meshes)
+    per_vertex = (POINT_BYTES * (1 + bool(velocities)) + 4 * bool(displacement)
+                  + sum(POINT_BYTES * m.vertex_count for m in scene.meshes if m.has_normals and normals) / max(n, 1))
+    attributes = 2 + bool(velocities) + bool(displacement) + any(m.has_normals and normals for m in scene.meshes)
+    topology = sum(4 * (len(m.face_vertex_counts) + len(m.face_vertex_indices))
+                   + POINT_BYTES * m.vertex_count * (1 + bool(rest)) for m in scene.meshes)
     output = int(written * (n * per_vertex + attributes * len(scene.meshes) * SAMPLE_BYTES) + topology)
     # the stage holds up to 32 unsaved frames; onset snapshots are float64 positions at most
     memory = int(n * STATE_BYTES + 32 * n * per_vertex + snapshots * n * 24)
