@@ -15,6 +15,7 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from ..errors import ConvergenceError, SceneError, did_you_mean
+from .progress import Progress
 
 if TYPE_CHECKING:
     from ..scene.scene import Scene
@@ -89,39 +90,6 @@ def _load(path: str | Path | None) -> "Scene":
     return load_scene(path)
 
 
-class _Progress:
-    """A rich progress bar on a terminal, plain ``frame n/N`` lines otherwise, nothing when quiet."""
-
-    def __init__(self, *, quiet: bool, label: str) -> None:
-        self.quiet = quiet
-        self.label = label
-        self.bar: Any = None  # a rich Progress
-        self.task: Any = None
-
-    def __enter__(self) -> "_Progress":
-        if not self.quiet and sys.stderr.isatty():
-            from rich.progress import Progress
-
-            self.bar = Progress(transient=True)
-            self.bar.start()
-        return self
-
-    def __call__(self, done: int, total: int) -> None:
-        check_interrupted()
-        if self.quiet:
-            return
-        if self.bar is not None:
-            if self.task is None:
-                self.task = self.bar.add_task(self.label, total=total)
-            self.bar.update(self.task, completed=done)
-        else:
-            print(f"frame {done}/{total}", file=sys.stderr, flush=True)
-
-    def __exit__(self, *exc: object) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-
 def _bake(args: argparse.Namespace) -> int:
     from ..io.bake import bake, parse_frames
 
@@ -135,7 +103,11 @@ def _bake(args: argparse.Namespace) -> int:
     def written(path: Path) -> None:  # runs with the signals held back from the rename
         args.outcome = f"{path} was written"
 
-    with _Progress(quiet=args.quiet, label=f"baking {scene.name}") as progress:
+    with Progress(quiet=args.quiet, label=f"baking {scene.name}", unit="frame") as bar:
+        def progress(done: int, total: int) -> None:
+            check_interrupted()  # a signal swallowed on the way stops the bake at the next frame
+            bar(done, total)
+
         summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
                        velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written,
                        rest=not args.no_rest, displacement_primvar=args.displacement_primvar,
@@ -213,13 +185,22 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _preview(args: argparse.Namespace) -> int:
-    from ..io.preview import Player, SceneFrames, USDFrames, require_pyvista
+def _has_preview_extra() -> bool:
+    """True when pyvista is installed; else the install hint is printed (the caller exits 2)."""
+    from ..io.preview import require_pyvista
 
     try:
         require_pyvista()
     except ImportError as err:  # the preview extra is not installed
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
+        return False
+    return True
+
+
+def _preview(args: argparse.Namespace) -> int:
+    from ..io.preview import Player, SceneFrames, USDFrames
+
+    if not _has_preview_extra():
         return 2
     target = Path(args.target)
     source: USDFrames | SceneFrames
@@ -310,12 +291,7 @@ def _farm(args: argparse.Namespace) -> int:
 
 
 def _sculpt(args: argparse.Namespace) -> int:
-    from ..io.preview import require_pyvista
-
-    try:
-        require_pyvista()
-    except ImportError as err:  # the preview extra is not installed
-        print(f"warp-kelvin: error: {err}", file=sys.stderr)
+    if not _has_preview_extra():
         return 2
     from ..io.sculpt import Sculptor
 

@@ -3,24 +3,23 @@
 import math
 import os
 import re
-import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Self
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import SceneError
 from ..material import Material
 from ..scene.meshes import PACKAGE_PATH, MeshData, load_mesh
+from ..scene.toml_text import to_toml, write_atomic
 from ..sim.fitting import DEFAULT_TYPES, FitResult, fit
+from .progress import Progress
 
 if TYPE_CHECKING:
     import argparse
 
-    from rich.progress import Progress, TaskID
 
 
 def add_parser(sub: "argparse._SubParsersAction[Any]") -> "argparse.ArgumentParser":
@@ -113,27 +112,11 @@ def read_markers(path: str | Path, *, has_target: bool) -> tuple[np.ndarray, np.
     return index, positions
 
 
-def _toml(v: Any) -> str:
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    if isinstance(v, int):
-        return str(v)
-    return repr(float(v))  # round-trips exactly
-
-
 def scene_toml(result: FitResult, rest_spec: dict[str, Any], *, name: str,
                header: Sequence[str] = ()) -> str:
     """The scene file of a FitResult: its brushes on [0, 1), one frame, ``steps`` substeps, float64."""
     m = result.material
-    tables: list[tuple[str, dict[str, Any]]] = [
-        ("scene", {"format": 1, "name": name, "fps": 1.0, "frame_start": 0, "frame_end": 1,
-                   "substeps": result.steps, "integrator": result.integrator, "precision": "float64"}),
-        ("mesh", rest_spec),
-        ("material", {"shear_modulus": m.shear_modulus, "poisson_ratio": m.poisson_ratio, "density": m.density})]
+    brushes = []
     for b in result.brushes:
         assert b.center is not None  # fitted brushes have fixed centres
         keys = {"type": b.type, "name": b.name, "center": list(b.center), "radius": b.radius, "scales": b.scales,
@@ -141,12 +124,13 @@ def scene_toml(result: FitResult, rest_spec: dict[str, Any], *, name: str,
         for load in ("force", "torque", "strength", "force_matrix"):
             if getattr(b, load, None) is not None:
                 keys[load] = getattr(b, load)
-        tables.append(("brush", keys))
-    lines = [f"# {h}" for h in header]
-    for section, table in tables:
-        lines += ["", f"[[{section}]]" if section in ("mesh", "brush") else f"[{section}]"]
-        lines += [f"{k} = {_toml(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
+        brushes.append(keys)
+    scene = {"scene": {"format": 1, "name": name, "fps": 1.0, "frame_start": 0, "frame_end": 1,
+                       "substeps": result.steps, "integrator": result.integrator, "precision": "float64"},
+             "mesh": [rest_spec],
+             "material": {"shear_modulus": m.shear_modulus, "poisson_ratio": m.poisson_ratio, "density": m.density},
+             "brush": brushes}
+    return to_toml(scene, header=header)
 
 
 def _rest_spec(rest_path: str, rest: MeshData, output: Path) -> dict[str, Any]:
@@ -158,38 +142,6 @@ def _rest_spec(rest_path: str, rest: MeshData, output: Path) -> dict[str, Any]:
     if rest.source is not None:
         spec["prim"] = rest.source[1]
     return spec
-
-
-class _Progress:
-    """A rich bar on a terminal, plain ``iteration n/N`` lines in a pipe, nothing when quiet."""
-
-    def __init__(self, *, quiet: bool) -> None:
-        self.quiet, self.last = quiet, 0
-        self.bar: Progress | None = None
-        self.task: TaskID | None = None
-
-    def __enter__(self) -> Self:
-        if not self.quiet and sys.stderr.isatty():
-            from rich.progress import Progress
-
-            self.bar = Progress(transient=True)
-            self.bar.start()
-        return self
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.quiet or done == self.last:
-            return
-        self.last = done
-        if self.bar is not None:
-            if self.task is None:
-                self.task = self.bar.add_task("fitting", total=total)
-            self.bar.update(self.task, completed=done)
-        else:
-            print(f"iteration {done}/{total}", file=sys.stderr, flush=True)
-
-    def __exit__(self, *exc: object) -> None:
-        if self.bar is not None:
-            self.bar.stop()
 
 
 def run(args: "argparse.Namespace") -> int:
@@ -205,7 +157,7 @@ def run(args: "argparse.Namespace") -> int:
     rest, target, markers = load_inputs(args.rest, args.target, markers=args.markers, blend_shape=args.blend_shape)
     material = Material(poisson_ratio=args.poisson_ratio)
     started = time.perf_counter()
-    with _Progress(quiet=args.quiet) as progress:
+    with Progress(quiet=args.quiet, label="fitting", unit="iteration") as progress:
         result = fit(rest.rest_points, target, markers=markers, types=args.types, count=args.count,
                      steps=args.steps, material=material, max_iterations=args.iterations, progress=progress)
     seconds = time.perf_counter() - started
@@ -215,15 +167,7 @@ def run(args: "argparse.Namespace") -> int:
     header = [f"warp-kelvin fit: {len(result.brushes)} brushes fitted to {fitted} of {args.rest}",
               summary, f"bake it with: warp-kelvin bake {output.name} (frame 1 is the fitted shape)"]
     output.parent.mkdir(parents=True, exist_ok=True)
-    text = scene_toml(result, _rest_spec(args.rest, rest, output), name=_name(output), header=header)
-    handle, tmp = tempfile.mkstemp(prefix=f".{output.stem}.", suffix=".tmp.toml", dir=output.resolve().parent)
-    try:  # a fresh temporary file renamed into place: never a partial scene file
-        with os.fdopen(handle, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, output)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(output, scene_toml(result, _rest_spec(args.rest, rest, output), name=_name(output), header=header))
     if not args.quiet:
         print(f"fitted {len(result.brushes)} brushes to {fitted} in {seconds:.1f} s: {summary}")
         print(f"wrote {output}")

@@ -16,7 +16,6 @@ The preview of a stroke still being dragged is cheaper: the generator of the str
 import dataclasses
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -25,10 +24,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..brushes import brush_from_dict
-from ..errors import BrushError, SceneError
+from ..errors import SceneError
 from ..scene.meshes import PACKAGE_PATH, resolve_path
 from ..scene.scene import Scene, load_scene
 from ..scene.timeline import Run, brush_model, resolve_device
+from ..scene.toml_text import to_toml, write_atomic
 from ..sim.closed_form import closed_form_brushes
 from ..sim.displacement import displacement
 from ..sim.packing import pack
@@ -258,21 +258,13 @@ class SculptSession:
         """Write the scene with every stroke to ``output`` (a ``.toml`` file that is none of the scene's
         mesh inputs: not a mesh file, nor a file a USD mesh reads); returns its path.
 
-        The text is checked to load back first, then written to a fresh temporary file beside the
-        target (``tempfile.mkstemp``: never through a planted name or link) and renamed into place.
+        The text is checked to load back first, then written through a fresh temporary file renamed
+        into place (``write_atomic``).
         """
         output = self.check_output(output)
         text = to_toml(self.scene_dict(output))
         Scene.from_dict(tomllib.loads(text), file=output, base_dir=output.resolve().parent)  # loads back
-        handle, name = tempfile.mkstemp(prefix=f".{output.stem}.", suffix=".tmp.toml", dir=output.resolve().parent)
-        try:
-            with os.fdopen(handle, "w", encoding="utf-8") as f:
-                f.write(text)
-            os.replace(name, output)
-        except BaseException:
-            Path(name).unlink(missing_ok=True)
-            raise
-        return output
+        return write_atomic(output, text)
 
 
 def _takes_pins(table: Mapping[str, Any]) -> bool:
@@ -289,43 +281,3 @@ def _copy(state: "wp.array") -> "wp.array":
     out = wp.empty_like(state)
     wp.copy(out, state)
     return out
-
-
-# -- TOML ---------------------------------------------------------------------------------------------
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if not math.isfinite(v):
-            return ("" if v > 0 else "-") + "inf" if v == v else "nan"
-        return repr(v)  # round-trips exactly
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    raise BrushError(f"cannot write {type(v).__name__} to TOML", value=v)
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else _value(k)
-
-
-def to_toml(data: Mapping[str, Any]) -> str:
-
-    """A scene dict (tables and arrays of tables of plain values) as TOML text."""
-    lines = []
-    for section, value in data.items():
-        tables = value if isinstance(value, list) else [value]
-        header = f"[[{section}]]" if isinstance(value, list) else f"[{section}]"
-        for table in tables:
-            lines.append(header)
-            lines += [f"{_key(k)} = {_value(v)}" for k, v in table.items()]
-            lines.append("")
-    return "\n".join(lines)
