@@ -64,3 +64,13 @@ def test_bad_device_text_names_the_option(tmp_path, capsys, monkeypatch, command
     assert main([command, str(scene), "--device", "cuda:x", *out]) == 2
     line = one_error_line(capsys)
     assert "--device" in line and "cuda:x" in line
+
+
+def test_an_unknown_option_is_named_by_its_subcommand_with_its_own_suggestions(capsys):
+    for argv, expected in ((["bake", "--frams", "1:2"], "did you mean '--frames'?"),
+                           (["demo", "--fast"], None)):  # demo has no --frames to suggest
+        with pytest.raises(SystemExit) as stop:
+            main(argv)
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert stop.value.code == 2 and line.startswith(f"warp-kelvin {argv[0]}: error: unrecognized arguments")
+        assert (expected in line) if expected else ("did you mean" not in line)

@@ -321,11 +321,6 @@ class _Parser(argparse.ArgumentParser):
         unknown = re.fullmatch(r"unrecognized arguments: (\S+).*", message)
         if unknown:
             options = [o for a in self._actions for o in a.option_strings]
-            for action in self._actions:  # the subcommands' options too
-                choices = action.choices if isinstance(action.choices, dict) else {}
-                for sub in choices.values():
-                    if isinstance(sub, argparse.ArgumentParser):
-                        options += [o for a in sub._actions for o in a.option_strings]
             message += did_you_mean(unknown.group(1), sorted(set(options)))
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(2)
@@ -422,7 +417,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _run(argv: Sequence[str] | None) -> int:
     args = argparse.Namespace(outcome="nothing was written")
     try:
-        args = build_parser().parse_args(argv, namespace=args)
+        parser = build_parser()
+        args, extra = parser.parse_known_args(argv, namespace=args)
+        if extra:  # reported by the subcommand, so a did-you-mean offers only its own options
+            (subparsers,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+            subparsers.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
         code = args.run(args)
         check_interrupted()
         return code
