@@ -36,6 +36,18 @@ def add_displacement(points: wp.array(dtype=Any), u: wp.array(dtype=Any), out: w
     out[i] = points[i] + u[i]
 
 
+@wp.kernel
+def add_soft_limited(points: wp.array(dtype=Any), u: wp.array(dtype=Any), limit: Any, tiny: Any,
+                     out: wp.array(dtype=Any)):
+    """out = points + u·L·tanh(|u|/L)/|u|: u bounded softly by L (unchanged to first order while |u| ≪ L)."""
+    i = wp.tid()
+    v = u[i]
+    n = wp.length(v)
+    if n > tiny:  # below (1e-6 L), tanh(x)/x = 1 − x²/3 + … is 1 to rounding
+        v = v * (limit * wp.tanh(n / limit) / n)
+    out[i] = points[i] + v
+
+
 # The step kernels take one brush array per stage time: a (t), b (t + h/2), c (t + h). Usually all
 # three are one cached array; a pinned moving stroke solves its pins at each stage time, so it
 # packs three. They read the step's times from a device "clock": clock[slot : slot + 4] =
@@ -148,6 +160,13 @@ def launch_evaluate(brushes, targets, mesh_index, tau, points, out, *, device):
 
 def launch_add_displacement(points, u, out, *, device):
     wp.launch(add_displacement, dim=points.shape[0], inputs=[points, u], outputs=[out], device=device)
+
+
+def launch_add_soft_limited(points, u, limit, out, *, device):
+    """out = points + u bounded softly by ``limit`` (a float of the arrays' precision)."""
+    scalar = wp.float64 if u.dtype == wp.vec3d else wp.float32
+    wp.launch(add_soft_limited, dim=points.shape[0], inputs=[points, u, scalar(limit), scalar(1.0e-6 * limit)],
+              outputs=[out], device=device)
 
 
 def launch_euler(records, targets, mesh_index, clock, slot, x_in, x_out, *, device):

@@ -15,6 +15,7 @@ from .dynamic import (
     DynamicScale,
     DynamicTwist,
 )
+from .follow import DynamicFollow, FollowRegion
 from .kelvinlet import (
     KelvinletAffine,
     KelvinletGrab,
@@ -25,8 +26,9 @@ from .kelvinlet import (
 )
 from .vector_field import FieldRotate, FieldTranslate
 
-__all__ = ["Anchor", "BRUSH_TYPES", "Brush", "DynamicAffine", "DynamicGrab", "DynamicPinch", "DynamicScale",
-           "DynamicTwist", "ClassicGrab", "ClassicScale", "ClassicShear", "ClassicTwist", "Falloff",
+__all__ = ["Anchor", "BRUSH_TYPES", "Brush", "DynamicAffine", "DynamicFollow", "DynamicGrab", "DynamicPinch",
+           "DynamicScale", "DynamicTwist", "FollowRegion", "ClassicGrab", "ClassicScale", "ClassicShear",
+           "ClassicTwist", "Falloff",
            "FieldRotate", "FieldTranslate", "KelvinletAffine", "KelvinletGrab", "KelvinletPinch", "KelvinletScale",
            "KelvinletTwist", "PinsFrom", "brush_from_dict"]
 
@@ -34,7 +36,7 @@ BRUSH_TYPES: dict[str, type[BrushBase]] = {
     cls.type: cls
     for cls in (KelvinletGrab, KelvinletTwist, KelvinletScale, KelvinletPinch, KelvinletAffine,
                 ClassicGrab, ClassicTwist, ClassicScale, ClassicShear, FieldTranslate, FieldRotate,
-                DynamicGrab, DynamicTwist, DynamicScale, DynamicPinch, DynamicAffine)
+                DynamicGrab, DynamicTwist, DynamicScale, DynamicPinch, DynamicAffine, DynamicFollow)
 }
 
 

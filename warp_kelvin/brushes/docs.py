@@ -162,6 +162,30 @@ DOCS = {
                                   "norm).", "", "symmetric and trace-free (within 1e-9 of max(1, largest entry))"),
     ("dynamic", "gradient"): KeyDoc("Calibrated centre gradient G, any 3×3 (step: settled value; impulse: peak "
                                     "norm).", "", "any 3×3; a trace needs poisson_ratio < 0.5"),
+    ("dynamic.follow", "radius"): KeyDoc("ε, the regularization radius: the size of the wave's core.", SCENE_UNITS,
+                                         "> 0"),
+    ("dynamic.follow", "region"): KeyDoc("`{mesh = \"…\", box = [[x0, y0, z0], [x1, y1, z1]]}` (rest pose), "
+                                         "`{mesh, group = \"…\"}` (a USD GeomSubset) or `{mesh, vertex = i}`: the part "
+                                         "of the body whose motion is the load; its rest centre is where the load "
+                                         "acts. Required (no `center` or `anchor`)."),
+    ("dynamic.follow", "region.mesh"): KeyDoc("The mesh the region belongs to (also the default `targets`).", "",
+                                              "a mesh name"),
+    ("dynamic.follow", "region.box"): KeyDoc("The region's vertices: those inside this box at rest.", SCENE_UNITS,
+                                             "x0 ≤ x1, y0 ≤ y1, z0 ≤ z1; holds at least one vertex"),
+    ("dynamic.follow", "region.group"): KeyDoc("The region's vertices: the USD GeomSubset of this name.", "",
+                                               "a GeomSubset of the mesh's USD source"),
+    ("dynamic.follow", "region.vertex"): KeyDoc("The region: this one vertex (its one-ring gives its rotation).", "",
+                                                "0 … vertex count − 1"),
+    ("dynamic.follow", "mass"): KeyDoc("m: the load is −m·a(t), a being the region's acceleration. Unset: the mass "
+                                       "of a ball of the radius, ρ·(4/3)πε³; the displacement is then about "
+                                       "ε·Δv/β for a velocity change Δv.", "mass (density × scene units³)", "> 0"),
+    ("dynamic.follow", "limit"): KeyDoc("A soft bound on the displacement, L·tanh(|u|/L) (unchanged while |u| ≪ L). "
+                                        "Unset: no bound.", SCENE_UNITS, "> 0"),
+    ("dynamic.follow", "shear_modulus"): KeyDoc("μ of this brush (stiffness; with density, the wave speed "
+                                                "β = √(μ/ρ)). Unset: `[material]`'s.", "Pa in consistent units",
+                                                "> 0"),
+    ("dynamic.follow", "poisson_ratio"): KeyDoc("ν of this brush. Unset: `[material]`'s.", "", "0 … 0.5"),
+    ("dynamic.follow", "density"): KeyDoc("ρ of this brush. Unset: `[material]`'s.", "mass per scene unit³", "> 0"),
     ("dynamic.pinch", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX,
                                               "symmetric and trace-free"),
     ("dynamic.affine", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX, "any 3×3"),
@@ -241,7 +265,10 @@ def _rows(kind: str, cls: type, keys: Sequence[str]) -> list[tuple[str, str, str
     rows = []
     for key in keys:
         if key == "type":
-            rows.append((key, "string", "—", "required", "the 16 types below", key_doc(kind, key).text))
+            from . import BRUSH_TYPES
+
+            rows.append((key, "string", "—", "required", f"the {len(BRUSH_TYPES)} types below",
+                         key_doc(kind, key).text))
             continue
         f = fields[key]
         rows.append(_row(kind, key, hints[key], f.default))
@@ -294,7 +321,7 @@ def reference_tables() -> list[tuple[str, str]]:
         out.append((f"Every `{family}.*` brush", table(family, first, overrides + own_keys(base))))
         for kind, cls in BRUSH_TYPES.items():
             if kind.startswith(family + "."):
-                keys = [k for c in cls.__mro__[:cls.__mro__.index(base)] if dataclasses.is_dataclass(c)
-                        for k in own_keys(c)]
+                bases = cls.__mro__[:cls.__mro__.index(base)] if base in cls.__mro__ else (cls,)
+                keys = [k for c in bases if dataclasses.is_dataclass(c) for k in own_keys(c)]
                 out.append((f"`{kind}`", table(kind, cls, keys)))
     return out

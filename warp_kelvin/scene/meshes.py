@@ -33,6 +33,8 @@ class MeshData:
         file: the mesh file it was read from (absolute, symlinks resolved), or None for a primitive.
         dependencies: every other file a USD source reads (its sublayers, references, payloads;
             absolute, symlinks resolved): a bake must not replace any of them either.
+        animation: the mesh's pose over time (``warp_kelvin.scene.animation``), or None for a
+            still mesh: USD time samples, UsdSkel skinning, or transform keys in the scene.
     """
 
     name: str
@@ -45,6 +47,7 @@ class MeshData:
     source: tuple | None = None
     file: str | None = None
     dependencies: tuple[str, ...] = ()
+    animation: Any = None
     _triangles: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -59,7 +62,7 @@ class MeshData:
         return self._triangles
 
 
-def rotation_xyz(degrees: Sequence[float]) -> np.ndarray:
+def rotation_xyz(degrees: Sequence[float] | np.ndarray) -> np.ndarray:
     """USD rotateXYZ as a row-vector matrix: about X, then Y, then Z."""
     rx, ry, rz = (math.radians(d) for d in degrees)
     cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
@@ -109,7 +112,7 @@ def _up_axis_matrix(source_up: str, scene_up: str) -> np.ndarray:
 
 
 def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
-              meters_per_unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str, bool, str]:
+              meters_per_unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str, bool, Any]:
     from pxr import Usd, UsdGeom
 
     try:
@@ -145,10 +148,11 @@ def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
                                 dtype=np.float64)
     units = np.eye(4) * (UsdGeom.GetStageMetersPerUnit(stage) / meters_per_unit)
     units[3, 3] = 1.0
-    to_world = local_to_world @ _up_axis_matrix(UsdGeom.GetStageUpAxis(stage), up_axis) @ units
+    to_scene = _up_axis_matrix(UsdGeom.GetStageUpAxis(stage), up_axis) @ units
+    to_world = local_to_world @ to_scene
     normals = mesh.GetNormalsAttr().HasAuthoredValue() or UsdGeom.PrimvarsAPI(prim).HasPrimvar("normals")
     scheme = mesh.GetSubdivisionSchemeAttr().Get() if mesh.GetSubdivisionSchemeAttr().HasAuthoredValue() else "none"
-    return points, counts, indices, to_world, scheme, normals, str(prim.GetPath())
+    return points, counts, indices, to_world, scheme, normals, (stage, prim, to_scene)
 
 
 PACKAGE_PATH = re.compile(r"([A-Za-z_][\w.]+):(.+)")
@@ -207,8 +211,25 @@ def check_finite(points: np.ndarray, spec: dict[str, Any], key: str) -> None:
 
 
 def load_mesh(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis: str = "Y",
-              meters_per_unit: float = 1.0) -> MeshData:
-    """Build a MeshData from a validated ``[[mesh]]`` table (dict)."""
+              meters_per_unit: float = 1.0, fps: float = 24.0) -> MeshData:
+    """Build a MeshData from a validated ``[[mesh]]`` table (dict), with its animation (``fps``: the
+    scene's, for a USD source's time mapping)."""
+
+    if Path(str(spec.get("path", ""))).suffix.lower() not in USD_SUFFIXES:
+        for k in ("time_offset", "time_scale"):
+            if spec.get(k) is not None:
+                raise SceneError(f"{k} is for USD input only (a time mapping of its samples)", key=f"{key}.{k}",
+                                 value=spec[k])
+    mesh = _load_still(spec, base_dir=base_dir, key=key, up_axis=up_axis, meters_per_unit=meters_per_unit, fps=fps)
+    if spec.get("keys") is not None:
+        from .animation import keyed
+
+        mesh.animation = keyed(mesh.rest_points, spec["keys"], key=f"{key}.keys", base=mesh.animation)
+    return mesh
+
+
+def _load_still(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis: str, meters_per_unit: float,
+                fps: float) -> MeshData:
     from .primitives import PRIMITIVES
 
     transform = object_transform(spec.get("translate", (0, 0, 0)), spec.get("rotate", (0, 0, 0)),
@@ -225,13 +246,19 @@ def load_mesh(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis: 
                 else f" ({match.group(1)!r} is not an installed package)")
         raise SceneError(f"mesh file not found{hint}", key=f"{key}.path", value=str(spec["path"]))
     if suffix in USD_SUFFIXES:
-        points, counts, indices, to_world, scheme, normals, prim = _read_usd(
+        points, counts, indices, to_world, scheme, normals, (stage, prim, to_scene) = _read_usd(
             path, spec.get("prim"), f"{key}.path", up_axis=up_axis, meters_per_unit=meters_per_unit)
         check_finite(points, spec, key)
         to_world = to_world @ transform
-        return MeshData(spec["name"], apply(to_world, points), counts, indices, to_world=to_world,
-                        subdivision_scheme=scheme, has_normals=normals, source=(str(path.resolve()), prim),
-                        file=str(path.resolve()), dependencies=usd_dependencies(path))
+        rest = apply(to_world, points)
+        from .animation import usd_animation
+
+        animation = usd_animation(stage, prim, rest, to_scene @ transform, fps=fps,
+                                  time_offset=spec.get("time_offset", 0.0), time_scale=spec.get("time_scale", 1.0),
+                                  key=key)
+        return MeshData(spec["name"], rest, counts, indices, to_world=to_world, subdivision_scheme=scheme,
+                        has_normals=normals, source=(str(path.resolve()), str(prim.GetPath())),
+                        file=str(path.resolve()), dependencies=usd_dependencies(path), animation=animation)
     if spec.get("prim") is not None:
         raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
     reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons

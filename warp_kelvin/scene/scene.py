@@ -18,6 +18,7 @@ import numpy as np
 
 from ..brushes import brush_from_dict
 from ..brushes.base import BrushBase
+from ..brushes.follow import DynamicFollow
 from ..errors import BrushError, SceneError, did_you_mean
 from ..material import Material
 from ..sim.packing import pack
@@ -37,7 +38,7 @@ if TYPE_CHECKING:
 SIZE_KEYS = ("size", "radius", "height", "major_radius", "minor_radius", "resolution", "subdivisions")
 
 
-_TYPE_TAGS = {"int", "float", "str", "bool", "none", "SceneSection", "MeshSection", "MaterialSection"}
+_TYPE_TAGS = {"int", "float", "str", "bool", "none", "SceneSection", "MeshSection", "MaterialSection", "KeysSection"}
 _SHAPE_ERRORS = {"model_type", "list_type", "tuple_type", "dict_type"}
 _BOUNDS = {"gt": "greater than", "ge": "greater than or equal to", "lt": "less than", "le": "less than or equal to"}
 
@@ -52,8 +53,10 @@ def _key_path(loc: Sequence[int | str]) -> tuple[str, list[int | str]]:
 
 def _section_fields(names: Sequence[str]) -> list[str]:
     """The keys allowed where an unknown key was found (``names``: the string parts of its path)."""
-    from .schema import MaterialSection, MeshSection, SceneFile, SceneSection
+    from .schema import KeysSection, MaterialSection, MeshSection, SceneFile, SceneSection
 
+    if len(names) > 2 and names[0] == "mesh" and names[1] == "keys":
+        return list(KeysSection.model_fields)
     sections: dict[str, type[pydantic.BaseModel]] = {"scene": SceneSection, "mesh": MeshSection,
                                                      "material": MaterialSection}
     model = sections.get(names[0]) if len(names) > 1 else SceneFile
@@ -196,7 +199,7 @@ class Scene:
         for i, spec in enumerate(specs):
             try:
                 meshes.append(load_mesh(spec, base_dir=base, key=f"mesh[{i}]", up_axis=settings.up_axis,
-                                        meters_per_unit=settings.meters_per_unit))
+                                        meters_per_unit=settings.meters_per_unit, fps=settings.fps))
             except SceneError as err:
                 raise err.located(file=where) from None
         slices, offset = {}, 0
@@ -211,6 +214,8 @@ class Scene:
                 pins_from = getattr(brush, "pins_from", None)
                 if pins_from is not None:
                     pin_regions[i] = _pin_region(pins_from, meshes, slices)
+                if isinstance(brush, DynamicFollow):
+                    brush = _resolve_follow(brush, meshes, settings, material)
                 if brush.anchor is None:  # surface errors (a scale brush at ν = ½, singular pins) now
                     pack(brush, material, time=brush.start, velocity=False)
             except BrushError as err:
@@ -405,7 +410,42 @@ def _pin_region(spec: "PinsFrom", meshes: Sequence[MeshData], slices: dict[str, 
     return offset + local
 
 
-def _subset_vertices(mesh: MeshData, group: str | None) -> np.ndarray:
+def _resolve_follow(brush: DynamicFollow, meshes: Sequence[MeshData], settings: SceneSettings,
+                    material: Material) -> DynamicFollow:
+    """A ``dynamic.follow`` with its region, rest centre and impulses resolved from the animation."""
+    from .animation import follow_impulses
+
+    region = brush.region
+    assert region is not None  # validated
+    names = [m.name for m in meshes]
+    if region.mesh not in names:
+        raise BrushError("no mesh of that name", key="region.mesh", value=region.mesh, allowed=", ".join(names))
+    for t in brush.targets or ():
+        if t not in names:
+            raise BrushError("no mesh of that name", key="targets", value=t, allowed=", ".join(names))
+    mesh = meshes[names.index(region.mesh)]
+    if region.vertex is not None:
+        if region.vertex >= mesh.vertex_count:
+            raise BrushError("vertex index out of range", key="region.vertex", value=region.vertex,
+                             allowed=f"0 … {mesh.vertex_count - 1}")
+        local = np.array([region.vertex])
+    elif region.box is not None:
+        lo, hi = np.asarray(region.box)
+        local = np.nonzero(np.all((mesh.rest_points >= lo) & (mesh.rest_points <= hi), axis=1))[0]
+        if len(local) == 0:
+            raise BrushError("the region holds no vertex of the mesh", key="region.box", value=[list(lo), list(hi)])
+    else:
+        local = _subset_vertices(mesh, region.group, key="region.group")
+    if brush.targets is None:
+        brush = dataclasses.replace(brush, targets=(mesh.name,))
+    t_end = (settings.frame_end - settings.frame_start) / settings.fps
+    center, times, momenta = follow_impulses(mesh, local, mass=brush.mass_in(material), start=brush.start,
+                                             t_end=t_end, frame_start=settings.frame_start, fps=settings.fps,
+                                             substeps=settings.substeps)
+    return brush.with_loads(center, times, momenta)
+
+
+def _subset_vertices(mesh: MeshData, group: str | None, *, key: str = "pins_from.group") -> np.ndarray:
     """Vertices of the GeomSubset ``group`` of a USD source (face subsets give their faces' vertices)."""
     from pxr import Usd, UsdGeom
 
@@ -415,7 +455,7 @@ def _subset_vertices(mesh: MeshData, group: str | None) -> np.ndarray:
         subsets = UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Imageable(prim))
     names = [s.GetPrim().GetName() for s in subsets]
     if group not in names:
-        raise BrushError(f"mesh {mesh.name!r} has no GeomSubset of that name", key="pins_from.group", value=group,
+        raise BrushError(f"mesh {mesh.name!r} has no GeomSubset of that name", key=key, value=group,
                          allowed=", ".join(names) or "no subsets (USD sources only)")
     subset = subsets[names.index(group)]
     indices = np.asarray(subset.GetIndicesAttr().Get(), dtype=np.int64)

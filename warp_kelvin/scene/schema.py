@@ -131,6 +131,29 @@ class SceneSection(BaseModel):
     """Length of one scene unit in meters (USD metersPerUnit); USD meshes are converted to it. > 0."""
 
 
+FrameNumber = Annotated[float, BeforeValidator(_number), Field(ge=-MAX_FRAME, le=MAX_FRAME, allow_inf_nan=False)]
+
+
+class KeysSection(BaseModel):
+    """``[mesh.keys]``: transform keys that animate the mesh (the rest pose is where brushes are authored;
+    the keys move it, about ``pivot``)."""
+
+    model_config = STRICT
+    translate: list[tuple[FrameNumber, Number, Number, Number]] | None = None
+    """`[[frame, x, y, z], …]`: the translation added to the rest pose at each key frame (frames increasing).
+    Units: scene units."""
+    rotate: list[tuple[FrameNumber, Number, Number, Number]] | None = None
+    """`[[frame, rx, ry, rz], …]`: rotation in degrees at each key frame, like USD rotateXYZ (about X, then Y, then
+    Z), about the pivot; interpolated per angle."""
+    scale: list[tuple[FrameNumber, Number]] | None = None
+    """`[[frame, s], …]`: uniform scale (> 0) about the pivot at each key frame."""
+    interpolation: Literal["smooth", "linear"] = "smooth"
+    """`smooth`: a cubic through the keys (Catmull-Rom tangents, flat at the first and last key, so the motion eases
+    in and out); `linear`: straight between keys. Before the first and after the last key the pose is held."""
+    pivot: Vec3 | None = None
+    """Rotation and scale pivot (default: the centre of the rest pose's bounding box). Units: scene units."""
+
+
 class MeshSection(BaseModel):
     """``[[mesh]]``: one object, from a file (``path``) or a ``primitive`` with its size keys."""
 
@@ -171,6 +194,13 @@ class MeshSection(BaseModel):
     """Object transform: rotation [x, y, z] in degrees, like USD rotateXYZ (about X, then Y, then Z)."""
     scale: Positive = 1.0
     """Object transform: uniform scale (applied first). > 0."""
+    keys: KeysSection | None = None
+    """`[mesh.keys]`: translate/rotate/scale keys that animate the mesh (over any animation of its USD source)."""
+    time_offset: Number | None = None
+    """USD input only: the scene frame where the source's time code 0 falls (default 0): time code =
+    (frame − time_offset) · time_scale · timeCodesPerSecond / fps. Units: frames."""
+    time_scale: Positive | None = None
+    """USD input only: playback speed of the source's animation (default 1; 2 plays it twice as fast). > 0."""
 
 
 class MaterialSection(BaseModel):

@@ -61,16 +61,39 @@ class Run:
             self.dynamics = ClosedFormDynamics(self.simulator, self.simulator.state(rest))
             self._offset = self.simulator.state(rest)
             self._output = self.simulator.state(rest)
+        self._rest = rest
+        self._probes = probe_spacing is not None
+        self.posing = Posing(scene) if any(m.animation is not None for m in scene.meshes) else None
+        if self.posing is not None:
+            self._posed = self.simulator.state(rest)
+
+    @property
+    def closed_form(self) -> bool:
+        """True when every brush is a closed-form dynamic brush: nothing is integrated, so any frame can
+        be evaluated on its own (``frames`` then skips the frames it is not asked for)."""
+        return len(closed_form_brushes(self.scene.brushes)) == len(self.scene.brushes)
 
     def __iter__(self) -> Iterator[tuple[int, float, wp.array]]:
+        return self.frames()
+
+    def frames(self, wanted: "range | None" = None) -> Iterator[tuple[int, float, wp.array]]:
+        """``(frame, time, points)`` for each frame of ``wanted`` (default: every frame). With integrated
+        brushes every frame before the last wanted one is simulated; without (``closed_form``), only
+        the wanted frames are evaluated — with the same result, bit for bit."""
         scene, sim = self.scene, self.simulator
         substeps = scene.settings.substeps
         onsets = self.dynamics.onsets if self.dynamics is not None else []
+        wanted = scene.frames if wanted is None else wanted
+        skip = self.closed_form
         previous = None
         try:
             for frame in scene.frames:
+                if frame > wanted[-1]:
+                    break
+                if skip and frame not in wanted:
+                    continue
                 t = scene.time_of(frame)
-                if previous is None:
+                if previous is None or skip:
                     for onset in (s for s in onsets if s <= t):
                         assert self.dynamics is not None  # onsets come from it
                         self.dynamics.snapshot(onset, self.state)
@@ -78,12 +101,19 @@ class Run:
                     self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps,
                                                             stops=onsets, on_stop=self._snapshot)
                 previous = t
-                if self.dynamics is None:
-                    yield frame, t, self.state
-                else:
+                if frame not in wanted:
+                    continue
+                out = self.state
+                if self.dynamics is not None:
                     self.dynamics.field(self.state, t, self._offset)
                     launch_add_displacement(self.state, self._offset, self._output, device=self.device)
-                    yield frame, t, self._output
+                    out = self._output
+                if self.posing is not None:
+                    posed = self.posing.pose(frame, out.numpy().reshape(-1, 3).astype(np.float64), self._rest,
+                                             probes=self._probes)
+                    self._posed.assign(posed.astype(self.simulator.precision.numpy))
+                    out = self._posed
+                yield frame, t, out
         finally:
             sim.close()
 
@@ -93,11 +123,58 @@ class Run:
 
     def velocity(self, t: float, out: wp.array) -> None:
         """Σ v (units/s) at frame time t: the velocity field at the current positions, plus the
-        rate of the closed-form dynamic displacement."""
+        rate of the closed-form dynamic displacement; on animated input, the animation's velocity
+        plus that, carried by each vertex's rotation (the rotation's own rate is left out)."""
         self.simulator.velocity(self.state, t, out)
         if self.dynamics is not None:
             self.dynamics.field(self.state, t, self._offset, velocity=True)
             launch_add_displacement(out, self._offset, out, device=self.device)
+        if self.posing is not None:
+            frame = self.scene.settings.frame_start + t * self.scene.settings.fps
+            v = self.posing.velocity(frame, out.numpy().reshape(-1, 3).astype(np.float64))
+            out.assign(v.astype(self.simulator.precision.numpy))
+
+
+class Posing:
+    """Animated input: P(t) = A(t) + R(t)·D(t) for every animated mesh, D = the brushes' displacement on
+    the rest pose, A the animation and R each vertex's rotation from rest to A(t) (the polar factor of
+    its one-ring's deformation gradient). Still meshes are left as they are."""
+
+    def __init__(self, scene: "Scene") -> None:
+        from .one_ring import OneRings
+
+        self.fps = scene.settings.fps
+        self.meshes = [(m.animation, scene.vertex_slices[m.name],
+                        OneRings(m.rest_points, m.face_vertex_counts, m.face_vertex_indices, m.triangles))
+                       for m in scene.meshes if m.animation is not None]
+        self.vertex_count = scene.vertex_count
+
+    def pose(self, frame: float, points: np.ndarray, rest: np.ndarray, *, probes: bool = False) -> np.ndarray:
+        """The posed points of the rest-pose result ``points`` (N, 3) (with probes: 7N, each vertex's six
+        probes after the vertices, carried by that vertex's rotation)."""
+        out = points.copy()
+        n = self.vertex_count
+        D = points - rest
+        for animation, s, rings in self.meshes:
+            A = animation.points(frame)
+            R = rings.rotations(A)
+            out[s] = A + np.einsum("nij,nj->ni", R, D[s])
+            if probes:
+                owners = np.arange(s.start, s.stop)
+                probe = n + (owners[:, None] * 6 + np.arange(6)[None]).ravel()
+                offsets = (points[probe] - rest[np.repeat(owners, 6)]).reshape(-1, 6, 3)
+                out[probe] = (A[:, None, :] + np.einsum("nij,nkj->nki", R, offsets)).reshape(-1, 3)
+        return out
+
+    def velocity(self, frame: float, velocity: np.ndarray) -> np.ndarray:
+        """dA/dt (central difference over 1e-3 frame) + R·v for every animated mesh."""
+        out = velocity.copy()
+        step = 1e-3
+        for animation, s, rings in self.meshes:
+            A = animation.points(frame)
+            rate = (animation.points(frame + step) - animation.points(frame - step)) * (self.fps / (2 * step))
+            out[s] = rate + np.einsum("nij,nj->ni", rings.rotations(A), velocity[s])
+        return out
 
 
 def simulate(scene: "Scene", *,

@@ -3,29 +3,50 @@
 ``evaluation = "onset"`` (the default): each load term's displacement u_k(X_k, t) is evaluated at
 X_k, the simulated positions at the term's onset (one snapshot per onset time, shared by the
 terms that start together) — linear elastodynamics about the sculpted state. ``"rest"``: every
-term is evaluated at the rest positions X. Either way the result is added to the positions the
-velocity fields produce, and a frame depends only on the loads, not on the frames before it.
+term is evaluated at the rest positions X (``dynamic.follow`` always is). Either way the result is
+added to the positions the velocity fields produce, and a frame depends only on the loads, not on
+the frames before it.
+
+Settled impulses retire: an impulse term (a pulse) leaves the sum once its shear front — the
+slower wave — is ``SETTLE_RADII`` radii past the farthest vertex it can reach, when the
+regularized pulse is below 1e-7 of its peak at the centre everywhere it acts. Which terms are summed at time
+t depends only on t, so the result never depends on which frames came before.
 """
 
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_add_displacement, launch_evaluate
+from warp_kelvin.kernels import launch_add_displacement, launch_add_soft_limited, launch_evaluate
+from warp_kelvin.kernels.constants import Response
 
+from ..brushes.follow import SETTLE_RADII
 from .packing import Packed, pack, to_device
 
 if TYPE_CHECKING:
     from .simulator import Simulator
 
 CLOSED_FORM = ("onset", "rest")
+IMPULSE_RESPONSES = (int(Response.PULSE), int(Response.PULSE_RATE))
 
 
 def closed_form_brushes(brushes: Sequence[Any]) -> list[int]:
     """Indices of the dynamic brushes evaluated in closed form."""
     return [i for i, b in enumerate(brushes) if b.dynamic and b.evaluation in CLOSED_FORM]
+
+
+@dataclass
+class _Term:
+    """One packed load term: its brush, onset, retirement time and record."""
+
+    brush: int
+    onset: float
+    retire: float
+    record: Packed
 
 
 class ClosedFormDynamics:
@@ -42,9 +63,13 @@ class ClosedFormDynamics:
         self.rest = rest
         self.indices = closed_form_brushes(simulator.events.brushes)
         self._snapshots: dict[float, wp.array] = {}  # onset time -> device array of the positions then (onset mode)
-        # (started brushes, velocity) -> [(positions, records, targets)]
-        self._groups: dict[tuple[tuple[tuple[int, float], ...], bool], list[tuple[wp.array, wp.array, wp.array]]] = {}
+        self._reaches: dict[tuple[int, int], float] = {}  # (positions id, brush) -> farthest reachable vertex
+        self._terms: dict[bool, list[_Term]] = {}  # velocity -> every term, sorted by onset
+        self._onsets: dict[bool, np.ndarray] = {}
+        self._retires: dict[bool, np.ndarray] = {}  # NaN until the term has started
+        self._groups: dict[tuple[tuple[int, ...], bool], list[tuple[wp.array, wp.array, wp.array, float | None]]] = {}
         self._scratch = wp.empty_like(rest)
+        self._identity: tuple[int, ...] = ()
 
     @property
     def onsets(self) -> list[float]:
@@ -60,41 +85,95 @@ class ClosedFormDynamics:
             self._snapshots[t] = wp.clone(state)
             self._groups.clear()
 
-    def _group_list(self, t: float, *, velocity: bool) -> list[tuple[wp.array, wp.array, wp.array]]:
-        """[(positions, records, targets)]: the load terms started by time t, one group per positions
-        array they are evaluated at (packed once per set of started terms)."""
+    def _positions(self, brush: Any, onset: float) -> wp.array:
+        return self.rest if brush.evaluation == "rest" else self._snapshots[onset]
+
+    def _term_list(self, *, velocity: bool) -> tuple[list[_Term], np.ndarray]:
+        """Every load term of the closed-form brushes sorted by onset (packed once), and their onsets."""
         brushes = self.simulator.events.brushes
-        started = tuple((i, onset) for i in self.indices for onset in brushes[i].breakpoints() if onset <= t)
-        key = (started, velocity)
+        identity = tuple(id(brushes[i]) for i in self.indices)  # an anchor resolved at its start replaces its brush
+        if identity != self._identity:
+            self._identity = identity
+            self._terms.clear()
+            self._groups.clear()
+        if velocity not in self._terms:
+            packer = self.simulator.segments.packer
+            terms = []
+            for i in self.indices:
+                b = brushes[i]
+                for p in pack(b, packer.material, time=b.start, velocity=velocity, targeted=b.targets is not None):
+                    terms.append(_Term(i, p.onset, math.nan, p))
+            terms.sort(key=lambda term: term.onset)
+            self._terms[velocity] = terms
+            self._onsets[velocity] = np.array([term.onset for term in terms], dtype=np.float64)
+            self._retires[velocity] = np.full(len(terms), np.nan)
+        return self._terms[velocity], self._onsets[velocity]
+
+    def _retire(self, term: _Term) -> float:
+        """When a term settles: an impulse once its shear front is SETTLE_RADII radii past its farthest
+        vertex; a push never (it settles to the static field, which it keeps)."""
+        if term.record.response not in IMPULSE_RESPONSES:
+            return math.inf
+        b = self.simulator.events.brushes[term.brush]
+        positions = self._positions(b, term.onset)
+        key = (id(positions), term.brush)
+        if key not in self._reaches:
+            points = positions.numpy().reshape(-1, 3).astype(np.float64)
+            if b.targets is not None:
+                names = self.simulator.model.mesh_names
+                wanted = [names.index(t) for t in b.targets]
+                points = points[np.isin(np.asarray(self.simulator.model.mesh_index), wanted)]
+            centre = np.asarray(term.record.center, dtype=np.float64)
+            self._reaches[key] = float(np.linalg.norm(points - centre, axis=1).max(initial=0.0))
+        eps = float(term.record.eps[0])
+        return term.onset + (self._reaches[key] + SETTLE_RADII * eps) / term.record.beta
+
+    def active(self, t: float, *, velocity: bool = False) -> list[_Term]:
+        """The terms summed at time t, in onset order: started by t and not yet settled."""
+        terms, onsets = self._term_list(velocity=velocity)
+        started = int(np.searchsorted(onsets, t, side="right"))
+        retires = self._retires[velocity]
+        for k in np.nonzero(np.isnan(retires[:started]))[0]:
+            retires[k] = terms[k].retire = self._retire(terms[k])
+        return [terms[k] for k in np.nonzero(retires[:started] > t)[0]]
+
+    def _group_list(self, t: float, *, velocity: bool) -> list[tuple[wp.array, wp.array, wp.array, float | None]]:
+        """[(positions, records, targets, limit)]: the active terms at time t, one group per positions
+        array they are evaluated at and per soft limit (packed once per set of active terms)."""
+        brushes = self.simulator.events.brushes
+        active = self.active(t, velocity=velocity)
+        key = (tuple(id(term) for term in active), velocity)
         if key not in self._groups:
-            if len(self._groups) >= 4:  # started sets only grow: older ones never come back
+            if len(self._groups) >= 4:  # active sets move on: older ones rarely come back
                 self._groups.clear()
-            groups: dict[int, tuple[wp.array, list[tuple[Any, float]]]] = {}
-            for i, onset in started:
-                positions = self.rest if brushes[i].evaluation == "rest" else self._snapshots[onset]
-                groups.setdefault(id(positions), (positions, []))[1].append((brushes[i], onset))
-            self._groups[key] = [(positions, *self._pack_terms(members, velocity=velocity))
-                                 for positions, members in groups.values()]
+            groups: dict[tuple[int, int], tuple[wp.array, float | None, list[_Term]]] = {}
+            for term in active:
+                b = brushes[term.brush]
+                positions = self._positions(b, term.onset)
+                limit = getattr(b, "limit", None)
+                group_key = (id(positions), term.brush if limit is not None else -1)
+                groups.setdefault(group_key, (positions, limit, []))[2].append(term)
+            self._groups[key] = [(positions, *self._pack_terms(members), limit)
+                                 for positions, limit, members in groups.values()]
         return self._groups[key]
 
-    def _pack_terms(self, members: list[tuple[Any, float]], *, velocity: bool) -> tuple[wp.array, wp.array]:
-        """Device records and target table of the load terms (brush, onset) of one positions group."""
+    def _pack_terms(self, members: list[_Term]) -> tuple[wp.array, wp.array]:
+        """Device records and target table of the terms of one group."""
         packer = self.simulator.segments.packer
-        records: list[Packed] = []
-        owners: list[Any] = []
-        for b, onset in members:
-            for p in pack(b, packer.material, time=b.start, velocity=velocity, targeted=b.targets is not None):
-                if np.isclose(p.onset, onset, rtol=0.0, atol=1e-12 * max(1.0, abs(onset))):
-                    records.append(p)
-                    owners.append(b)
+        brushes = self.simulator.events.brushes
+        records = [term.record for term in members]
+        owners = [brushes[term.brush] for term in members]
         return to_device(records, precision=packer.precision, device=self.device), packer.target_table(owners)
 
     def field(self, state: wp.array, t: float, out: wp.array, *, velocity: bool = False) -> None:
-        """out = Σ u_k(X_k, t) (or, with ``velocity``, its time derivative) over the started terms."""
+        """out = Σ u_k(X_k, t) (or, with ``velocity``, its time derivative) over the active terms."""
         self.simulator.resolve(state, t)
         out.zero_()
         scalar = self.simulator.precision.scalar
-        for positions, records, targets in self._group_list(t, velocity=velocity):
+        for positions, records, targets, limit in self._group_list(t, velocity=velocity):
             launch_evaluate(records, targets, self.simulator.mesh_index, scalar(t), positions, self._scratch,
                             device=self.device)
-            launch_add_displacement(out, self._scratch, out, device=self.device)
+            if limit is not None and not velocity:
+                launch_add_soft_limited(out, self._scratch, limit, out, device=self.device)
+            else:
+                launch_add_displacement(out, self._scratch, out, device=self.device)
