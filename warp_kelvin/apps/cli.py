@@ -111,7 +111,8 @@ def _bake(args: argparse.Namespace) -> int:
         summary = bake(scene, output, device=args.device, frames=frames, overlay=args.overlay,
                        velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written,
                        rest=not args.no_rest, displacement_primvar=args.displacement_primvar,
-                       normals=not args.no_normals)
+                       normals=not args.no_normals, clips=args.clips, keep_paths=args.keep_paths,
+                       overlay_source=args.overlay_source)
     if not args.quiet:
         first, last = summary["frames"]
         every = f" every {summary['step']}" if summary["step"] > 1 else ""
@@ -336,12 +337,18 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--frames", help="A:B or A:B:S, inclusive: write only frames A, A+S, … ≤ B "
                       "(the simulation still runs every frame)")
     bake.add_argument("--overlay", action="store_true", help="write a layer over the USD source")
+    bake.add_argument("--overlay-source", choices=["relative", "absolute", "copy"],
+                      help="how the overlay sublayers its source (default: relative; copy for a package: path)")
     bake.add_argument("--velocities", action="store_true", help="also write velocities (units/s)")
     bake.add_argument("--no-rest", action="store_true", help="do not write the rest points (primvars:rest)")
     bake.add_argument("--displacement-primvar", action="store_true",
                       help="also write |x − X| per vertex and frame (primvars:displacement)")
     bake.add_argument("--no-normals", action="store_true",
                       help="do not write the recomputed normals, even where the source had normals")
+    bake.add_argument("--clips", type=int, metavar="N",
+                      help="write a manifest and value-clip layers of N frames each in <stem>.clips/")
+    bake.add_argument("--keep-paths", action="store_true",
+                      help="write meshes read from USD at their source prim paths instead of /World/<name>")
     bake.add_argument("--quiet", action="store_true", help="print nothing on success")
     bake.add_argument("--no-limits", action="store_true",
                       help="bake even when the estimated work, output size or memory exceeds the limits")

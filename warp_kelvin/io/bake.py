@@ -1,10 +1,13 @@
-"""Baking a scene to USD, atomically: a temporary file beside the target, renamed when complete."""
+"""Baking a scene to USD, atomically: a temporary file beside the target, renamed when complete
+(with ``clips``, a temporary folder of clip layers too, renamed before the manifest)."""
 
 import contextlib
 import errno
+import filecmp
 import glob
 import os
 import re
+import shutil
 import signal
 import socket
 import threading
@@ -19,13 +22,15 @@ import warp as wp
 
 from ..errors import SceneError
 from ..scene.limits import check_bake, check_finite_frame, estimate
+from ..scene.meshes import PACKAGE_PATH, package_folder
 from ..scene.timeline import Run
-from .writers import Writer, WriterUSD
+from .writers import Writer, WriterUSD, check_clips, clip_folder, mesh_paths
 
 if TYPE_CHECKING:
     from ..scene.scene import Scene
 
 USD_OUTPUT_SUFFIXES = (".usd", ".usda", ".usdc")
+OVERLAY_SOURCES = ("relative", "absolute", "copy")
 HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:64] or "host"
 FILE_SYSTEM_ERRORS = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
                       errno.EFBIG: "the file size limit (ulimit -f) is exceeded", errno.EROFS: "the disk is read-only"}
@@ -105,6 +110,147 @@ def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
     return output
 
 
+def _clip_names(output: Path) -> "re.Pattern[str]":
+    """The names of ``output``'s clip layers and clip manifest inside its clip folder."""
+    return re.compile(rf"{re.escape(output.stem)}\.(-?\d+|manifest){re.escape(output.suffix)}")
+
+
+def _check_clip_folder(output: Path, scene: "Scene", clips: int) -> None:
+    """A clips bake replaces ``<stem>.clips`` beside the output as a whole: refuse when it is not a
+    folder of this output's clip layers, or when a mesh reads a file inside it."""
+    folder = clip_folder(output)
+    if os.path.islink(folder) or (os.path.lexists(folder) and not folder.is_dir()):
+        raise SceneError(f"{folder.name} beside the output is not a folder of clip layers", key="--clips",
+                         value=clips, allowed=f"an output whose {folder.name} is missing or holds only its clips")
+    if folder.is_dir():
+        names = _clip_names(output)
+        strangers = sorted(p.name for p in folder.iterdir() if not (p.is_file() and names.fullmatch(p.name)))
+        if strangers:
+            raise SceneError(f"{folder} holds {strangers[0]!r}, which is not one of this output's clip layers; "
+                             "a bake replaces the whole folder", key="--clips", value=clips,
+                             allowed=f"an output whose {folder.name} holds only its clips (move the rest away)")
+    inside = folder.resolve()
+    for mesh in scene.meshes:
+        for used in (mesh.file, *mesh.dependencies):
+            if used is not None and Path(used).is_relative_to(inside):
+                raise SceneError(f"mesh {mesh.name!r} reads {Path(used).name} in {folder.name}, which the bake "
+                                 "replaces; a bake never replaces its input", key="output", value=str(output),
+                                 allowed="another path")
+
+
+def _from_package(text: str) -> bool:
+    """A mesh path written ``package:inner/path`` (inside an installed package)."""
+    match = PACKAGE_PATH.fullmatch(text)
+    return match is not None and package_folder(match.group(1)) is not None
+
+
+def _overlay_sublayer(scene: "Scene", output: Path, *, overlay: bool,
+                      overlay_source: str | None) -> tuple[str | None, Path | None]:
+    """(the sublayer path an overlay authors, or None for the source relative to the output; the
+    path the source is copied to, or None when nothing is copied) for ``overlay_source``."""
+    if overlay_source is not None and overlay_source not in OVERLAY_SOURCES:
+        raise SceneError("unknown overlay source", key="--overlay-source", value=overlay_source,
+                         allowed=", ".join(OVERLAY_SOURCES))
+    if not overlay:
+        if overlay_source is not None:
+            raise SceneError("is an option of the overlay", key="--overlay-source", value=overlay_source,
+                             allowed="with --overlay (overlay=True), or leave it out")
+        return None, None
+    mesh = scene.meshes[0]
+    source = Path(mesh.source[0])
+    mode = overlay_source or ("copy" if _from_package(scene.resolved["mesh"][0]["path"]) else "relative")
+    if mode == "relative":
+        return None, None
+    if mode == "absolute":
+        return source.as_posix(), None
+    if mesh.dependencies:
+        used = ", ".join(Path(d).name for d in mesh.dependencies[:3]) + (", …" if len(mesh.dependencies) > 3 else "")
+        raise SceneError(f"{source.name} reads other files ({used}: sublayers, references or payloads), which a "
+                         "copy beside the output would not find", key="--overlay-source", value="copy",
+                         allowed="relative or absolute for a source that reads other files")
+    target = output.parent / source.name
+    if target.absolute() == output.absolute():
+        raise SceneError(f"the copy of the source would be the output itself ({source.name})",
+                         key="--overlay-source", value="copy", allowed=f"an output not named {source.name}")
+    if _same_file(target, source):  # the source already lies beside the output
+        return source.name, None
+    if os.path.lexists(target):
+        if not (target.is_file() and not target.is_symlink() and filecmp.cmp(target, source, shallow=False)):
+            raise SceneError(f"a different {source.name} is already beside the output; the copy never replaces it",
+                             key="--overlay-source", value="copy",
+                             allowed="relative or absolute, or move that file away")
+        return source.name, None  # that very copy is there already
+    return source.name, target
+
+
+def _place_copy(tmp: Path, target: Path) -> bool:
+    """Move the finished copy ``tmp`` to ``target`` unless an identical file is there; True if it was moved.
+
+    Raises:
+        SceneError: a different file appeared at ``target`` meanwhile (it is left alone).
+    """
+    def identical_there() -> None:
+        if not (target.is_file() and filecmp.cmp(target, tmp, shallow=False)):
+            raise SceneError(f"a different {target.name} appeared beside the output while baking; the copy never "
+                             "replaces it", key="--overlay-source", value="copy", allowed="relative or absolute")
+        tmp.unlink()
+
+    try:
+        os.link(tmp, target)  # fails if anything is there: never a replacement
+    except FileExistsError:
+        identical_there()
+        return False
+    except OSError:  # no hard links on this file system
+        if os.path.lexists(target):
+            identical_there()
+            return False
+        os.replace(tmp, target)
+        return True
+    tmp.unlink()
+    return True
+
+
+def _commit(output: Path, tmp: Path, clips_tmp: Path | None, copy: tuple[Path, Path] | None) -> None:
+    """Rename the finished files into place: the clip folder (an earlier one moved aside, removed once
+    the output is in place), the copied overlay source, the output last. A failure undoes them."""
+    undo: list[Callable[[], object]] = []
+    aside: Path | None = None
+    try:
+        if clips_tmp is not None:
+            final = clip_folder(output)
+            if os.path.lexists(final):
+                old = aside = _token_path(tmp, output, "old.clips")
+                os.rename(final, old)
+                undo.append(lambda: os.rename(old, final))
+            os.rename(clips_tmp, final)
+            undo.append(lambda: os.rename(final, clips_tmp))
+        if copy is not None and _place_copy(*copy):
+            undo.append(copy[1].unlink)
+        os.replace(tmp, output)
+    except BaseException:
+        for step in reversed(undo):
+            with contextlib.suppress(OSError):
+                step()
+        raise
+    if aside is not None:
+        _remove_clips(aside, output)
+
+
+def _remove_clips(folder: Path, output: Path) -> None:
+    """Remove a clip folder of ``output``: its clip layers, then the folder if nothing else is in it."""
+    names = _clip_names(output)
+    for path in folder.iterdir():
+        if names.fullmatch(path.name) and path.is_file() and not path.is_symlink():
+            path.unlink()
+    with contextlib.suppress(OSError):
+        folder.rmdir()
+
+
+def _token_path(tmp: Path, output: Path, kind: str) -> Path:
+    """``.<stem>.<pid>@<host>.<random>.<kind>`` beside ``output``, with the owner and random part of ``tmp``."""
+    return tmp.with_name(tmp.name.removesuffix(f".tmp{output.suffix}") + f".{kind}")
+
+
 def _same_file(a: str | Path, b: str | Path) -> bool:
     try:
         return os.path.samefile(a, b)
@@ -121,17 +267,35 @@ def remove_stale_temps(output: str | Path) -> list[Path]:
     """Remove the temporary files of ``output`` whose owner (a process of this host) is gone.
 
     A bake killed outright (SIGKILL, a power cut) cannot clean up; a live bake's file, and files
-    made on other hosts (a shared folder), are left alone. Returns the removed paths.
+    made on other hosts (a shared folder), are left alone. A clips bake's temporary clip folder goes
+    too; an earlier clip folder it had moved aside is removed if its output was renamed into place,
+    and else put back (the dead bake's own clip folder removed). Returns the removed paths.
     """
     output = Path(output)
     name = re.compile(rf"\.{re.escape(output.stem)}\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{{12}}"
-                      rf"\.tmp{re.escape(output.suffix)}")
+                      rf"\.(tmp{re.escape(output.suffix)}|tmp\.clips|old\.clips)")
     removed: list[Path] = []
-    for tmp in output.parent.glob(f".{glob.escape(output.stem)}.*.tmp{glob.escape(output.suffix)}"):
+    stale = []
+    for tmp in output.parent.glob(f".{glob.escape(output.stem)}.*"):
         match = name.fullmatch(tmp.name)
         if match and match.group(2) == HOST and not _alive(int(match.group(1))):
+            stale.append((match.group(3) != "old.clips", tmp))
+    for _, tmp in sorted(stale):  # a moved-aside clip folder first, while its temporary output tells the story
+        if tmp.name.endswith(".old.clips"):
+            final = clip_folder(output)
+            unfinished = tmp.with_name(tmp.name.removesuffix(".old.clips") + f".tmp{output.suffix}").exists()
+            if unfinished:  # the dead bake's clips (if they got there) make way for the earlier ones
+                if final.is_dir() and not final.is_symlink():
+                    shutil.rmtree(final, ignore_errors=True)
+                    removed.append(final)
+                os.rename(tmp, final)
+                continue
+            _remove_clips(tmp, output)
+        elif tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
             tmp.unlink(missing_ok=True)
-            removed.append(tmp)
+        removed.append(tmp)
     return removed
 
 
@@ -190,7 +354,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
          velocities: bool = False, progress: Callable[[int, int], object] | None = None, save_every: int = 32,
          timings: dict[str, float] | None = None, limits: bool = True,
          on_written: Callable[[Path], object] | None = None, rest: bool = True, displacement_primvar: bool = False,
-         normals: bool = True) -> dict[str, Any]:
+         normals: bool = True, clips: int | None = None, keep_paths: bool = False,
+         overlay_source: str | None = None) -> dict[str, Any]:
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
     its frames to ``writer``.
 
@@ -219,11 +384,23 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             ``--displacement-primvar``.
         normals: write the recomputed normals where the source had them; False writes none.
             ``--no-normals``.
-        (With ``writer``, give these three to the writer: passing other than their defaults here
-        is a SceneError.)
+        clips: write ``output`` as a manifest whose samples are in value-clip layers of this many
+            written frames each, ``<stem>.clips/<stem>.<first frame><suffix>`` beside it (the folder
+            is replaced as a whole, renamed into place just before the manifest); None (the
+            default) writes one file. ``--clips N``.
+        keep_paths: write each mesh read from USD at its source prim path instead of
+            ``/World/<name>`` (ancestors as plain Xforms; the points stay in world space).
+            ``--keep-paths``.
+        overlay_source: how an overlay sublayers its source: ``relative`` (the default for a
+            file path), ``absolute``, or ``copy`` (the source copied beside the output and
+            sublayered by its bare name; the default for a ``package:`` path). ``--overlay-source``.
+        (With ``writer``, give ``rest``, ``displacement_primvar`` (``displacement``), ``normals``,
+        ``clips`` and ``keep_paths`` to the writer: passing other than their defaults here, or an
+        ``overlay_source``, is a SceneError.)
 
     Raises:
-        SceneError: bad output path, frames or device, or over a limit; nothing is written.
+        SceneError: bad output path, frames, device, clips or overlay source, meshes that would
+            share a prim path (``keep_paths``), or over a limit; nothing is written.
         NonFiniteError: a frame's points are not finite; nothing is written.
 
     Returns:
@@ -236,16 +413,24 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
     if writer is not None and not isinstance(writer, Writer):
         raise SceneError("not a writer", key="writer", value=type(writer).__name__,
                          allowed="an object with begin_frame, log_mesh, end_frame and close")
-    if writer is not None and (not rest or displacement_primvar or not normals):
-        raise SceneError("rest, displacement_primvar and normals are options of the USD output; give them to "
-                         "the writer", key="writer", value=type(writer).__name__,
-                         allowed="wk.WriterUSD(..., rest=, displacement=, normals=)")
+    if writer is not None and (not rest or displacement_primvar or not normals or clips is not None or keep_paths
+                               or overlay_source is not None):
+        raise SceneError("rest, displacement_primvar, normals, clips, keep_paths and overlay_source are options of "
+                         "the USD output; give them to the writer", key="writer", value=type(writer).__name__,
+                         allowed="wk.WriterUSD(..., rest=, displacement=, normals=, clips=, keep_paths=, sublayer=)")
     frames = scene.frames if frames is None else _check_frames(frames, scene)
+    check_clips(clips)
+    sublayer, copy_to = None, None
     if output is not None:
         output = _check_output(output, scene, overlay=overlay)
+        if clips is not None:
+            _check_clip_folder(output, scene, clips)
+        mesh_paths(scene, keep_paths=keep_paths and not overlay)  # two meshes on one prim path: refused now
+        sublayer, copy_to = _overlay_sublayer(scene, output, overlay=overlay, overlay_source=overlay_source)
     if limits:
         check_bake(scene, estimate(scene, frames, device=device or scene.settings.device, velocities=velocities,
-                                   normals=normals, rest=rest, displacement=displacement_primvar), output)
+                                   normals=normals, rest=rest, displacement=displacement_primvar, clips=clips),
+                   output)
     run = Run(scene, device=device)
     precision = scene.settings.precision
     started = time.perf_counter()
@@ -255,24 +440,35 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
     else:
         assert output is not None  # exactly one of output and writer
         remove_stale_temps(output)
+        if copy_to is not None:
+            remove_stale_temps(copy_to)
         tmp = temp_path(output)
+        clips_tmp = _token_path(tmp, output, "tmp.clips") if clips is not None else None
+        copy_tmp = temp_path(copy_to) if copy_to is not None else None
         try:
             t0 = time.perf_counter()
             usd = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
                             provenance=scene.provenance(device=run.device, precision=precision), rest=rest,
-                            displacement=displacement_primvar, normals=normals)
+                            displacement=displacement_primvar, normals=normals, clips=clips, target=output,
+                            clips_into=clips_tmp, keep_paths=keep_paths, sublayer=sublayer)
             clock["usd"] += time.perf_counter() - t0
             _write_frames(run, frames, usd, velocities=velocities, progress=progress, clock=clock)
             t0 = time.perf_counter()
             usd.close()
             del usd
+            if copy_to is not None and copy_tmp is not None:
+                shutil.copyfile(scene.meshes[0].source[0], copy_tmp)
             with _signals_held():
-                os.replace(tmp, output)
+                _commit(output, tmp, clips_tmp, None if copy_tmp is None or copy_to is None else (copy_tmp, copy_to))
                 if on_written is not None:
                     on_written(output)
             clock["usd"] += time.perf_counter() - t0
         except BaseException as err:
             tmp.unlink(missing_ok=True)
+            if clips_tmp is not None:
+                shutil.rmtree(clips_tmp, ignore_errors=True)
+            if copy_tmp is not None:
+                copy_tmp.unlink(missing_ok=True)
             written = _file_system_error(err, output)
             if written is not None:
                 raise written from None

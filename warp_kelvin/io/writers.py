@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ..errors import SceneError
 from ..scene.meshes import MeshData, apply, vertex_normals
 
 if TYPE_CHECKING:
@@ -22,6 +23,53 @@ if TYPE_CHECKING:
 # file with the square of the frame count (74 vertices, 16k frames: 106 MiB instead of 14.5).
 SAVE_INDEX_RATIO = 4
 INDEX_BYTES_PER_SAMPLE = 16
+
+
+def check_clips(clips: object) -> None:
+    """``clips``: None (one file) or a whole number of written frames per clip layer, at least 1."""
+    if clips is not None and (isinstance(clips, bool) or not isinstance(clips, int) or clips < 1):
+        raise SceneError("must be a whole number of frames, at least 1", key="--clips", value=clips,
+                         allowed="1, 2, … written frames per clip layer (or none: one file)")
+
+
+def clip_folder(output: str | Path) -> Path:
+    """``<stem>.clips`` beside ``output``: where a ``clips=N`` bake puts its clip layers."""
+    output = Path(output)
+    return output.with_name(f"{output.stem}.clips")
+
+
+def clip_file_name(stem: str, frame: int, frames: range, suffix: str) -> str:
+    """``<stem>.<first frame><suffix>``, the frame zero-padded to the widest frame of ``frames`` (at
+    least 4 digits) so the names sort in frame order: ``shot.0001.usdc``, ``shot.-012.usdc``."""
+    width = max(4, len(str(abs(frames[0]))), len(str(abs(frames[-1]))))
+    return f"{stem}.{'-' if frame < 0 else ''}{abs(frame):0{width}d}{suffix}"
+
+
+def mesh_paths(scene: "Scene", *, keep_paths: bool = False) -> dict[str, str]:
+    """The prim path of every mesh in a standalone output: ``/World/<name>``, or with ``keep_paths``
+    the source prim path of a mesh read from USD (the others stay at ``/World/<name>``).
+
+    Raises:
+        SceneError: two meshes would land on the same path, or one inside another (``--keep-paths``).
+    """
+    from pxr import Sdf
+
+    paths = {m.name: (m.source[1] if keep_paths and m.source is not None else f"/World/{m.name}")
+             for m in scene.meshes}
+    taken: dict[str, str] = {}
+    for name, path in paths.items():
+        for other_path, other in taken.items():
+            if path == other_path:
+                raise SceneError(f"meshes {other!r} and {name!r} would both be written at {path}",
+                                 key="--keep-paths", value=path,
+                                 allowed="meshes whose source prims have distinct paths, or no --keep-paths")
+            inner, outer = sorted(((path, name), (other_path, other)), key=lambda p: -len(p[0]))
+            if Sdf.Path(inner[0]).HasPrefix(Sdf.Path(outer[0])):
+                raise SceneError(f"mesh {inner[1]!r} at {inner[0]} would be inside mesh {outer[1]!r} at {outer[0]} "
+                                 "(a mesh cannot hold another)", key="--keep-paths", value=inner[0],
+                                 allowed="meshes whose source prims are not nested, or no --keep-paths")
+        taken[path] = name
+    return paths
 
 
 @runtime_checkable
@@ -76,6 +124,13 @@ class WriterUSD:
     damaged one. With ``overlay`` the layer sublayers the single USD source and holds only the
     animated attributes (and the rest primvar) over the source prim, in its local space.
 
+    With ``clips=N`` the stage at ``path`` is a manifest: everything but the sampled attributes
+    (topology, the rest primvar, provenance, the time range, attribute metadata such as
+    interpolation) is in it, and the samples go to value-clip layers of N written frames each,
+    ``<stem>.clips/<stem>.<first frame><suffix>`` beside ``target``, with a clip manifest
+    ``<stem>.clips/<stem>.manifest<suffix>`` declaring the sampled attributes; every mesh prim
+    carries the ``Usd.ClipsAPI`` metadata (asset paths relative to ``target``, ``./<stem>.clips/…``).
+
     Args:
         path: file to create (must not exist; ``.usd``, ``.usda`` or ``.usdc``).
         scene: the ``Scene``.
@@ -93,18 +148,43 @@ class WriterUSD:
         normals: write the recomputed normals where the source had normals; False writes none
             (an overlay then also blocks the source's own, which the deformed points would not
             match).
+        clips: write the samples to value-clip layers of this many written frames each (≥ 1);
+            None writes them into ``path``.
+        target: the path the manifest will have in the end (default ``path``): the clip layers are
+            named after its stem and their asset paths are relative to its folder.
+        clips_into: the folder the clip layers are written to now (default: ``<stem>.clips``
+            beside ``target``, created); ``wk.bake`` writes them to a temporary folder it renames.
+        keep_paths: write a mesh read from USD at its source prim path (ancestors as plain Xforms;
+            points in world space, no ancestor transform) instead of ``/World/<name>``.
+        sublayer: the overlay's sublayer path as written in the file (default: the source relative
+            to ``path``'s folder). While writing, the stage composes the source by its own path; a
+            different ``sublayer`` is put in by ``close``, so it need not resolve before then (the
+            bake's ``overlay_source="copy"`` renames the copy into place afterwards), and ``stage``
+            is None after that ``close``.
     """
 
     def __init__(self, path: str | Path, scene: "Scene", *, frames: range, provenance: dict[str, Any],
                  overlay: bool = False, save_every: int = 32, rest: bool = True, displacement: bool = False,
-                 normals: bool = True) -> None:
+                 normals: bool = True, clips: int | None = None, target: str | Path | None = None,
+                 clips_into: str | Path | None = None, keep_paths: bool = False, sublayer: str | None = None) -> None:
         from pxr import Sdf, Usd, UsdGeom
 
+        check_clips(clips)
         self._Usd, self._UsdGeom, self._Sdf = Usd, UsdGeom, Sdf
         self.scene = scene
         self.overlay = overlay
         self.save_every = save_every
         self.rest, self.displacement, self.normals = rest, displacement, normals
+        self.clips = clips
+        self._target = Path(target if target is not None else path)
+        self._clips_into = Path(clips_into) if clips_into is not None else clip_folder(self._target)
+        self._frames = frames
+        self._clip_stage: Any = None  # the clip layer being written (a Usd.Stage), with clips
+        self._clip_frames = 0  # frames in it so far
+        self._clip_layers: list[tuple[int, str]] = []  # (first frame, file name) of every clip layer
+        self._clip_attrs: dict[tuple[str, str], Any] = {}  # (prim path, attribute) -> Usd.Attribute in the clip
+        self._sampled: dict[str, dict[str, Any]] = {}  # prim path -> attribute name -> Sdf value type
+        self._final_sublayer: str | None = None  # the overlay's sublayer path, put in at close
         self.stage = Usd.Stage.CreateNew(str(path))
         if self.stage is None:
             raise OSError(f"cannot create {path}")
@@ -124,29 +204,35 @@ class WriterUSD:
         self._meshes: dict[str, tuple[Any, np.ndarray | None]] = {}  # name -> (UsdGeom.Mesh, to local)
         self._rest: dict[str, np.ndarray] = {}  # name -> rest points in the output's space (float64)
         if overlay:
-            self._open_overlay(path)
+            self._open_overlay(path, sublayer)
         else:
             UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y if scene.settings.up_axis == "Y" else UsdGeom.Tokens.z)
             UsdGeom.SetStageMetersPerUnit(self.stage, scene.settings.meters_per_unit)
-            world = UsdGeom.Xform.Define(self.stage, "/World")
-            self.stage.SetDefaultPrim(world.GetPrim())
+            paths = mesh_paths(scene, keep_paths=keep_paths)
+            for mesh in scene.meshes:  # ancestors first, in order: /World (or the first path's root) leads
+                for ancestor in Sdf.Path(paths[mesh.name]).GetParentPath().GetPrefixes():
+                    if not self.stage.GetPrimAtPath(ancestor):
+                        UsdGeom.Xform.Define(self.stage, ancestor)
+            first = Sdf.Path(paths[scene.meshes[0].name]).GetPrefixes()[0]
+            self.stage.SetDefaultPrim(self.stage.GetPrimAtPath(first))
             for mesh in scene.meshes:
-                self._define_mesh(mesh)
+                self._define_mesh(mesh, paths[mesh.name])
 
     # -- set-up ------------------------------------------------------------------------------------
 
-    def _define_mesh(self, mesh: MeshData) -> None:
+    def _define_mesh(self, mesh: MeshData, prim_path: str) -> None:
         from pxr import Vt
 
         UsdGeom = self._UsdGeom
-        usd_mesh = UsdGeom.Mesh.Define(self.stage, f"/World/{mesh.name}")
+        usd_mesh = UsdGeom.Mesh.Define(self.stage, prim_path)
         usd_mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_counts.astype(np.int32)))
         usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_indices.astype(np.int32)))
         usd_mesh.CreateSubdivisionSchemeAttr(mesh.subdivision_scheme)
         if mesh.source is not None:
             from .usd_attributes import carry_from_source
 
-            carry_from_source(mesh.source, usd_mesh, self.stage, exclude=self._authored_primvars())
+            looks = f"{self._Sdf.Path(prim_path).GetPrefixes()[0]}/Looks"  # /World/Looks unless kept elsewhere
+            carry_from_source(mesh.source, usd_mesh, self.stage, exclude=self._authored_primvars(), looks=looks)
         self._meshes[mesh.name] = (usd_mesh, None)
         self._author_rest(mesh, usd_mesh, np.asarray(mesh.rest_points, dtype=np.float64))
 
@@ -167,7 +253,7 @@ class WriterUSD:
         primvar.Set(Vt.Vec3fArray.FromNumpy(rest32))
         self._digest.update(rest32.tobytes())
 
-    def _open_overlay(self, path: str | Path) -> None:
+    def _open_overlay(self, path: str | Path, sublayer: str | None) -> None:
         import os
 
         from pxr import Usd, UsdGeom
@@ -175,7 +261,9 @@ class WriterUSD:
         (mesh,) = self.scene.meshes
         source_file, prim_path = mesh.source
         relative = os.path.relpath(source_file, os.path.dirname(os.path.abspath(path)))
-        self.stage.GetRootLayer().subLayerPaths.append(relative)
+        final = relative if sublayer is None else sublayer
+        self._final_sublayer = None if final in (relative, source_file) else final  # else composed by its own path
+        self.stage.GetRootLayer().subLayerPaths.append(source_file if self._final_sublayer else final)
         source = Usd.Stage.Open(source_file)
         UsdGeom.SetStageUpAxis(self.stage, UsdGeom.GetStageUpAxis(source))
         UsdGeom.SetStageMetersPerUnit(self.stage, UsdGeom.GetStageMetersPerUnit(source))
@@ -194,6 +282,40 @@ class WriterUSD:
 
     def begin_frame(self, frame: int, time: float) -> None:
         self._time = self._Usd.TimeCode(frame)
+        if self.clips is not None and self._clip_stage is None:
+            self._start_clip(frame)
+
+    def _start_clip(self, frame: int) -> None:
+        """Open the next clip layer, named after its first frame."""
+        name = clip_file_name(self._target.stem, frame, self._frames, self._target.suffix)
+        self._clips_into.mkdir(exist_ok=True)
+        self._clip_stage = self._Usd.Stage.CreateNew(str(self._clips_into / name))
+        if self._clip_stage is None:
+            raise OSError(f"cannot create {self._clips_into / name}")
+        self._clip_layers.append((frame, name))
+        self._clip_frames = 0
+        self._clip_attrs = {}
+        self._samples = self._unsaved_bytes = self._frames_since_save = 0  # a new layer, a new index
+
+    def _end_clip(self) -> None:
+        """Save the clip layer being written and let it go."""
+        self._clip_stage.Save()
+        self._clip_stage = None
+        self._clip_attrs = {}
+
+    def _sample_attr(self, usd_mesh: Any, name: str) -> Any:
+        """The attribute that takes the current frame's sample of ``name``: the stage's own, or (with
+        clips) the same attribute over the same prim path in the current clip layer."""
+        attr = usd_mesh.GetPrim().GetAttribute(name)
+        if self._clip_stage is None:
+            return attr
+        prim_path = str(usd_mesh.GetPath())
+        clip_attr = self._clip_attrs.get((prim_path, name))
+        if clip_attr is None:
+            clip_attr = self._clip_stage.OverridePrim(prim_path).CreateAttribute(name, attr.GetTypeName())
+            self._clip_attrs[(prim_path, name)] = clip_attr
+            self._sampled.setdefault(prim_path, {})[name] = attr.GetTypeName()
+        return clip_attr
 
     def log_mesh(self, mesh: MeshData, points: np.ndarray, *, velocities: np.ndarray | None = None,
                  volume: np.ndarray | None = None) -> None:
@@ -216,8 +338,8 @@ class WriterUSD:
         points32 = np.ascontiguousarray(pts, dtype=np.float32)
         vt_points = Vt.Vec3fArray.FromNumpy(points32)
         extent = self._UsdGeom.PointBased.ComputeExtent(vt_points)
-        usd_mesh.GetPointsAttr().Set(vt_points, self._time)
-        usd_mesh.GetExtentAttr().Set(extent, self._time)
+        self._sample_attr(usd_mesh, "points").Set(vt_points, self._time)
+        self._sample_attr(usd_mesh, "extent").Set(extent, self._time)
         self._digest.update(points32.tobytes())
         self._digest.update(np.asarray(extent, dtype=np.float32).tobytes())
         write_normals = mesh.has_normals and self.normals
@@ -227,31 +349,74 @@ class WriterUSD:
         if write_normals:
             normals = vertex_normals(pts, mesh.triangles)
             self._digest.update(normals.tobytes())
-            attr = usd_mesh.GetNormalsAttr()
-            attr.Set(Vt.Vec3fArray.FromNumpy(normals), self._time)
-            usd_mesh.SetNormalsInterpolation(self._UsdGeom.Tokens.vertex)
+            self._sample_attr(usd_mesh, "normals").Set(Vt.Vec3fArray.FromNumpy(normals), self._time)
+            usd_mesh.SetNormalsInterpolation(self._UsdGeom.Tokens.vertex)  # metadata: on the stage itself
         if velocities is not None:
             velocities32 = np.ascontiguousarray(velocities, dtype=np.float32)
-            usd_mesh.GetVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
+            self._sample_attr(usd_mesh, "velocities").Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
             self._digest.update(velocities32.tobytes())
         if self.displacement:
             magnitude = np.ascontiguousarray(np.linalg.norm(pts - self._rest[mesh.name], axis=1), dtype=np.float32)
             primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
                 "displacement", self._Sdf.ValueTypeNames.FloatArray, self._UsdGeom.Tokens.vertex)
-            primvar.Set(Vt.FloatArray.FromNumpy(magnitude), self._time)
+            self._sample_attr(usd_mesh, primvar.GetAttr().GetName()).Set(Vt.FloatArray.FromNumpy(magnitude),
+                                                                         self._time)
             self._digest.update(magnitude.tobytes())
 
     def end_frame(self) -> None:
         self._frames_since_save += 1
         index_bytes = INDEX_BYTES_PER_SAMPLE * self._samples
+        if self._clip_stage is not None:
+            self._clip_frames += 1
+            if self._clip_frames == self.clips:
+                self._end_clip()
+                return
         if self._frames_since_save >= self.save_every and self._unsaved_bytes >= SAVE_INDEX_RATIO * index_bytes:
-            self.stage.Save()
+            (self._clip_stage or self.stage).Save()
             self._frames_since_save = 0
             self._unsaved_bytes = 0
 
     def close(self) -> None:
         layer = self.stage.GetRootLayer()
         data = dict(layer.customLayerData)
-        data["warp_kelvin"] = {**data["warp_kelvin"], "samples_sha256": self._digest.hexdigest()}
+        record = {**data["warp_kelvin"], "samples_sha256": self._digest.hexdigest()}
+        if self.clips is not None:
+            if self._clip_stage is not None:
+                self._end_clip()
+            self._author_clips()
+            record["frames_per_clip"] = self.clips
+        data["warp_kelvin"] = record
         layer.customLayerData = data
         self.stage.Save()
+        if self._final_sublayer is not None:  # with the stage gone: it would try to compose the new path now
+            held = self._Sdf.Layer.FindOrOpen(layer.identifier)  # a strong reference (the stage's is weak)
+            self.stage = None
+            held.subLayerPaths[0] = self._final_sublayer
+            held.Save()
+
+    def _author_clips(self) -> None:
+        """Write the clip manifest (every sampled attribute, typed, no value) and the value-clip
+        metadata of every sampled prim: its clip layers, each active from its first frame, identity
+        times over the frames written."""
+        Sdf, Usd = self._Sdf, self._Usd
+        folder = f"./{clip_folder(self._target).name}"  # the final folder, wherever the layers are now
+        manifest_name = f"{self._target.stem}.manifest{self._target.suffix}"
+        manifest = Sdf.Layer.CreateNew(str(self._clips_into / manifest_name))
+        if manifest is None:
+            raise OSError(f"cannot create {self._clips_into / manifest_name}")
+        for prim_path, attributes in self._sampled.items():
+            spec = Sdf.CreatePrimInLayer(manifest, prim_path)
+            for name, type_name in attributes.items():
+                Sdf.AttributeSpec(spec, name, type_name)
+        manifest.Save()
+        assets = [Sdf.AssetPath(f"{folder}/{name}") for _, name in self._clip_layers]
+        active = [(float(first), float(k)) for k, (first, _) in enumerate(self._clip_layers)]
+        times = sorted({(float(first), float(first)) for first, _ in self._clip_layers}
+                       | {(float(self._frames[-1]), float(self._frames[-1]))})
+        for prim_path in self._sampled:  # the manifest first: without one the stage would open every clip
+            clips = Usd.ClipsAPI(self.stage.GetPrimAtPath(prim_path))
+            clips.SetClipManifestAssetPath(Sdf.AssetPath(f"{folder}/{manifest_name}"))
+            clips.SetClipPrimPath(prim_path)
+            clips.SetClipActive(active)
+            clips.SetClipTimes(times)
+            clips.SetClipAssetPaths(assets)

@@ -35,6 +35,7 @@ MAX_EVALUATIONS = {"cpu": 10**13, "cuda": 10**15}  # vertex × brush × stage (�
 STAGES = {"euler": 1, "rk4": 4, "implicit-euler": 4}  # field evaluations per step (implicit: a few iterations)
 POINT_BYTES = 12  # float3 per vertex per frame in .usdc
 SAMPLE_BYTES = 64  # per time sample and attribute (time-sample table, extent)
+CLIP_BYTES = 1024  # per value-clip layer (header, specs, index; 0.7–1.0 kB measured), and the clip manifest
 STATE_BYTES = 200  # host and device bytes per vertex outside the frame buffers (states, rest, copies)
 BUILD_BYTES = 100  # bytes per grid point while a primitive is built (float64 grids, index maps)
 
@@ -95,9 +96,11 @@ def check_primitive(primitive: str, spec: dict[str, Any], *, key: str) -> None:
 
 
 def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu", velocities: bool = False,
-             normals: bool = True, rest: bool = True, displacement: bool = False) -> dict[str, Any]:
+             normals: bool = True, rest: bool = True, displacement: bool = False,
+             clips: int | None = None) -> dict[str, Any]:
     """What a bake of ``frames`` (a range, any step: the simulation runs every frame up to the
-    last written, the file holds only the written ones) costs, with the bake's output options.
+    last written, the file holds only the written ones) costs, with the bake's output options
+    (``clips``: frames per value-clip layer, each layer and the clip manifest adding ``CLIP_BYTES``).
 
     Returns:
         dict: ``frames`` simulated, ``steps`` (substeps in all), ``evaluations`` (vertex × brush ×
@@ -119,6 +122,8 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     topology = sum(4 * (len(m.face_vertex_counts) + len(m.face_vertex_indices))
                    + POINT_BYTES * m.vertex_count * (1 + bool(rest)) for m in scene.meshes)
     output = int(written * (n * per_vertex + attributes * len(scene.meshes) * SAMPLE_BYTES) + topology)
+    if clips is not None and clips > 0:
+        output += (-(-written // clips) + 1) * CLIP_BYTES
     # the stage holds up to 32 unsaved frames; onset snapshots are float64 positions at most
     memory = int(n * STATE_BYTES + 32 * n * per_vertex + snapshots * n * 24)
     return {"frames": simulated, "steps": steps, "evaluations": evaluations, "output_bytes": output,
