@@ -366,7 +366,9 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             to drive frame by frame instead of writing a file; it is left open (close it yourself).
         device: overrides the scene's device (``cpu``, ``cuda``, ``cuda:N``, ``auto``).
         frames: ``range`` of frames to write (default: all), any step ≥ 1 (``range(1, 101, 4)``
-            writes 1, 5, …, 97); the simulation starts at frame_start and runs every frame.
+            writes 1, 5, …, 97); the simulation starts at frame_start and runs every frame up to the
+            last, unless every brush is a closed-form dynamic brush (then only these frames are
+            evaluated, with the same result).
         overlay: write an overlay layer over the single USD source (see the README's USD output).
         velocities: also sample ``velocities`` (units per second).
         progress: optional ``callable(done, total)`` called after each written frame.
@@ -496,7 +498,7 @@ def _write_frames(run: Run, frames: range, writer: Writer, *, velocities: bool,
     checked finite first); ``clock`` accumulates seconds in ``kernels`` and ``usd`` (the writer)."""
     scene = run.scene
     velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
-    frames_iter = iter(run)
+    frames_iter = run.frames(frames)  # only the frames asked for where nothing is integrated
     try:
         _drive(frames_iter, scene, frames, writer, velocity, run, progress, clock)
     finally:  # closing the generator stops the simulator's threads now, not at garbage collection

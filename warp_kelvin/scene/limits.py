@@ -95,6 +95,18 @@ def check_primitive(primitive: str, spec: dict[str, Any], *, key: str) -> None:
                          allowed=f"what fits in the {_bytes(memory)} available")
 
 
+def _terms(brush: Any, settings: Any) -> int:
+    """Records a brush adds to an evaluation: one per load term of a dynamic brush; a
+    ``dynamic.follow`` has one impulse per load-grid step, of which at most the ringing ones (those
+    of the last few seconds, bounded here by 10 s) are summed at once."""
+    if not brush.dynamic:
+        return 1
+    impulses = getattr(brush, "impulses", None)
+    if impulses is not None:
+        return min(len(impulses[0]), int(10 * settings.fps * settings.substeps) + 1)
+    return len(brush.breakpoints())
+
+
 def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu", velocities: bool = False,
              normals: bool = True, rest: bool = True, displacement: bool = False,
              clips: int | None = None) -> dict[str, Any]:
@@ -113,7 +125,7 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     n = scene.vertex_count
     # Every load term of a dynamic brush is one more record evaluated at every step (advected) or
     # frame (closed form); each onset time of an onset-mode brush keeps a snapshot of the positions.
-    terms = sum(len(b.breakpoints()) if b.dynamic else 1 for b in scene.brushes)
+    terms = sum(_terms(b, s) for b in scene.brushes)
     snapshots = len({t for b in scene.brushes if b.dynamic and b.evaluation == "onset" for t in b.breakpoints()})
     evaluations = n * max(terms, 1) * steps * STAGES[s.integrator]
     per_vertex = (POINT_BYTES * (1 + bool(velocities)) + 4 * bool(displacement)
