@@ -476,3 +476,50 @@ def test_scene_file_with_keys_and_follow(tmp_path):
     scene = wk.load_scene(tmp_path / "s.toml")
     points = [p for _, _, p in simulate(scene)]
     assert len(points) == 10 and np.isfinite(points[-1]).all()
+
+
+# -- pipeline primvars on animated input ----------------------------------------------------------------
+
+
+def test_displacement_and_volume_primvars(tmp_path):
+    """primvars:displacement is |P − A| (the brushes' displacement, not the animation's motion);
+    primvars:volumeRatio is det ∂x/∂X of the brushes' deformation: 1 for an incompressible twist
+    riding on a rigid motion, and below 1 where a compressible pinch-free scale brush shrinks."""
+    twist = {"type": "kelvinlet.twist", "center": [0.0, 0.0, 0.0], "radius": 0.4, "axis": [0.0, 1.0, 0.0],
+             "angle": 0.6, "duration": 0.1}
+    keys = {"rotate": [[1, 0, 0, 0], [12, 0, 90, 0]], "translate": [[1, 0, 0, 0], [12, 1.0, 0, 0]]}
+    mesh = {"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 2, "keys": keys}
+    scene = wk.Scene.from_dict(scene_dict(mesh, frame_end=12, brushes=[twist], material={"poisson_ratio": 0.5}))
+    out = tmp_path / "p.usdc"
+    wk.bake(scene, out, displacement_primvar=True, volume_primvar=True)
+    stage = Usd.Stage.Open(str(out))
+    prim = stage.GetPrimAtPath("/World/ball")
+    api = UsdGeom.PrimvarsAPI(prim)
+    disp, vol = api.GetPrimvar("displacement"), api.GetPrimvar("volumeRatio")
+    assert disp.GetInterpolation() == vol.GetInterpolation() == UsdGeom.Tokens.vertex
+    points = UsdGeom.Mesh(prim).GetPointsAttr()
+    animation = scene.meshes[0].animation
+    for f in (1, 6, 12):
+        P = np.asarray(points.Get(f), np.float64)
+        expected = np.linalg.norm(P - animation.points(f), axis=1)
+        assert np.abs(np.asarray(disp.Get(f)) - expected).max() <= 2e-6
+        assert np.abs(np.asarray(vol.Get(f)) - 1.0).max() <= 2e-3  # ν = ½: no volume change
+    assert np.asarray(disp.Get(12)).max() > 0.03
+    scale = {"type": "kelvinlet.scale", "center": [0.0, 0.0, 0.0], "radius": 0.5, "factor": -0.2, "duration": 0.1}
+    shrunk = wk.Scene.from_dict(scene_dict(dict(mesh), frame_end=6, brushes=[scale], material={"poisson_ratio": 0.3}))
+    out2 = tmp_path / "s.usdc"
+    wk.bake(shrunk, out2, volume_primvar=True)
+    stage2 = Usd.Stage.Open(str(out2))
+    ratio = np.asarray(UsdGeom.PrimvarsAPI(stage2.GetPrimAtPath("/World/ball")).GetPrimvar("volumeRatio").Get(6))
+    assert ratio.max() < 0.99
+
+
+def test_volume_primvar_from_the_command_line(tmp_path):
+    from warp_kelvin.apps.cli import main
+
+    write_scene(tmp_path / "s.toml", scene_dict({"name": "ball", "primitive": "icosphere", "radius": 0.5,
+                                                 "subdivisions": 1}, frame_end=3, brushes=[GRAB]))
+    out = tmp_path / "s.usdc"
+    assert main(["bake", str(tmp_path / "s.toml"), "-o", str(out), "--volume-primvar", "--quiet"]) == 0
+    stage = Usd.Stage.Open(str(out))
+    assert UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/World/ball")).HasPrimvar("volumeRatio")

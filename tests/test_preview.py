@@ -52,8 +52,24 @@ def test_volume_probes_measure_the_flow_jacobian():
     """ν = ½ twist with RK4: det ∂x/∂X stays 1; the probes are differences of the simulated flow."""
     source = SceneFrames(wk.Scene.from_dict(SCENE), probes=True)
     _, meshes = source.get(8)
-    points, volume = meshes["bar"]
-    assert np.abs(volume - 1).max() < 1e-3
+    points, volume, reference = meshes["bar"]
+    assert np.abs(volume - 1).max() < 1e-3 and reference is None  # a still mesh: the rest pose
+
+
+def test_animated_input_is_coloured_by_the_brushes_displacement_only():
+    """On keyed input the colours are |P − A(t)|, not the motion: the same as the still scene's."""
+    keyed = {**SCENE, "mesh": [{**SCENE["mesh"][0], "keys": {"translate": [[1, 0, 0, 0], [8, 2.0, 0, 0]]}}]}
+    moving, still = SceneFrames(wk.Scene.from_dict(keyed)), SceneFrames(wk.Scene.from_dict(SCENE))
+    points, _, reference = moving.get(8)[1]["bar"]
+    still_points = still.get(8)[1]["bar"][0]
+    rest = wk.Scene.from_dict(SCENE).rest_points()
+    assert np.allclose(reference - rest, [2.0, 0, 0], atol=1e-6)
+    d_moving = np.linalg.norm(points - reference, axis=1)
+    assert np.allclose(d_moving, np.linalg.norm(still_points - rest, axis=1), atol=1e-5)
+    player = Player(moving, off_screen=True, window_size=(200, 160))
+    player.show_frame(8)
+    shown = np.asarray(player.view.meshes["bar"].point_data["displacement"])
+    assert np.allclose(shown, d_moving, atol=1e-5)
 
 
 def test_gif_has_one_frame_per_scene_frame(tmp_path):

@@ -112,7 +112,7 @@ def _bake(args: argparse.Namespace) -> int:
                        velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written,
                        rest=not args.no_rest, displacement_primvar=args.displacement_primvar,
                        normals=not args.no_normals, clips=args.clips, keep_paths=args.keep_paths,
-                       overlay_source=args.overlay_source)
+                       overlay_source=args.overlay_source, volume_primvar=args.volume_primvar)
     if not args.quiet:
         first, last = summary["frames"]
         every = f" every {summary['step']}" if summary["step"] > 1 else ""
@@ -342,7 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--velocities", action="store_true", help="also write velocities (units/s)")
     bake.add_argument("--no-rest", action="store_true", help="do not write the rest points (primvars:rest)")
     bake.add_argument("--displacement-primvar", action="store_true",
-                      help="also write |x − X| per vertex and frame (primvars:displacement)")
+                      help="also write |x − X| per vertex and frame (primvars:displacement; X: the input's pose)")
+    bake.add_argument("--volume-primvar", action="store_true",
+                      help="also write the local volume ratio det ∂x/∂X per vertex and frame (primvars:volumeRatio)")
     bake.add_argument("--no-normals", action="store_true",
                       help="do not write the recomputed normals, even where the source had normals")
     bake.add_argument("--clips", type=int, metavar="N",

@@ -355,7 +355,7 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
          timings: dict[str, float] | None = None, limits: bool = True,
          on_written: Callable[[Path], object] | None = None, rest: bool = True, displacement_primvar: bool = False,
          normals: bool = True, clips: int | None = None, keep_paths: bool = False,
-         overlay_source: str | None = None) -> dict[str, Any]:
+         overlay_source: str | None = None, volume_primvar: bool = False) -> dict[str, Any]:
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
     its frames to ``writer``.
 
@@ -382,7 +382,12 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             reports an interruption knows whether the output was replaced).
         rest: author the rest points once as ``primvars:rest`` (vertex interpolation; on by
             default, Houdini's Pref). ``--no-rest``.
-        displacement_primvar: also sample ``primvars:displacement`` = |x − X| per vertex.
+        displacement_primvar: also sample ``primvars:displacement`` = |x − X| per vertex (X: the
+            input's pose at that frame for animated input, the rest pose otherwise).
+        volume_primvar: also sample ``primvars:volumeRatio``, the local volume ratio det ∂x/∂X of
+            the brushes' deformation at each vertex (six probe points per vertex at ±10⁻³ of the
+            scene size follow the same simulation: the evaluation costs 7×).
+            ``--volume-primvar``.
             ``--displacement-primvar``.
         normals: write the recomputed normals where the source had them; False writes none.
             ``--no-normals``.
@@ -416,10 +421,12 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         raise SceneError("not a writer", key="writer", value=type(writer).__name__,
                          allowed="an object with begin_frame, log_mesh, end_frame and close")
     if writer is not None and (not rest or displacement_primvar or not normals or clips is not None or keep_paths
-                               or overlay_source is not None):
-        raise SceneError("rest, displacement_primvar, normals, clips, keep_paths and overlay_source are options of "
-                         "the USD output; give them to the writer", key="writer", value=type(writer).__name__,
-                         allowed="wk.WriterUSD(..., rest=, displacement=, normals=, clips=, keep_paths=, sublayer=)")
+                               or overlay_source is not None or volume_primvar):
+        raise SceneError("rest, displacement_primvar, normals, clips, keep_paths, overlay_source and volume_primvar "
+                         "are options of the USD output; give them to the writer", key="writer",
+                         value=type(writer).__name__,
+                         allowed="wk.WriterUSD(..., rest=, displacement=, normals=, clips=, keep_paths=, sublayer=, "
+                                 "volume=)")
     frames = scene.frames if frames is None else _check_frames(frames, scene)
     check_clips(clips)
     sublayer, copy_to = None, None
@@ -431,9 +438,11 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         sublayer, copy_to = _overlay_sublayer(scene, output, overlay=overlay, overlay_source=overlay_source)
     if limits:
         check_bake(scene, estimate(scene, frames, device=device or scene.settings.device, velocities=velocities,
-                                   normals=normals, rest=rest, displacement=displacement_primvar, clips=clips),
+                                   normals=normals, rest=rest, displacement=displacement_primvar, clips=clips,
+                                   volume=volume_primvar or bool(getattr(writer, "volume", False))),
                    output)
-    run = Run(scene, device=device)
+    probes = volume_primvar or bool(getattr(writer, "volume", False))
+    run = Run(scene, device=device, probe_spacing=probe_spacing(scene) if probes else None)
     precision = scene.settings.precision
     started = time.perf_counter()
     clock = {"kernels": 0.0, "usd": 0.0}
@@ -451,7 +460,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             t0 = time.perf_counter()
             usd = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
                             provenance=scene.provenance(device=run.device, precision=precision), rest=rest,
-                            displacement=displacement_primvar, normals=normals, clips=clips, target=output,
+                            displacement=displacement_primvar, normals=normals, volume=volume_primvar, clips=clips,
+                            target=output,
                             clips_into=clips_tmp, keep_paths=keep_paths, sublayer=sublayer)
             clock["usd"] += time.perf_counter() - t0
             _write_frames(run, frames, usd, velocities=velocities, progress=progress, clock=clock)
@@ -492,12 +502,17 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
     }
 
 
+def probe_spacing(scene: "Scene") -> float:
+    """The volume probes' spacing h: 10⁻³ of the rest pose's largest extent."""
+    return 1e-3 * max(1e-9, float(np.ptp(scene.rest_points(), axis=0).max()))
+
+
 def _write_frames(run: Run, frames: range, writer: Writer, *, velocities: bool,
                   progress: Callable[[int, int], object] | None, clock: dict[str, float]) -> None:
     """Simulate up to the last of ``frames`` and hand each of them to ``writer`` (every frame's points
     checked finite first); ``clock`` accumulates seconds in ``kernels`` and ``usd`` (the writer)."""
     scene = run.scene
-    velocity = run.simulator.state(np.zeros((scene.vertex_count, 3))) if velocities else None
+    velocity = run.simulator.state(np.zeros((run.state.shape[0], 3))) if velocities else None
     frames_iter = run.frames(frames)  # only the frames asked for where nothing is integrated
     try:
         _drive(frames_iter, scene, frames, writer, velocity, run, progress, clock)
@@ -519,11 +534,14 @@ def _drive(frames_iter: Iterator[tuple[int, float, "wp.array"]], scene: "Scene",
         if frame not in frames:
             clock["kernels"] += time.perf_counter() - t0
             continue
-        points = state.numpy().reshape(-1, 3)
+        everything = state.numpy().reshape(-1, 3)
+        points = everything[: scene.vertex_count]
         check_finite_frame(scene, frame, points)
+        volume = run.volume_ratios(everything) if run.probe_spacing is not None else None
+        pose = run.input_pose(frame)
         if velocity is not None:
             run.velocity(t, velocity)
-        v = velocity.numpy().reshape(-1, 3) if velocity is not None else None
+        v = velocity.numpy().reshape(-1, 3)[: scene.vertex_count] if velocity is not None else None
         if v is not None:
             check_finite_frame(scene, frame, v, what="velocities")
         t1 = time.perf_counter()
@@ -531,7 +549,12 @@ def _drive(frames_iter: Iterator[tuple[int, float, "wp.array"]], scene: "Scene",
         writer.begin_frame(frame, t)
         for mesh in scene.meshes:
             s = scene.vertex_slices[mesh.name]
-            writer.log_mesh(mesh, points[s], velocities=None if v is None else v[s])
+            extra: dict[str, np.ndarray] = {}  # only what there is: a writer of the older protocol still works
+            if volume is not None:
+                extra["volume"] = volume[s]
+            if pose is not None:
+                extra["reference"] = pose[s]
+            writer.log_mesh(mesh, points[s], velocities=None if v is None else v[s], **extra)
         writer.end_frame()
         clock["usd"] += time.perf_counter() - t1
         if progress is not None:

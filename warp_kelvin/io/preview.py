@@ -31,7 +31,8 @@ if TYPE_CHECKING:
     from ..scene.scene import Scene
 
 MeshTuple = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, rest points, face vertex counts and indices
-FrameMeshes = dict[str, tuple[np.ndarray, np.ndarray | None]]  # mesh name -> (points, volume ratio or None)
+# mesh name -> (points, volume ratio or None, the input's pose (animated input) or None: the rest pose)
+FrameMeshes = dict[str, tuple[np.ndarray, np.ndarray | None, np.ndarray | None]]
 
 QUANTITIES = ("displacement", "volume")
 INSTALL_HINT = 'the preview needs pyvista: pip install "warp-kelvin[preview]"'
@@ -184,14 +185,15 @@ class PreviewPyVista:
         self.text.SetText(2, f"frame {frame}   t = {time:.3f} s")
 
     def log_mesh(self, mesh: "MeshData | str", points: np.ndarray, *, velocities: np.ndarray | None = None,
-                 volume: np.ndarray | None = None) -> None:
+                 volume: np.ndarray | None = None, reference: np.ndarray | None = None) -> None:
         """Update one mesh (a ``MeshData`` or its name): (n, 3) points; ``volume`` (n,) det ∂x/∂X when
-        the quantity is volume; ``velocities`` are not drawn."""
+        the quantity is volume; ``reference`` the input's pose this frame (animated input: the colours
+        show the brushes' displacement from it; default the rest pose); ``velocities`` are not drawn."""
         name = mesh if isinstance(mesh, str) else mesh.name
         live = self.meshes[name]
         live.points[:] = points
         if self.quantity == "displacement":
-            d = np.linalg.norm(points - self.rest[name], axis=1)
+            d = np.linalg.norm(points - (self.rest[name] if reference is None else reference), axis=1)
             live.point_data["displacement"] = d
             if not self._range_fixed:  # a running maximum until the range is fixed
                 self._clim_max = max(self._clim_max, float(d.max()))
@@ -235,9 +237,10 @@ def _extent(source: "SceneFrames | USDFrames", quantity: str) -> tuple[np.ndarra
     for frame in source.frames:
         _, meshes = source.get(frame)
         markers = source.markers(frame)
-        for name, (points, _) in meshes.items():
+        for name, (points, _, reference) in meshes.items():
             lo, hi = np.minimum(lo, points.min(axis=0)), np.maximum(hi, points.max(axis=0))
-            high = max(high, float(np.linalg.norm(points - rest[name], axis=1).max()))
+            base = rest[name] if reference is None else reference
+            high = max(high, float(np.linalg.norm(points - base, axis=1).max()))
         for pts in markers.values():
             if len(pts):
                 lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
@@ -260,6 +263,7 @@ class SceneFrames:
         n = scene.vertex_count
         self.h = 1e-3 * max(1e-9, float(np.ptp(scene.rest_points(), axis=0).max())) if probes else None
         run = Run(scene, device=device, probe_spacing=self.h)
+        self._run = run
         self._iter = iter(run)
         self._cache: dict[int, tuple[float, FrameMeshes]] = {}
         self._points: dict[int, np.ndarray] = {}
@@ -315,19 +319,14 @@ class SceneFrames:
             f, t, state = next(self._iter)
             points = state.numpy().reshape(-1, 3).astype(np.float64)
             self._points[f] = points[: self._n]
-            self._cache[f] = (t, self._split(points))
+            self._cache[f] = (t, self._split(points, self._run.input_pose(f)))
         return self._cache[frame]
 
-    def _split(self, points: np.ndarray) -> FrameMeshes:
-        n = self._n
+    def _split(self, points: np.ndarray, pose: np.ndarray | None) -> FrameMeshes:
         out: FrameMeshes = {}
-        volume = None
-        if self.h is not None:
-            probes = points[n:].reshape(n, 6, 3)
-            J = np.stack([(probes[:, 2 * k] - probes[:, 2 * k + 1]) / (2 * self.h) for k in range(3)], axis=2)
-            volume = np.linalg.det(J)
+        volume = self._run.volume_ratios(points) if self.h is not None else None
         for name, s in self.scene.vertex_slices.items():
-            out[name] = (points[s], None if volume is None else volume[s])
+            out[name] = (points[s], None if volume is None else volume[s], None if pose is None else pose[s])
         return out
 
 
@@ -374,7 +373,7 @@ class USDFrames:
 
     def get(self, frame: int) -> tuple[float, FrameMeshes]:
         t = (frame - self.frames[0]) / self.time_codes_per_second
-        return t, {m.GetPrim().GetName(): (np.asarray(m.GetPointsAttr().Get(frame), np.float64), None)
+        return t, {m.GetPrim().GetName(): (np.asarray(m.GetPointsAttr().Get(frame), np.float64), None, None)
                    for m in self.prims}
 
 
@@ -406,8 +405,8 @@ class Player:
         t, meshes = self.source.get(frame)
         self.index = self.source.frames.index(frame)
         self.view.begin_frame(frame, t)
-        for name, (points, volume) in meshes.items():
-            self.view.log_mesh(name, points, volume=volume)
+        for name, (points, volume, reference) in meshes.items():
+            self.view.log_mesh(name, points, volume=volume, reference=reference)
         self.view.log_markers(self.source.markers(frame)["brushes"])
         self.view.end_frame()
 

@@ -78,14 +78,16 @@ class Writer(Protocol):
     ``end_frame``; ``close`` when the last frame is in.
 
     ``log_mesh`` takes the mesh (a scene's ``MeshData``; the preview also takes a mesh name), its
-    (n, 3) world-space points, and optionally its (n, 3) velocities in units per second and its
-    (n,) local volume ratio det ∂x/∂X. A writer uses what it can show and ignores the rest.
+    (n, 3) world-space points, and optionally its (n, 3) velocities in units per second, its (n,)
+    local volume ratio det ∂x/∂X (``volume``, given when it was asked for) and the (n, 3) input
+    pose at this frame (``reference``, given on animated input: what the brushes' displacement is
+    measured from). A writer uses what it can show and ignores the rest.
     """
 
     def begin_frame(self, frame: int, time: float) -> None: ...
 
     def log_mesh(self, mesh: "MeshData", points: np.ndarray, *, velocities: np.ndarray | None = None,
-                 volume: np.ndarray | None = None) -> None: ...
+                 volume: np.ndarray | None = None, reference: np.ndarray | None = None) -> None: ...
 
     def end_frame(self) -> None: ...
 
@@ -102,7 +104,7 @@ class WriterNull:
         pass
 
     def log_mesh(self, mesh: "MeshData", points: np.ndarray, *, velocities: np.ndarray | None = None,
-                 volume: np.ndarray | None = None) -> None:
+                 volume: np.ndarray | None = None, reference: np.ndarray | None = None) -> None:
         pass
 
     def end_frame(self) -> None:
@@ -144,7 +146,10 @@ class WriterUSD:
         rest: author ``primvars:rest`` (point3f[], vertex interpolation, the rest points in the
             output's space: world space, or the prim's local space for an overlay).
         displacement: sample ``primvars:displacement`` (float[], vertex interpolation) = |x − X|,
-            in the output's space, at every frame.
+            in the output's space, at every frame (X: the input's pose at that frame for animated
+            input, the rest pose otherwise).
+        volume: sample ``primvars:volumeRatio`` (float[], vertex interpolation), the local volume
+            ratio det ∂x/∂X that ``log_mesh`` is given, at every frame.
         normals: write the recomputed normals where the source had normals; False writes none
             (an overlay then also blocks the source's own, which the deformed points would not
             match).
@@ -165,7 +170,7 @@ class WriterUSD:
 
     def __init__(self, path: str | Path, scene: "Scene", *, frames: range, provenance: dict[str, Any],
                  overlay: bool = False, save_every: int = 32, rest: bool = True, displacement: bool = False,
-                 normals: bool = True, clips: int | None = None, target: str | Path | None = None,
+                 normals: bool = True, volume: bool = False, clips: int | None = None, target: str | Path | None = None,
                  clips_into: str | Path | None = None, keep_paths: bool = False, sublayer: str | None = None) -> None:
         from pxr import Sdf, Usd, UsdGeom
 
@@ -174,7 +179,7 @@ class WriterUSD:
         self.scene = scene
         self.overlay = overlay
         self.save_every = save_every
-        self.rest, self.displacement, self.normals = rest, displacement, normals
+        self.rest, self.displacement, self.normals, self.volume = rest, displacement, normals, volume
         self.clips = clips
         self._target = Path(target if target is not None else path)
         self._clips_into = Path(clips_into) if clips_into is not None else clip_folder(self._target)
@@ -238,7 +243,8 @@ class WriterUSD:
 
     def _authored_primvars(self) -> tuple[str, ...]:
         """The primvars this writer authors itself (a source's own are not carried over them)."""
-        return ("normals",) + ("rest",) * self.rest + ("displacement",) * self.displacement
+        return ("normals",) + ("rest",) * self.rest + ("displacement",) * self.displacement + \
+            ("volumeRatio",) * self.volume
 
     def _author_rest(self, mesh: MeshData, usd_mesh: Any, rest: np.ndarray) -> None:
         """Keep ``rest`` (output space) for the displacement primvar; author ``primvars:rest`` once."""
@@ -318,14 +324,17 @@ class WriterUSD:
         return clip_attr
 
     def log_mesh(self, mesh: MeshData, points: np.ndarray, *, velocities: np.ndarray | None = None,
-                 volume: np.ndarray | None = None) -> None:
+                 volume: np.ndarray | None = None, reference: np.ndarray | None = None) -> None:
         """Sample one mesh at the current frame.
 
         Args:
             mesh: its ``MeshData``.
             points: (n, 3) world-space positions of its vertices.
             velocities: optional (n, 3) velocities, units per second.
-            volume: ignored (the USD output holds no volume ratio).
+            volume: (n,) local volume ratio det ∂x/∂X, sampled as ``primvars:volumeRatio`` when the
+                writer was made with ``volume=True`` (then required).
+            reference: (n, 3) world-space input pose at this frame (animated input), which the
+                displacement primvar is measured from; default the rest pose.
         """
         from pxr import Vt
 
@@ -343,9 +352,9 @@ class WriterUSD:
         self._digest.update(points32.tobytes())
         self._digest.update(np.asarray(extent, dtype=np.float32).tobytes())
         write_normals = mesh.has_normals and self.normals
-        self._samples += 2 + write_normals + (velocities is not None) + self.displacement
+        self._samples += 2 + write_normals + (velocities is not None) + self.displacement + self.volume
         self._unsaved_bytes += (12 + 12 * write_normals + 12 * (velocities is not None)
-                                + 4 * self.displacement) * len(pts) + 24
+                                + 4 * self.displacement + 4 * self.volume) * len(pts) + 24
         if write_normals:
             normals = vertex_normals(pts, mesh.triangles)
             self._digest.update(normals.tobytes())
@@ -356,12 +365,23 @@ class WriterUSD:
             self._sample_attr(usd_mesh, "velocities").Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
             self._digest.update(velocities32.tobytes())
         if self.displacement:
-            magnitude = np.ascontiguousarray(np.linalg.norm(pts - self._rest[mesh.name], axis=1), dtype=np.float32)
+            base = self._rest[mesh.name]
+            if reference is not None:
+                base = np.asarray(reference, np.float64) if to_local is None else apply(to_local, reference)
+            magnitude = np.ascontiguousarray(np.linalg.norm(pts - base, axis=1), dtype=np.float32)
             primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
                 "displacement", self._Sdf.ValueTypeNames.FloatArray, self._UsdGeom.Tokens.vertex)
             self._sample_attr(usd_mesh, primvar.GetAttr().GetName()).Set(Vt.FloatArray.FromNumpy(magnitude),
                                                                          self._time)
             self._digest.update(magnitude.tobytes())
+        if self.volume:
+            if volume is None:
+                raise ValueError("a writer made with volume=True needs the volume ratio of every mesh")
+            ratio = np.ascontiguousarray(volume, dtype=np.float32)
+            primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
+                "volumeRatio", self._Sdf.ValueTypeNames.FloatArray, self._UsdGeom.Tokens.vertex)
+            self._sample_attr(usd_mesh, primvar.GetAttr().GetName()).Set(Vt.FloatArray.FromNumpy(ratio), self._time)
+            self._digest.update(ratio.tobytes())
 
     def end_frame(self) -> None:
         self._frames_since_save += 1

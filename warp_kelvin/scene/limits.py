@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import NonFiniteError, SceneError
+from ..sim.closed_form import closed_form_brushes
 
 if TYPE_CHECKING:
     import warp as wp
@@ -109,10 +110,11 @@ def _terms(brush: Any, settings: Any) -> int:
 
 def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu", velocities: bool = False,
              normals: bool = True, rest: bool = True, displacement: bool = False,
-             clips: int | None = None) -> dict[str, Any]:
+             clips: int | None = None, volume: bool = False) -> dict[str, Any]:
     """What a bake of ``frames`` (a range, any step: the simulation runs every frame up to the
     last written, the file holds only the written ones) costs, with the bake's output options
-    (``clips``: frames per value-clip layer, each layer and the clip manifest adding ``CLIP_BYTES``).
+    (``clips``: frames per value-clip layer, each layer and the clip manifest adding ``CLIP_BYTES``;
+    ``volume``: the volume-ratio primvar, whose six probes per vertex are simulated too).
 
     Returns:
         dict: ``frames`` simulated, ``steps`` (substeps in all), ``evaluations`` (vertex × brush ×
@@ -121,23 +123,27 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     s = scene.settings
     simulated = (frames[-1] + 1 if len(frames) else frames.start) - s.frame_start  # from frame_start, every frame
     written = len(frames)
+    if len(closed_form_brushes(scene.brushes)) == len(scene.brushes):  # nothing integrated: only these frames
+        simulated = written
     steps = max(simulated - 1, 0) * s.substeps
     n = scene.vertex_count
     # Every load term of a dynamic brush is one more record evaluated at every step (advected) or
     # frame (closed form); each onset time of an onset-mode brush keeps a snapshot of the positions.
     terms = sum(_terms(b, s) for b in scene.brushes)
     snapshots = len({t for b in scene.brushes if b.dynamic and b.evaluation == "onset" for t in b.breakpoints()})
-    evaluations = n * max(terms, 1) * steps * STAGES[s.integrator]
-    per_vertex = (POINT_BYTES * (1 + bool(velocities)) + 4 * bool(displacement)
+    simulated_points = n * (7 if volume else 1)
+    evaluations = simulated_points * max(terms, 1) * steps * STAGES[s.integrator]
+    per_vertex = (POINT_BYTES * (1 + bool(velocities)) + 4 * bool(displacement) + 4 * bool(volume)
                   + sum(POINT_BYTES * m.vertex_count for m in scene.meshes if m.has_normals and normals) / max(n, 1))
-    attributes = 2 + bool(velocities) + bool(displacement) + any(m.has_normals and normals for m in scene.meshes)
+    attributes = (2 + bool(velocities) + bool(displacement) + bool(volume)
+                  + any(m.has_normals and normals for m in scene.meshes))
     topology = sum(4 * (len(m.face_vertex_counts) + len(m.face_vertex_indices))
                    + POINT_BYTES * m.vertex_count * (1 + bool(rest)) for m in scene.meshes)
     output = int(written * (n * per_vertex + attributes * len(scene.meshes) * SAMPLE_BYTES) + topology)
     if clips is not None and clips > 0:
         output += (-(-written // clips) + 1) * CLIP_BYTES
     # the stage holds up to 32 unsaved frames; onset snapshots are float64 positions at most
-    memory = int(n * STATE_BYTES + 32 * n * per_vertex + snapshots * n * 24)
+    memory = int(simulated_points * STATE_BYTES + 32 * n * per_vertex + snapshots * simulated_points * 24)
     return {"frames": simulated, "steps": steps, "evaluations": evaluations, "output_bytes": output,
             "memory_bytes": memory, "device": "cuda" if str(device).startswith("cuda") else "cpu"}
 

@@ -63,6 +63,7 @@ class Run:
             self._output = self.simulator.state(rest)
         self._rest = rest
         self._probes = probe_spacing is not None
+        self._probe_spacing = probe_spacing
         self.posing = Posing(scene) if any(m.animation is not None for m in scene.meshes) else None
         if self.posing is not None:
             self._posed = self.simulator.state(rest)
@@ -116,6 +117,32 @@ class Run:
                 yield frame, t, out
         finally:
             sim.close()
+
+    def input_pose(self, frame: float) -> np.ndarray | None:
+        """(N, 3) float64 the input's pose at ``frame``: the animation of every animated mesh, the rest
+        pose of the others; None when nothing is animated (the input is the rest pose)."""
+        if self.posing is None:
+            return None
+        pose = np.asarray(self.scene.rest_points(), dtype=np.float64).copy()
+        for animation, s, _ in self.posing.meshes:
+            pose[s] = animation.points(frame)
+        return pose
+
+    @property
+    def probe_spacing(self) -> float | None:
+        return self._probe_spacing
+
+    def volume_ratios(self, points: np.ndarray) -> np.ndarray:
+        """(N,) det ∂x/∂X at every vertex from a frame's points with probes (7N rows: the vertices,
+        then six probes per vertex at ±h along x, y, z), by central differences. Carried by the
+        same rotation as their vertex, the probes measure the brushes' volume change only."""
+        if self._probe_spacing is None:
+            raise ValueError("volume_ratios needs a Run made with probe_spacing")
+        n = len(points) // 7
+        probes = np.asarray(points[n:], dtype=np.float64).reshape(n, 6, 3)
+        h = self._probe_spacing
+        J = np.stack([(probes[:, 2 * k] - probes[:, 2 * k + 1]) / (2 * h) for k in range(3)], axis=2)
+        return np.linalg.det(J)
 
     def _snapshot(self, t: float, state: wp.array) -> None:
         assert self.dynamics is not None  # called only at its onsets
