@@ -213,3 +213,15 @@ def test_colour_bar_title_has_no_vtk_column_separator():
     title = player.view.scalar_bar.GetTitle()
     assert "|" not in title and "∣x − X∣" in title
     player.view.close()
+
+
+def test_markers_ride_with_animated_input():
+    """A brush centre on a keyed mesh is drawn where the mesh has carried it."""
+    keyed = {**SCENE, "mesh": [{**SCENE["mesh"][0], "keys": {"translate": [[1, 0, 0, 0], [8, 2.0, 0, 0]],
+                                                             "rotate": [[1, 0, 0, 0], [8, 0, 90, 0]],
+                                                             "interpolation": "linear"}}]}
+    source = SceneFrames(wk.Scene.from_dict(keyed))
+    centre = np.asarray(SCENE["brush"][0]["center"], float)
+    drawn = source.markers(8)["brushes"][0]
+    rotated = np.array([centre[2], centre[1], -centre[0]])  # rotateY by 90°: (x, y, z) -> (z, y, −x)
+    assert np.allclose(drawn, rotated + [2.0, 0, 0], atol=1e-6)  # pivot: the bar's centre, the origin

@@ -311,7 +311,10 @@ class SceneFrames:
         t, _ = self.get(frame)
         centres = [self._brush_centre(b, frame, t) for b in self.scene.brushes]
         brushes = np.array([c for c in centres if c is not None], np.float64).reshape(-1, 3)
-        return {"brushes": brushes, "pins": self._pins}
+        posing = self._run.posing
+        if posing is None:
+            return {"brushes": brushes, "pins": self._pins}
+        return {"brushes": posing.carry(frame, brushes), "pins": posing.carry(frame, self._pins)}  # ride along
 
     def get(self, frame: int) -> tuple[float, FrameMeshes]:
         """(time, {mesh name: (points, volume or None)}) at ``frame`` (simulating up to it if needed)."""

@@ -175,6 +175,7 @@ class Posing:
                         OneRings(m.rest_points, m.face_vertex_counts, m.face_vertex_indices, m.triangles))
                        for m in scene.meshes if m.animation is not None]
         self.vertex_count = scene.vertex_count
+        self.still = [m.rest_points for m in scene.meshes if m.animation is None]
 
     def pose(self, frame: float, points: np.ndarray, rest: np.ndarray, *, probes: bool = False) -> np.ndarray:
         """The posed points of the rest-pose result ``points`` (N, 3) (with probes: 7N, each vertex's six
@@ -191,6 +192,28 @@ class Posing:
                 probe = n + (owners[:, None] * 6 + np.arange(6)[None]).ravel()
                 offsets = (points[probe] - rest[np.repeat(owners, 6)]).reshape(-1, 6, 3)
                 out[probe] = (A[:, None, :] + np.einsum("nij,nkj->nki", R, offsets)).reshape(-1, 3)
+        return out
+
+    def carry(self, frame: float, points: np.ndarray) -> np.ndarray:
+        """Rest-pose points (markers: brush centres, pins) carried onto the animation: each rides with
+        the nearest vertex of an animated mesh (A_k + R_k (p − X_k)); points nearer a still mesh stay."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = points.copy()
+        if len(points) == 0:
+            return out
+        best = np.full(len(points), np.inf)
+        for rest in self.still:
+            best = np.minimum(best, ((points[:, None, :] - rest[None, :, :]) ** 2).sum(axis=2).min(axis=1))
+        for animation, s, rings in self.meshes:
+            rest = rings.rest
+            d = ((points[:, None, :] - rest[None, :, :]) ** 2).sum(axis=2)
+            k = d.argmin(axis=1)
+            closer = d[np.arange(len(points)), k] < best
+            if closer.any():
+                A = animation.points(frame, k[closer])
+                R = rings.rotations(animation.points(frame))[k[closer]]
+                out[closer] = A + np.einsum("nij,nj->ni", R, points[closer] - rest[k[closer]])
+                best[closer] = d[np.arange(len(points)), k][closer]
         return out
 
     def velocity(self, frame: float, velocity: np.ndarray) -> np.ndarray:
