@@ -204,7 +204,7 @@ class Posing:
         best = np.full(len(points), np.inf)
         for rest in self.still:
             best = np.minimum(best, ((points[:, None, :] - rest[None, :, :]) ** 2).sum(axis=2).min(axis=1))
-        for animation, s, rings in self.meshes:
+        for animation, _, rings in self.meshes:
             rest = rings.rest
             d = ((points[:, None, :] - rest[None, :, :]) ** 2).sum(axis=2)
             k = d.argmin(axis=1)
