@@ -202,6 +202,31 @@ def test_usdskel_without_brushes_matches_bake_skinning(tmp_path):
     assert moved > 0.3  # the skeleton and the blend shape really moved it
 
 
+def test_usdskel_with_a_sculpt_adds_the_rotated_displacement(tmp_path):
+    """On the skinned bar, P − A has the length of the still sculpt's displacement on the bind pose
+    (the same mesh written without a skeleton), vertex by vertex."""
+    make_skel(tmp_path / "char.usda")
+    grab = {"type": "kelvinlet.grab", "center": [0.2, 1.5, 0.2], "radius": 0.3, "displacement": [0.05, 0.0, 0.05],
+            "duration": 0.1}
+    scene = wk.Scene.from_dict(scene_dict({"name": "body", "path": "char.usda"}, brushes=[grab]), base_dir=tmp_path)
+    mesh = scene.meshes[0]
+    still_stage = Usd.Stage.CreateNew(str(tmp_path / "still.usda"))
+    UsdGeom.SetStageMetersPerUnit(still_stage, 1.0)
+    still_mesh = UsdGeom.Mesh.Define(still_stage, "/body")
+    still_mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(mesh.rest_points.astype(np.float32)))
+    still_mesh.CreateFaceVertexCountsAttr(mesh.face_vertex_counts.tolist())
+    still_mesh.CreateFaceVertexIndicesAttr(mesh.face_vertex_indices.tolist())
+    still_stage.GetRootLayer().Save()
+    still = wk.Scene.from_dict(scene_dict({"name": "body", "path": "still.usda"}, brushes=[grab]), base_dir=tmp_path)
+    assert np.abs(still.rest_points() - scene.rest_points()).max() < 1e-6
+    posed, flat = frames_of(scene), frames_of(still)
+    for f in (5, 10):
+        d = np.linalg.norm(posed[f] - mesh.animation.points(f), axis=1)
+        d_still = np.linalg.norm(flat[f] - still.rest_points(), axis=1)
+        assert d_still.max() > 0.02
+        assert np.abs(d - d_still).max() <= 2e-6
+
+
 # -- transform keys and sculpts that ride along --------------------------------------------------------
 
 
