@@ -548,3 +548,19 @@ def test_volume_primvar_from_the_command_line(tmp_path):
     assert main(["bake", str(tmp_path / "s.toml"), "-o", str(out), "--volume-primvar", "--quiet"]) == 0
     stage = Usd.Stage.Open(str(out))
     assert UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/World/ball")).HasPrimvar("volumeRatio")
+
+
+def test_posing_kernels_match_the_numpy_one_rings(tmp_path):
+    """The device path of P = A + R·D (kernels/posing.py) against the float64 NumPy construction
+    (scene/one_ring.py), on a bending cache with probes, to 1e-12 of the motion."""
+    make_cache(tmp_path / "cache.usda", range(1, 11))
+    scene = wk.Scene.from_dict(scene_dict({"name": "body", "path": "cache.usda"}, brushes=[GRAB],
+                                          precision="float64"), base_dir=tmp_path)
+    run = Run(scene, probe_spacing=1e-3)
+    for f, _, out in run.frames(range(1, 11)):
+        unposed = run._output if run.dynamics is not None else run.state
+        raw = unposed.numpy().reshape(-1, 3).astype(np.float64)
+        rest = np.concatenate([scene.rest_points(), run._rest[scene.vertex_count:]])
+        expected = run.posing.pose(f, raw, rest, probes=True)
+        got = out.numpy().reshape(-1, 3)
+        assert np.abs(got - expected).max() <= 1e-12 * max(1.0, np.abs(expected).max())

@@ -8,6 +8,8 @@ one-ring still has a full-rank G_i. A rigid motion gives F_i = R exactly; the ro
 polar factor of F_i (SVD, reflections removed). Everything is float64 NumPy.
 """
 
+from typing import Any
+
 import numpy as np
 
 
@@ -67,6 +69,24 @@ class OneRings:
         G = self._outer_sum(e, e) + normals[:, :, None] * normals[:, None, :]
         G[self.isolated] = np.eye(3)
         self._G_inverse = np.linalg.pinv(G)
+
+    def device_topology(self, device: Any) -> tuple:
+        """What ``warp_kelvin.kernels.posing.launch_pose`` reads, on ``device`` (uploaded once):
+        the one-rings as CSR (offsets, neighbours), the rest pose, scales, scaled rest normals, G⁻¹,
+        the triangles, and scratch arrays for the posed normals and the rotations."""
+        import warp as wp
+
+        order = np.lexsort((self.target, self.source))
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(self.source, minlength=self.count))]).astype(np.int32)
+        return (wp.array(offsets, dtype=wp.int32, device=device),
+                wp.array(self.target[order].astype(np.int32), dtype=wp.int32, device=device),
+                wp.array(self.rest, dtype=wp.vec3d, device=device),
+                wp.array(self.scale, dtype=wp.float64, device=device),
+                wp.array(self._rest_normals, dtype=wp.vec3d, device=device),
+                wp.array(self._G_inverse, dtype=wp.mat33d, device=device),
+                wp.array(self.triangles.astype(np.int32), dtype=wp.vec3i, device=device),
+                wp.zeros(self.count, dtype=wp.vec3d, device=device),
+                wp.zeros(self.count, dtype=wp.mat33d, device=device))
 
     def _outer_sum(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(n, 3, 3) Σ over each vertex's directed edges of a bᵀ."""

@@ -110,9 +110,7 @@ class Run:
                     launch_add_displacement(self.state, self._offset, self._output, device=self.device)
                     out = self._output
                 if self.posing is not None:
-                    posed = self.posing.pose(frame, out.numpy().reshape(-1, 3).astype(np.float64), self._rest,
-                                             probes=self._probes)
-                    self._posed.assign(posed.astype(self.simulator.precision.numpy))
+                    self.posing.pose_on_device(frame, out, self._posed, probes=self._probes)
                     out = self._posed
                 yield frame, t, out
         finally:
@@ -176,6 +174,21 @@ class Posing:
                        for m in scene.meshes if m.animation is not None]
         self.vertex_count = scene.vertex_count
         self.still = [m.rest_points for m in scene.meshes if m.animation is None]
+        self._device_topologies: list[tuple] | None = None
+
+    def pose_on_device(self, frame: float, simulated: wp.array, out: wp.array, *, probes: bool = False) -> None:
+        """``pose`` with Warp kernels (``warp_kelvin.kernels.posing``), from and into device arrays of
+        the scene's state (rows of still meshes copied as they are)."""
+        from warp_kelvin.kernels.posing import launch_pose
+
+        device = simulated.device
+        if self._device_topologies is None:
+            self._device_topologies = [rings.device_topology(device) for _, _, rings in self.meshes]
+        wp.copy(out, simulated)
+        for (animation, s, _), topology in zip(self.meshes, self._device_topologies):
+            posed = wp.array(animation.points(frame), dtype=wp.vec3d, device=device)
+            launch_pose(topology, posed, simulated, s.start, out, probes=self.vertex_count if probes else None,
+                        device=device)
 
     def pose(self, frame: float, points: np.ndarray, rest: np.ndarray, *, probes: bool = False) -> np.ndarray:
         """The posed points of the rest-pose result ``points`` (N, 3) (with probes: 7N, each vertex's six
