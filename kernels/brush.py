@@ -10,8 +10,9 @@ kernels only read them.
 import warp as wp
 
 # (name, type, meaning). Types in capitals follow the record's precision: SCALAR, VEC3, MAT33, VEC4.
-# The ladder and the dynamic parameters are float64 in both records: compounds and dynamic
-# Kelvinlets are evaluated in float64 (see field.py).
+# The ladder and the dynamic parameters are float64 in both records: a compound's nodes and
+# weight are formed in float64 (then evaluated in the record's precision, see field.py), and
+# sharp and dynamic Kelvinlets are evaluated in float64.
 RECORD_FIELDS = (
     ("kind", wp.int32, "BrushKind"),
     ("falloff", wp.int32, "Falloff (classic brushes)"),

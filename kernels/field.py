@@ -17,7 +17,15 @@ from .constants import (
 )
 from .dynamic import dynamic_affine, dynamic_grab
 from .grab import plain_grab
-from .kelvinlet import compound_affine, compound_grab, kelvinlet_affine, kelvinlet_grab, sharp_grab
+from .kelvinlet import (
+    compound_affine,
+    compound_affine_dd,
+    compound_grab,
+    compound_grab_dd,
+    kelvinlet_affine,
+    kelvinlet_grab,
+    sharp_grab,
+)
 from .vector_field import field_brush
 
 
@@ -40,6 +48,25 @@ def kelvinlet_compound(brush: Any, r: wp.vec3d):
 
 
 @wp.func
+def kelvinlet_compound_dd(brush: Any, r: Any, tau: Any):
+    """A bi- or tri-scale regularized Kelvinlet in the precision of r, cancellation-free (see
+    ``compound_grab_dd``): nodes x_i = ε_i² and c = w1(x1 − x2)[(x1 − x3)] formed in float64."""
+    e = brush.eps
+    x1 = e[0] * e[0]
+    x2 = e[1] * e[1]
+    x3 = wp.where(brush.scale_count == 3, e[2] * e[2], x2)  # bi-scale: a repeated node, never read
+    c = brush.weights[0] * (x1 - x2)
+    if brush.scale_count == 3:
+        c = c * (x1 - x3)
+    x = type(r)(type(tau)(x1), type(tau)(x2), type(tau)(x3))
+    if brush.kind == KIND_KELVINLET_GRAB:
+        return compound_grab_dd(r, brush.vector, x, type(tau)(c), brush.scale_count, type(tau)(brush.a),
+                                type(tau)(brush.b))
+    return compound_affine_dd(r, brush.matrix, x, type(tau)(c), brush.scale_count, type(tau)(brush.a),
+                              type(tau)(brush.b))
+
+
+@wp.func
 def dynamic_field(brush: Any, r: wp.vec3d, t: wp.float64):
     """A dynamic Kelvinlet load term, t seconds after its onset (float64)."""
     if brush.kind == KIND_DYNAMIC_GRAB:
@@ -58,10 +85,12 @@ def brush_field(brush: Any, x: Any, tau: Any):
     if brush.kind == KIND_KELVINLET_GRAB or brush.kind == KIND_KELVINLET_AFFINE:
         if brush.scale_count == 1 and brush.kernel == SHARP_REGULARIZED:
             u = kelvinlet_single(brush, r, type(tau)(brush.eps[0]), type(tau)(brush.a), type(tau)(brush.b))
+        elif brush.kernel == SHARP_REGULARIZED:
+            # The plain sum of a compound cancels (Σw = 0): the 1 : 1.1 : 1.21 tri-scale sum is ~45×
+            # smaller than its terms. Its divided-difference form does not, in either precision.
+            u = kelvinlet_compound_dd(brush, r, tau)
         else:
-            # Compounds cancel (Σw = 0): the 1 : 1.1 : 1.21 tri-scale sum is ~45× smaller than its
-            # terms, which costs float32 a factor 45 in accuracy. Sum them in float64 instead
-            # (sharp kernels too: the bi-Laplacian family reaches r_e¹¹, beyond float32's range).
+            # Sharp kernels in float64: the bi-Laplacian family reaches r_e¹¹, beyond float32's range.
             u = type(r)(kelvinlet_compound(brush, wp.vec3d(r)))
     elif brush.kind == KIND_CLASSIC:
         u = classic_field(r, brush.vector, brush.matrix, brush.inv_radius, brush.falloff)

@@ -73,6 +73,80 @@ def compound_affine(r: Any, F: Any, eps: Any, weights: Any, scale_count: wp.int3
     return u
 
 
+# -- Compounds without cancellation ------------------------------------------------------------
+# With Σw = 0 (bi-scale) and also Σwε² = 0 (tri-scale), Σ_i w_i f(ε_i²) is c·f[x1, x2] or
+# c·f[x1, x2, x3], the divided differences of f over x_i = ε_i² with c = w1(x1 − x2) or
+# w1(x1 − x2)(x1 − x3). Every f the Kelvinlets need is a product of g(x) = (r² + x)^(−1/2),
+# s(x) = 1/(r² + x) and x, whose divided differences have closed forms of one sign each:
+#   g[x1, x2] = −1/(R1 R2 (R1 + R2)), g[x1, x2, x3] = (R1 + R2 + R3)/(R1 R2 R3 (R1 + R2)(R2 + R3)(R1 + R3)),
+#   s[x1, x2] = −s1 s2, s[x1, x2, x3] = s1 s2 s3  (R_i = r_eεi = 1/g_i),
+# and products by Leibniz' rule, (uv)[x1, x2, x3] = u1 v[x1, x2, x3] + u[x1, x2] v[x2, x3] + u[x1, x2, x3] v3,
+# whose terms share one sign for these completely monotone factors. Only the factor x brings a
+# cancellation, bounded (about 5× at r = 0 for the 1 : 1.1 : 1.21 ladder, none in the far field),
+# where the plain sum cancels like (r/ε)² and (r/ε)⁴. So a compound is as accurate in float32 as a
+# single scale.
+
+
+@wp.func
+def _dd_mul(u: Any, du: Any, v: Any, dv: Any):
+    """Leibniz' rule: tables (values f1, f2, f3; differences f[x1,x2], f[x2,x3], f[x1,x2,x3]) of u·v."""
+    value = wp.cw_mul(u, v)
+    diff = type(u)(u[0] * dv[0] + du[0] * v[1], u[1] * dv[1] + du[1] * v[2],
+                   u[0] * dv[2] + du[0] * dv[1] + du[2] * v[2])
+    return value, diff
+
+
+@wp.func
+def _dd_tables(r2: Any, x: Any):
+    """Tables of g, s, p = g³ = g s, t = g⁵ = p s, x·p and x·t at r² over the nodes x (a vec3)."""
+    one = type(r2)(1.0)
+    R = type(x)(wp.sqrt(r2 + x[0]), wp.sqrt(r2 + x[1]), wp.sqrt(r2 + x[2]))
+    g = type(x)(one / R[0], one / R[1], one / R[2])
+    dg = type(x)(-one / (R[0] * R[1] * (R[0] + R[1])), -one / (R[1] * R[2] * (R[1] + R[2])),
+                 (R[0] + R[1] + R[2]) / (R[0] * R[1] * R[2] * (R[0] + R[1]) * (R[1] + R[2]) * (R[0] + R[2])))
+    sv = wp.cw_mul(g, g)
+    ds = type(x)(-sv[0] * sv[1], -sv[1] * sv[2], sv[0] * sv[1] * sv[2])
+    p, dp = _dd_mul(g, dg, sv, ds)
+    t, dt = _dd_mul(p, dp, sv, ds)
+    dx = type(x)(one, one, type(r2)(0.0))
+    xp, dxp = _dd_mul(x, dx, p, dp)
+    xt, dxt = _dd_mul(x, dx, t, dt)
+    return dg, dp, dt, dxp, dxt
+
+
+@wp.func
+def _dd_pick(d: Any, scale_count: wp.int32):
+    """f[x1, x2] (bi-scale) or f[x1, x2, x3] (tri-scale) from a table's differences."""
+    return wp.where(scale_count == 2, d[0], d[2])
+
+
+@wp.func
+def compound_grab_dd(r: Any, f: Any, x: Any, c: Any, scale_count: wp.int32, a: Any, b: Any):
+    """Σ_i w_i u_εi(r; f) for a bi- or tri-scale ladder (x_i = ε_i², c as above), cancellation-free:
+    A = c[(a − b) g[…] + (a/2)(x p)[…]], B = c b p[…]."""
+    dg, dp, dt, dxp, dxt = _dd_tables(wp.dot(r, r), x)
+    A = c * ((a - b) * _dd_pick(dg, scale_count) + type(a)(0.5) * a * _dd_pick(dxp, scale_count))
+    B = c * b * _dd_pick(dp, scale_count)
+    return A * f + (B * wp.dot(r, f)) * r
+
+
+@wp.func
+def compound_affine_dd(r: Any, F: Any, x: Any, c: Any, scale_count: wp.int32, a: Any, b: Any):
+    """Σ_i w_i ũ_εi(r; F) for a bi- or tri-scale ladder, cancellation-free (``kelvinlet_affine`` with
+    1/r_e³ → c p[…], ε²/r_e⁵ → c (x t)[…], 1/r_e⁵ → c t[…])."""
+    dg, dp, dt, dxp, dxt = _dd_tables(wp.dot(r, r), x)
+    P = c * _dd_pick(dp, scale_count)
+    T = c * _dd_pick(dt, scale_count)
+    XT = c * _dd_pick(dxt, scale_count)
+    Fr = F * r
+    FTr = wp.transpose(F) * r
+    trF = F[0, 0] + F[1, 1] + F[2, 2]
+    u = (-a * (P + type(a)(1.5) * XT)) * Fr
+    u = u + (b * P) * (Fr + FTr + trF * r)
+    u = u - (type(a)(3.0) * b * T * wp.dot(r, Fr)) * r
+    return u
+
+
 # -- Sharp Kelvinlets (de Goes & James 2019) --------------------------------------------
 # Grab-type u = [A I + B r rᵀ] f. Evaluated in float64 (the bi-Laplacian family reaches r_e¹¹).
 
