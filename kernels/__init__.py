@@ -1,6 +1,7 @@
 """Every Warp ``@wp.func``/``@wp.kernel`` of warp-kelvin (installed as ``warp_kelvin.kernels``)."""
 
 from .brush import BrushF32, BrushF64
+from .dynamic_records import launch_evaluate_dynamic
 from .grab import GRAB_ROWS, launch_evaluate_grabs, launch_rk4_grabs
 from .integrators import (
     euler_step,
@@ -27,6 +28,7 @@ __all__ = [
     "launch_add_soft_limited",
     "launch_euler",
     "launch_evaluate",
+    "launch_evaluate_dynamic",
     "launch_evaluate_grabs",
     "launch_implicit_euler",
     "launch_rk4",

@@ -185,6 +185,26 @@ def dynamic_direct(r: wp.float64, c: wp.float64, eps: wp.float64, response: wp.i
 
 
 @wp.func
+def dynamic_V_direct(s: wp.float64, c: wp.float64, eps: wp.float64, gamma: wp.float64, rho: wp.float64,
+                     response: wp.int32):
+    """(V, ∂V/∂s, ∂²V/∂s²) of U_γ at s = r² from the direct closed forms (c = γt; r ≥ SERIES_SWITCH·S)."""
+    r = wp.sqrt(s)
+    D = dynamic_direct(r, c, eps, response)
+    k = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma)
+    if response == RESPONSE_PUSH:
+        k = k / gamma
+    elif response == RESPONSE_PULSE_RATE:
+        k = k * gamma
+    r2 = r * r
+    r3 = r2 * r
+    # V = kD/r³, V' = k(D' − 3D/r)/(2r⁴), V'' = k(D'' − 7D'/r + 15D/r²)/(4r⁵).
+    return wp.vec3d(k * D[0] / r3,
+                    k * (D[1] - wp.float64(3.0) * D[0] / r) / (wp.float64(2.0) * r2 * r2),
+                    k * (D[2] - wp.float64(7.0) * D[1] / r + wp.float64(15.0) * D[0] / r2)
+                    / (wp.float64(4.0) * r2 * r3))
+
+
+@wp.func
 def dynamic_V(s: wp.float64, t: wp.float64, eps: wp.float64, gamma: wp.float64, rho: wp.float64,
               response: wp.int32):
     """(V, ∂V/∂s, ∂²V/∂s²) of U_γ at s = r², time t > 0."""
@@ -210,20 +230,7 @@ def dynamic_V(s: wp.float64, t: wp.float64, eps: wp.float64, gamma: wp.float64, 
                            k * sums[1] / S2 - k2 / (re2 * re),
                            k * sums[2] / (S2 * S2) + wp.float64(1.5) * k2 / (re2 * re2 * re))
     else:
-        r = wp.sqrt(s)
-        D = dynamic_direct(r, c, eps, response)
-        k = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma)
-        if response == RESPONSE_PUSH:
-            k = k / gamma
-        elif response == RESPONSE_PULSE_RATE:
-            k = k * gamma
-        r2 = r * r
-        r3 = r2 * r
-        # V = kD/r³, V' = k(D' − 3D/r)/(2r⁴), V'' = k(D'' − 7D'/r + 15D/r²)/(4r⁵).
-        out = wp.vec3d(k * D[0] / r3,
-                       k * (D[1] - wp.float64(3.0) * D[0] / r) / (wp.float64(2.0) * r2 * r2),
-                       k * (D[2] - wp.float64(7.0) * D[1] / r + wp.float64(15.0) * D[0] / r2)
-                       / (wp.float64(4.0) * r2 * r3))
+        out = dynamic_V_direct(s, c, eps, gamma, rho, response)
     return out
 
 

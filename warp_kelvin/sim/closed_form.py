@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_add_displacement, launch_add_soft_limited, launch_evaluate
+from warp_kelvin.kernels import launch_add_displacement, launch_add_soft_limited, launch_evaluate_dynamic
 from warp_kelvin.kernels.constants import Response
 
 from ..brushes.follow import SETTLE_RADII
@@ -171,8 +171,8 @@ class ClosedFormDynamics:
         out.zero_()
         scalar = self.simulator.precision.scalar
         for positions, records, targets, limit in self._group_list(t, velocity=velocity):
-            launch_evaluate(records, targets, self.simulator.mesh_index, scalar(t), positions, self._scratch,
-                            device=self.device)
+            launch_evaluate_dynamic(records, targets, self.simulator.mesh_index, scalar(t), positions, self._scratch,
+                                    device=self.device)
             if limit is not None and not velocity:
                 launch_add_soft_limited(out, self._scratch, limit, out, device=self.device)
             else:
