@@ -1,5 +1,5 @@
-"""``warp-kelvin bench``: the field, displacement, dynamic and bake workloads, every available
-backend in one run.
+"""``warp-kelvin bench``: the field, displacement, dynamic, closed-form and bake workloads, every
+available backend in one run.
 
 Backends: ``numpy`` (float64, vectorized over vertices, a loop over brushes: what a user writes
 instead), ``libigl`` (``igl.kelvinlets``: a real peer; its own integrator and calibration, so it is
@@ -8,6 +8,7 @@ slices launched from Python threads) and ``warp-cuda``. Medians of repeated runs
 with the kernel cache warm.
 """
 
+import dataclasses
 import json
 import math
 import os
@@ -22,12 +23,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_evaluate_grabs
+from warp_kelvin.kernels import launch_evaluate, launch_evaluate_dynamic, launch_evaluate_grabs
 
 from ..brushes import DynamicAffine, DynamicGrab, KelvinletGrab
 from ..material import Material
 from ..sim.model import BrushModel
-from ..sim.packing import PRECISIONS, grabs_to_device, pack
+from ..sim.packing import PRECISIONS, grabs_to_device, pack, to_device
 from ..sim.simulator import Simulator
 
 if TYPE_CHECKING:
@@ -41,7 +42,7 @@ GRAPH_STEPS = 10  # CUDA timings: per call of this many replayed as one CUDA gra
 # and as many as fill PIPELINED_SECONDS
 PIPELINED_FRAMES, PIPELINED_SECONDS = 10, 0.05
 
-WORKLOADS = ("field", "displacement", "dynamic", "bake")
+WORKLOADS = ("field", "displacement", "dynamic", "closed-form", "bake")
 FULL = {
     "field": {"numpy": [(100_000, 16), (1_000_000, 16)], "libigl": [(100, 1), (1000, 1)],
               "warp-cpu": [(100_000, 16), (1_000_000, 16), (1_000_000, 64), (10_000_000, 1)],
@@ -50,12 +51,14 @@ FULL = {
     "displacement": {"warp-cpu": [(10_000_000, 1)], "warp-cuda": [(16_000_000, 1)]},
     "dynamic": {"warp-cpu": [(100_000, 16), (1_000_000, 16)], "warp-cpu-threads": [(1_000_000, 16)],
                 "warp-cuda": [(1_000_000, 16), (16_000_000, 16)]},
+    "closed-form": {"warp-cpu": [(100_000, 16), (6_000, 256)], "warp-cuda": [(1_000_000, 16), (1_000_000, 256)]},
 }
 QUICK = {
     "field": {"numpy": [(20_000, 4)], "libigl": [(100, 1)], "warp-cpu": [(20_000, 4)],
               "warp-cpu-threads": [(20_000, 4)], "warp-cuda": [(20_000, 4)]},
     "displacement": {"warp-cpu": [(20_000, 1)], "warp-cuda": [(20_000, 1)]},
     "dynamic": {"warp-cpu": [(20_000, 4)], "warp-cpu-threads": [(20_000, 4)], "warp-cuda": [(20_000, 4)]},
+    "closed-form": {"warp-cpu": [(5_000, 16)], "warp-cuda": [(20_000, 16)]},
 }
 
 
@@ -217,6 +220,78 @@ def run_displacement(backend: str, n: int, b: int, *, precision: str = "float32"
     return {"workload": "displacement", "backend": backend, "vertices": n, "brushes": b, "precision": precision,
             "threads": 1, "device": device.name if device.is_cuda else platform.processor(), "median_s": median,
             "evals_per_s": n * b / median, "bytes_per_s": 2 * vec_bytes * n / median}
+
+
+CLOSED_FORM_TIME = 2.0  # evaluation time of the closed-form workload; onsets are spread over [0, 2)
+
+
+def _closed_form_records(centers: np.ndarray, forces: np.ndarray, *, seed: int = 0) -> list[Any]:
+    """Impulse load terms (pulses: grabs and affines, half each) with onsets spread over
+    [0, CLOSED_FORM_TIME): at that time their ages run from 0 to 2 s, so the series (r < 0.15·S) covers
+    a small ball around a young impulse and much of the unit cube around an old one, as in a shot of
+    many ringing impulses (scenes/bunny_hop.toml)."""
+    starts = np.random.default_rng(seed).uniform(0.0, CLOSED_FORM_TIME, len(centers))
+    packed: list[Any] = []
+    for brush, start in zip(_dynamic_brushes(centers, forces), starts):
+        brush = dataclasses.replace(brush, profile="impulse", start=float(start))
+        packed += pack(brush, MATERIAL, time=brush.start, velocity=False)
+    return packed
+
+
+def _interleaved_medians(fns: Sequence[Callable[[], object]], repeats: int) -> list[list[float]]:
+    """Seconds of each of ``fns`` over ``repeats`` rounds, the functions taking turns in each round
+    (after one warm-up call each), so that both see the same load on a shared machine."""
+    for fn in fns:
+        fn()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, out in zip(fns, times):
+            t0 = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t0)
+    return times
+
+
+def run_closed_form(backend: str, n: int, b: int, *, precision: str = "float32",
+                    repeats: int = 5) -> list[dict[str, Any]]:
+    """One evaluation of b dynamic impulse records at n points at CLOSED_FORM_TIME, as the closed-form
+    dynamics evaluate a frame: the general kernel (``launch_evaluate``) and the dynamic-records kernel
+    (``launch_evaluate_dynamic``) timed in turns in one run; one result each."""
+    if backend == "warp-cuda" and not wp.is_cuda_available():
+        return []
+    device = wp.get_device("cuda:0" if backend == "warp-cuda" else "cpu")
+    x, centers, forces = _problem(n, b)
+    p_types = PRECISIONS[precision]
+    records = to_device(_closed_form_records(centers, forces), precision=precision, device=device)
+    targets = wp.ones((records.shape[0], 1), dtype=wp.uint8, device=device)
+    mesh_index = wp.zeros(n, dtype=wp.int32, device=device)
+    points = wp.array(x.astype(p_types.numpy), dtype=p_types.vec3, device=device)
+    outs = [wp.zeros_like(points), wp.zeros_like(points)]
+    tau = p_types.scalar(CLOSED_FORM_TIME)
+    kernels = (("general", launch_evaluate), ("dynamic-records", launch_evaluate_dynamic))
+
+    def timed(launch: Callable[..., None], out: wp.array) -> Callable[[], None]:
+        def one() -> None:
+            launch(records, targets, mesh_index, tau, points, out, device=device)
+            wp.synchronize_device(device)
+        return one
+
+    times = _interleaved_medians([timed(launch, out) for (_, launch), out in zip(kernels, outs)], repeats)
+    general, fast = (o.numpy().astype(np.float64) for o in outs)
+    difference = float(np.linalg.norm(fast - general, axis=1).max() / np.linalg.norm(general, axis=1).max())
+    ratios = [g / f for g, f in zip(*times)]
+    results = []
+    for (name, _), ts in zip(kernels, times):
+        median = statistics.median(ts)
+        r: dict[str, Any] = {"workload": "closed-form", "backend": backend, "kernel": name, "vertices": n,
+                             "brushes": b, "precision": precision, "threads": 1,
+                             "device": device.name if device.is_cuda else platform.processor(),
+                             "median_s": median, "min_s": min(ts), "max_s": max(ts), "evals_per_s": n * b / median}
+        if name == "dynamic-records":
+            r.update(speedup=statistics.median(times[0]) / median, speedup_min=min(ratios),
+                     speedup_max=max(ratios), max_relative_difference=difference)
+        results.append(r)
+    return results
 
 
 def run_workload(workload: str, backend: str, n: int, b: int, *, precision: str = "float32",
@@ -405,8 +480,10 @@ def versions() -> dict[str, str]:
 # Console table: one header with units, then one aligned row per measurement.
 COLUMNS = (("workload", 12, "<"), ("backend", 17, "<"), ("precision", 9, "<"), ("threads", 7, ">"),
            ("vertices", 11, ">"), ("brushes", 7, ">"), ("median (ms)", 12, ">"), ("G evals/s", 10, ">"))
-LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (displacement), after a warm-up",
-          "G evals/s: 10⁹ brush evaluations per second (vertices × brushes, × 4 per RK4 step)")
+LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (displacement, closed-form), "
+          "after a warm-up",
+          "G evals/s: 10⁹ brush evaluations per second (vertices × brushes, × 4 per RK4 step)",
+          "closed-form: dynamic impulse records at one time, general kernel and dynamic-records kernel in turns")
 
 
 def table_row(*cells: object) -> str:
@@ -440,6 +517,20 @@ def run(*, quick: bool = False, workloads: Sequence[str] = WORKLOADS, backends: 
                               f"{frames} frames in {r['median_s']:.2f} s (kernels {r['kernel_share']:.0%}, "
                               f"USD {r['usd_share']:.0%}, Python {r['python_share']:.0%}), "
                               f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB"))
+            continue
+        if workload == "closed-form":
+            for backend, sizes in plan[workload].items():
+                if backends and backend not in backends:
+                    continue
+                for n, b in sizes:
+                    for r in run_closed_form(backend, n, b, repeats=repeats):
+                        results.append(r)
+                        note = r["kernel"] + (f": {r['speedup']:.2f}× the general kernel "
+                                              f"({r['speedup_min']:.2f}–{r['speedup_max']:.2f}), relative "
+                                              f"difference {r['max_relative_difference']:.1e}"
+                                              if "speedup" in r else "")
+                        out(table_row(workload, backend, r["precision"], 1, f"{n:,}", b,
+                                      f"{r['median_s'] * 1e3:.3f}", f"{r['evals_per_s'] / 1e9:.3f}", note))
             continue
         if workload == "field" and wp.is_cuda_available() and (not backends or "warp-cuda" in backends):
             r = copy_bandwidth(16_000_000 if not quick else 1_000_000)
