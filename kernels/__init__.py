@@ -2,7 +2,14 @@
 
 from .brush import BrushF32, BrushF64
 from .dynamic_records import launch_evaluate_dynamic
-from .grab import GRAB_ROWS, launch_evaluate_grabs, launch_rk4_grabs
+from .grab import (
+    AFFINE_ROWS,
+    GRAB_ROWS,
+    launch_evaluate_grabs,
+    launch_evaluate_mixed,
+    launch_rk4_grabs,
+    launch_rk4_mixed,
+)
 from .integrators import (
     euler_step,
     evaluate_field,
@@ -20,6 +27,7 @@ from .shading import launch_vertex_shading
 __all__ = [
     "BrushF32",
     "BrushF64",
+    "AFFINE_ROWS",
     "GRAB_ROWS",
     "euler_step",
     "evaluate_field",
@@ -30,9 +38,11 @@ __all__ = [
     "launch_evaluate",
     "launch_evaluate_dynamic",
     "launch_evaluate_grabs",
+    "launch_evaluate_mixed",
     "launch_implicit_euler",
     "launch_rk4",
     "launch_rk4_grabs",
+    "launch_rk4_mixed",
     "launch_vertex_shading",
     "rk4_step",
 ]

@@ -71,20 +71,9 @@ def plain_grab(center: Any, force: Any, k: Any, x: Any):
     return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
 
 
-def _lane_kernel(lanes, chunks=1):
-    """The RK4 step (rk4_step over compact records) and the displacement kernels of plain grabs,
-    with ``lanes`` vertices per block, held as the columns of a 3 × lanes matrix, and ``chunks``
-    blocks per thread.
-
-    Vertex ``lane`` of block ``b`` is ``b * block_step + lane * lane_step``: contiguous blocks on
-    the CPU (block_step = lanes, lane_step = 1, so a block is one SIMD register), and on CUDA a
-    warp-wide coalesced load per lane (block_step = 1, lane_step = number of blocks). Thread
-    ``t`` takes blocks t, t + thread_step, ...; it loads the next block's points before it works
-    on the current one, so that a thread's memory traffic overlaps its arithmetic. Each record is
-    loaded and its centre moved once per block for all its lanes. Indices past the last vertex
-    load the last vertex and store nothing. ``zero`` is a zero 3 × lanes matrix that fixes the
-    overload's precision.
-    """
+def _lane_parts(lanes):
+    """The per-block functions of the lane kernels (``lanes`` vertices per block): the fields of
+    compact grab and affine records at a 3 × lanes block of points, and the block's load and store."""
 
     @wp.func
     def field_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
@@ -117,6 +106,45 @@ def _lane_kernel(lanes, chunks=1):
         return u
 
     @wp.func
+    def affine_lanes(affines: wp.array(dtype=Any), p: Any, tau: Any):
+        """Σ of compact affine records (twist, scale, pinch, affine; single scale) at the block:
+        ũ = (β − a/r_e³ − (3/2)aε²/r_e⁵) F r + β Fᵀr + (β tr F − 3b (rᵀFr)/r_e⁵) r, β = b/r_e³."""
+        u = p * type(tau)(0.0)
+        for r in range(affines.shape[0] // AFFINE_ROWS):
+            # (centre, ε²), (centre velocity, tr F), (F row 0, a), (F row 1, (3/2)aε²), (F row 2, b)
+            j = r * AFFINE_ROWS
+            g0 = load_row(affines, j)
+            g1 = load_row(affines, j + 1)
+            f0 = load_row(affines, j + 2)
+            f1 = load_row(affines, j + 3)
+            f2 = load_row(affines, j + 4)
+            cx = g0[0] + tau * g1[0]
+            cy = g0[1] + tau * g1[1]
+            cz = g0[2] + tau * g1[2]
+            three_b = type(tau)(3.0) * f2[3]
+            for lane in range(lanes):
+                rx = p[0, lane] - cx
+                ry = p[1, lane] - cy
+                rz = p[2, lane] - cz
+                inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                inv2 = inv * inv
+                inv3 = inv * inv2
+                inv5 = inv3 * inv2
+                frx = f0[0] * rx + f0[1] * ry + f0[2] * rz
+                fry = f1[0] * rx + f1[1] * ry + f1[2] * rz
+                frz = f2[0] * rx + f2[1] * ry + f2[2] * rz
+                ftx = f0[0] * rx + f1[0] * ry + f2[0] * rz
+                fty = f0[1] * rx + f1[1] * ry + f2[1] * rz
+                ftz = f0[2] * rx + f1[2] * ry + f2[2] * rz
+                beta = f2[3] * inv3
+                alpha = beta - f0[3] * inv3 - f1[3] * inv5
+                gamma = beta * g1[3] - three_b * inv5 * (rx * frx + ry * fry + rz * frz)
+                u[0, lane] = u[0, lane] + alpha * frx + beta * ftx + gamma * rx
+                u[1, lane] = u[1, lane] + alpha * fry + beta * fty + gamma * ry
+                u[2, lane] = u[2, lane] + alpha * frz + beta * ftz + gamma * rz
+        return u
+
+    @wp.func
     def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
         n = x_in.shape[0]
         for lane in range(lanes):
@@ -134,6 +162,25 @@ def _lane_kernel(lanes, chunks=1):
                 i = block * block_step + lane * lane_step
                 if i < n:
                     out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
+
+    return field_lanes, affine_lanes, load_lanes, store_lanes
+
+
+def _lane_kernel(lanes, chunks=1):
+    """The RK4 step (rk4_step over compact records) and the displacement kernels of plain grabs,
+    with ``lanes`` vertices per block, held as the columns of a 3 × lanes matrix, and ``chunks``
+    blocks per thread.
+
+    Vertex ``lane`` of block ``b`` is ``b * block_step + lane * lane_step``: contiguous blocks on
+    the CPU (block_step = lanes, lane_step = 1, so a block is one SIMD register), and on CUDA a
+    warp-wide coalesced load per lane (block_step = 1, lane_step = number of blocks). Thread
+    ``t`` takes blocks t, t + thread_step, ...; it loads the next block's points before it works
+    on the current one, so that a thread's memory traffic overlaps its arithmetic. Each record is
+    loaded and its centre moved once per block for all its lanes. Indices past the last vertex
+    load the last vertex and store nothing. ``zero`` is a zero 3 × lanes matrix that fixes the
+    overload's precision.
+    """
+    field_lanes, _, load_lanes, store_lanes = _lane_parts(lanes)
 
     @wp.kernel
     def step(
@@ -197,6 +244,82 @@ def _lane_kernel(lanes, chunks=1):
     return step, evaluate
 
 
+def _mixed_kernel(lanes, chunks=1):
+    """The RK4 step and displacement kernels of segments of plain grabs and plain affine brushes:
+    the grab lane kernels with the compact affine records (``affine_lanes``) summed in each stage."""
+    field_lanes, affine_lanes, load_lanes, store_lanes = _lane_parts(lanes)
+
+    @wp.func
+    def both(grabs: wp.array(dtype=Any), affines: wp.array(dtype=Any), p: Any, tau: Any):
+        return field_lanes(grabs, p, tau) + affine_lanes(affines, p, tau)
+
+    @wp.kernel
+    def step(
+        grabs_a: wp.array(dtype=Any),
+        grabs_b: wp.array(dtype=Any),
+        grabs_c: wp.array(dtype=Any),
+        affines_a: wp.array(dtype=Any),
+        affines_b: wp.array(dtype=Any),
+        affines_c: wp.array(dtype=Any),
+        clock: wp.array(dtype=Any),
+        slot: wp.int32,
+        zero: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        x_in: wp.array(dtype=Any),
+        x_out: wp.array(dtype=Any),
+    ):
+        first = wp.tid()
+        tau_a = clock[slot]
+        tau_b = clock[slot + 1]
+        tau_c = clock[slot + 2]
+        h = clock[slot + 3]
+        half = h * type(h)(0.5)
+        sixth = h / type(h)(6.0)
+        p_next = load_lanes(x_in, first, block_step, lane_step, zero)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = p_next
+            if chunk + 1 < chunks:
+                p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
+            k1 = both(grabs_a, affines_a, p, tau_a)
+            k2 = both(grabs_b, affines_b, p + half * k1, tau_b)
+            k3 = both(grabs_b, affines_b, p + half * k2, tau_b)
+            k4 = both(grabs_c, affines_c, p + h * k3, tau_c)
+            store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
+
+    @wp.kernel
+    def evaluate(
+        grabs: wp.array(dtype=Any),
+        affines: wp.array(dtype=Any),
+        tau: Any,
+        zero: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        points: wp.array(dtype=Any),
+        out: wp.array(dtype=Any),
+    ):
+        first = wp.tid()
+        p_next = load_lanes(points, first, block_step, lane_step, zero)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = p_next
+            if chunk + 1 < chunks:
+                p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
+            store_lanes(out, both(grabs, affines, p, tau), block, block_step, lane_step)
+
+    for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
+        zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
+        rows = wp.array(dtype=row)
+        wp.overload(step, {**_step_types(row, vec, scalar), "affines_a": rows, "affines_b": rows, "affines_c": rows,
+                           "zero": zero})
+        wp.overload(evaluate, {"grabs": rows, "affines": rows, "tau": scalar, "zero": zero,
+                               "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
+    return step, evaluate
+
+
 def _step_types(row, vec, scalar):
     grabs = wp.array(dtype=row)
     return {"grabs_a": grabs, "grabs_b": grabs, "grabs_c": grabs, "clock": wp.array(dtype=scalar),
@@ -204,15 +327,17 @@ def _step_types(row, vec, scalar):
 
 
 GRAB_ROWS = 4  # vec4 rows per compact grab record (packing.grabs_to_device writes them)
+AFFINE_ROWS = 5  # vec4 rows per compact affine record (packing.affines_to_device writes them)
 CPU_LANES, CPU_CHUNKS = 16, 1
 CUDA_LANES, CUDA_CHUNKS = 4, 4
 _LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
+_MIXED_KERNELS = {shape: _mixed_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
 
 
-def _lane_launch(n, lanes, chunks, scalar, device):
+def _lane_launch(n, lanes, chunks, scalar, device, *, mixed=False):
     """(step and evaluate kernels, thread count, their layout arguments) of one lane shape."""
-    kernels = _LANE_KERNELS.get((lanes, chunks)) or _LANE_KERNELS.setdefault((lanes, chunks),
-                                                                             _lane_kernel(lanes, chunks))
+    table, make = (_MIXED_KERNELS, _mixed_kernel) if mixed else (_LANE_KERNELS, _lane_kernel)
+    kernels = table.get((lanes, chunks)) or table.setdefault((lanes, chunks), make(lanes, chunks))
     blocks = (n + lanes - 1) // lanes
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
@@ -220,11 +345,11 @@ def _lane_launch(n, lanes, chunks, scalar, device):
     return kernels, threads, [zero, block_step, lane_step, threads]
 
 
-def _check_rows(*rows):
-    """load_row reads rows by raw index: the arrays must be contiguous, GRAB_ROWS rows a grab."""
+def _check_rows(*rows, per=GRAB_ROWS, what="grab"):
+    """load_row reads rows by raw index: the arrays must be contiguous, ``per`` rows a record."""
     for r in rows:
-        if not r.is_contiguous or r.shape[0] % GRAB_ROWS:
-            raise ValueError(f"grab records must be a contiguous array of {GRAB_ROWS} rows per grab, "
+        if not r.is_contiguous or r.shape[0] % per:
+            raise ValueError(f"{what} records must be a contiguous array of {per} rows per {what}, "
                              f"got shape {r.shape} (contiguous: {r.is_contiguous})")
 
 
@@ -252,3 +377,27 @@ def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks
     scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
     (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device)
     wp.launch(evaluate, dim=threads, inputs=[grabs, scalar(tau), *layout, points], outputs=[out], device=device)
+
+
+def launch_rk4_mixed(grabs, affines, clock, slot, x_in, x_out, *, device, lanes=None, chunks=None):
+    """One RK4 step over compact grab records and compact affine records (each a tuple of the
+    three stage arrays, as for launch_rk4_grabs; either may hold no record)."""
+    device = wp.get_device(device)
+    _check_rows(*grabs)
+    _check_rows(*affines, per=AFFINE_ROWS, what="affine")
+    lanes, chunks = _shape(device, lanes, chunks)
+    (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device, mixed=True)
+    wp.launch(step, dim=threads, inputs=[*grabs, *affines, clock, slot, *layout, x_in], outputs=[x_out],
+              device=device)
+
+
+def launch_evaluate_mixed(grabs, affines, tau, points, out, *, device, lanes=None, chunks=None):
+    """out[i] = Σ of the compact grab and affine records at points[i], tau seconds into the segment."""
+    device = wp.get_device(device)
+    _check_rows(grabs)
+    _check_rows(affines, per=AFFINE_ROWS, what="affine")
+    lanes, chunks = _shape(device, lanes, chunks)
+    scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
+    (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device, mixed=True)
+    wp.launch(evaluate, dim=threads, inputs=[grabs, affines, scalar(tau), *layout, points], outputs=[out],
+              device=device)

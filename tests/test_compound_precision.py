@@ -30,7 +30,7 @@ def points(rng, centre, radius):
 
 @pytest.mark.parametrize("kind", sorted(LOADS))
 @pytest.mark.parametrize("scales", [2, 3])
-def test_compounds_match_the_plain_sum_and_hold_in_float32(kind, scales):
+def test_compounds_match_the_plain_sum_and_hold_in_float32(kind, scales, device):
     rng = np.random.default_rng(seed(kind, scales))
     material = wk.Material(shear_modulus=MU, poisson_ratio=NU)
     for _ in range(3):
@@ -40,8 +40,8 @@ def test_compounds_match_the_plain_sum_and_hold_in_float32(kind, scales):
         brush = wk.brush_from_dict(table)
         pts = points(rng, centre, table["radius"])
         expected = ref.brush_displacement(table, pts, MU, NU)
-        u64 = wk.displacement([brush], pts, material=material, precision="float64")
-        u32 = wk.displacement([brush], pts, material=material, precision="float32")
+        u64 = wk.displacement([brush], pts, material=material, precision="float64", device=device)
+        u32 = wk.displacement([brush], pts, material=material, precision="float32", device=device)
         scale = np.abs(expected).max()
         assert np.abs(u64 - expected).max() <= 1e-12 * scale
         assert np.abs(u32 - u64).max() <= 1e-5 * scale

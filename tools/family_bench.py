@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     for sim, _, _ in sims.values():
         sim.close()
     grab = np.array(rates["grab"])
-    out = {"device": str(wp.get_device(args.device).name if hasattr(wp.get_device(args.device), "name") else args.device),
+    device = wp.get_device(args.device)
+    out = {"device": str(getattr(device, "name", args.device)),
            "vertices": args.vertices, "brushes": args.brushes, "precision": args.precision,
            "families": {name: {"G_evals_per_s": [round(r / 1e9, 4) for r in rs],
                                "vs_grab": [round(r / g, 3) for r, g in zip(rs, grab)]}

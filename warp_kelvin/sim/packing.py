@@ -11,7 +11,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import GRAB_ROWS, BrushF32, BrushF64
+from warp_kelvin.kernels import AFFINE_ROWS, GRAB_ROWS, BrushF32, BrushF64
 from warp_kelvin.kernels.constants import BrushKind, SharpKernel
 
 from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
@@ -160,6 +160,43 @@ def grabs_to_device(packed_list: Sequence[Packed], *, precision: str, device: "s
         row[3, 0] = p.b
     dtype, vec4 = (np.float32, wp.vec4f) if precision == "float32" else (np.float64, wp.vec4d)
     return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
+
+
+def is_plain_affine(p: Packed) -> bool:
+    """A record the compact affine lanes can take: a single-scale regularized twist, scale, pinch or
+    affine Kelvinlet on every mesh."""
+    return (p.kind == BrushKind.KELVINLET_AFFINE and p.scale_count == 1 and p.kernel == SharpKernel.REGULARIZED
+            and not p.targeted)
+
+
+def affines_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
+    """The compact records of plain affine Kelvinlets (all must be) as vec4f/vec4d rows, AFFINE_ROWS
+    per record: (centre, ε²), (centre velocity, tr F), (F row 0, a), (F row 1, (3/2)aε²), (F row 2, b)."""
+    rows = np.zeros((len(packed_list), AFFINE_ROWS, 4), dtype=np.float64)
+    for row, p in zip(rows, packed_list):
+        e2 = float(p.eps[0]) ** 2
+        F = np.asarray(p.matrix, dtype=np.float64)
+        row[0] = (*p.center, e2)
+        row[1] = (*p.center_velocity, np.trace(F))
+        row[2] = (*F[0], p.a)
+        row[3] = (*F[1], 1.5 * p.a * e2)
+        row[4] = (*F[2], p.b)
+    dtype, vec4 = (np.float32, wp.vec4f) if precision == "float32" else (np.float64, wp.vec4d)
+    return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
+
+
+def compact_mixed(packed_list: Sequence[Packed], *, precision: str,
+                  device: "str | wp.Device") -> tuple[wp.array, wp.array] | None:
+    """(grab rows, affine rows) when every record is a plain grab or a plain affine Kelvinlet and at
+    least one is affine (the mixed lane kernels of kernels/grab.py take them), else None."""
+    affines = [p for p in packed_list if is_plain_affine(p)]
+    grabs = [p for p in packed_list if is_plain_grab(p)]
+    if not affines or len(affines) + len(grabs) != len(packed_list):
+        return None
+    dtype = wp.vec4f if precision == "float32" else wp.vec4d
+    grab_rows = grabs_to_device(grabs, precision=precision, device=device) if grabs else \
+        wp.zeros(0, dtype=dtype, device=device)
+    return grab_rows, affines_to_device(affines, precision=precision, device=device)
 
 
 def compact_grabs(packed_list: Sequence[Packed], *, precision: str,

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
-from .packing import Packed, compact_grabs, pack, to_device
+from .packing import Packed, compact_grabs, compact_mixed, pack, to_device
 
 if TYPE_CHECKING:
     from ..material import Material
@@ -31,15 +31,18 @@ class Segment:
         targets: wp.array2d uint8 (records, meshes): 1 where the record acts on the mesh.
         active: the active brushes when they must be packed per stage time, else None.
         grabs: compact grab rows (``packing.grabs_to_device``) when every record is a plain grab.
+        mixed: (compact grab rows, compact affine rows) when every record is a plain grab or a plain
+            affine Kelvinlet (twist, scale, pinch, affine) and at least one is affine.
     """
 
     def __init__(self, start: float, records: wp.array, targets: wp.array, active: list[Any] | None = None,
-                 grabs: wp.array | None = None) -> None:
+                 grabs: wp.array | None = None, mixed: tuple[wp.array, wp.array] | None = None) -> None:
         self.start = start
         self.records = records
         self.targets = targets
         self.active = active
         self.grabs = grabs
+        self.mixed = mixed
 
 
 class Packer:
@@ -59,9 +62,10 @@ class Packer:
         self.device = device
 
     def pack(self, brushes: Sequence[Any], *, time: float, inside: float | None = None,
-             velocity: bool = True) -> tuple[wp.array, list[Any], wp.array | None]:
-        """(device records, the brush each record belongs to, compact grab rows or None) of
-        ``brushes`` with their centres where they are at ``time``."""
+             velocity: bool = True) -> tuple[wp.array, list[Any], wp.array | None,
+                                             tuple[wp.array, wp.array] | None]:
+        """(device records, the brush each record belongs to, compact grab rows or None, compact grab
+        and affine rows or None) of ``brushes`` with their centres where they are at ``time``."""
         records: list[Packed] = []
         owners: list[Any] = []
         for b in brushes:
@@ -69,8 +73,9 @@ class Packer:
             records += mine
             owners += [b] * len(mine)
         grabs = compact_grabs(records, precision=self.precision, device=self.device)
+        mixed = None if grabs is not None else compact_mixed(records, precision=self.precision, device=self.device)
         device_records = to_device(records, precision=self.precision, device=self.device, segment_start=time)
-        return device_records, owners, grabs
+        return device_records, owners, grabs, mixed
 
     def target_table(self, owners: Sequence[Any]) -> wp.array:
         """(records, meshes) uint8 on the device: 1 where the record's brush acts on the mesh (one row
@@ -106,10 +111,10 @@ class Segments:
         if k not in self._cache:
             start = self.schedule.segment_start(k)
             active = [b for b in self.events.brushes if b.start <= t_mid < b.end]
-            records, owners, grabs = self.packer.pack(active, time=start, inside=t_mid)
+            records, owners, grabs, mixed = self.packer.pack(active, time=start, inside=t_mid)
             moving = [b for b in active if getattr(b, "pins", None) and np.any(b.center_velocity(t_mid) != 0)]
             self._cache[k] = Segment(start, records, self.packer.target_table(owners),
-                                     active=active if moving else None, grabs=grabs)
+                                     active=active if moving else None, grabs=grabs, mixed=mixed)
         return self._cache[k]
 
     def stages(self, t: float, h: float) -> tuple[Segment, tuple[wp.array, ...], ClockEntry]:

@@ -1,0 +1,79 @@
+"""The mixed lane kernel (plain grabs and plain affine Kelvinlets, compact records) against the
+general kernel: the same RK4 steps with the same brushes, once as they are (lane kernel) and once
+targeted at their one mesh (which sends them through the general kernel), on every device and in
+both precisions; strokes that move and pinned brushes included."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_kelvin as wk
+from warp_kelvin.kernels import launch_evaluate, launch_evaluate_mixed
+from warp_kelvin.sim.packing import affines_to_device, grabs_to_device, is_plain_affine, is_plain_grab, pack, to_device
+
+BRUSHES = [
+    {"type": "kelvinlet.twist", "path": [[0, -0.2, 0, 0], [0.5, 0.2, 0.1, 0]], "radius": 0.3, "axis": [0, 1, 0],
+     "angle": 0.9, "duration": 0.5},
+    {"type": "kelvinlet.grab", "center": [0.1, 0.1, 0], "radius": 0.2, "displacement": [0, 0.1, 0.05],
+     "duration": 0.5},
+    {"type": "kelvinlet.pinch", "center": [-0.2, 0, 0.1], "radius": 0.25,
+     "matrix": [[0.2, 0.05, 0], [0.05, -0.1, 0], [0, 0, -0.1]], "duration": 0.5},
+    {"type": "kelvinlet.scale", "center": [0, 0.2, -0.1], "radius": 0.2, "factor": 0.3, "duration": 0.5},
+    {"type": "kelvinlet.affine", "center": [0.2, -0.1, 0.1], "radius": 0.3,
+     "gradient": [[0.1, 0.2, 0], [-0.1, 0, 0.1], [0, 0.05, -0.1]], "duration": 0.5},
+    {"type": "kelvinlet.twist", "center": [0, 0, 0], "radius": 0.2, "axis": [1, 0, 0], "angle": 0.5,
+     "duration": 0.5, "pins": [[0.4, 0, 0], [-0.4, 0, 0]]},
+]
+MATERIAL = wk.Material(poisson_ratio=0.3)
+
+
+def simulate(brushes, points, *, precision, device, steps=4):
+    sim = wk.Simulator(wk.BrushModel(brushes, material=MATERIAL, vertex_count=len(points)), precision=precision,
+                       device=device, threads=1)
+    a, b = sim.state(points), sim.state(points)
+    for k in range(steps):
+        sim.step(a, b, 0.1 * k, 0.1)
+        a, b = b, a
+    segment = sim.segments.at(0.05)
+    sim.close()
+    return a.numpy().astype(np.float64), segment
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_mixed_lanes_step_like_the_general_kernel(device, precision):
+    rng = np.random.default_rng(7)
+    # an odd count (partial blocks), and two vertices at brush centres
+    points = np.concatenate([rng.normal(size=(997, 3)) * 0.4, [[0, -0.2, 0], [0.1, 0.1, 0]]])
+    brushes = [wk.brush_from_dict(b) for b in BRUSHES]
+    lanes, segment = simulate(brushes, points, precision=precision, device=device)
+    assert segment.mixed is not None and segment.grabs is None  # the lane kernel ran
+    general, other = simulate([dataclasses.replace(b, targets=("mesh",)) for b in brushes], points,
+                              precision=precision, device=device)
+    assert other.mixed is None
+    moved = np.abs(general - points).max()
+    assert moved > 0.05
+    tolerance = 1e-12 if precision == "float64" else 2e-6
+    assert np.abs(lanes - general).max() <= tolerance * max(moved, np.abs(points).max())
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_mixed_evaluation_matches_the_general_kernel(device, precision):
+    rng = np.random.default_rng(8)
+    points = rng.normal(size=(333, 3)) * 0.4
+    records = [p for b in BRUSHES[1:5] for p in pack(wk.brush_from_dict(b), MATERIAL, time=0.0, velocity=False)]
+    grabs = grabs_to_device([p for p in records if is_plain_grab(p)], precision=precision, device=device)
+    affines = affines_to_device([p for p in records if is_plain_affine(p)], precision=precision, device=device)
+    vec = wp.vec3f if precision == "float32" else wp.vec3d
+    x = wp.array(points, dtype=vec, device=device)
+    out_lanes, out_general = wp.zeros_like(x), wp.zeros_like(x)
+    launch_evaluate_mixed(grabs, affines, 0.0, x, out_lanes, device=device)
+    general = to_device(records, precision=precision, device=device)
+    targets = wp.ones((len(records), 1), dtype=wp.uint8, device=device)
+    mesh_index = wp.zeros(len(points), dtype=wp.int32, device=device)
+    scalar = wp.float32 if precision == "float32" else wp.float64
+    launch_evaluate(general, targets, mesh_index, scalar(0.0), x, out_general, device=device)
+    u, ref = out_lanes.numpy().astype(np.float64), out_general.numpy().astype(np.float64)
+    tolerance = 1e-13 if precision == "float64" else 1e-6
+    assert np.abs(u - ref).max() <= tolerance * np.abs(ref).max()
