@@ -4,6 +4,7 @@ from .brush import BrushF32, BrushF64
 from .dynamic_records import launch_evaluate_dynamic
 from .grab import (
     AFFINE_ROWS,
+    COMPOUND_ROWS,
     GRAB_ROWS,
     launch_evaluate_grabs,
     launch_evaluate_mixed,
@@ -28,6 +29,7 @@ __all__ = [
     "BrushF32",
     "BrushF64",
     "AFFINE_ROWS",
+    "COMPOUND_ROWS",
     "GRAB_ROWS",
     "euler_step",
     "evaluate_field",

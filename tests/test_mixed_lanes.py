@@ -11,7 +11,16 @@ import warp as wp
 
 import warp_kelvin as wk
 from warp_kelvin.kernels import launch_evaluate, launch_evaluate_mixed
-from warp_kelvin.sim.packing import affines_to_device, grabs_to_device, is_plain_affine, is_plain_grab, pack, to_device
+from warp_kelvin.sim.packing import (
+    affines_to_device,
+    compounds_to_device,
+    grabs_to_device,
+    is_plain_affine,
+    is_plain_compound,
+    is_plain_grab,
+    pack,
+    to_device,
+)
 
 BRUSHES = [
     {"type": "kelvinlet.twist", "path": [[0, -0.2, 0, 0], [0.5, 0.2, 0.1, 0]], "radius": 0.3, "axis": [0, 1, 0],
@@ -25,6 +34,12 @@ BRUSHES = [
      "gradient": [[0.1, 0.2, 0], [-0.1, 0, 0.1], [0, 0.05, -0.1]], "duration": 0.5},
     {"type": "kelvinlet.twist", "center": [0, 0, 0], "radius": 0.2, "axis": [1, 0, 0], "angle": 0.5,
      "duration": 0.5, "pins": [[0.4, 0, 0], [-0.4, 0, 0]]},
+    {"type": "kelvinlet.grab", "center": [-0.1, 0.2, 0], "radius": 0.15, "displacement": [0.05, 0, 0.05],
+     "duration": 0.5, "scales": 3},
+    {"type": "kelvinlet.twist", "path": [[0, 0, 0.2, 0], [0.5, 0, -0.1, 0.2]], "radius": 0.2, "axis": [0, 0, 1],
+     "angle": 0.4, "duration": 0.5, "scales": 2},
+    {"type": "kelvinlet.pinch", "center": [0.2, 0.2, -0.2], "radius": 0.3, "scales": 3, "scale_ratio": 1.5,
+     "matrix": [[0.1, 0, 0], [0, -0.1, 0], [0, 0, 0]], "duration": 0.5},
 ]
 MATERIAL = wk.Material(poisson_ratio=0.3)
 
@@ -62,13 +77,18 @@ def test_mixed_lanes_step_like_the_general_kernel(device, precision):
 def test_mixed_evaluation_matches_the_general_kernel(device, precision):
     rng = np.random.default_rng(8)
     points = rng.normal(size=(333, 3)) * 0.4
-    records = [p for b in BRUSHES[1:5] for p in pack(wk.brush_from_dict(b), MATERIAL, time=0.0, velocity=False)]
+    picked = BRUSHES[1:5] + BRUSHES[6:]
+    records = [p for b in picked for p in pack(wk.brush_from_dict(b), MATERIAL, time=0.0, velocity=False)]
     grabs = grabs_to_device([p for p in records if is_plain_grab(p)], precision=precision, device=device)
     affines = affines_to_device([p for p in records if is_plain_affine(p)], precision=precision, device=device)
+    compounds = compounds_to_device([p for p in records if is_plain_compound(p)], precision=precision, device=device)
+    order = ([p for p in records if is_plain_grab(p)] + [p for p in records if is_plain_affine(p)]
+             + [p for p in records if is_plain_compound(p)])
+    assert len(order) == len(records)
     vec = wp.vec3f if precision == "float32" else wp.vec3d
     x = wp.array(points, dtype=vec, device=device)
     out_lanes, out_general = wp.zeros_like(x), wp.zeros_like(x)
-    launch_evaluate_mixed(grabs, affines, 0.0, x, out_lanes, device=device)
+    launch_evaluate_mixed(grabs, affines, compounds, 0.0, x, out_lanes, device=device)
     general = to_device(records, precision=precision, device=device)
     targets = wp.ones((len(records), 1), dtype=wp.uint8, device=device)
     mesh_index = wp.zeros(len(points), dtype=wp.int32, device=device)

@@ -11,7 +11,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import AFFINE_ROWS, GRAB_ROWS, BrushF32, BrushF64
+from warp_kelvin.kernels import AFFINE_ROWS, COMPOUND_ROWS, GRAB_ROWS, BrushF32, BrushF64
 from warp_kelvin.kernels.constants import BrushKind, SharpKernel
 
 from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
@@ -185,18 +185,54 @@ def affines_to_device(packed_list: Sequence[Packed], *, precision: str, device: 
     return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
 
 
-def compact_mixed(packed_list: Sequence[Packed], *, precision: str,
-                  device: "str | wp.Device") -> tuple[wp.array, wp.array] | None:
-    """(grab rows, affine rows) when every record is a plain grab or a plain affine Kelvinlet and at
-    least one is affine (the mixed lane kernels of kernels/grab.py take them), else None."""
-    affines = [p for p in packed_list if is_plain_affine(p)]
+def is_plain_compound(p: Packed) -> bool:
+    """A record the compact compound lanes can take: a bi- or tri-scale regularized grab or affine
+    Kelvinlet on every mesh."""
+    return (p.kind in (BrushKind.KELVINLET_GRAB, BrushKind.KELVINLET_AFFINE) and p.scale_count in (2, 3)
+            and p.kernel == SharpKernel.REGULARIZED and not p.targeted)
+
+
+def compounds_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
+    """The compact records of bi-/tri-scale Kelvinlets (all must be) as vec4f/vec4d rows, COMPOUND_ROWS
+    per record: (centre, x1), (centre velocity, x2), (f or F row 0, x3), (F row 1, c), (F row 2, tr F),
+    (a, b, scale count, 1 for an affine record), with the divided-difference nodes x_i = ε_i² (a
+    repeated node for bi-scale) and c = w1(x1 − x2)[(x1 − x3)] formed in float64."""
+    rows = np.zeros((len(packed_list), COMPOUND_ROWS, 4), dtype=np.float64)
+    for row, p in zip(rows, packed_list):
+        x1, x2 = float(p.eps[0]) ** 2, float(p.eps[1]) ** 2
+        x3 = float(p.eps[2]) ** 2 if p.scale_count == 3 else x2
+        c = float(p.weights[0]) * (x1 - x2) * ((x1 - x3) if p.scale_count == 3 else 1.0)
+        affine = p.kind == BrushKind.KELVINLET_AFFINE
+        F = np.asarray(p.matrix, dtype=np.float64) if affine else np.zeros((3, 3))
+        row[0] = (*p.center, x1)
+        row[1] = (*p.center_velocity, x2)
+        row[2] = (*(F[0] if affine else p.vector), x3)
+        row[3] = (*F[1], c)
+        row[4] = (*F[2], np.trace(F))
+        row[5] = (p.a, p.b, p.scale_count, 1.0 if affine else 0.0)
+    dtype, vec4 = (np.float32, wp.vec4f) if precision == "float32" else (np.float64, wp.vec4d)
+    return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
+
+
+Mixed = tuple[wp.array, wp.array, wp.array]  # compact grab, affine and compound rows
+
+
+def compact_mixed(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> Mixed | None:
+    """(grab rows, affine rows, compound rows) when every record is a plain grab, a plain affine
+    Kelvinlet or a bi-/tri-scale compound and not all are plain grabs (the mixed lane kernels of
+    kernels/grab.py take them), else None."""
     grabs = [p for p in packed_list if is_plain_grab(p)]
-    if not affines or len(affines) + len(grabs) != len(packed_list):
+    affines = [p for p in packed_list if is_plain_affine(p)]
+    compounds = [p for p in packed_list if is_plain_compound(p)]
+    if len(grabs) == len(packed_list) or len(grabs) + len(affines) + len(compounds) != len(packed_list):
         return None
     dtype = wp.vec4f if precision == "float32" else wp.vec4d
-    grab_rows = grabs_to_device(grabs, precision=precision, device=device) if grabs else \
-        wp.zeros(0, dtype=dtype, device=device)
-    return grab_rows, affines_to_device(affines, precision=precision, device=device)
+
+    def rows(records: list[Packed], to_rows: Callable[..., wp.array]) -> wp.array:
+        return to_rows(records, precision=precision, device=device) if records else \
+            wp.zeros(0, dtype=dtype, device=device)
+
+    return rows(grabs, grabs_to_device), rows(affines, affines_to_device), rows(compounds, compounds_to_device)
 
 
 def compact_grabs(packed_list: Sequence[Packed], *, precision: str,

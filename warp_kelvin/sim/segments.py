@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
-from .packing import Packed, compact_grabs, compact_mixed, pack, to_device
+from .packing import Mixed, Packed, compact_grabs, compact_mixed, pack, to_device
 
 if TYPE_CHECKING:
     from ..material import Material
@@ -31,12 +31,12 @@ class Segment:
         targets: wp.array2d uint8 (records, meshes): 1 where the record acts on the mesh.
         active: the active brushes when they must be packed per stage time, else None.
         grabs: compact grab rows (``packing.grabs_to_device``) when every record is a plain grab.
-        mixed: (compact grab rows, compact affine rows) when every record is a plain grab or a plain
-            affine Kelvinlet (twist, scale, pinch, affine) and at least one is affine.
+        mixed: (compact grab, affine and compound rows) when every record is a plain grab, a plain
+            affine Kelvinlet (twist, scale, pinch, affine) or a bi-/tri-scale compound, not all grabs.
     """
 
     def __init__(self, start: float, records: wp.array, targets: wp.array, active: list[Any] | None = None,
-                 grabs: wp.array | None = None, mixed: tuple[wp.array, wp.array] | None = None) -> None:
+                 grabs: wp.array | None = None, mixed: Mixed | None = None) -> None:
         self.start = start
         self.records = records
         self.targets = targets
@@ -63,7 +63,7 @@ class Packer:
 
     def pack(self, brushes: Sequence[Any], *, time: float, inside: float | None = None,
              velocity: bool = True) -> tuple[wp.array, list[Any], wp.array | None,
-                                             tuple[wp.array, wp.array] | None]:
+                                             Mixed | None]:
         """(device records, the brush each record belongs to, compact grab rows or None, compact grab
         and affine rows or None) of ``brushes`` with their centres where they are at ``time``."""
         records: list[Packed] = []

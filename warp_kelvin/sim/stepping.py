@@ -35,7 +35,7 @@ IMPLICIT_RELATIVE_TOLERANCE = {"float32": 1e-6, "float64": 1e-12}
 
 class Stepper:
     """Launches of one step: the plain-grab lane kernel for RK4 over segments of plain grabs, the
-    mixed lane kernel over segments of plain grabs and plain affine Kelvinlets, the general RK4,
+    mixed lane kernel over segments of plain grabs, plain affine Kelvinlets and compounds, the general RK4,
     Euler or implicit Euler kernel otherwise, run over vertex slices by ``runner``.
 
     Args:
@@ -79,11 +79,11 @@ class Stepper:
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_rk4_grabs(grabs, self.clock.array, slot, a[sl], b[sl], device=device))
         elif self.integrator is Integrator.RK4 and segment.mixed is not None and segment.active is None:
-            grab_rows, affine_rows = (segment.mixed[0],) * 3, (segment.mixed[1],) * 3
+            grab_rows, affine_rows, compound_rows = ((rows,) * 3 for rows in segment.mixed)
 
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
-                run(lambda sl: launch_rk4_mixed(grab_rows, affine_rows, self.clock.array, slot, a[sl], b[sl],
-                                                device=device))
+                run(lambda sl: launch_rk4_mixed(grab_rows, affine_rows, compound_rows, self.clock.array, slot, a[sl],
+                                                b[sl], device=device))
         else:
             kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
 
