@@ -249,9 +249,11 @@ def _figures(args: argparse.Namespace) -> int:
 
 
 def _farm(args: argparse.Namespace) -> int:
+    from ..io.writers import check_clips
     from .farm import bake_many, check_options, parse_sweep
 
     check_options(args.out_dir, args.workers, keys=("--out-dir", "--workers"))
+    check_clips(args.clips)
     try:
         import distributed
     except ImportError:
@@ -270,7 +272,7 @@ def _farm(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     try:
         rows = bake_many(args.scenes, out_dir=args.out_dir, client=client, force=args.force, workers=args.workers,
-                         sweeps=sweeps, progress=progress)
+                         sweeps=sweeps, progress=progress, clips=args.clips)
     except KeyboardInterrupt as err:
         written = getattr(err, "written", ())
         args.outcome = (f"shots written to {args.out_dir}: {', '.join(written)}; the others were not" if written
@@ -374,13 +376,16 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_argument("outdir")
     figures.add_argument("--only", help="comma-separated figure names")
     figures.set_defaults(run=_figures)
-    farm = sub.add_parser("farm", help="bake many shots on a Dask cluster (one task per shot)")
+    farm = sub.add_parser("farm", help="bake many shots on a Dask cluster (one task per shot; with --clips, "
+                                       "one per clip layer of a closed-form shot)")
     farm.add_argument("scenes", nargs="+", metavar="SCENE")
     where = farm.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
     where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     farm.add_argument("--out-dir", default=".", help="where <shot>.usdc files go (default: .)")
     farm.add_argument("--force", action="store_true", help="rebake shots whose output is up to date")
+    farm.add_argument("--clips", type=int, metavar="N",
+                      help="bake each shot as value clips of N frames; a closed-form shot as one task per clip layer")
     farm.add_argument("--sweep", action="append", metavar="KEY=V1,V2,...",
                       help="dotted scene key and values; repeat for a cartesian product")
     farm.add_argument("--json", help="also write the summary as JSON")

@@ -4,6 +4,13 @@ One task per shot (a scene file, optionally with swept overrides), each an idemp
 ``OUT_DIR/<shot>.usdc``: a shot whose output is up to date (it opens, records the same scene hash
 and frame range, and holds every frame of every mesh) is skipped. A failing shot (an unreadable
 scene included) is reported with its message and does not stop the others.
+
+With ``clips=N`` each shot is baked as value clips of N frames. A shot whose brushes are all closed
+form (any frame evaluates on its own) is split into chunk tasks, one per clip layer, that bake
+their layers in parallel into ``OUT_DIR/.<shot>.farm.clips`` (each under a temporary name, renamed
+when complete; a layer already up to date there or in ``<shot>.clips`` is skipped), and one last
+task that writes the manifest and renames the clip folder and the manifest into place
+(``io.bake.write_clip_manifest``). Any other shot is one task with clips.
 """
 
 import itertools
@@ -163,8 +170,9 @@ def _worker_device(requested: str) -> str | None:
     return None
 
 
-def up_to_date(path: str | Path, scene: "Scene") -> bool:
-    """True if ``path`` holds a complete bake of ``scene``; anything else is rebaked.
+def up_to_date(path: str | Path, scene: "Scene", *, clips: int | None = None) -> bool:
+    """True if ``path`` holds a complete bake of ``scene`` (with ``clips``, a complete clips bake of
+    that many frames per layer: see ``clips_up_to_date``); anything else is rebaked.
 
     Complete: the file opens, records the scene's hash and frame range, every mesh has its topology,
     its rest points and a sample of each animated attribute at every frame (normals wherever the
@@ -179,6 +187,8 @@ def up_to_date(path: str | Path, scene: "Scene") -> bool:
     import numpy as np
     from pxr import Sdf
 
+    if clips is not None:
+        return clips_up_to_date(path, scene, clips)
     if not Path(path).is_file():
         return False
     try:
@@ -203,7 +213,7 @@ def up_to_date(path: str | Path, scene: "Scene") -> bool:
             if not rest or bool(layer.GetAttributeAtPath(f"{prim}.normals")) != mesh.has_normals:
                 return False
             digest.update(np.asarray(rest.default, dtype=np.float32).tobytes())  # the writer's first
-            names = ("points", "extent", "normals", "velocities", "primvars:displacement")
+            names = ("points", "extent", "normals", "velocities", "primvars:displacement", "primvars:volumeRatio")
             sampled[mesh.name] = [Sdf.Path(f"{prim}.{name}") for name in names
                                   if name in ("points", "extent") or layer.GetAttributeAtPath(f"{prim}.{name}")]
             if any(list(layer.ListTimeSamplesForPath(p)) != frames for p in sampled[mesh.name]):
@@ -217,31 +227,311 @@ def up_to_date(path: str | Path, scene: "Scene") -> bool:
         return False
 
 
-def bake_shot(shot: Shot, out_dir: str | Path, *, force: bool) -> Row:
-    """Bake one shot; never raises: returns its summary row."""
-    from ..io.bake import bake
+# -- clips: one chunk task per clip layer, then the manifest ---------------------------------------------
+
+
+def staging_folder(output: str | Path) -> Path:
+    """``.<stem>.farm.clips`` beside ``output``: where the farm's chunk tasks put the clip layers they
+    bake until the manifest task moves them into ``<stem>.clips``; it outlives a killed run, so a
+    rerun reuses the layers that were finished."""
+    output = Path(output)
+    return output.with_name(f".{output.stem}.farm.clips")
+
+
+def clip_layer_up_to_date(path: str | Path, scene: "Scene", index: int, clips: int,
+                          whole: Any = None) -> str | None:
+    """The ``samples_sha256`` of ``path`` if it is a complete, intact clip layer ``index`` of the
+    farm's ``clips``-frame clips bake of ``scene`` (every frame of the scene), else None.
+
+    Complete: it opens, its own provenance (``customLayerData["warp_kelvin"]``) records the scene's
+    hash, the layer's frames, the bake's frames and ``frames_per_clip``; every mesh's prim holds
+    exactly the attributes the farm samples (points, extent, normals where the source had them), each
+    sampled at every frame of the layer; and those samples hash to the layer's recorded
+    ``samples_sha256``. ``whole`` (a hashlib object) is fed the samples as they are read. Never
+    raises for a broken file.
+    """
+    import hashlib
+
+    import numpy as np
+    from pxr import Sdf
+
+    from ..io.bake import clip_frames
+    from ..io.writers import sampled_attributes
+
+    frames = scene.frames
+    part = clip_frames(frames, clips, index)
+    if not Path(path).is_file() or len(part) == 0:
+        return None
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+        if not layer:
+            return None
+        record = dict(layer.customLayerData).get("warp_kelvin") or {}
+        if (record.get("scene_hash") != scene.hash or record.get("frames") != f"{part[0]}:{part[-1]}"
+                or record.get("bake_frames") != f"{frames[0]}:{frames[-1]}:{frames.step}"
+                or record.get("frames_per_clip") != clips or not record.get("samples_sha256")):
+            return None
+        times = [float(f) for f in part]
+        sampled = {}
+        for mesh in scene.meshes:
+            prim = layer.GetPrimAtPath(f"/World/{mesh.name}")
+            names = sampled_attributes(mesh)
+            if not prim or set(prim.attributes.keys()) != set(names):
+                return None
+            sampled[mesh.name] = [Sdf.Path(f"/World/{mesh.name}.{name}") for name in names]
+            if any(list(layer.ListTimeSamplesForPath(p)) != times for p in sampled[mesh.name]):
+                return None
+        digest = hashlib.sha256()
+        for frame in part:  # the writer's order: frame by frame, mesh by mesh
+            for mesh in scene.meshes:
+                for attr in sampled[mesh.name]:
+                    data = np.asarray(layer.QueryTimeSample(attr, frame), dtype=np.float32).tobytes()
+                    digest.update(data)
+                    if whole is not None:
+                        whole.update(data)
+        return digest.hexdigest() if digest.hexdigest() == record["samples_sha256"] else None
+    except Exception:  # pxr raises Tf.ErrorException (a RuntimeError) for a corrupt file, and others
+        return None
+
+
+def _clips_manifest(path: str | Path, scene: "Scene", clips: int) -> tuple[dict[str, Any], Any] | None:
+    """(the provenance record, a hashlib object fed the rest points) if ``path`` is a manifest of the
+    farm's ``clips``-frame bake of ``scene`` — its hash, time range and ``frames_per_clip``, every
+    mesh's topology and rest points, normals where the source had them, value-clip metadata naming
+    exactly the bake's layers in ``<stem>.clips`` (relative paths), and a clip manifest there
+    declaring exactly the sampled attributes — else None. Says nothing about the layers' samples."""
+    import hashlib
+
+    import numpy as np
+    from pxr import Sdf
+
+    from ..io.writers import clip_file_name, clip_folder, sampled_attributes
+
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+        if not layer:
+            return None
+        record = dict(layer.customLayerData).get("warp_kelvin") or {}
+        frames = scene.frames
+        if (record.get("scene_hash") != scene.hash or layer.startTimeCode != frames[0]
+                or layer.endTimeCode != frames[-1] or record.get("frames_per_clip") != clips
+                or not record.get("samples_sha256")):
+            return None
+        folder = f"./{clip_folder(path).name}"
+        firsts = list(frames[::clips])
+        active = [(float(f), float(k)) for k, f in enumerate(firsts)]
+        assets = [f"{folder}/{clip_file_name(path.stem, f, frames, path.suffix)}" for f in firsts]
+        manifest_name = f"{path.stem}.manifest{path.suffix}"
+        manifest = Sdf.Layer.OpenAsAnonymous(str(clip_folder(path) / manifest_name))
+        if not manifest:
+            return None
+        digest = hashlib.sha256()
+        for mesh in scene.meshes:
+            prim = f"/World/{mesh.name}"
+            for name, expected in (("faceVertexCounts", mesh.face_vertex_counts),
+                                   ("faceVertexIndices", mesh.face_vertex_indices)):
+                attr = layer.GetAttributeAtPath(f"{prim}.{name}")
+                if not attr or not np.array_equal(np.asarray(attr.default), expected):
+                    return None
+            rest = layer.GetAttributeAtPath(f"{prim}.primvars:rest")
+            if not rest or bool(layer.GetAttributeAtPath(f"{prim}.normals")) != mesh.has_normals:
+                return None
+            digest.update(np.asarray(rest.default, dtype=np.float32).tobytes())  # the writer's first
+            info = dict(layer.GetPrimAtPath(prim).GetInfo("clips") or {}).get("default") or {}
+            if ([a.path for a in info.get("assetPaths", [])] != assets
+                    or [tuple(v) for v in info.get("active", [])] != active
+                    or info.get("primPath") != prim
+                    or getattr(info.get("manifestAssetPath"), "path", None) != f"{folder}/{manifest_name}"):
+                return None
+            declared = manifest.GetPrimAtPath(prim)
+            if not declared or set(declared.attributes.keys()) != set(sampled_attributes(mesh)):
+                return None
+        return record, digest
+    except Exception:  # a corrupt file, as in up_to_date
+        return None
+
+
+def clips_up_to_date(path: str | Path, scene: "Scene", clips: int, digests: Sequence[str] | None = None) -> bool:
+    """True if ``path`` is a complete clips bake of ``scene`` in layers of ``clips`` frames, as the
+    farm writes it; anything else is rebaked. Never raises for a broken file.
+
+    The manifest must describe the bake (``_clips_manifest``) and every layer in ``<stem>.clips`` be
+    complete and intact (``clip_layer_up_to_date``); then its ``samples_sha256`` must match: for a
+    chunked bake (``samples_sha256_of = "clip layers"``) the SHA-256 of the rest points and the
+    layers' own digests, for a one-process bake the digest of every sample (the one-file bake's).
+    ``digests``: the layers' digests, already checked (the farm's chunk tasks check their own
+    layers); a one-process bake's manifest is then not up to date (its digest would need every
+    sample read again: the farm writes its own manifest over the same layers instead).
+    """
+    from ..io.bake import clip_count, clip_frames
+    from ..io.writers import clip_file_name, clip_folder
+
+    checked = _clips_manifest(path, scene, clips)
+    if checked is None:
+        return False
+    record, digest = checked
+    chained = record.get("samples_sha256_of") == "clip layers"
+    frames = scene.frames
+    if digests is None:
+        whole = None if chained else digest.copy()
+        found = []
+        for index in range(clip_count(frames, clips)):
+            name = clip_file_name(Path(path).stem, clip_frames(frames, clips, index)[0], frames, Path(path).suffix)
+            layer_digest = clip_layer_up_to_date(clip_folder(path) / name, scene, index, clips, whole)
+            if layer_digest is None:
+                return False
+            found.append(layer_digest)
+        if whole is not None:
+            return bool(whole.hexdigest() == record["samples_sha256"])
+        digests = found
+    elif not chained:
+        return False
+    for layer_digest in digests:
+        digest.update(layer_digest.encode("ascii"))
+    return bool(digest.hexdigest() == record["samples_sha256"])
+
+
+def _shot_scene(shot: Shot) -> "Scene":
+    """The shot's scene: its file with the shot's overrides, named after the shot."""
     from ..scene.scene import Scene
+
+    data = read_toml(shot.scene)
+    for key, value in shot.overrides:
+        apply_override(data, key, value)
+    data.setdefault("scene", {})["name"] = shot.name
+    return Scene.from_dict(data, file=Path(shot.scene))
+
+
+def _error(err: Exception) -> str:
+    return f"{type(err).__name__}: {err}" if not isinstance(err, SceneError) else str(err)
+
+
+def frame_independent(scene: "Scene") -> bool:
+    """Every brush is a closed-form dynamic brush (``Run(scene).closed_form``, without making a Run):
+    any frame evaluates on its own, so clip layers can be baked apart."""
+    from ..sim.closed_form import closed_form_brushes
+
+    return len(closed_form_brushes(scene.brushes)) == len(scene.brushes)
+
+
+def bake_shot(shot: Shot, out_dir: str | Path, *, force: bool, clips: int | None = None) -> Row:
+    """Bake one shot; never raises: returns its summary row. With ``clips``, a frame-independent
+    shot is not baked here: its row has status ``chunked`` and ``chunks``, the frames of each
+    clip layer, for ``bake_chunk`` and ``finish_chunks``."""
+    from ..io.bake import bake, clip_count, clip_frames
 
     started = time.perf_counter()
     out = Path(out_dir) / f"{shot.name}.usdc"
     row: Row = {"shot": shot.name, "status": "failed", "vertices": None, "frames": None, "seconds": 0.0,
-           "output": str(out), "error": None}
+                "output": str(out), "error": None, "chunks": None}
     try:
-        data = read_toml(shot.scene)
-        for key, value in shot.overrides:
-            apply_override(data, key, value)
-        data.setdefault("scene", {})["name"] = shot.name
-        scene = Scene.from_dict(data, file=Path(shot.scene))
+        scene = _shot_scene(shot)
         row["vertices"], row["frames"] = scene.vertex_count, len(scene.frames)
-        if not force and up_to_date(out, scene):
+        if clips is not None and frame_independent(scene):
+            parts = [clip_frames(scene.frames, clips, k) for k in range(clip_count(scene.frames, clips))]
+            row["status"], row["chunks"] = "chunked", [[part[0], part[-1]] for part in parts]
+        elif not force and up_to_date(out, scene, clips=clips):
             row["status"] = "skipped"
         else:
-            bake(scene, out, device=_worker_device(scene.settings.device))
+            bake(scene, out, device=_worker_device(scene.settings.device), clips=clips)
             row["status"] = "baked"
     except Exception as err:  # a failing shot is reported, not raised: the others go on
-        row["error"] = f"{type(err).__name__}: {err}" if not isinstance(err, SceneError) else str(err)
+        row["error"] = _error(err)
     row["seconds"] = time.perf_counter() - started
     return row
+
+
+def bake_chunk(shot: Shot, out_dir: str | Path, index: int, *, clips: int, force: bool) -> Row:
+    """Bake clip layer ``index`` of a chunked shot into its staging folder, unless a complete,
+    up-to-date copy of it is in ``<shot>.clips`` or the staging folder already (and not ``force``).
+    Never raises: returns the chunk's row (index, frames, status, layer, samples_sha256, seconds, error)."""
+    from ..io.bake import bake_clip, clip_frames
+    from ..io.writers import clip_file_name, clip_folder
+
+    started = time.perf_counter()
+    out = Path(out_dir) / f"{shot.name}.usdc"
+    chunk: Row = {"index": index, "frames": None, "status": "failed", "layer": None, "samples_sha256": None,
+                  "seconds": 0.0, "error": None}
+    try:
+        scene = _shot_scene(shot)
+        part = clip_frames(scene.frames, clips, index)
+        chunk["frames"] = [part[0], part[-1]]
+        name = clip_file_name(out.stem, part[0], scene.frames, out.suffix)
+        found = None
+        for folder in (() if force else (clip_folder(out), staging_folder(out))):
+            digest = clip_layer_up_to_date(folder / name, scene, index, clips)
+            if digest is not None:
+                found = {"status": "skipped", "layer": str(folder / name), "samples_sha256": digest}
+                break
+        if found is None:
+            result = bake_clip(scene, out, index, clips=clips, into=staging_folder(out),
+                               device=_worker_device(scene.settings.device))
+            found = {"status": "baked", "layer": result["layer"], "samples_sha256": result["samples_sha256"]}
+        chunk.update(found)
+    except Exception as err:
+        chunk["error"] = _error(err)
+    chunk["seconds"] = time.perf_counter() - started
+    return chunk
+
+
+def finish_chunks(shot: Shot, out_dir: str | Path, chunks: Sequence[Row], *, clips: int, force: bool,
+                  planned: float = 0.0) -> Row:
+    """The last task of a chunked shot: unless every layer is in ``<shot>.clips`` and the manifest there
+    is up to date (and not ``force``), write the manifest over the chunks' layers and put them in
+    place (``write_clip_manifest``); then empty the staging folder. Never raises: returns the shot's
+    row, with ``chunks`` and ``seconds`` summed over its tasks (``planned``: the planning task's)."""
+    from ..io.bake import write_clip_manifest
+    from ..io.writers import clip_folder
+
+    started = time.perf_counter()
+    out = Path(out_dir) / f"{shot.name}.usdc"
+    row: Row = {"shot": shot.name, "status": "failed", "vertices": None, "frames": None, "seconds": 0.0,
+                "output": str(out), "error": None, "chunks": list(chunks)}
+    failed = [c for c in chunks if c["status"] == "failed"]
+    if failed:  # no manifest: the finished layers stay staged for the next run
+        first = failed[0]
+        more = f" (and {len(failed) - 1} more chunks)" if len(failed) > 1 else ""
+        frames = f"frames {first['frames'][0]}–{first['frames'][1]}" if first["frames"] else "its frames unknown"
+        row["error"] = f"chunk {first['index']} ({frames}) failed{more}: {first['error']}"
+        row["seconds"] = planned + sum(c["seconds"] for c in chunks)
+        return row
+    try:
+        scene = _shot_scene(shot)
+        row["vertices"], row["frames"] = scene.vertex_count, len(scene.frames)
+        in_place = all(Path(c["layer"]).parent == clip_folder(out) for c in chunks)
+        if (not force and in_place and all(c["status"] == "skipped" for c in chunks)
+                and clips_up_to_date(out, scene, clips, [c["samples_sha256"] for c in chunks])):
+            row["status"] = "skipped"
+        else:
+            write_clip_manifest(scene, out, [c["layer"] for c in chunks], clips=clips)
+            row["status"] = "baked"
+        _empty_staging(out)
+    except Exception as err:
+        row["error"] = _error(err)
+    row["seconds"] = planned + sum(c["seconds"] for c in chunks) + time.perf_counter() - started
+    return row
+
+
+def _empty_staging(output: Path) -> None:
+    """Remove the staging folder's leftover clip layers (all moved or stale once a manifest is in
+    place) and dead chunks' temporary folders; the folder goes when nothing else is in it."""
+    import contextlib
+
+    from ..io.bake import remove_stale_layer_temps
+
+    folder = staging_folder(output)
+    if not folder.is_dir() or folder.is_symlink():
+        return
+    layers = re.compile(rf"{re.escape(output.stem)}\.-?\d+{re.escape(output.suffix)}")
+    for path in folder.iterdir():
+        if layers.fullmatch(path.name) and path.is_file() and not path.is_symlink():
+            path.unlink()
+    remove_stale_layer_temps(folder)
+    with contextlib.suppress(OSError):
+        folder.rmdir()
 
 
 if TYPE_CHECKING:
@@ -276,7 +566,7 @@ def warm_kernels() -> None:
 
 def bake_many(scenes: Iterable[str | Path], *, out_dir: str | Path, client: "Client | None" = None, force: bool = False,
               workers: int | None = None, sweeps: Sequence[Sweep] = (),
-              progress: Callable[[Row], object] | None = None) -> list[Row]:
+              progress: Callable[[Row], object] | None = None, clips: int | None = None) -> list[Row]:
     """Bake every shot of ``scenes`` (paths) × ``sweeps`` on a Dask cluster.
 
     Args:
@@ -287,16 +577,25 @@ def bake_many(scenes: Iterable[str | Path], *, out_dir: str | Path, client: "Cli
         force: rebake shots whose output is up to date (see ``up_to_date``).
         sweeps: ``[(dotted key, [values])]``: each scene becomes the cartesian product of variants.
         progress: optional ``callable(row)`` called as each shot finishes.
+        clips: bake every shot as value clips of this many frames (``bake(..., clips=N)``): a shot
+            whose brushes are all closed form as one chunk task per clip layer, in parallel, and a
+            last task that writes the manifest; any other shot as one task.
 
     Returns:
-        list of summary rows (shot, status, vertices, frames, seconds, output, error), in shot order.
+        list of summary rows (shot, status, vertices, frames, seconds, output, error, chunks), in
+        shot order. ``chunks`` is None for a shot baked in one task, else one row per clip layer
+        (index, frames, status, layer, samples_sha256, seconds, error); a chunked shot's
+        ``seconds`` is the sum over its tasks.
 
     Raises:
-        SceneError: ``workers`` below 1, ``out_dir`` a file, a sweep path a scene lacks.
+        SceneError: ``workers`` below 1, ``out_dir`` a file, ``clips`` below 1, a sweep path a scene lacks.
         Interrupted: (a KeyboardInterrupt) Ctrl-C; its ``written`` names the shots written so far.
     """
+    from ..io.writers import check_clips
+
     distributed = _distributed()
     check_options(out_dir, workers)
+    check_clips(clips)
     shots = expand(scenes, sweeps)
     try:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
@@ -312,10 +611,22 @@ def bake_many(scenes: Iterable[str | Path], *, out_dir: str | Path, client: "Cli
                                                processes=True, dashboard_address=":0")
             client = distributed.Client(cluster)
         client.register_plugin(WarmWarp(), name=WarmWarp.name)
-        futures = [client.submit(bake_shot, shot, str(out_dir), force=force, key=f"shot-{i}-{shot.name}",
-                                 pure=False) for i, shot in enumerate(shots)]
-        for future in distributed.as_completed(futures):
+        futures = [client.submit(bake_shot, shot, str(out_dir), force=force, clips=clips,
+                                 key=f"shot-{i}-{shot.name}", pure=False) for i, shot in enumerate(shots)]
+        index = {shot.name: i for i, shot in enumerate(shots)}
+        done = distributed.as_completed(futures)
+        for future in done:
             row = future.result()
+            if row["status"] == "chunked":  # its chunks now, in parallel, and the manifest after them
+                i = index[row["shot"]]
+                chunks = [client.submit(bake_chunk, shots[i], str(out_dir), k, clips=clips, force=force,
+                                        key=f"chunk-{i}-{k}-{shots[i].name}", pure=False)
+                          for k in range(len(row["chunks"]))]
+                last = client.submit(finish_chunks, shots[i], str(out_dir), chunks, clips=clips, force=force,
+                                     planned=row["seconds"], key=f"clips-{i}-{shots[i].name}", pure=False)
+                futures += [*chunks, last]
+                done.add(last)
+                continue
             rows[row["shot"]] = row
             if progress is not None:
                 progress(row)
@@ -368,8 +679,11 @@ def _remove_orphans(out_dir: str | Path, shots: Sequence[Shot]) -> None:
 
     Live temporary files (another farm's, or a bake's, into the same folder) are kept.
     """
-    from ..io.bake import remove_stale_temps
+    from ..io.bake import remove_stale_layer_temps, remove_stale_temps
 
     for shot in shots:
         if is_plain_name(shot.name):
             remove_stale_temps(Path(out_dir) / f"{shot.name}.usdc")
+            staging = staging_folder(Path(out_dir) / f"{shot.name}.usdc")
+            if staging.is_dir() and not staging.is_symlink():
+                remove_stale_layer_temps(staging)

@@ -13,7 +13,7 @@ import socket
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -24,7 +24,7 @@ from ..errors import SceneError
 from ..scene.limits import check_bake, check_finite_frame, estimate
 from ..scene.meshes import PACKAGE_PATH, package_folder
 from ..scene.timeline import Run
-from .writers import Writer, WriterUSD, check_clips, clip_folder, mesh_paths
+from .writers import Writer, WriterUSD, check_clips, clip_file_name, clip_folder, mesh_paths, sampled_attributes
 
 if TYPE_CHECKING:
     from ..scene.scene import Scene
@@ -500,6 +500,203 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         "precision": precision,
         "pin_residuals": dict(run.simulator.pin_residuals),
     }
+
+
+def clip_count(frames: range, clips: int) -> int:
+    """How many clip layers a ``clips=N`` bake of ``frames`` writes."""
+    return -(-len(frames) // clips)
+
+
+def clip_frames(frames: range, clips: int, index: int) -> range:
+    """The frames of the ``index``-th clip layer of a ``clips=N`` bake of ``frames``."""
+    return frames[index * clips:(index + 1) * clips]
+
+
+def bake_clip(scene: "Scene", output: str | Path, index: int, *, clips: int, into: str | Path | None = None,
+              frames: range | None = None, device: str | wp.Device | None = None, velocities: bool = False,
+              displacement_primvar: bool = False, volume_primvar: bool = False, normals: bool = True,
+              limits: bool = True, progress: Callable[[int, int], object] | None = None) -> dict[str, Any]:
+    """Bake one clip layer of a clips bake: the ``index``-th layer (frames
+    ``frames[index·clips : (index+1)·clips]``) of ``bake(scene, output, clips=clips, frames=frames)``,
+    the very file that bake writes (same name, samples and provenance), into the folder ``into``
+    (default: the output's clip folder ``<stem>.clips``; created) under a temporary name renamed when
+    complete. A failure or an interruption leaves no partial layer. Once every layer is baked,
+    ``write_clip_manifest`` writes the manifest and puts them in place.
+
+    Where every brush is a closed-form dynamic brush (``Run.closed_form``) only the layer's frames
+    are evaluated, bit for bit as in the whole bake; otherwise the simulation runs every frame from
+    frame_start up to the layer's last (correct, but layer k costs k + 1 layers' work).
+
+    Args:
+        scene, output, clips, frames, device, velocities, displacement_primvar, volume_primvar,
+        normals, limits, progress: as for ``bake`` (the limits are checked for the layer's frames).
+        index: which layer, 0 … ``clip_count(frames, clips)`` − 1.
+        into: the folder the finished layer is renamed into.
+
+    Raises:
+        SceneError: bad output, clips, frames or index, or over a limit; nothing is written.
+
+    Returns:
+        dict: layer (its path), frames (its first and last), samples_sha256 (its own digest, also in
+        its ``customLayerData``), seconds, device.
+    """
+    check_clips(clips)
+    frames = scene.frames if frames is None else _check_frames(frames, scene)
+    count = clip_count(frames, clips)
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < count:
+        raise SceneError("no such clip layer", key="index", value=index, allowed=f"0 … {count - 1}")
+    output = _check_output(output, scene, overlay=False)
+    _check_clip_folder(output, scene, clips)
+    mesh_paths(scene)
+    part = clip_frames(frames, clips, index)
+    if limits:
+        check_bake(scene, estimate(scene, part, device=device or scene.settings.device, velocities=velocities,
+                                   normals=normals, displacement=displacement_primvar, clips=clips,
+                                   volume=volume_primvar), output)
+    folder = clip_folder(output) if into is None else Path(into)
+    folder.mkdir(exist_ok=True)
+    layer = folder / clip_file_name(output.stem, part[0], frames, output.suffix)
+    remove_stale_temps(layer)
+    private = _token_path(temp_path(layer), layer, "tmp.clips")  # the writer's own folder, renamed out of
+    started = time.perf_counter()
+    run = Run(scene, device=device, probe_spacing=probe_spacing(scene) if volume_primvar else None)
+    try:
+        writer = WriterUSD(None, scene, frames=frames,
+                           provenance=scene.provenance(device=run.device, precision=scene.settings.precision),
+                           normals=normals, displacement=displacement_primvar, volume=volume_primvar, clips=clips,
+                           target=output, clips_into=private)
+        _write_frames(run, part, writer, velocities=velocities, progress=progress,
+                      clock={"kernels": 0.0, "usd": 0.0})
+        writer.close()
+        (written,) = writer.clip_layers
+        os.replace(written["path"], layer)
+        private.rmdir()
+    except BaseException as err:
+        shutil.rmtree(private, ignore_errors=True)
+        failure = _file_system_error(err, layer)
+        if failure is not None:
+            raise failure from None
+        raise
+    wp.synchronize_device(run.device)
+    return {"layer": str(layer), "frames": [part[0], part[-1]], "samples_sha256": written["samples_sha256"],
+            "seconds": time.perf_counter() - started, "device": str(run.device)}
+
+
+def write_clip_manifest(scene: "Scene", output: str | Path, layers: Sequence[str | Path], *, clips: int,
+                        frames: range | None = None, rest: bool = True, normals: bool = True, velocities: bool = False,
+                        displacement_primvar: bool = False, volume_primvar: bool = False,
+                        on_written: Callable[[Path], object] | None = None) -> dict[str, Any]:
+    """Finish a clips bake whose layers were baked apart (``bake_clip``): write the manifest of
+    ``bake(scene, output, clips=clips, frames=frames)`` and put it and the layers in place.
+
+    ``layers`` are the paths of every layer, in frame order, on the output's file system. The new
+    clip folder is assembled as a temporary folder beside the output — layers from elsewhere moved in,
+    layers already in the output's clip folder hard-linked (copied where there are no hard links),
+    so the earlier output stays whole meanwhile — and renamed into place, then the manifest, as a
+    bake commits (a reader never sees a manifest naming a layer that is not there). A failure
+    removes what it wrote and moves the layers back. The manifest is the one-process bake's except
+    for ``samples_sha256``, which is over the layers' own digests (``WriterUSD.close_from_clips``).
+    The options must be the ones the layers were baked with.
+
+    Raises:
+        SceneError: bad output, clips or frames; a layer missing, or not that bake's layer (its name,
+            or its recorded scene, frames or clip size); nothing is written.
+
+    Returns:
+        dict: output, scene, scene_hash, frames (first and last), step, layers, device, seconds.
+    """
+    from pxr import Sdf
+
+    started = time.perf_counter()
+    check_clips(clips)
+    frames = scene.frames if frames is None else _check_frames(frames, scene)
+    output = _check_output(output, scene, overlay=False)
+    _check_clip_folder(output, scene, clips)
+    mesh_paths(scene)
+    paths = [Path(p) for p in layers]
+    count = clip_count(frames, clips)
+    if len(paths) != count:
+        raise SceneError(f"a bake of {len(frames)} frames in clips of {clips} has {count} clip layers",
+                         key="layers", value=len(paths), allowed=f"{count} layer paths, in frame order")
+    expected = {m.name: sampled_attributes(m, normals=normals, velocities=velocities,
+                                           displacement=displacement_primvar, volume=volume_primvar)
+                for m in scene.meshes}
+    records = []
+    for index, path in enumerate(paths):
+        part = clip_frames(frames, clips, index)
+        name = clip_file_name(output.stem, part[0], frames, output.suffix)
+        layer = Sdf.Layer.OpenAsAnonymous(str(path)) if path.is_file() else None
+        record = dict(dict(layer.customLayerData).get("warp_kelvin") or {}) if layer else {}
+        prims = {mesh: layer.GetPrimAtPath(f"/World/{mesh}") if layer else None for mesh in expected}
+        ours = (path.name == name and record.get("scene_hash") == scene.hash
+                and record.get("frames") == f"{part[0]}:{part[-1]}"
+                and record.get("bake_frames") == f"{frames[0]}:{frames[-1]}:{frames.step}"
+                and record.get("frames_per_clip") == clips and bool(record.get("samples_sha256"))
+                and all(prim and set(prim.attributes.keys()) == set(expected[mesh]) for mesh, prim in prims.items()))
+        if not ours:
+            raise SceneError(f"{path} is not clip layer {index} ({name}) of this bake", key="layers",
+                             value=str(path), allowed="the layers bake_clip wrote for this scene, frames and clips")
+        records.append({"frames": [part[0], part[-1]], "samples_sha256": record["samples_sha256"],
+                        "device": record.get("device")})
+        del layer, prims
+    devices = sorted({str(r["device"]) for r in records})
+    remove_stale_temps(output)
+    tmp = temp_path(output)
+    clips_tmp = _token_path(tmp, output, "tmp.clips")
+    final = clip_folder(output).absolute()
+    moved: list[tuple[Path, Path]] = []
+    try:
+        clips_tmp.mkdir()
+        for path in paths:
+            target = clips_tmp / path.name
+            if path.absolute().parent == final:  # the earlier output's: it keeps them until the rename
+                try:
+                    os.link(path, target)
+                except OSError:
+                    shutil.copy2(path, target)
+            else:
+                try:
+                    os.replace(path, target)
+                    moved.append((path, target))
+                except OSError:  # another file system
+                    shutil.copy2(path, target)
+        usd = WriterUSD(tmp, scene, frames=frames, provenance=scene.provenance(device=", ".join(devices),
+                                                                               precision=scene.settings.precision),
+                        rest=rest, normals=normals, displacement=displacement_primvar, volume=volume_primvar,
+                        clips=clips, target=output, clips_into=clips_tmp)
+        usd.close_from_clips(records, velocities=velocities)
+        del usd
+        with _signals_held():
+            _commit(output, tmp, clips_tmp, None)
+            moved = []  # they are in place
+            if on_written is not None:
+                on_written(output)
+    except BaseException as err:
+        for back, there in reversed(moved):
+            with contextlib.suppress(OSError):
+                os.replace(there, back)
+        tmp.unlink(missing_ok=True)
+        shutil.rmtree(clips_tmp, ignore_errors=True)
+        failure = _file_system_error(err, output)
+        if failure is not None:
+            raise failure from None
+        raise
+    return {"output": str(output), "scene": scene.name, "scene_hash": scene.hash, "frames": [frames[0], frames[-1]],
+            "step": frames.step, "layers": count, "device": ", ".join(devices),
+            "seconds": time.perf_counter() - started}
+
+
+def remove_stale_layer_temps(folder: str | Path) -> list[Path]:
+    """Remove the temporary folders ``bake_clip`` left in ``folder`` (``.<layer>.<pid>@<host>.<random>.tmp.clips``)
+    whose owner, a process of this host, is gone; a live bake's are kept. Returns the removed paths."""
+    name = re.compile(r"\..+\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{12}\.tmp\.clips")
+    removed = []
+    for path in Path(folder).glob(".*.tmp.clips"):
+        match = name.fullmatch(path.name)
+        if match and match.group(2) == HOST and not _alive(int(match.group(1))) and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
 
 
 def probe_spacing(scene: "Scene") -> float:

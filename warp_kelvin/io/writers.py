@@ -6,6 +6,7 @@ them.
 """
 
 import hashlib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -23,6 +24,8 @@ if TYPE_CHECKING:
 # file with the square of the frame count (74 vertices, 16k frames: 106 MiB instead of 14.5).
 SAVE_INDEX_RATIO = 4
 INDEX_BYTES_PER_SAMPLE = 16
+# What a clip layer records of the bake's provenance, beside its own frames and samples_sha256.
+CLIP_PROVENANCE = ("package", "version", "warp", "device", "precision", "scene_hash")
 
 
 def check_clips(clips: object) -> None:
@@ -43,6 +46,15 @@ def clip_file_name(stem: str, frame: int, frames: range, suffix: str) -> str:
     least 4 digits) so the names sort in frame order: ``shot.0001.usdc``, ``shot.-012.usdc``."""
     width = max(4, len(str(abs(frames[0]))), len(str(abs(frames[-1]))))
     return f"{stem}.{'-' if frame < 0 else ''}{abs(frame):0{width}d}{suffix}"
+
+
+def sampled_attributes(mesh: MeshData, *, normals: bool = True, velocities: bool = False, displacement: bool = False,
+                       volume: bool = False) -> list[str]:
+    """The attributes a ``WriterUSD`` samples for ``mesh`` at every frame, in its order (the order
+    ``samples_sha256`` hashes them in): points, extent, normals (where the source had normals),
+    velocities, primvars:displacement, primvars:volumeRatio."""
+    return (["points", "extent"] + ["normals"] * (mesh.has_normals and normals) + ["velocities"] * velocities
+            + ["primvars:displacement"] * displacement + ["primvars:volumeRatio"] * volume)
 
 
 def mesh_paths(scene: "Scene", *, keep_paths: bool = False) -> dict[str, str]:
@@ -132,9 +144,20 @@ class WriterUSD:
     ``<stem>.clips/<stem>.<first frame><suffix>`` beside ``target``, with a clip manifest
     ``<stem>.clips/<stem>.manifest<suffix>`` declaring the sampled attributes; every mesh prim
     carries the ``Usd.ClipsAPI`` metadata (asset paths relative to ``target``, ``./<stem>.clips/…``).
+    Every clip layer records its own provenance in its ``customLayerData["warp_kelvin"]``: the
+    package and Warp versions, device, precision, ``scene_hash``, its ``frames`` (``"A:B"``, its
+    first and last), the whole bake's ``bake_frames`` (``"A:B:S"``), ``frames_per_clip`` and its own
+    ``samples_sha256`` (its samples in the writer's order and bytes, the rest points left out), so
+    a layer baked apart can be checked and reused on its own.
+
+    Two more ways to use ``clips`` serve a bake split into chunks (the farm's): with ``path=None``
+    the writer writes clip layers only (no manifest stage: give it the frames of whole layers,
+    ``close`` ends the last one; ``clip_layers`` lists what it wrote); and ``close_from_clips``
+    writes the manifest of a writer given no frames from clip layers written that way.
 
     Args:
-        path: file to create (must not exist; ``.usd``, ``.usda`` or ``.usdc``).
+        path: file to create (must not exist; ``.usd``, ``.usda`` or ``.usdc``); None (with
+            ``clips`` and ``target``): write the clip layers only.
         scene: the ``Scene``.
         frames: the frames that will be written (``range``, any step), for the stage's time range
             (its first and last frame).
@@ -168,29 +191,36 @@ class WriterUSD:
             is None after that ``close``.
     """
 
-    def __init__(self, path: str | Path, scene: "Scene", *, frames: range, provenance: dict[str, Any],
+    def __init__(self, path: str | Path | None, scene: "Scene", *, frames: range, provenance: dict[str, Any],
                  overlay: bool = False, save_every: int = 32, rest: bool = True, displacement: bool = False,
                  normals: bool = True, volume: bool = False, clips: int | None = None, target: str | Path | None = None,
                  clips_into: str | Path | None = None, keep_paths: bool = False, sublayer: str | None = None) -> None:
         from pxr import Sdf, Usd, UsdGeom
 
         check_clips(clips)
+        if path is None and (clips is None or target is None or overlay):
+            raise ValueError("a writer of clip layers only (path=None) needs clips and target, and no overlay")
         self._Usd, self._UsdGeom, self._Sdf = Usd, UsdGeom, Sdf
         self.scene = scene
         self.overlay = overlay
         self.save_every = save_every
         self.rest, self.displacement, self.normals, self.volume = rest, displacement, normals, volume
         self.clips = clips
-        self._target = Path(target if target is not None else path)
+        self._target = Path(target if target is not None else path)  # type: ignore[arg-type]  # one is given
         self._clips_into = Path(clips_into) if clips_into is not None else clip_folder(self._target)
         self._frames = frames
         self._clip_stage: Any = None  # the clip layer being written (a Usd.Stage), with clips
         self._clip_frames = 0  # frames in it so far
         self._clip_layers: list[tuple[int, str]] = []  # (first frame, file name) of every clip layer
+        self.clip_layers: list[dict[str, Any]] = []  # path, frames, samples_sha256 of every clip layer saved
+        self._clip_digest: Any = None  # the samples of the clip layer being written (hashlib)
+        self._clip_last = 0  # the last frame in it so far
+        self._provenance = provenance
+        self._layers_only = path is None
         self._clip_attrs: dict[tuple[str, str], Any] = {}  # (prim path, attribute) -> Usd.Attribute in the clip
         self._sampled: dict[str, dict[str, Any]] = {}  # prim path -> attribute name -> Sdf value type
         self._final_sublayer: str | None = None  # the overlay's sublayer path, put in at close
-        self.stage = Usd.Stage.CreateNew(str(path))
+        self.stage = Usd.Stage.CreateInMemory() if path is None else Usd.Stage.CreateNew(str(path))
         if self.stage is None:
             raise OSError(f"cannot create {path}")
         self._frames_since_save = 0
@@ -209,6 +239,7 @@ class WriterUSD:
         self._meshes: dict[str, tuple[Any, np.ndarray | None]] = {}  # name -> (UsdGeom.Mesh, to local)
         self._rest: dict[str, np.ndarray] = {}  # name -> rest points in the output's space (float64)
         if overlay:
+            assert path is not None  # refused above
             self._open_overlay(path, sublayer)
         else:
             UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y if scene.settings.up_axis == "Y" else UsdGeom.Tokens.z)
@@ -233,7 +264,7 @@ class WriterUSD:
         usd_mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_counts.astype(np.int32)))
         usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(mesh.face_vertex_indices.astype(np.int32)))
         usd_mesh.CreateSubdivisionSchemeAttr(mesh.subdivision_scheme)
-        if mesh.source is not None:
+        if mesh.source is not None and not self._layers_only:  # carried values are the manifest's, never sampled
             from .usd_attributes import carry_from_source
 
             looks = f"{self._Sdf.Path(prim_path).GetPrefixes()[0]}/Looks"  # /World/Looks unless kept elsewhere
@@ -290,6 +321,7 @@ class WriterUSD:
         self._time = self._Usd.TimeCode(frame)
         if self.clips is not None and self._clip_stage is None:
             self._start_clip(frame)
+        self._clip_last = frame
 
     def _start_clip(self, frame: int) -> None:
         """Open the next clip layer, named after its first frame."""
@@ -301,13 +333,46 @@ class WriterUSD:
         self._clip_layers.append((frame, name))
         self._clip_frames = 0
         self._clip_attrs = {}
+        self._clip_digest = hashlib.sha256()
         self._samples = self._unsaved_bytes = self._frames_since_save = 0  # a new layer, a new index
 
     def _end_clip(self) -> None:
-        """Save the clip layer being written and let it go."""
+        """Record the clip layer's own provenance in it, save it and let it go."""
+        first, name = self._clip_layers[-1]
+        record = {key: self._provenance[key] for key in CLIP_PROVENANCE if key in self._provenance}
+        record |= {"frames": f"{first}:{self._clip_last}",  # inclusive, as --frames A:B:S writes them
+                   "bake_frames": f"{self._frames[0]}:{self._frames[-1]}:{self._frames.step}",
+                   "frames_per_clip": self.clips, "samples_sha256": self._clip_digest.hexdigest()}
+        layer = self._clip_stage.GetRootLayer()
+        data = dict(layer.customLayerData)
+        data["warp_kelvin"] = record
+        layer.customLayerData = data
         self._clip_stage.Save()
         self._clip_stage = None
         self._clip_attrs = {}
+        self._clip_digest = None
+        self.clip_layers.append({"path": str(self._clips_into / name), "frames": [first, self._clip_last],
+                                 "samples_sha256": record["samples_sha256"]})
+
+    def _hash(self, data: bytes) -> None:
+        """Add sampled bytes to the bake's digest and to the current clip layer's."""
+        self._digest.update(data)
+        if self._clip_digest is not None:
+            self._clip_digest.update(data)
+
+    def _declare(self, mesh: MeshData, usd_mesh: Any, *, velocities: bool) -> list[str]:
+        """The attributes sampled for ``mesh`` each frame, in the writer's (and ``samples_sha256``'s)
+        order; authors the stage's part of them (the interpolation of the normals and primvars)."""
+        UsdGeom, Sdf = self._UsdGeom, self._Sdf
+        names = sampled_attributes(mesh, normals=self.normals, velocities=velocities, displacement=self.displacement,
+                                   volume=self.volume)
+        if "normals" in names:
+            usd_mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)  # metadata: on the stage itself
+        for name in names:
+            if name.startswith("primvars:"):
+                UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
+                    name.removeprefix("primvars:"), Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
+        return names
 
     def _sample_attr(self, usd_mesh: Any, name: str) -> Any:
         """The attribute that takes the current frame's sample of ``name``: the stage's own, or (with
@@ -339,6 +404,8 @@ class WriterUSD:
         from pxr import Vt
 
         usd_mesh, to_local = self._meshes[mesh.name]
+        if self.volume and volume is None:
+            raise ValueError("a writer made with volume=True needs the volume ratio of every mesh")
         pts = np.asarray(points, dtype=np.float64)
         if to_local is not None:
             pts = apply(to_local, pts)
@@ -347,41 +414,32 @@ class WriterUSD:
         points32 = np.ascontiguousarray(pts, dtype=np.float32)
         vt_points = Vt.Vec3fArray.FromNumpy(points32)
         extent = self._UsdGeom.PointBased.ComputeExtent(vt_points)
-        self._sample_attr(usd_mesh, "points").Set(vt_points, self._time)
-        self._sample_attr(usd_mesh, "extent").Set(extent, self._time)
-        self._digest.update(points32.tobytes())
-        self._digest.update(np.asarray(extent, dtype=np.float32).tobytes())
-        write_normals = mesh.has_normals and self.normals
-        self._samples += 2 + write_normals + (velocities is not None) + self.displacement + self.volume
-        self._unsaved_bytes += (12 + 12 * write_normals + 12 * (velocities is not None)
-                                + 4 * self.displacement + 4 * self.volume) * len(pts) + 24
-        if write_normals:
+        values: dict[str, tuple[Any, bytes]] = {  # attribute -> (its value, the bytes hashed)
+            "points": (vt_points, points32.tobytes()),
+            "extent": (extent, np.asarray(extent, dtype=np.float32).tobytes())}
+        names = self._declare(mesh, usd_mesh, velocities=velocities is not None)
+        if "normals" in names:
             normals = vertex_normals(pts, mesh.triangles)
-            self._digest.update(normals.tobytes())
-            self._sample_attr(usd_mesh, "normals").Set(Vt.Vec3fArray.FromNumpy(normals), self._time)
-            usd_mesh.SetNormalsInterpolation(self._UsdGeom.Tokens.vertex)  # metadata: on the stage itself
+            values["normals"] = (Vt.Vec3fArray.FromNumpy(normals), normals.tobytes())
         if velocities is not None:
             velocities32 = np.ascontiguousarray(velocities, dtype=np.float32)
-            self._sample_attr(usd_mesh, "velocities").Set(Vt.Vec3fArray.FromNumpy(velocities32), self._time)
-            self._digest.update(velocities32.tobytes())
+            values["velocities"] = (Vt.Vec3fArray.FromNumpy(velocities32), velocities32.tobytes())
         if self.displacement:
             base = self._rest[mesh.name]
             if reference is not None:
                 base = np.asarray(reference, np.float64) if to_local is None else apply(to_local, reference)
             magnitude = np.ascontiguousarray(np.linalg.norm(pts - base, axis=1), dtype=np.float32)
-            primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
-                "displacement", self._Sdf.ValueTypeNames.FloatArray, self._UsdGeom.Tokens.vertex)
-            self._sample_attr(usd_mesh, primvar.GetAttr().GetName()).Set(Vt.FloatArray.FromNumpy(magnitude),
-                                                                         self._time)
-            self._digest.update(magnitude.tobytes())
+            values["primvars:displacement"] = (Vt.FloatArray.FromNumpy(magnitude), magnitude.tobytes())
         if self.volume:
-            if volume is None:
-                raise ValueError("a writer made with volume=True needs the volume ratio of every mesh")
             ratio = np.ascontiguousarray(volume, dtype=np.float32)
-            primvar = self._UsdGeom.PrimvarsAPI(usd_mesh.GetPrim()).CreatePrimvar(
-                "volumeRatio", self._Sdf.ValueTypeNames.FloatArray, self._UsdGeom.Tokens.vertex)
-            self._sample_attr(usd_mesh, primvar.GetAttr().GetName()).Set(Vt.FloatArray.FromNumpy(ratio), self._time)
-            self._digest.update(ratio.tobytes())
+            values["primvars:volumeRatio"] = (Vt.FloatArray.FromNumpy(ratio), ratio.tobytes())
+        for name in names:  # the writer's order, which samples_sha256 follows
+            value, data = values[name]
+            self._sample_attr(usd_mesh, name).Set(value, self._time)
+            self._hash(data)
+        self._samples += len(names)
+        self._unsaved_bytes += (12 + 12 * ("normals" in names) + 12 * (velocities is not None)
+                                + 4 * self.displacement + 4 * self.volume) * len(pts) + 24
 
     def end_frame(self) -> None:
         self._frames_since_save += 1
@@ -397,9 +455,47 @@ class WriterUSD:
             self._unsaved_bytes = 0
 
     def close(self) -> None:
+        if self._layers_only:
+            if self._clip_stage is not None:
+                self._end_clip()
+            self.stage = None
+            return
+        self._finish({"samples_sha256": self._digest.hexdigest()})
+
+    def close_from_clips(self, layers: Sequence[dict[str, Any]], *, velocities: bool = False) -> None:
+        """Close a writer given no frames as the manifest of clip layers written apart (by writers
+        made with ``path=None`` and this writer's scene, frames, clips and options): ``layers`` are
+        their ``clip_layers`` entries (``frames`` and ``samples_sha256``), every layer of the bake
+        in frame order. The manifest is the one a writer given every frame would write, except
+        ``samples_sha256``: the SHA-256 of the rest points (as the writer hashes them) followed by
+        each layer's ``samples_sha256`` (64 hex digits, in frame order), recorded with
+        ``samples_sha256_of = "clip layers"``. ``velocities``: the layers hold velocities.
+
+        Raises:
+            ValueError: frames were written, or ``layers`` are not the bake's layers in order.
+        """
+        if self.clips is None or self._layers_only or self._clip_layers:
+            raise ValueError("close_from_clips needs a manifest writer with clips, given no frames")
+        firsts = list(self._frames[:: self.clips])
+        if [layer["frames"][0] for layer in layers] != firsts:
+            raise ValueError(f"the clip layers must start at frames {firsts}, one each, in order")
+        for mesh in self.scene.meshes:
+            usd_mesh, _ = self._meshes[mesh.name]
+            for name in self._declare(mesh, usd_mesh, velocities=velocities):
+                self._sampled.setdefault(str(usd_mesh.GetPath()), {})[name] = \
+                    usd_mesh.GetPrim().GetAttribute(name).GetTypeName()
+        self._clip_layers = [(first, clip_file_name(self._target.stem, first, self._frames, self._target.suffix))
+                             for first in firsts]
+        for layer in layers:
+            self._digest.update(str(layer["samples_sha256"]).encode("ascii"))
+        self._finish({"samples_sha256": self._digest.hexdigest(), "samples_sha256_of": "clip layers"})
+
+    def _finish(self, digest: dict[str, str]) -> None:
+        """End the last clip and author the clips (with ``clips``), record ``digest`` beside the
+        provenance and save."""
         layer = self.stage.GetRootLayer()
         data = dict(layer.customLayerData)
-        record = {**data["warp_kelvin"], "samples_sha256": self._digest.hexdigest()}
+        record = {**data["warp_kelvin"], **digest}
         if self.clips is not None:
             if self._clip_stage is not None:
                 self._end_clip()

@@ -36,7 +36,7 @@ MAX_EVALUATIONS = {"cpu": 10**13, "cuda": 10**15}  # vertex × brush × stage (�
 STAGES = {"euler": 1, "rk4": 4, "implicit-euler": 4}  # field evaluations per step (implicit: a few iterations)
 POINT_BYTES = 12  # float3 per vertex per frame in .usdc
 SAMPLE_BYTES = 64  # per time sample and attribute (time-sample table, extent)
-CLIP_BYTES = 1024  # per value-clip layer (header, specs, index; 0.7–1.0 kB measured), and the clip manifest
+CLIP_BYTES = 1536  # per clip layer (header, specs, index, its provenance; 1.4–1.7 kB measured) and the manifest
 STATE_BYTES = 200  # host and device bytes per vertex outside the frame buffers (states, rest, copies)
 BUILD_BYTES = 100  # bytes per grid point while a primitive is built (float64 grids, index maps)
 
