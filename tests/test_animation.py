@@ -564,3 +564,16 @@ def test_posing_kernels_match_the_numpy_one_rings(tmp_path):
         expected = run.posing.pose(f, raw, rest, probes=True)
         got = out.numpy().reshape(-1, 3)
         assert np.abs(got - expected).max() <= 1e-12 * max(1.0, np.abs(expected).max())
+
+
+def test_check_describes_a_follow_scene(tmp_path, capsys):
+    from warp_kelvin.apps.cli import main
+
+    d = scene_dict({"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 1,
+                    "keys": {"translate": [[1, 0, 0, 0], [6, 0, 0.5, 0], [12, 0, 0, 0]]}}, frame_end=12,
+                   brushes=[follow()])
+    write_scene(tmp_path / "s.toml", d)
+    assert main(["check", str(tmp_path / "s.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "dynamic.follow" in out and "impulses from the motion of 'ball'" in out
+    assert "12 frames, 0 steps" in out  # closed form: only the frames are evaluated

@@ -144,8 +144,15 @@ def _check(args: argparse.Namespace) -> int:
         print(f"mesh {mesh.name!r}: {mesh.vertex_count} vertices, {len(mesh.face_vertex_counts)} faces")
     for i, b in enumerate(scene.brushes):
         label = f" ({b.name!r})" if b.name else ""
-        when = (f"{b.profile} from t = {b.start:g} s, {b.evaluation}" if b.dynamic
-                else f"t = {b.start:g}–{b.end:g} s")
+        impulses = getattr(b, "impulses", None)
+        if impulses is not None:  # dynamic.follow: loads from the animation
+            times = impulses[0]
+            when = (f"{len(times)} impulses from the motion of {b.region.mesh!r}"
+                    + (f", t = {times[0]:g}–{times[-1]:g} s" if len(times) else " (the region does not accelerate)"))
+        elif b.dynamic:
+            when = f"{b.profile} from t = {b.start:g} s, {b.evaluation}"
+        else:
+            when = f"t = {b.start:g}–{b.end:g} s"
         print(f"brush {i}{label}: {b.type}, {when}")
         warning = b.advection_warning(scene.material) if b.dynamic else None
         if warning:

@@ -123,16 +123,17 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     s = scene.settings
     simulated = (frames[-1] + 1 if len(frames) else frames.start) - s.frame_start  # from frame_start, every frame
     written = len(frames)
-    if len(closed_form_brushes(scene.brushes)) == len(scene.brushes):  # nothing integrated: only these frames
+    closed = len(closed_form_brushes(scene.brushes)) == len(scene.brushes)
+    if closed:  # nothing integrated: only these frames, each evaluated once
         simulated = written
-    steps = max(simulated - 1, 0) * s.substeps
+    steps = 0 if closed else max(simulated - 1, 0) * s.substeps
     n = scene.vertex_count
     # Every load term of a dynamic brush is one more record evaluated at every step (advected) or
     # frame (closed form); each onset time of an onset-mode brush keeps a snapshot of the positions.
     terms = sum(_terms(b, s) for b in scene.brushes)
     snapshots = len({t for b in scene.brushes if b.dynamic and b.evaluation == "onset" for t in b.breakpoints()})
     simulated_points = n * (7 if volume else 1)
-    evaluations = simulated_points * max(terms, 1) * steps * STAGES[s.integrator]
+    evaluations = simulated_points * max(terms, 1) * (written if closed else steps * STAGES[s.integrator])
     per_vertex = (POINT_BYTES * (1 + bool(velocities)) + 4 * bool(displacement) + 4 * bool(volume)
                   + sum(POINT_BYTES * m.vertex_count for m in scene.meshes if m.has_normals and normals) / max(n, 1))
     attributes = (2 + bool(velocities) + bool(displacement) + bool(volume)

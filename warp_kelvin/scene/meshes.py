@@ -1,8 +1,9 @@
 """Loading the objects of a scene: files (trimesh, pxr) and primitives, taken to world space."""
 
+import functools
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -158,6 +159,14 @@ def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
 PACKAGE_PATH = re.compile(r"([A-Za-z_][\w.]+):(.+)")
 
 
+@functools.lru_cache(maxsize=1)
+def _packages_distributions() -> Mapping[str, list[str]]:
+    """Top-level names -> installed distributions (read once: it scans every distribution's files)."""
+    from importlib import metadata
+
+    return metadata.packages_distributions()
+
+
 def package_folder(name: str) -> Path | None:
     """The folder of an installed distribution's package ``name`` (dotted: a subpackage), or None.
 
@@ -173,7 +182,7 @@ def package_folder(name: str) -> Path | None:
     parts = name.split(".")
     if not all(part.isidentifier() for part in parts):
         return None
-    distributions = metadata.packages_distributions().get(parts[0])
+    distributions = _packages_distributions().get(parts[0])
     if not distributions:
         return None
     tops = [Path(str(metadata.distribution(d).locate_file(parts[0]))).absolute() for d in dict.fromkeys(distributions)]
