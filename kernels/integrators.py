@@ -48,6 +48,22 @@ def add_soft_limited(points: wp.array(dtype=Any), u: wp.array(dtype=Any), limit:
     out[i] = points[i] + v
 
 
+@wp.kernel
+def add_soft_limited_rate(points: wp.array(dtype=Any), u: wp.array(dtype=Any), rate: wp.array(dtype=Any),
+                          limit: Any, tiny: Any, out: wp.array(dtype=Any)):
+    """out = points + J(u) u̇, J the Jacobian of u ↦ L tanh(|u|/L) u/|u|:
+    J = (L tanh(n/L)/n)(I − ûûᵀ) + sech²(n/L) ûûᵀ (the identity below 1e-6 L)."""
+    i = wp.tid()
+    v = rate[i]
+    n = wp.length(u[i])
+    if n > tiny:
+        d = u[i] / n
+        along = wp.dot(d, v) * d
+        th = wp.tanh(n / limit)
+        v = (limit * th / n) * (v - along) + (type(n)(1.0) - th * th) * along
+    out[i] = points[i] + v
+
+
 # The step kernels take one brush array per stage time: a (t), b (t + h/2), c (t + h). Usually all
 # three are one cached array; a pinned moving stroke solves its pins at each stage time, so it
 # packs three. They read the step's times from a device "clock": clock[slot : slot + 4] =
@@ -167,6 +183,13 @@ def launch_add_soft_limited(points, u, limit, out, *, device):
     scalar = wp.float64 if u.dtype == wp.vec3d else wp.float32
     wp.launch(add_soft_limited, dim=points.shape[0], inputs=[points, u, scalar(limit), scalar(1.0e-6 * limit)],
               outputs=[out], device=device)
+
+
+def launch_add_soft_limited_rate(points, u, rate, limit, out, *, device):
+    """out = points + the rate of the soft-limited displacement (u, its raw rate ``rate``)."""
+    scalar = wp.float64 if u.dtype == wp.vec3d else wp.float32
+    wp.launch(add_soft_limited_rate, dim=points.shape[0],
+              inputs=[points, u, rate, scalar(limit), scalar(1.0e-6 * limit)], outputs=[out], device=device)
 
 
 def launch_euler(records, targets, mesh_index, clock, slot, x_in, x_out, *, device):

@@ -1,8 +1,8 @@
 """Animated input on the device: P = A + R·D, R each vertex's one-ring rotation from rest to A.
 
 The same construction as ``warp_kelvin.scene.one_ring`` (float64 throughout): the one-ring's
-least-squares deformation gradient F = C G⁻¹, with C = Σ e′ eᵀ + n′ nᵀ over the neighbours and the
-vertex normal scaled by the mean rest edge length, G⁻¹ precomputed from the rest pose; R is the
+least-squares deformation gradient F = C G⁻¹, with C = Σ e′ eᵀ + n′ nᵀ over the neighbours and
+each pose's vertex normal scaled by its mean edge length there, G⁻¹ precomputed from the rest pose; R is the
 polar factor of F (SVD, reflection removed).
 """
 
@@ -52,16 +52,20 @@ def pose_vertices(offsets: wp.array(dtype=wp.int32), neighbours: wp.array(dtype=
     start = offsets[i]
     end = offsets[i + 1]
     if end > start:
+        a = posed[i]
+        x0 = rest[i]
+        C = wp.mat33d()
+        total = wp.float64(0.0)
+        for k in range(start, end):
+            j = neighbours[k]
+            e = posed[j] - a
+            total = total + wp.length(e)
+            C = C + wp.outer(e, rest[j] - x0)
         n = normals[i]
         length = wp.length(n)
         if length > wp.float64(0.0):
-            n = n * (scale[i] / length)
-        C = wp.outer(n, rest_normals[i])
-        a = posed[i]
-        x0 = rest[i]
-        for k in range(start, end):
-            j = neighbours[k]
-            C = C + wp.outer(posed[j] - a, rest[j] - x0)
+            n = n * (total / (wp.float64(end - start) * length))  # the posed mean edge length
+        C = C + wp.outer(n, rest_normals[i])
         R = polar(C * g_inverse[i])
     rotations[i] = R
     x = simulated[first + i]

@@ -126,9 +126,9 @@ def test_changing_topology_or_point_count_is_refused(tmp_path):
         wk.Scene.from_dict(scene_dict({"name": "body", "path": "faces.usda"}), base_dir=tmp_path)
     assert err.value.key == "mesh[0].path"
     make_cache(tmp_path / "count.usda", range(1, 4), count_change=True)
-    scene = wk.Scene.from_dict(scene_dict({"name": "body", "path": "count.usda"}), base_dir=tmp_path)
-    with pytest.raises(wk.SceneError, match="point count changes"):
-        frames_of(scene)
+    with pytest.raises(wk.SceneError, match="point count changes") as err:  # when the scene loads
+        wk.Scene.from_dict(scene_dict({"name": "body", "path": "count.usda"}), base_dir=tmp_path)
+    assert err.value.key == "mesh[0].path" and "count.usda:/Root/Geo/body" in str(err.value)
 
 
 def make_skel(path):

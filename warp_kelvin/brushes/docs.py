@@ -177,8 +177,9 @@ DOCS = {
     ("dynamic.follow", "region.vertex"): KeyDoc("The region: this one vertex (its one-ring gives its rotation).", "",
                                                 "0 … vertex count − 1"),
     ("dynamic.follow", "mass"): KeyDoc("m: the load is −m·a(t), a being the region's acceleration. Unset: the mass "
-                                       "of a ball of the radius, ρ·(4/3)πε³; the displacement is then about "
-                                       "ε·Δv/β for a velocity change Δv.", "mass (density × scene units³)", "> 0"),
+                                       "of a ball of the radius, ρ·(4/3)πε³; the displacement at the region's "
+                                       "centre then peaks at 0.40–0.53 ε·Δv/β for a velocity change Δv "
+                                       "(ν = ½ … 0).", "mass (density × scene units³)", "> 0"),
     ("dynamic.follow", "limit"): KeyDoc("A soft bound on the displacement, L·tanh(|u|/L) (unchanged while |u| ≪ L). "
                                         "Unset: no bound.", SCENE_UNITS, "> 0"),
     ("dynamic.follow", "shear_modulus"): KeyDoc("μ of this brush (stiffness; with density, the wave speed "

@@ -21,6 +21,7 @@ import numpy as np
 
 from warp_kelvin.kernels.constants import Response
 
+from ..errors import BrushError
 from ..material import Material
 from .base import BrushBase, Vec3
 from .dynamic import wave_speeds
@@ -70,15 +71,20 @@ class DynamicFollow(BrushBase):
     density: float | None = None
 
     def _validate(self) -> None:
-        check(self.center is None, "center", self.center, "no center: the region's motion places the load",
-              "not used")
-        check(self.anchor is None, "anchor", self.anchor, "region = {mesh, vertex} for one vertex", "not used")
-        check(self.region is not None, "region", None, "{mesh, box}, {mesh, group} or {mesh, vertex}", "missing")
-        assert self.region is not None
+        if self.center is not None:
+            raise BrushError("not used: the region's motion places the load", key="center", value=list(self.center),
+                             allowed="no center (region = {mesh, box | group | vertex})")
+        if self.anchor is not None:
+            raise BrushError("not used", key="anchor", value=dataclasses.asdict(self.anchor),
+                             allowed="region = {mesh, vertex} for one vertex")
+        if self.region is None:
+            raise BrushError("missing key", key="region", allowed="{mesh, box}, {mesh, group} or {mesh, vertex}")
         given = [k for k in ("box", "group", "vertex") if getattr(self.region, k) is not None]
-        check(len(given) == 1, f"region.{given[-1] if given else 'box'}", None,
-              "exactly one of region.box, region.group and region.vertex",
-              f"give exactly one of box, group or vertex{' (got ' + ', '.join(given) + ')' if given else ''}")
+        if len(given) != 1:
+            got = f" (got {', '.join(given)})" if given else ""
+            raise BrushError(f"give exactly one of box, group or vertex{got}",
+                             key=f"region.{given[-1] if given else 'box'}",
+                             allowed="exactly one of region.box, region.group and region.vertex")
         if self.region.box is not None:
             lo, hi = np.asarray(self.region.box)
             check(bool(np.all(lo <= hi)), "region.box", [list(lo), list(hi)], "[[x0, y0, z0], [x1, y1, z1]], x0 ≤ x1 …")

@@ -14,6 +14,7 @@ checks every frame before writing it (``check_finite_frame``): a NaN or an infin
 :class:`NonFiniteError` (exit status 1) and nothing is written.
 """
 
+import math
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -96,16 +97,25 @@ def check_primitive(primitive: str, spec: dict[str, Any], *, key: str) -> None:
                          allowed=f"what fits in the {_bytes(memory)} available")
 
 
-def _terms(brush: Any, settings: Any) -> int:
+def _terms(brush: Any, scene: "Scene") -> int:
     """Records a brush adds to an evaluation: one per load term of a dynamic brush; a
-    ``dynamic.follow`` has one impulse per load-grid step, of which at most the ringing ones (those
-    of the last few seconds, bounded here by 10 s) are summed at once."""
+    ``dynamic.follow`` has one impulse per load-grid step, of which the ringing ones are summed at
+    once: those of the last (reach + 24ε)/β seconds, reach bounded by its meshes' bounding box."""
     if not brush.dynamic:
         return 1
     impulses = getattr(brush, "impulses", None)
-    if impulses is not None:
-        return min(len(impulses[0]), int(10 * settings.fps * settings.substeps) + 1)
-    return len(brush.breakpoints())
+    if impulses is None:
+        return len(brush.breakpoints())
+    from ..brushes.dynamic import wave_speeds
+    from ..brushes.follow import SETTLE_RADII
+
+    names = brush.targets or tuple(m.name for m in scene.meshes)
+    points = np.concatenate([m.rest_points for m in scene.meshes if m.name in names])
+    reach = float(np.linalg.norm(np.ptp(points, axis=0)))
+    _, beta, _ = wave_speeds(brush.material_of(scene.material))
+    window = (reach + SETTLE_RADII * brush.radius) / beta
+    steps = scene.settings.fps * scene.settings.substeps
+    return min(len(impulses[0]), int(math.ceil(window * steps)) + 1)
 
 
 def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu", velocities: bool = False,
@@ -130,7 +140,7 @@ def estimate(scene: "Scene", frames: range, *, device: "str | wp.Device" = "cpu"
     n = scene.vertex_count
     # Every load term of a dynamic brush is one more record evaluated at every step (advected) or
     # frame (closed form); each onset time of an onset-mode brush keeps a snapshot of the positions.
-    terms = sum(_terms(b, s) for b in scene.brushes)
+    terms = sum(_terms(b, scene) for b in scene.brushes)
     snapshots = len({t for b in scene.brushes if b.dynamic and b.evaluation == "onset" for t in b.breakpoints()})
     simulated_points = n * (7 if volume else 1)
     evaluations = simulated_points * max(terms, 1) * (written if closed else steps * STAGES[s.integrator])

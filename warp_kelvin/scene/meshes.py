@@ -141,8 +141,10 @@ def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
     if value is None and points_attr.GetNumTimeSamples() > 0:
         value = points_attr.Get(Usd.TimeCode.EarliestTime())
     points = np.asarray(value or [], dtype=np.float64).reshape(-1, 3)
-    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int32)
-    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int32)
+    from .animation import topology_value
+
+    counts = topology_value(mesh.GetFaceVertexCountsAttr()).astype(np.int32)  # default, else earliest sample
+    indices = topology_value(mesh.GetFaceVertexIndicesAttr()).astype(np.int32)
     if len(points) == 0 or len(counts) == 0:
         raise SceneError("the USD mesh has no points or faces", key=key, value=f"{path}:{prim.GetPath()}")
     local_to_world = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()),

@@ -3,9 +3,10 @@ its rotation (polar decomposition) and its volume ratio (determinant).
 
 The deformation gradient of vertex i is the least-squares F_i = C_i G_i⁻¹ that takes the rest
 one-ring edges e = X_j − X_i to the posed ones: C_i = Σ e′ eᵀ, G_i = Σ e eᵀ over the neighbours j,
-plus the vertex normal scaled by the mean edge length as one more edge (n ↦ n′), so that a flat
-one-ring still has a full-rank G_i. A rigid motion gives F_i = R exactly; the rotation is the
-polar factor of F_i (SVD, reflections removed). Everything is float64 NumPy.
+plus the vertex normal as one more edge (n ℓ ↦ n′ ℓ′, each scaled by the pose's mean edge length
+at the vertex), so that a flat one-ring still has a full-rank G_i. A rigid motion gives F_i = R
+and a uniform scale s gives F_i = s R exactly; the rotation is the polar factor of F_i (SVD,
+reflections removed). Everything is float64 NumPy.
 """
 
 from typing import Any
@@ -88,6 +89,12 @@ class OneRings:
                 wp.zeros(self.count, dtype=wp.vec3d, device=device),
                 wp.zeros(self.count, dtype=wp.mat33d, device=device))
 
+    def _scale_of(self, e: np.ndarray) -> np.ndarray:
+        """(n,) each vertex's mean edge length in a pose (its directed edges ``e``; 1 when isolated)."""
+        degree = np.bincount(self.source, minlength=self.count)
+        mean = np.bincount(self.source, weights=np.linalg.norm(e, axis=1), minlength=self.count) / np.maximum(degree, 1)
+        return np.where(degree > 0, mean, 1.0)
+
     def _outer_sum(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(n, 3, 3) Σ over each vertex's directed edges of a bᵀ."""
         out = np.empty((self.count, 3, 3))
@@ -106,12 +113,12 @@ class OneRings:
         else:
             reference = np.asarray(reference, dtype=np.float64)
             e_ref = reference[self.target] - reference[self.source]
-            n_ref = _normals(reference, self.triangles) * self.scale[:, None]
+            n_ref = _normals(reference, self.triangles) * self._scale_of(e_ref)[:, None]
             G = self._outer_sum(e_ref, e_ref) + n_ref[:, :, None] * n_ref[:, None, :]
             G[self.isolated] = np.eye(3)
             G_inverse = np.linalg.pinv(G)
         e = posed[self.target] - posed[self.source]
-        normals = _normals(posed, self.triangles) * self.scale[:, None]
+        normals = _normals(posed, self.triangles) * self._scale_of(e)[:, None]
         C = self._outer_sum(e, e_ref) + normals[:, :, None] * n_ref[:, None, :]
         F = C @ G_inverse
         F[self.isolated] = np.eye(3)

@@ -450,16 +450,28 @@ def _subset_vertices(mesh: MeshData, group: str | None, *, key: str = "pins_from
     from pxr import Usd, UsdGeom
 
     subsets = []
+    stage = None
     if mesh.source is not None:
-        prim = Usd.Stage.Open(mesh.source[0]).GetPrimAtPath(mesh.source[1])
+        stage = Usd.Stage.Open(mesh.source[0])  # held while its subsets are read
+        prim = stage.GetPrimAtPath(mesh.source[1])
         subsets = UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Imageable(prim))
     names = [s.GetPrim().GetName() for s in subsets]
     if group not in names:
         raise BrushError(f"mesh {mesh.name!r} has no GeomSubset of that name", key=key, value=group,
                          allowed=", ".join(names) or "no subsets (USD sources only)")
     subset = subsets[names.index(group)]
-    indices = np.asarray(subset.GetIndicesAttr().Get(), dtype=np.int64)
-    if subset.GetElementTypeAttr().Get() == UsdGeom.Tokens.point:
+    indices = np.asarray(subset.GetIndicesAttr().Get() or [], dtype=np.int64)
+    points = subset.GetElementTypeAttr().Get() == UsdGeom.Tokens.point
+    count = mesh.vertex_count if points else len(mesh.face_vertex_counts)
+    what = "point" if points else "face"
+    if len(indices) == 0:
+        raise BrushError(f"the GeomSubset holds no {what}", key=key, value=group, allowed="a subset with members")
+    bad = indices[(indices < 0) | (indices >= count)]
+    if len(bad):
+        raise BrushError(f"the GeomSubset names {what} {int(bad[0])}, and the mesh has {count} {what}s", key=key,
+                         value=group, allowed=f"{what} indices 0 … {count - 1}")
+    del stage
+    if points:
         return np.unique(indices)
     starts = np.concatenate([[0], np.cumsum(mesh.face_vertex_counts)])
     return np.unique(np.concatenate([mesh.face_vertex_indices[starts[f]:starts[f + 1]] for f in indices]))

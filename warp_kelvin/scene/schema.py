@@ -113,7 +113,7 @@ class SceneSection(BaseModel):
     fps: Positive = 24.0
     """Frames per second (also the USD timeCodesPerSecond). Units: frames/second; > 0."""
     frame_start: Frame = 1
-    """First frame: the rest pose, at t = 0 (frame f is at t = (f − frame_start)/fps seconds)."""
+    """First frame, at t = 0 (frame f is at t = (f − frame_start)/fps seconds); a still mesh's rest pose."""
     frame_end: Frame = 48
     """Last frame (inclusive); ≥ frame_start."""
     substeps: Annotated[StrictInt, Field(ge=1, le=MAX_SUBSTEPS)] = 4
@@ -148,8 +148,9 @@ class KeysSection(BaseModel):
     scale: list[tuple[FrameNumber, Number]] | None = None
     """`[[frame, s], …]`: uniform scale (> 0) about the pivot at each key frame."""
     interpolation: Literal["smooth", "linear"] = "smooth"
-    """`smooth`: a cubic through the keys (Catmull-Rom tangents, flat at the first and last key, so the motion eases
-    in and out); `linear`: straight between keys. Before the first and after the last key the pose is held."""
+    """`smooth`: a monotone cubic through the keys (no overshoot: a hold stays still, a scale stays positive; flat at
+    the first and last key, so the motion eases in and out); `linear`: straight between keys. Before the first and
+    after the last key the pose is held."""
     pivot: Vec3 | None = None
     """Rotation and scale pivot (default: the centre of the rest pose's bounding box). Units: scene units."""
 

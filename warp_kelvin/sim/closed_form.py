@@ -21,7 +21,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import launch_add_displacement, launch_add_soft_limited, launch_evaluate_dynamic
+from warp_kelvin.kernels import (
+    launch_add_displacement,
+    launch_add_soft_limited,
+    launch_add_soft_limited_rate,
+    launch_evaluate_dynamic,
+)
 from warp_kelvin.kernels.constants import Response
 
 from ..brushes.follow import SETTLE_RADII
@@ -37,6 +42,10 @@ IMPULSE_RESPONSES = (int(Response.PULSE), int(Response.PULSE_RATE))
 def closed_form_brushes(brushes: Sequence[Any]) -> list[int]:
     """Indices of the dynamic brushes evaluated in closed form."""
     return [i for i, b in enumerate(brushes) if b.dynamic and b.evaluation in CLOSED_FORM]
+
+
+# (group key, positions, records, targets, soft limit)
+Group = tuple[tuple[int, int], wp.array, wp.array, wp.array, float | None]
 
 
 @dataclass
@@ -67,8 +76,9 @@ class ClosedFormDynamics:
         self._terms: dict[bool, list[_Term]] = {}  # velocity -> every term, sorted by onset
         self._onsets: dict[bool, np.ndarray] = {}
         self._retires: dict[bool, np.ndarray] = {}  # NaN until the term has started
-        self._groups: dict[tuple[tuple[int, ...], bool], list[tuple[wp.array, wp.array, wp.array, float | None]]] = {}
+        self._groups: dict[tuple[tuple[int, ...], bool], list[Group]] = {}
         self._scratch = wp.empty_like(rest)
+        self._scratch_u: wp.array | None = None  # a limited brush's displacement, for its rate
         self._identity: tuple[int, ...] = ()
 
     @property
@@ -137,9 +147,10 @@ class ClosedFormDynamics:
             retires[k] = terms[k].retire = self._retire(terms[k])
         return [terms[k] for k in np.nonzero(retires[:started] > t)[0]]
 
-    def _group_list(self, t: float, *, velocity: bool) -> list[tuple[wp.array, wp.array, wp.array, float | None]]:
-        """[(positions, records, targets, limit)]: the active terms at time t, one group per positions
-        array they are evaluated at and per soft limit (packed once per set of active terms)."""
+    def _group_list(self, t: float, *, velocity: bool) -> list["Group"]:
+        """[(group key, positions, records, targets, limit)]: the active terms at time t, one group per
+        positions array they are evaluated at and per soft-limited brush (packed once per set of
+        active terms); the key is (id of the positions, the limited brush's index or −1)."""
         brushes = self.simulator.events.brushes
         active = self.active(t, velocity=velocity)
         key = (tuple(id(term) for term in active), velocity)
@@ -153,8 +164,8 @@ class ClosedFormDynamics:
                 limit = getattr(b, "limit", None)
                 group_key = (id(positions), term.brush if limit is not None else -1)
                 groups.setdefault(group_key, (positions, limit, []))[2].append(term)
-            self._groups[key] = [(positions, *self._pack_terms(members), limit)
-                                 for positions, limit, members in groups.values()]
+            self._groups[key] = [(group_key, positions, *self._pack_terms(members), limit)
+                                 for group_key, (positions, limit, members) in groups.items()]
         return self._groups[key]
 
     def _pack_terms(self, members: list[_Term]) -> tuple[wp.array, wp.array]:
@@ -166,14 +177,27 @@ class ClosedFormDynamics:
         return to_device(records, precision=packer.precision, device=self.device), packer.target_table(owners)
 
     def field(self, state: wp.array, t: float, out: wp.array, *, velocity: bool = False) -> None:
-        """out = Σ u_k(X_k, t) (or, with ``velocity``, its time derivative) over the active terms."""
+        """out = Σ u_k(X_k, t) (or, with ``velocity``, its time derivative) over the active terms; a
+        soft-limited brush's rate is the limit's Jacobian at its displacement times its raw rate."""
         self.simulator.resolve(state, t)
         out.zero_()
         scalar = self.simulator.precision.scalar
-        for positions, records, targets, limit in self._group_list(t, velocity=velocity):
+        displacements = None
+        for group_key, positions, records, targets, limit in self._group_list(t, velocity=velocity):
             launch_evaluate_dynamic(records, targets, self.simulator.mesh_index, scalar(t), positions, self._scratch,
                                     device=self.device)
-            if limit is not None and not velocity:
+            if limit is None:
+                launch_add_displacement(out, self._scratch, out, device=self.device)
+            elif not velocity:
                 launch_add_soft_limited(out, self._scratch, limit, out, device=self.device)
             else:
-                launch_add_displacement(out, self._scratch, out, device=self.device)
+                if displacements is None:
+                    displacements = {g[0]: g for g in self._group_list(t, velocity=False)}
+                    if self._scratch_u is None:
+                        self._scratch_u = wp.empty_like(self._scratch)
+                    self._scratch_u.zero_()
+                if group_key in displacements:
+                    _, u_positions, u_records, u_targets, _ = displacements[group_key]
+                    launch_evaluate_dynamic(u_records, u_targets, self.simulator.mesh_index, scalar(t), u_positions,
+                                            self._scratch_u, device=self.device)
+                launch_add_soft_limited_rate(out, self._scratch_u, self._scratch, limit, out, device=self.device)
