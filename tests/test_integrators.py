@@ -181,13 +181,50 @@ def test_lane_blocked_grab_step_on_every_vertex_count(n, precision, atol, device
                                expected_grab_step(x, centers, forces), rtol=0, atol=atol)
 
 
-@pytest.mark.parametrize("n", [40, 1003, 4099])
-def test_threaded_grab_steps_are_bitwise_identical(n):
-    """Python-thread slices (edges on lane-block multiples) give bit for bit the one-thread result."""
+@pytest.mark.parametrize("n", [40, 1003, 4099, 70_000])
+def test_threaded_grab_steps_are_bitwise_identical(n, monkeypatch):
+    """Python-thread slices (edges on lane-block multiples) give bit for bit the one-thread result.
+    Below 70,000 vertices the minimum slice is lowered to one lane block so that they split."""
+    import warp_kelvin.sim.threads as threads_module
+
+    if n < 2 * threads_module.MIN_SLICE_VERTICES:
+        monkeypatch.setattr(threads_module, "MIN_SLICE_VERTICES", threads_module.CPU_LANES)
+    slices = []
+    original = threads_module.SliceRunner.__call__
+
+    def counting(self, launch):
+        return original(self, lambda sl: (slices.append(sl), launch(sl)))
+
+    monkeypatch.setattr(threads_module.SliceRunner, "__call__", counting)
     x, _, _, brushes = grab_problem(n, 5, seed=3)
-    results = [grab_step(brushes, x, device="cpu", threads=threads) for threads in (1, 2, 3)]
+    results = []
+    for threads in (1, 2, 3):
+        slices.clear()
+        results.append(grab_step(brushes, x, device="cpu", threads=threads))
+        expected = min(threads, n // threads_module.MIN_SLICE_VERTICES)
+        distinct = {(sl.start, sl.stop) for sl in slices}
+        assert len(slices) >= max(expected, 1) and (expected <= 1 or len(distinct) >= expected)  # it split
     assert all(np.array_equal(results[0], r) for r in results[1:])
     assert not np.array_equal(results[0], x.astype(np.float32))
+
+
+def test_small_steps_are_not_split():
+    """Below MIN_SLICE_VERTICES a thread's share, one launch does all (a hand-off costs more)."""
+    import warp as wp
+
+    from warp_kelvin.sim.threads import MIN_SLICE_VERTICES, SliceRunner
+
+    runner = SliceRunner(MIN_SLICE_VERTICES + 100, threads=2, device=wp.get_device("cpu"))
+    seen = []
+    runner(seen.append)
+    assert seen == [slice(0, MIN_SLICE_VERTICES + 100)]
+    runner = SliceRunner(2 * MIN_SLICE_VERTICES, threads=2, device=wp.get_device("cpu"))
+    seen.clear()
+    runner(seen.append)
+    runner.close()
+    seen.sort(key=lambda sl: sl.start)
+    assert len(seen) == 2 and seen[0].start == 0 and seen[0].stop == seen[1].start
+    assert seen[1].stop == 2 * MIN_SLICE_VERTICES
 
 
 def test_frames_as_cuda_graphs_match_step_by_step_launches(device):

@@ -13,6 +13,10 @@ import warp as wp
 
 from warp_kelvin.kernels.grab import CPU_LANES
 
+# Fewer vertices than this per thread are not split: at 20k vertices × 4 grabs a step takes about
+# 0.3 ms and two threads ran it 0.69–0.97× as fast as one (measured on 2 cores); at 100k, 1.3–1.4×.
+MIN_SLICE_VERTICES = 32_768
+
 
 class SliceRunner:
     """Runs ``launch(slice)`` over the vertex array: whole, or in ``threads`` slices on the CPU.
@@ -33,14 +37,17 @@ class SliceRunner:
 
     def __call__(self, launch: Callable[[slice], object]) -> None:
         n = self.vertex_count
-        if self.threads <= 1 or self.device.is_cuda or n < self.threads * CPU_LANES:
+        threads = min(self.threads, n // MIN_SLICE_VERTICES)  # a thread hand-off costs more than a small slice
+        if threads <= 1 or self.device.is_cuda:
             launch(slice(0, n))
             return
         if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warp-kelvin")
-        edges = np.linspace(0, n // CPU_LANES, self.threads + 1).astype(int) * CPU_LANES
+            self._pool = ThreadPoolExecutor(max_workers=self.threads - 1, thread_name_prefix="warp-kelvin")
+        edges = np.linspace(0, n // CPU_LANES, threads + 1).astype(int) * CPU_LANES
         edges[-1] = n
-        futures = [self._pool.submit(launch, slice(int(a), int(b))) for a, b in zip(edges[:-1], edges[1:])]
+        slices = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+        futures = [self._pool.submit(launch, sl) for sl in slices[1:]]
+        launch(slices[0])  # the calling thread takes the first slice itself: one hand-off fewer
         for f in futures:
             f.result()
 
