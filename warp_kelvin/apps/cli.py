@@ -112,7 +112,8 @@ def _bake(args: argparse.Namespace) -> int:
                        velocities=args.velocities, progress=progress, limits=not args.no_limits, on_written=written,
                        rest=not args.no_rest, displacement_primvar=args.displacement_primvar,
                        normals=not args.no_normals, clips=args.clips, keep_paths=args.keep_paths,
-                       overlay_source=args.overlay_source, volume_primvar=args.volume_primvar)
+                       overlay_source=args.overlay_source, volume_primvar=args.volume_primvar,
+                       writer_process=args.writer_process)
     if not args.quiet:
         first, last = summary["frames"]
         every = f" every {summary['step']}" if summary["step"] > 1 else ""
@@ -360,6 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="write a manifest and value-clip layers of N frames each in <stem>.clips/")
     bake.add_argument("--keep-paths", action="store_true",
                       help="write meshes read from USD at their source prim paths instead of /World/<name>")
+    bake.add_argument("--writer-process", action=argparse.BooleanOptionalAction, default=None,
+                      help="write the USD in a child process while the simulation runs (default: for large bakes)")
     bake.add_argument("--quiet", action="store_true", help="print nothing on success")
     bake.add_argument("--no-limits", action="store_true",
                       help="bake even when the estimated work, output size or memory exceeds the limits")

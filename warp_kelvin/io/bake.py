@@ -24,6 +24,7 @@ from ..errors import SceneError
 from ..scene.limits import check_bake, check_finite_frame, estimate
 from ..scene.meshes import PACKAGE_PATH, package_folder
 from ..scene.timeline import Run
+from .writer_process import WriterProcess
 from .writers import Writer, WriterUSD, check_clips, clip_file_name, clip_folder, mesh_paths, sampled_attributes
 
 if TYPE_CHECKING:
@@ -349,13 +350,40 @@ def _signals_held() -> Iterator[None]:
                 signal.raise_signal(held[0])
 
 
+# A bake writes USD in a child process by default from this many sampled bytes on (frames × the
+# float32 arrays sampled per frame): below it the child's start-up (about 0.5 s: a Python, NumPy and
+# pxr) is not won back.
+WRITER_PROCESS_MIN_BYTES = 256 * 2**20
+
+
+def sampled_bytes(scene: "Scene", frames: range, *, velocities: bool = False, displacement: bool = False,
+                  volume: bool = False, normals: bool = True) -> int:
+    """The bytes of the time samples a bake of ``frames`` writes (points, extent, normals where the
+    source had them, velocities, primvars), before USD's own overhead."""
+    per_frame = sum(len(m.rest_points) * (12 + 12 * (m.has_normals and normals) + 12 * velocities
+                                          + 4 * displacement + 4 * volume) + 24 for m in scene.meshes)
+    return len(frames) * per_frame
+
+
+def use_writer_process(scene: "Scene", frames: range, device: object = None, *, velocities: bool = False,
+                       displacement: bool = False, volume: bool = False, normals: bool = True) -> bool:
+    """Whether ``bake`` writes the USD in a child process when not told (``writer_process=None``):
+    on Linux and macOS, with at least two CPUs, for bakes of at least ``WRITER_PROCESS_MIN_BYTES``
+    sampled bytes (``sampled_bytes``)."""
+    if os.name != "posix" or (os.cpu_count() or 1) < 2:
+        return False
+    return sampled_bytes(scene, frames, velocities=velocities, displacement=displacement, volume=volume,
+                         normals=normals) >= WRITER_PROCESS_MIN_BYTES
+
+
 def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | None = None,
          device: str | wp.Device | None = None, frames: range | None = None, overlay: bool = False,
          velocities: bool = False, progress: Callable[[int, int], object] | None = None, save_every: int = 32,
          timings: dict[str, float] | None = None, limits: bool = True,
          on_written: Callable[[Path], object] | None = None, rest: bool = True, displacement_primvar: bool = False,
          normals: bool = True, clips: int | None = None, keep_paths: bool = False,
-         overlay_source: str | None = None, volume_primvar: bool = False) -> dict[str, Any]:
+         overlay_source: str | None = None, volume_primvar: bool = False,
+         writer_process: bool | None = None) -> dict[str, Any]:
     """Simulate ``scene`` and write it to ``output`` (USD), never leaving a partial file; or hand
     its frames to ``writer``.
 
@@ -374,7 +402,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         progress: optional ``callable(done, total)`` called after each written frame.
         save_every: save the stage every this many frames.
         timings: optional dict that receives seconds spent in ``kernels`` (stepping, including the
-            device sync) and in ``usd`` (the writer).
+            device sync) and in ``usd`` (the writer; with the writer process, handing it the frames
+            and waiting for it).
         limits: refuse (SceneError) a bake whose estimated frames, steps, brush evaluations,
             output size or memory exceed the limits (``warp_kelvin.scene.limits``); False bakes it anyway.
         on_written: called with the output path right after the finished file is renamed into
@@ -401,9 +430,13 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         overlay_source: how an overlay sublayers its source: ``relative`` (the default for a
             file path), ``absolute``, or ``copy`` (the source copied beside the output and
             sublayered by its bare name; the default for a ``package:`` path). ``--overlay-source``.
+        writer_process: write the USD in a child process fed frame by frame through shared memory
+            (``WriterProcess``), so the simulation runs while USD writes; the same file. None (the
+            default) decides by the bake's size (``use_writer_process``); True or False forces it.
+            ``--writer-process`` / ``--no-writer-process``.
         (With ``writer``, give ``rest``, ``displacement_primvar`` (``displacement``), ``normals``,
-        ``clips`` and ``keep_paths`` to the writer: passing other than their defaults here, or an
-        ``overlay_source``, is a SceneError.)
+        ``clips`` and ``keep_paths`` to the writer: passing other than their defaults here, an
+        ``overlay_source`` or ``writer_process=True``, is a SceneError.)
 
     Raises:
         SceneError: bad output path, frames, device, clips or overlay source, meshes that would
@@ -412,7 +445,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
 
     Returns:
         dict summary: output (None with ``writer``), scene, scene_hash, frames (the first and last
-        written), step, vertices, seconds, device, precision, pin_residuals.
+        written), step, vertices, seconds, device, precision, pin_residuals, writer_process (whether
+        the USD was written in a child process).
     """
     if (output is None) == (writer is None):
         raise SceneError("give exactly one of output and writer", key="output" if output is None else "writer",
@@ -421,9 +455,9 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         raise SceneError("not a writer", key="writer", value=type(writer).__name__,
                          allowed="an object with begin_frame, log_mesh, end_frame and close")
     if writer is not None and (not rest or displacement_primvar or not normals or clips is not None or keep_paths
-                               or overlay_source is not None or volume_primvar):
-        raise SceneError("rest, displacement_primvar, normals, clips, keep_paths, overlay_source and volume_primvar "
-                         "are options of the USD output; give them to the writer", key="writer",
+                               or overlay_source is not None or volume_primvar or writer_process):
+        raise SceneError("rest, displacement_primvar, normals, clips, keep_paths, overlay_source, volume_primvar and "
+                         "writer_process are options of the USD output; give them to the writer", key="writer",
                          value=type(writer).__name__,
                          allowed="wk.WriterUSD(..., rest=, displacement=, normals=, clips=, keep_paths=, sublayer=, "
                                  "volume=)")
@@ -446,6 +480,7 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
     precision = scene.settings.precision
     started = time.perf_counter()
     clock = {"kernels": 0.0, "usd": 0.0}
+    in_process = False
     if writer is not None:
         _write_frames(run, frames, writer, velocities=velocities, progress=progress, clock=clock)
     else:
@@ -456,18 +491,22 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         tmp = temp_path(output)
         clips_tmp = _token_path(tmp, output, "tmp.clips") if clips is not None else None
         copy_tmp = temp_path(copy_to) if copy_to is not None else None
+        in_process = use_writer_process(scene, frames, run.device, velocities=velocities,
+                                        displacement=displacement_primvar, volume=volume_primvar,
+                                        normals=normals) if writer_process is None else bool(writer_process)
+        usd: WriterUSD | WriterProcess | None = None
         try:
             t0 = time.perf_counter()
-            usd = WriterUSD(tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
-                            provenance=scene.provenance(device=run.device, precision=precision), rest=rest,
-                            displacement=displacement_primvar, normals=normals, volume=volume_primvar, clips=clips,
-                            target=output,
-                            clips_into=clips_tmp, keep_paths=keep_paths, sublayer=sublayer)
+            usd = (WriterProcess if in_process else WriterUSD)(
+                tmp, scene, frames=frames, overlay=overlay, save_every=save_every,
+                provenance=scene.provenance(device=run.device, precision=precision), rest=rest,
+                displacement=displacement_primvar, normals=normals, volume=volume_primvar, clips=clips, target=output,
+                clips_into=clips_tmp, keep_paths=keep_paths, sublayer=sublayer)
             clock["usd"] += time.perf_counter() - t0
             _write_frames(run, frames, usd, velocities=velocities, progress=progress, clock=clock)
             t0 = time.perf_counter()
             usd.close()
-            del usd
+            usd = None
             if copy_to is not None and copy_tmp is not None:
                 shutil.copyfile(scene.meshes[0].source[0], copy_tmp)
             with _signals_held():
@@ -476,6 +515,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
                     on_written(output)
             clock["usd"] += time.perf_counter() - t0
         except BaseException as err:
+            if isinstance(usd, WriterProcess):
+                usd.abort()  # it writes nothing more: what it wrote can go
             tmp.unlink(missing_ok=True)
             if clips_tmp is not None:
                 shutil.rmtree(clips_tmp, ignore_errors=True)
@@ -499,6 +540,7 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         "device": str(run.device),
         "precision": precision,
         "pin_residuals": dict(run.simulator.pin_residuals),
+        "writer_process": in_process,
     }
 
 
