@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 
 FIELDS = ("points", "velocities", "volume", "reference")  # what log_mesh passes on, in its order
 ALIGN = 64
+STOPPING = {signal.SIGINT, signal.SIGTERM}  # the parent's to act on: the child ignores them
 
 # The child starts here: the package's facade (which imports Warp) is skipped; only the writer's
 # modules, NumPy and pxr are imported.
@@ -132,11 +133,15 @@ class WriterProcess:
             ours, theirs = socket.socketpair()
             self._conn = Connection(ours.detach())
             child_end = theirs.detach()
-            self._process = subprocess.Popen(
-                [sys.executable, "-c", _BOOT, json.dumps(sys.path), str(child_end), str(spec_fd),
-                 str(self._buffer_fd), str(os.getpid())],
-                pass_fds=(child_end, spec_fd, self._buffer_fd), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                process_group=0, close_fds=True)
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, STOPPING)  # the child starts with them held
+            try:
+                self._process = subprocess.Popen(
+                    [sys.executable, "-c", _BOOT, json.dumps(sys.path), str(child_end), str(spec_fd),
+                     str(self._buffer_fd), str(os.getpid())],
+                    pass_fds=(child_end, spec_fd, self._buffer_fd), stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL, process_group=0, close_fds=True)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
             self._finalizer = weakref.finalize(self, _kill, self._process)
         except BaseException:
             self.abort()
@@ -327,8 +332,9 @@ def _die_with_parent(parent: int) -> None:
 
 def child_main(conn_fd: int, spec_fd: int, buffer_fd: int, parent: int) -> None:
     """The writer process: make the ``WriterUSD``, write every frame the parent sends, close it."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for signum in STOPPING:
+        signal.signal(signum, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPPING)  # held since its start: any that came are dropped
     _die_with_parent(parent)
     conn = Connection(conn_fd)
     try:
