@@ -4,8 +4,10 @@ pxr holds the GIL while it writes (``tools/pxr_gil_probe.py``), so a writer thre
 overlap with the simulation's Python; a process does. The parent copies each frame's arrays (the
 points, and the velocities, volume ratios and input pose where given) into one of a few slots of
 shared memory and sends the slot's number; the child hands them to a ``WriterUSD`` made with the
-same arguments, so it writes the very file the serial writer writes, and gives the slot back. At
-most ``slots`` frames are in flight: memory stays flat however long the bake.
+same arguments, so it writes the very file the serial writer writes, and gives the slot back. The
+slots take at most ``buffer_bytes`` (128 MiB: between 2 and 64 frames in flight), so memory stays
+flat however long the bake, and the simulation runs on while the child starts (about half a
+second: a Python, NumPy and pxr) unless the slots fill first.
 
 The child writes only where it is told to (the bake's temporary file and clip folder); renaming
 into place stays with the parent, after ``close`` has returned. It ignores SIGINT and SIGTERM (it
@@ -41,6 +43,8 @@ if TYPE_CHECKING:
 
 FIELDS = ("points", "velocities", "volume", "reference")  # what log_mesh passes on, in its order
 ALIGN = 64
+BUFFER_BYTES = 128 * 2**20  # the slots' shared memory, at most (but 2 slots at least)
+MAX_SLOTS = 64
 STOPPING = {signal.SIGINT, signal.SIGTERM}  # the parent's to act on: the child ignores them
 
 # The child starts here: the package's facade (which imports Warp) is skipped; only the writer's
@@ -99,14 +103,17 @@ class WriterProcess:
 
     Args:
         path, scene, frames, provenance, **options: as for ``WriterUSD`` (its keyword arguments).
-        slots: frames in flight at most (each a copy of one frame's arrays in shared memory).
+        slots: frames in flight at most (each a copy of one frame's arrays in shared memory);
+            default: as many as ``buffer_bytes`` hold, 2 to ``MAX_SLOTS``.
+        buffer_bytes: the shared memory of the slots, at most (unless 2 slots need more).
     """
 
     def __init__(self, path: str | Path | None, scene: "Scene", *, frames: range, provenance: dict[str, Any],
-                 slots: int = 4, **options: Any) -> None:
-        if slots < 1:
+                 slots: int | None = None, buffer_bytes: int = BUFFER_BYTES, **options: Any) -> None:
+        if slots is not None and slots < 1:
             raise ValueError("slots must be at least 1")
         self._slots = slots
+        self._buffer_bytes = buffer_bytes
         self._names = {m.name for m in scene.meshes}
         self._process: subprocess.Popen[bytes] | None = None
         self._conn: Connection | None = None
@@ -216,11 +223,12 @@ class WriterProcess:
                 layout[(name, key)] = (offset, a.shape, a.dtype.str)
                 offset += -(-a.nbytes // ALIGN) * ALIGN
         self._slot_bytes = max(offset, ALIGN)
-        size = self._slot_bytes * self._slots
+        slots = self._slots or max(2, min(MAX_SLOTS, self._buffer_bytes // self._slot_bytes))
+        size = self._slot_bytes * slots
         os.ftruncate(self._buffer_fd, size)
         self._buffer = mmap.mmap(self._buffer_fd, size)
         self._layout = layout
-        self._free = list(range(self._slots))
+        self._free = list(range(slots))
         self._send(("layout", size, layout, self._slot_bytes))
 
     def _put(self, name: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
