@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+import warp as wp
 
 import warp_kelvin as wk
 import warp_kelvin.io.bake as bake_module
@@ -128,12 +129,16 @@ def test_the_command_line_flags(tmp_path, capsys):
 # -- when it is used -------------------------------------------------------------------------------------------
 
 
-def test_the_default_uses_the_process_only_for_large_bakes(monkeypatch):
-    small = wk.Scene.from_dict(twist_scene(frames=6))
-    assert not use_writer_process(small, small.frames)
+def test_the_default_uses_the_process_only_for_large_bakes_on_cuda(monkeypatch):
+    scene = wk.Scene.from_dict(twist_scene(frames=6))
+    cuda = "cuda:0"  # the decision reads the device's name only
+    assert not use_writer_process(scene, scene.frames, cuda)
+    assert not use_writer_process(scene, scene.frames, wp.get_device("cpu"))
     monkeypatch.setattr(bake_module, "WRITER_PROCESS_MIN_BYTES", 1000)
-    assert use_writer_process(small, small.frames) == ((os.cpu_count() or 1) >= 2 and os.name == "posix")
-    assert wk.bake(small, writer=wk.WriterNull())["writer_process"] is False
+    assert bake_module.sampled_bytes(scene, scene.frames) >= 1000
+    assert use_writer_process(scene, scene.frames, cuda) == ((os.cpu_count() or 1) >= 2 and os.name == "posix")
+    assert not use_writer_process(scene, scene.frames, wp.get_device("cpu"))  # the CPU simulation needs the cores
+    assert wk.bake(scene, writer=wk.WriterNull())["writer_process"] is False
 
 
 def test_writer_process_is_an_option_of_the_usd_output():

@@ -350,9 +350,11 @@ def _signals_held() -> Iterator[None]:
                 signal.raise_signal(held[0])
 
 
-# A bake writes USD in a child process by default from this many sampled bytes on (frames × the
-# float32 arrays sampled per frame): below it the child's start-up (about 0.5 s: a Python, NumPy and
-# pxr) is not won back.
+# With the simulation on CUDA, a bake writes USD in a child process by default from this many
+# sampled bytes on (frames × the float32 arrays sampled per frame). The child's start-up (a Python,
+# NumPy, pxr: 0.87 s wall, 0.59 s of CPU on the 2-core test machine) is won back only where the
+# parent's per-frame work hidden behind the writer (the simulation, the copy to the host, the
+# finiteness checks) adds up to more.
 WRITER_PROCESS_MIN_BYTES = 256 * 2**20
 
 
@@ -368,9 +370,11 @@ def sampled_bytes(scene: "Scene", frames: range, *, velocities: bool = False, di
 def use_writer_process(scene: "Scene", frames: range, device: object = None, *, velocities: bool = False,
                        displacement: bool = False, volume: bool = False, normals: bool = True) -> bool:
     """Whether ``bake`` writes the USD in a child process when not told (``writer_process=None``):
-    on Linux and macOS, with at least two CPUs, for bakes of at least ``WRITER_PROCESS_MIN_BYTES``
-    sampled bytes (``sampled_bytes``)."""
-    if os.name != "posix" or (os.cpu_count() or 1) < 2:
+    where the simulation runs on CUDA, on Linux or macOS with at least two CPUs, for bakes of at
+    least ``WRITER_PROCESS_MIN_BYTES`` sampled bytes (``sampled_bytes``). Not for a simulation on
+    the CPU: it needs the cores the child would take (on the shared 2-core test machine a 100k-vertex
+    bake ran slower with it), so there it is only used when asked for."""
+    if os.name != "posix" or (os.cpu_count() or 1) < 2 or not str(device).startswith("cuda"):
         return False
     return sampled_bytes(scene, frames, velocities=velocities, displacement=displacement, volume=volume,
                          normals=normals) >= WRITER_PROCESS_MIN_BYTES
@@ -432,7 +436,8 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
             sublayered by its bare name; the default for a ``package:`` path). ``--overlay-source``.
         writer_process: write the USD in a child process fed frame by frame through shared memory
             (``WriterProcess``), so the simulation runs while USD writes; the same file. None (the
-            default) decides by the bake's size (``use_writer_process``); True or False forces it.
+            default) uses it for large bakes simulated on CUDA (``use_writer_process``); True or
+            False forces it either way.
             ``--writer-process`` / ``--no-writer-process``.
         (With ``writer``, give ``rest``, ``displacement_primvar`` (``displacement``), ``normals``,
         ``clips`` and ``keep_paths`` to the writer: passing other than their defaults here, an
