@@ -335,3 +335,16 @@ def test_the_child_dies_with_a_parent_killed_outright(tmp_path):
     (stale,) = tmp_path.glob(".out.*.tmp.usdc")
     assert remove_stale_temps(out) == [stale]
     assert sorted(os.listdir(tmp_path)) == ["out.usdc", "s.toml"]
+
+
+def test_without_shared_memory_the_frames_go_through_the_connection(tmp_path, monkeypatch):
+    """A file size limit counts memory files too: where the slots (and the start-up file) cannot be
+    written, the same file still, through the connection."""
+    import warp_kelvin.io.writer_process as module
+
+    (tmp_path / "read-only").write_bytes(b"")
+    monkeypatch.setattr(module, "_anonymous_file", lambda: os.open(tmp_path / "read-only", os.O_RDONLY))
+    scene = wk.Scene.from_dict(twist_scene(frames=4))
+    wk.bake(scene, tmp_path / "serial.usdc", writer_process=False)
+    wk.bake(scene, tmp_path / "process.usdc", writer_process=True)
+    assert (tmp_path / "process.usdc").read_bytes() == (tmp_path / "serial.usdc").read_bytes()

@@ -10,6 +10,7 @@ import re
 import shutil
 import signal
 import socket
+import sys
 import threading
 import time
 import uuid
@@ -370,11 +371,13 @@ def sampled_bytes(scene: "Scene", frames: range, *, velocities: bool = False, di
 def use_writer_process(scene: "Scene", frames: range, device: object = None, *, velocities: bool = False,
                        displacement: bool = False, volume: bool = False, normals: bool = True) -> bool:
     """Whether ``bake`` writes the USD in a child process when not told (``writer_process=None``):
-    where the simulation runs on CUDA, on Linux or macOS with at least two CPUs, for bakes of at
+    where the simulation runs on CUDA, on Linux or macOS with at least two CPUs and a plain Python
+    interpreter (``sys.executable``; not a DCC application embedding Python), for bakes of at
     least ``WRITER_PROCESS_MIN_BYTES`` sampled bytes (``sampled_bytes``). Not for a simulation on
     the CPU: it needs the cores the child would take (on the shared 2-core test machine a 100k-vertex
     bake ran slower with it), so there it is only used when asked for."""
-    if os.name != "posix" or (os.cpu_count() or 1) < 2 or not str(device).startswith("cuda"):
+    if os.name != "posix" or (os.cpu_count() or 1) < 2 or not str(device).startswith("cuda") \
+            or not Path(sys.executable).name.lower().startswith("python"):  # not in an application's own Python
         return False
     return sampled_bytes(scene, frames, velocities=velocities, displacement=displacement, volume=volume,
                          normals=normals) >= WRITER_PROCESS_MIN_BYTES
@@ -520,13 +523,15 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
                     on_written(output)
             clock["usd"] += time.perf_counter() - t0
         except BaseException as err:
-            if isinstance(usd, WriterProcess):
-                usd.abort()  # it writes nothing more: what it wrote can go
-            tmp.unlink(missing_ok=True)
-            if clips_tmp is not None:
-                shutil.rmtree(clips_tmp, ignore_errors=True)
-            if copy_tmp is not None:
-                copy_tmp.unlink(missing_ok=True)
+            try:
+                if isinstance(usd, WriterProcess):
+                    usd.abort()  # killed, it writes nothing more: what it wrote can go
+            finally:
+                tmp.unlink(missing_ok=True)
+                if clips_tmp is not None:
+                    shutil.rmtree(clips_tmp, ignore_errors=True)
+                if copy_tmp is not None:
+                    copy_tmp.unlink(missing_ok=True)
             written = _file_system_error(err, output)
             if written is not None:
                 raise written from None

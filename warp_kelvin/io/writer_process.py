@@ -7,7 +7,8 @@ shared memory and sends the slot's number; the child hands them to a ``WriterUSD
 same arguments, so it writes the very file the serial writer writes, and gives the slot back. The
 slots take at most ``buffer_bytes`` (128 MiB: between 2 and 64 frames in flight), so memory stays
 flat however long the bake, and the simulation runs on while the child starts (about half a
-second: a Python, NumPy and pxr) unless the slots fill first.
+second: a Python, NumPy and pxr) unless the slots fill first. Where no shared memory can be had
+(a file size limit, ``ulimit -f``, counts memory files too) the frames go through the connection.
 
 The child writes only where it is told to (the bake's temporary file and clip folder); renaming
 into place stays with the parent, after ``close`` has returned. It ignores SIGINT and SIGTERM (it
@@ -133,9 +134,13 @@ class WriterProcess:
         try:
             spec_fd = _anonymous_file()
             data = memoryview(pickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL))
-            while data:
-                data = data[os.write(spec_fd, data):]
-            os.lseek(spec_fd, 0, os.SEEK_SET)
+            try:
+                while data:
+                    data = data[os.write(spec_fd, data):]
+                os.lseek(spec_fd, 0, os.SEEK_SET)
+            except OSError:  # a file size limit (ulimit -f) counts memory files too: sent on the connection
+                os.close(spec_fd)
+                spec_fd = -1
             self._buffer_fd = _anonymous_file()
             ours, theirs = socket.socketpair()
             self._conn = Connection(ours.detach())
@@ -145,11 +150,13 @@ class WriterProcess:
                 self._process = subprocess.Popen(
                     [sys.executable, "-c", _BOOT, json.dumps(sys.path), str(child_end), str(spec_fd),
                      str(self._buffer_fd), str(os.getpid())],
-                    pass_fds=(child_end, spec_fd, self._buffer_fd), stdin=subprocess.DEVNULL,
-                    stdout=subprocess.DEVNULL, process_group=0, close_fds=True)
+                    pass_fds=tuple(fd for fd in (child_end, spec_fd, self._buffer_fd) if fd >= 0),
+                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, process_group=0, close_fds=True)
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)
             self._finalizer = weakref.finalize(self, _kill, self._process)
+            if spec_fd < 0:
+                self._send(("spec", spec))  # waits for the child to start
         except BaseException:
             self.abort()
             raise
@@ -225,8 +232,11 @@ class WriterProcess:
         self._slot_bytes = max(offset, ALIGN)
         slots = self._slots or max(2, min(MAX_SLOTS, self._buffer_bytes // self._slot_bytes))
         size = self._slot_bytes * slots
-        os.ftruncate(self._buffer_fd, size)
-        self._buffer = mmap.mmap(self._buffer_fd, size)
+        try:
+            os.ftruncate(self._buffer_fd, size)
+            self._buffer = mmap.mmap(self._buffer_fd, size)
+        except OSError:  # no room for it (a file size limit counts memory files too): the frames go on the connection
+            layout, size = {}, 0
         self._layout = layout
         self._free = list(range(slots))
         self._send(("layout", size, layout, self._slot_bytes))
@@ -234,11 +244,11 @@ class WriterProcess:
     def _put(self, name: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
         """Copy ``arrays`` into the current slot: {field: ("slot", key)}, or the array itself where
         the slot has no room of its shape and type (sent with the message)."""
-        assert self._layout is not None and self._buffer is not None and self._slot is not None
+        assert self._layout is not None and self._slot is not None
         out: dict[str, Any] = {}
         for key, a in arrays.items():
             entry = self._layout.get((name, key))
-            if entry is None or entry[1] != a.shape or entry[2] != a.dtype.str:
+            if entry is None or entry[1] != a.shape or entry[2] != a.dtype.str or self._buffer is None:
                 out[key] = np.array(a)
                 continue
             offset, shape, dtype = entry
@@ -346,8 +356,11 @@ def child_main(conn_fd: int, spec_fd: int, buffer_fd: int, parent: int) -> None:
     _die_with_parent(parent)
     conn = Connection(conn_fd)
     try:
-        with os.fdopen(spec_fd, "rb") as f:
-            spec = pickle.loads(f.read())
+        if spec_fd >= 0:
+            with os.fdopen(spec_fd, "rb") as f:
+                spec = pickle.loads(f.read())
+        else:
+            _, spec = conn.recv()
         from .writers import WriterUSD
 
         writer = WriterUSD(spec["path"], spec["scene"], frames=spec["frames"], provenance=spec["provenance"],
@@ -360,7 +373,7 @@ def child_main(conn_fd: int, spec_fd: int, buffer_fd: int, parent: int) -> None:
             message = conn.recv()
             if message[0] == "layout":
                 _, size, layout, slot_bytes = message
-                buffer = mmap.mmap(buffer_fd, size)
+                buffer = mmap.mmap(buffer_fd, size) if size else None
             elif message[0] == "frame":
                 _, slot, frame, time, entries = message
                 writer.begin_frame(frame, time)
