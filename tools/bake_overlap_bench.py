@@ -15,8 +15,9 @@ Timed, median of R rounds, the variants in turns within a round:
   (copy to the host, the finiteness checks) without writing;
 - ``pxr``: pxr alone writing the precomputed float32 points of every frame (and their extents;
   normals and velocities where asked, also precomputed) into a new .usdc, saved every 32 frames;
-- ``writer``: ``WriterUSD`` alone given the precomputed points (what the child does: the extents,
-  normals, hashes and saves).
+- ``writer``: ``WriterUSD`` alone given the precomputed points (the serial writer's own work: the
+  extents, normals, hashes and saves);
+- ``child_writer``: the same with the child's writer, which hashes on a thread of its own.
 
 Also timed: ``startup``, a writer process made and closed with no frames (a Python, NumPy, pxr
 and the writer's modules started). The precomputed frames are held in memory (F × N × 12 bytes,
@@ -128,11 +129,12 @@ def pxr_alone(path: str, scene, frames, normals) -> None:
     stage.Save()
 
 
-def writer_alone(path: str, scene, frames, provenance) -> None:
+def writer_alone(path: str, scene, frames, provenance, *, child: bool = False) -> None:
+    from warp_kelvin.io.writer_process import _HashingWriter
     from warp_kelvin.io.writers import WriterUSD
 
     (mesh,) = scene.meshes
-    writer = WriterUSD(path, scene, frames=scene.frames, provenance=provenance)
+    writer = (_HashingWriter if child else WriterUSD)(path, scene, frames=scene.frames, provenance=provenance)
     for frame, points, velocities in frames:
         writer.begin_frame(frame, 0.0)
         writer.log_mesh(mesh, points, velocities=velocities)
@@ -182,6 +184,7 @@ def main() -> None:
                                     limits=False),
         "pxr": lambda: pxr_alone(out, scene, recorder.frames, normals),
         "writer": lambda: writer_alone(out, scene, recorder.frames, provenance),
+        "child_writer": lambda: writer_alone(out, scene, recorder.frames, provenance, child=True),
     }
 
     def startup() -> None:
@@ -209,7 +212,7 @@ def main() -> None:
         "device": str(wp.get_device(device)), "normals": scene.meshes[0].has_normals, "velocities": args.velocities,
         "repeats": args.repeats, "median_s": medians, "all_s": times, "output_bytes": sizes,
         "serial_over_process": medians["serial"] / medians["process"],
-        "ideal_s": max(medians["simulate"], medians["writer"]),
+        "ideal_s": max(medians["simulate"], medians["child_writer"]),
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version(),
                     "gpu": wp.get_device("cuda:0").name if wp.is_cuda_available() else None},

@@ -24,11 +24,13 @@ import json
 import mmap
 import os
 import pickle
+import queue
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import traceback
 import weakref
 from dataclasses import dataclass, replace
@@ -37,6 +39,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from .writers import WriterUSD
 
 if TYPE_CHECKING:
     from ..scene.meshes import MeshData
@@ -320,6 +324,43 @@ class WriterProcess:
 # -- the child's side -------------------------------------------------------------------------------
 
 
+class _HashingWriter(WriterUSD):
+    """``WriterUSD`` whose ``samples_sha256`` digests are updated on a thread of their own, in the
+    writer's order (hashlib lets go of the GIL; pxr, which holds it, writes meanwhile). The digests
+    are read once the thread has caught up: at the end of each clip layer and at ``close``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)  # the rest points are hashed here, first
+        self._pending: queue.Queue[tuple[Any, Any, bytes] | None] = queue.Queue(maxsize=16)
+        self._hasher = threading.Thread(target=self._hash_all, name="samples_sha256", daemon=True)
+        self._hasher.start()
+
+    def _hash_all(self) -> None:
+        while True:
+            item = self._pending.get()
+            if item is not None:
+                digest, clip_digest, data = item
+                digest.update(data)
+                if clip_digest is not None:
+                    clip_digest.update(data)
+            self._pending.task_done()
+            if item is None:
+                return
+
+    def _hash(self, data: bytes) -> None:
+        self._pending.put((self._digest, self._clip_digest, data))
+
+    def _end_clip(self) -> None:
+        self._pending.join()
+        super()._end_clip()
+
+    def close(self) -> None:
+        self._pending.join()
+        self._pending.put(None)
+        self._hasher.join()
+        super().close()
+
+
 def _portable(err: BaseException) -> bytes:
     """``err`` pickled so that it unpickles as the same type with the same message: itself, or its
     type made again from the text of its arguments (pxr's ``Tf.ErrorException`` holds ``Tf.Error``
@@ -361,9 +402,7 @@ def child_main(conn_fd: int, spec_fd: int, buffer_fd: int, parent: int) -> None:
                 spec = pickle.loads(f.read())
         else:
             _, spec = conn.recv()
-        from .writers import WriterUSD
-
-        writer = WriterUSD(spec["path"], spec["scene"], frames=spec["frames"], provenance=spec["provenance"],
+        writer = _HashingWriter(spec["path"], spec["scene"], frames=spec["frames"], provenance=spec["provenance"],
                            **spec["options"])
         meshes = {m.name: m for m in spec["scene"].meshes}
         buffer: mmap.mmap | None = None
