@@ -246,8 +246,8 @@ class WriterProcess:
         self._send(("layout", size, layout, self._slot_bytes))
 
     def _put(self, name: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
-        """Copy ``arrays`` into the current slot: {field: ("slot", key)}, or the array itself where
-        the slot has no room of its shape and type (sent with the message)."""
+        """Copy ``arrays`` into the current slot: {field: "slot"}, or the array itself where the slot
+        has no room of its shape and type, or there are no slots (sent with the message)."""
         assert self._layout is not None and self._slot is not None
         out: dict[str, Any] = {}
         for key, a in arrays.items():
