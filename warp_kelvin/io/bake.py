@@ -353,10 +353,12 @@ def _signals_held() -> Iterator[None]:
 
 # With the simulation on CUDA, a bake writes USD in a child process by default from this many
 # sampled bytes on (frames × the float32 arrays sampled per frame). The child's start-up (a Python,
-# NumPy, pxr: 0.87 s wall, 0.59 s of CPU on the 2-core test machine) is won back only where the
-# parent's per-frame work hidden behind the writer (the simulation, the copy to the host, the
-# finiteness checks) adds up to more.
-WRITER_PROCESS_MIN_BYTES = 256 * 2**20
+# NumPy, pxr: 0.87 s wall, 0.59 s of CPU on the 2-core test machine) must be won back by what the
+# process hides: the parent's per-frame work (on CUDA a few ns a vertex: the copy to the host, the
+# finiteness check at 3.2 ns) and the hashing the child does on a thread (a third of the writer's
+# time on that machine, less with SHA instructions), against a writer of about 100-250 ns a
+# vertex-frame of points: 1 GiB (about 90 frames of 1M vertices) leaves a margin of seconds.
+WRITER_PROCESS_MIN_BYTES = 2**30
 
 
 def sampled_bytes(scene: "Scene", frames: range, *, velocities: bool = False, displacement: bool = False,
