@@ -1,11 +1,14 @@
 """The family, mixed and long-shot workloads of `warp-kelvin bench`: the NumPy references against the
-Simulator in float64."""
+Simulator in float64, and a quick run through the CLI (timings are not asserted)."""
+
+import json
 
 import numpy as np
 import pytest
 
 from warp_kelvin import BrushModel, Simulator, brush_from_dict
 from warp_kelvin.apps import bench_families, bench_numpy
+from warp_kelvin.apps.cli import main
 
 
 def _compare(brushes, x):
@@ -45,3 +48,33 @@ def test_ringing_counts_the_impulses_whose_waves_have_not_passed():
     still = bench_families.ringing(brushes, x, t)
     assert 0 < len(still) < len(brushes)
     assert all(b.start <= t for b in still) and min(b.start for b in still) > 0.0
+
+
+def test_quick_family_mixed_and_long_shot_through_the_cli(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--workload", "family,mixed,long-shot", "--backend", "numpy,warp-cpu",
+                 "--json", str(path)]) == 0
+    results = json.loads(path.read_text())["results"]
+    family = [r for r in results if r["workload"] == "family"]
+    assert {(r["backend"], r["family"]) for r in family} == {
+        (b, f) for b in ("numpy", "warp-cpu") for f in bench_families.FAMILIES}
+    for r in family:
+        assert r["evals_per_s"] > 0 and r["vs_grab_min"] <= r["vs_grab"] <= r["vs_grab_max"]
+        assert r["scales"] == (2 if r["family"] == "grab-bi" else 3 if r["family"].endswith("-tri") else 1)
+        if r["family"] == "grab":
+            assert r["vs_grab"] == 1.0
+    mixed = {r["backend"]: r for r in results if r["workload"] == "mixed"}
+    assert set(mixed) == {"numpy", "warp-cpu"}
+    assert mixed["numpy"]["precision"] == "float64" and mixed["warp-cpu"]["vs_numpy"] > 0
+    assert mixed["warp-cpu"]["max_relative_difference"] < 1e-3  # float32 against float64
+    assert mixed["numpy"]["mix"] == {"kelvinlet.grab (2 scales)": 2, "classic.grab": 1,
+                                     "kelvinlet.twist (2 scales)": 1, "kelvinlet.pinch": 1, "kelvinlet.scale": 1}
+    shots = [r for r in results if r["workload"] == "long-shot"]
+    assert {(r["evaluation"], r["variant"]) for r in shots} == {
+        (e, v) for e in ("closed-form", "advected") for v in ("all", "ringing")}
+    for r in shots:
+        assert r["median_s"] > 0 and r["peak_rss_bytes"] > 0
+        assert r["brushes"] == (r["impulses"] if r["variant"] == "all" else r["ringing"])
+        assert ("vs_ringing" in r) == (r["variant"] == "all")
+    out = capsys.readouterr().out
+    assert "family" in out and "mixed" in out and "long-shot" in out

@@ -1,5 +1,5 @@
-"""``warp-kelvin bench``: the field, displacement, dynamic, closed-form and bake workloads, every
-available backend in one run.
+"""``warp-kelvin bench``: the field, displacement, dynamic, closed-form, bake, family, mixed and
+long-shot workloads, every available backend in one run.
 
 Backends: ``numpy`` (float64, vectorized over vertices, a loop over brushes: what a user writes
 instead), ``libigl`` (``igl.kelvinlets``: a real peer; its own integrator and calibration, so it is
@@ -30,6 +30,7 @@ from ..material import Material
 from ..sim.model import BrushModel
 from ..sim.packing import PRECISIONS, grabs_to_device, pack, to_device
 from ..sim.simulator import Simulator
+from . import bench_families
 
 if TYPE_CHECKING:
     from ..scene.scene import Scene
@@ -42,7 +43,7 @@ GRAPH_STEPS = 10  # CUDA timings: per call of this many replayed as one CUDA gra
 # and as many as fill PIPELINED_SECONDS
 PIPELINED_FRAMES, PIPELINED_SECONDS = 10, 0.05
 
-WORKLOADS = ("field", "displacement", "dynamic", "closed-form", "bake")
+WORKLOADS = ("field", "displacement", "dynamic", "closed-form", "bake", "family", "mixed", "long-shot")
 FULL = {
     "field": {"numpy": [(100_000, 16), (1_000_000, 16)], "libigl": [(100, 1), (1000, 1)],
               "warp-cpu": [(100_000, 16), (1_000_000, 16), (1_000_000, 64), (10_000_000, 1)],
@@ -483,7 +484,11 @@ COLUMNS = (("workload", 12, "<"), ("backend", 17, "<"), ("precision", 9, "<"), (
 LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (displacement, closed-form), "
           "after a warm-up",
           "G evals/s: 10⁹ brush evaluations per second (vertices × brushes, × 4 per RK4 step)",
-          "closed-form: dynamic impulse records at one time, general kernel and dynamic-records kernel in turns")
+          "closed-form: dynamic impulse records at one time, general kernel and dynamic-records kernel in turns",
+          "family: one RK4 step per family (a bi/tri-scale brush counts one evaluation per scale), families in "
+          "turns, × grab: the ratio to the plain grab of the same backend and round",
+          "mixed: one RK4 step of the showcase's mix of families; long-shot: the last frame of 500 impulses "
+          "over 2,400 frames, every impulse against those still ringing")
 
 
 def table_row(*cells: object) -> str:
@@ -494,6 +499,63 @@ def table_row(*cells: object) -> str:
 
 def table_header() -> list[str]:
     return [table_row(*(name for name, _, _ in COLUMNS)), "-" * len(table_row(*(name for name, _, _ in COLUMNS)))]
+
+
+def _family_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
+                 out: Callable[[str], object]) -> list[dict[str, Any]]:
+    n, b = bench_families.FAMILY_SIZE["quick" if quick else "full"]
+    rounds = 2 if quick else 3
+    rows: list[dict[str, Any]] = []
+    for backend in bench_families.BACKENDS:
+        if backends and backend not in backends:
+            continue
+        # NumPy: one step per family and round (seconds each at the full size)
+        reps = 1 if backend == "numpy" else repeats
+        for r in bench_families.run_family(backend, n, b, rounds=rounds, repeats=reps):
+            rows.append(r)
+            note = r["family"] + (f": {r['vs_grab']:.3f}× grab ({r['vs_grab_min']:.3f}–{r['vs_grab_max']:.3f})"
+                                  if "vs_grab" in r else "")
+            out(table_row("family", backend, r["precision"], r["threads"], f"{n:,}", b, f"{r['median_s'] * 1e3:.3f}",
+                          f"{r['evals_per_s'] / 1e9:.3f}", note))
+    return rows
+
+
+def _mixed_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
+                out: Callable[[str], object]) -> list[dict[str, Any]]:
+    n = bench_families.MIXED_VERTICES["quick" if quick else "full"]
+    chosen = [b for b in bench_families.BACKENDS if not backends or b in backends]
+    rows = bench_families.run_mixed(chosen, n, repeats=repeats)
+    for r in rows:
+        note = ", ".join(f"{k} ×{v}" for k, v in r["mix"].items()) if r["backend"] == "numpy" else \
+            (f"{r['vs_numpy']:.1f}× NumPy, " if "vs_numpy" in r else "") + \
+            (f"max difference {r['max_relative_difference']:.1e}" if "max_relative_difference" in r else "")
+        out(table_row("mixed", r["backend"], r["precision"], r["threads"], f"{n:,}", r["brushes"],
+                      f"{r['median_s'] * 1e3:.3f}", f"{r['evals_per_s'] / 1e9:.3f}", note.rstrip(", ")))
+    return rows
+
+
+def _long_shot_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
+                    out: Callable[[str], object]) -> list[dict[str, Any]]:
+    n, impulses, frames = bench_families.LONG_SHOT["quick" if quick else "full"]
+    rows: list[dict[str, Any]] = []
+    for backend in ("warp-cpu", "warp-cuda"):
+        if backends and backend not in backends:
+            continue
+        for r in bench_families.run_long_shot(backend, n, impulses, frames, repeats=repeats):
+            rows.append(r)
+            what = "a closed-form frame" if r["evaluation"] == "closed-form" else "an advected RK4 step"
+            note = (f"{r['evaluation']}, {r['variant']}: {what} at t = {r['time_s']:.1f} s, {r['brushes']} of "
+                    f"{impulses} impulses ({r['ringing']} ringing"
+                    + (f", {r['summed_terms']} summed" if "summed_terms" in r else "") + ")"
+                    + (f", {r['vs_ringing']:.2f}× the ringing-only time" if "vs_ringing" in r else "")
+                    + f", peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB"
+                    + (f", device {r['peak_device_bytes'] / 2**20:.0f} MiB" if "peak_device_bytes" in r else ""))
+            out(table_row("long-shot", backend, r["precision"], r["threads"], f"{n:,}", r["brushes"],
+                          f"{r['median_s'] * 1e3:.3f}", "-", note))
+    return rows
+
+
+FAMILY_WORKLOADS = {"family": _family_rows, "mixed": _mixed_rows, "long-shot": _long_shot_rows}
 
 
 def run(*, quick: bool = False, workloads: Sequence[str] = WORKLOADS, backends: Sequence[str] | None = None,
@@ -517,6 +579,10 @@ def run(*, quick: bool = False, workloads: Sequence[str] = WORKLOADS, backends: 
                               f"{frames} frames in {r['median_s']:.2f} s (kernels {r['kernel_share']:.0%}, "
                               f"USD {r['usd_share']:.0%}, Python {r['python_share']:.0%}), "
                               f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB"))
+            continue
+        if workload in FAMILY_WORKLOADS:
+            for r in FAMILY_WORKLOADS[workload](quick=quick, backends=backends, repeats=repeats, out=out):
+                results.append(r)
             continue
         if workload == "closed-form":
             for backend, sizes in plan[workload].items():

@@ -65,7 +65,7 @@ FAMILIES: dict[str, tuple[dict[str, Any], int]] = {
 FAMILY_SIZE = {"full": (200_000, 16), "quick": (2_000, 2)}
 MIXED_VERTICES = {"full": 1_000_000, "quick": 20_000}
 # long shot: (vertices, impulses, frames)
-LONG_SHOT = {"full": (100_000, 500, 2_400), "quick": (1_000, 20, 120)}
+LONG_SHOT = {"full": (100_000, 500, 2_400), "quick": (600, 16, 240)}
 FPS = 24.0
 
 

@@ -398,10 +398,12 @@ def build_parser() -> argparse.ArgumentParser:
     farm.add_argument("--json", help="also write the summary as JSON")
     farm.add_argument("--quiet", action="store_true")
     farm.set_defaults(run=_farm)
-    bench = sub.add_parser("bench", help="benchmarks: field, displacement, dynamic and bake workloads on every backend")
+    bench = sub.add_parser("bench", help="benchmarks: field, displacement, dynamic, closed-form, bake, family, "
+                                         "mixed and long-shot workloads on every backend")
     bench.add_argument("--quick", action="store_true", help="CI-sized runs")
     bench.add_argument("--json", help="also write the results as JSON")
-    bench.add_argument("--workload", help="comma-separated: field, displacement, dynamic, bake (default: all)")
+    bench.add_argument("--workload", help="comma-separated: field, displacement, dynamic, closed-form, bake, "
+                                          "family, mixed, long-shot (default: all)")
     bench.add_argument("--backend", help="comma-separated: numpy, libigl, warp-cpu, warp-cpu-threads, warp-cuda")
     bench.add_argument("--bake-child", nargs=2, metavar=("VERTICES", "FRAMES"), help=argparse.SUPPRESS)
     bench.set_defaults(run=_bench)
