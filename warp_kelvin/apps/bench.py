@@ -536,9 +536,8 @@ def _mixed_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
 
 def _long_shot_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
                     out: Callable[[str], object]) -> list[dict[str, Any]]:
-    n, impulses, frames = bench_families.LONG_SHOT["quick" if quick else "full"]
     rows: list[dict[str, Any]] = []
-    for backend in ("warp-cpu", "warp-cuda"):
+    for backend, (n, impulses, frames) in bench_families.LONG_SHOT["quick" if quick else "full"].items():
         if backends and backend not in backends:
             continue
         for r in bench_families.run_long_shot(backend, n, impulses, frames, repeats=repeats):

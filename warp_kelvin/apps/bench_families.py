@@ -64,8 +64,11 @@ FAMILIES: dict[str, tuple[dict[str, Any], int]] = {
 
 FAMILY_SIZE = {"full": (200_000, 16), "quick": (2_000, 2)}
 MIXED_VERTICES = {"full": 1_000_000, "quick": 20_000}
-# long shot: (vertices, impulses, frames)
-LONG_SHOT = {"full": (100_000, 500, 2_400), "quick": (600, 16, 240)}
+# long shot: backend -> (vertices, impulses, frames); fewer vertices on the CPU, where an advected
+# step over 500 impulses takes tens of seconds
+LONG_SHOT = {"full": {"warp-cpu": (10_000, 500, 2_400), "warp-cuda": (1_000_000, 500, 2_400)},
+             "quick": {"warp-cpu": (600, 16, 240), "warp-cuda": (20_000, 16, 240)}}
+LONG_SHOT_BUDGET_S = 5.0  # timed repeats after the first call: as many as fit (at least one)
 FPS = 24.0
 
 
@@ -127,7 +130,8 @@ def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
     numpy = backend == "numpy"
     return {"workload": workload, "backend": backend, "precision": "float64" if numpy else precision,
             "threads": _threads(backend),
-            "device": wp.get_device("cuda:0").name if backend == "warp-cuda" else _cpu_name()}
+            "device": wp.get_device("cuda:0").name if backend == "warp-cuda" else _cpu_name(),
+            "timing": "per call from Python" + ("" if numpy else ", synchronized")}
 
 
 # -- family -------------------------------------------------------------------------------------------
@@ -336,16 +340,18 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
                 sim.step(state, scratch, t, H)
                 wp.synchronize_device(device)
 
-        run()
+        t0 = time.perf_counter()
+        run()  # packs the records (and loads the kernels)
+        first = time.perf_counter() - t0
         times = []
-        for _ in range(repeats):
+        for _ in range(max(1, min(repeats, int(LONG_SHOT_BUDGET_S / first)))):
             t0 = time.perf_counter()
             run()
             times.append(time.perf_counter() - t0)
         sim.close()
         result: dict[str, Any] = {"evaluation": evaluation, "variant": variant, "brushes": len(used),
                                   "ringing": len(still), "median_s": statistics.median(times), "min_s": min(times),
-                                  "max_s": max(times)}
+                                  "max_s": max(times), "repeats": len(times), "first_call_s": first}
         if summed is not None:
             result["summed_terms"] = summed
         return result
