@@ -10,7 +10,9 @@ the frames before it.
 Settled impulses retire: an impulse term (a pulse) leaves the sum once its shear front — the
 slower wave — is ``SETTLE_RADII`` radii past the farthest vertex it can reach, when the
 regularized pulse is below 1e-7 of its peak at the centre everywhere it acts. Which terms are summed at time
-t depends only on t, so the result never depends on which frames came before.
+t depends only on t, so the result never depends on which frames came before. Once every term of an
+onset has retired, that onset's snapshot is released (time only moves forward in a run), so memory
+stays flat in the number of past impulses.
 """
 
 import math
@@ -72,10 +74,12 @@ class ClosedFormDynamics:
         self.rest = rest
         self.indices = closed_form_brushes(simulator.events.brushes)
         self._snapshots: dict[float, wp.array] = {}  # onset time -> device array of the positions then (onset mode)
-        self._reaches: dict[tuple[int, int], float] = {}  # (positions id, brush) -> farthest reachable vertex
+        self._released: set[float] = set()  # onsets whose terms have all retired: their snapshots are gone
+        self._reaches: dict[tuple[float | None, int], float] = {}  # (onset or None at rest, brush) -> farthest vertex
         self._terms: dict[bool, list[_Term]] = {}  # velocity -> every term, sorted by onset
         self._onsets: dict[bool, np.ndarray] = {}
         self._retires: dict[bool, np.ndarray] = {}  # NaN until the term has started
+        self._onset_mode: dict[bool, np.ndarray] = {}  # the term's brush is evaluated at its onset positions
         self._groups: dict[tuple[tuple[int, ...], bool], list[Group]] = {}
         self._scratch = wp.empty_like(rest)
         self._scratch_u: wp.array | None = None  # a limited brush's displacement, for its rate
@@ -90,7 +94,7 @@ class ClosedFormDynamics:
 
     def snapshot(self, t: float, state: wp.array) -> None:
         """Keep the positions in ``state`` as the reference of the load terms starting at time t."""
-        if t not in self._snapshots:
+        if t not in self._snapshots and t not in self._released:
             self.simulator.resolve(state, t)
             self._snapshots[t] = wp.clone(state)
             self._groups.clear()
@@ -117,6 +121,8 @@ class ClosedFormDynamics:
             self._terms[velocity] = terms
             self._onsets[velocity] = np.array([term.onset for term in terms], dtype=np.float64)
             self._retires[velocity] = np.full(len(terms), np.nan)
+            self._onset_mode[velocity] = np.array([brushes[term.brush].evaluation == "onset" for term in terms],
+                                                  dtype=bool)
         return self._terms[velocity], self._onsets[velocity]
 
     def _retire(self, term: _Term) -> float:
@@ -125,9 +131,9 @@ class ClosedFormDynamics:
         if term.record.response not in IMPULSE_RESPONSES:
             return math.inf
         b = self.simulator.events.brushes[term.brush]
-        positions = self._positions(b, term.onset)
-        key = (id(positions), term.brush)
+        key = (term.onset if b.evaluation == "onset" else None, term.brush)
         if key not in self._reaches:
+            positions = self._positions(b, term.onset)
             points = positions.numpy().reshape(-1, 3).astype(np.float64)
             if b.targets is not None:
                 names = self.simulator.model.mesh_names
@@ -145,7 +151,18 @@ class ClosedFormDynamics:
         retires = self._retires[velocity]
         for k in np.nonzero(np.isnan(retires[:started]))[0]:
             retires[k] = terms[k].retire = self._retire(terms[k])
+        self._release(t, onsets[:started], self._onset_mode[velocity][:started], retires[:started])
         return [terms[k] for k in np.nonzero(retires[:started] > t)[0]]
+
+    def _release(self, t: float, onsets: np.ndarray, onset_mode: np.ndarray, retires: np.ndarray) -> None:
+        """Drop the snapshots of onsets (by t) whose every term has retired by t (the arrays: onset, whether
+        its brush is evaluated at the onset positions, and retirement time of each term started by t)."""
+        for onset in [s for s in self._snapshots if s <= t]:
+            mine = (onsets == onset) & onset_mode  # a rest-mode term never reads a snapshot
+            if mine.any() and bool(np.all(retires[mine] <= t)):
+                del self._snapshots[onset]
+                self._released.add(onset)
+                self._groups.clear()
 
     def _group_list(self, t: float, *, velocity: bool) -> list["Group"]:
         """[(group key, positions, records, targets, limit)]: the active terms at time t, one group per
