@@ -4,7 +4,6 @@ from .brush import BrushF32, BrushF64
 from .dynamic_records import launch_evaluate_dynamic
 from .grab import (
     AFFINE_ROWS,
-    COMPOUND_ROWS,
     GRAB_ROWS,
     launch_evaluate_grabs,
     launch_evaluate_mixed,
@@ -24,14 +23,19 @@ from .integrators import (
     launch_rk4,
     rk4_step,
 )
+from .lanes import CLASSIC_ROWS, COMPOUND_ROWS, CUSP_BILAPLACIAN_CUTOFF, FIELD_ROWS, SHARP_ROWS
 from .shading import launch_vertex_shading
 
 __all__ = [
     "BrushF32",
     "BrushF64",
     "AFFINE_ROWS",
+    "CLASSIC_ROWS",
     "COMPOUND_ROWS",
+    "CUSP_BILAPLACIAN_CUTOFF",
+    "FIELD_ROWS",
     "GRAB_ROWS",
+    "SHARP_ROWS",
     "euler_step",
     "evaluate_field",
     "implicit_euler_step",

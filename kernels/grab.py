@@ -24,44 +24,11 @@ from typing import Any
 
 import warp as wp
 
-from .kelvinlet import _dd_pick, _dd_tables
+from .lanes import CLASSIC_ROWS, COMPOUND_ROWS, FIELD_ROWS, SHARP_ROWS, family_lanes, load_row, rsqrt
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
 # keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes).
 wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
-
-
-# 1/√x: one reciprocal-square-root instruction on CUDA (MUFU.RSQ, 2 ulp), where 1 / sqrt(x) takes
-# a square root and a reciprocal even with fast math; IEEE 1 / sqrt(x) on the CPU.
-@wp.func_native("""
-#if defined(__CUDA_ARCH__)
-    return rsqrtf(x);
-#else
-    return 1.0f / sqrtf(x);
-#endif
-""")
-def rsqrt(x: wp.float32) -> wp.float32: ...
-
-
-@wp.func_native("return 1.0 / sqrt(x);")
-def rsqrt(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
-
-
-# Row i of a contiguous array of float4 rows: one 128-bit load on CUDA (the array's allocation is
-# 16-byte aligned), where Warp loads a vec4f as four 32-bit loads.
-@wp.func_native("""
-#if defined(__CUDA_ARCH__)
-    const float4 v = __ldg(reinterpret_cast<const float4*>(rows.data) + i);
-    return wp::vec4f(v.x, v.y, v.z, v.w);
-#else
-    return wp::index(rows, i);
-#endif
-""")
-def load_row(rows: wp.array(dtype=wp.vec4f), i: wp.int32) -> wp.vec4f: ...
-
-
-@wp.func_native("return wp::index(rows, i);")
-def load_row(rows: wp.array(dtype=wp.vec4d), i: wp.int32) -> wp.vec4d: ...  # noqa: F811  (the float64 overload)
 
 
 @wp.func
@@ -165,60 +132,7 @@ def _lane_parts(lanes):
                 if i < n:
                     out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
 
-    @wp.func
-    def compound_lanes(compounds: wp.array(dtype=Any), p: Any, tau: Any):
-        """Σ of compact bi-/tri-scale records at the block, in the divided-difference form of
-        ``kelvinlet.compound_grab_dd``/``compound_affine_dd`` (no cancellation in either precision)."""
-        u = p * type(tau)(0.0)
-        for r in range(compounds.shape[0] // COMPOUND_ROWS):
-            # (centre, x1), (centre velocity, x2), (f or F row 0, x3), (F row 1, c), (F row 2, tr F),
-            # (a, b, scale count, 1 for an affine record)
-            j = r * COMPOUND_ROWS
-            g0 = load_row(compounds, j)
-            g1 = load_row(compounds, j + 1)
-            f0 = load_row(compounds, j + 2)
-            f1 = load_row(compounds, j + 3)
-            f2 = load_row(compounds, j + 4)
-            k = load_row(compounds, j + 5)
-            cx = g0[0] + tau * g1[0]
-            cy = g0[1] + tau * g1[1]
-            cz = g0[2] + tau * g1[2]
-            x = wp.vector(g0[3], g1[3], f0[3])
-            c = f1[3]
-            a = k[0]
-            b = k[1]
-            count = wp.int32(k[2])
-            affine = k[3] != type(tau)(0.0)
-            for lane in range(lanes):
-                rx = p[0, lane] - cx
-                ry = p[1, lane] - cy
-                rz = p[2, lane] - cz
-                dg, dp, dt, dxp, dxt = _dd_tables(rx * rx + ry * ry + rz * rz, x)
-                if affine:
-                    P = c * _dd_pick(dp, count)
-                    T = c * _dd_pick(dt, count)
-                    XT = c * _dd_pick(dxt, count)
-                    frx = f0[0] * rx + f0[1] * ry + f0[2] * rz
-                    fry = f1[0] * rx + f1[1] * ry + f1[2] * rz
-                    frz = f2[0] * rx + f2[1] * ry + f2[2] * rz
-                    ftx = f0[0] * rx + f1[0] * ry + f2[0] * rz
-                    fty = f0[1] * rx + f1[1] * ry + f2[1] * rz
-                    ftz = f0[2] * rx + f1[2] * ry + f2[2] * rz
-                    beta = b * P
-                    alpha = beta - a * (P + type(tau)(1.5) * XT)
-                    gamma = beta * f2[3] - type(tau)(3.0) * b * T * (rx * frx + ry * fry + rz * frz)
-                    u[0, lane] = u[0, lane] + alpha * frx + beta * ftx + gamma * rx
-                    u[1, lane] = u[1, lane] + alpha * fry + beta * fty + gamma * ry
-                    u[2, lane] = u[2, lane] + alpha * frz + beta * ftz + gamma * rz
-                else:
-                    A = c * ((a - b) * _dd_pick(dg, count) + type(tau)(0.5) * a * _dd_pick(dxp, count))
-                    B = c * b * _dd_pick(dp, count) * (rx * f0[0] + ry * f0[1] + rz * f0[2])
-                    u[0, lane] = u[0, lane] + A * f0[0] + B * rx
-                    u[1, lane] = u[1, lane] + A * f0[1] + B * ry
-                    u[2, lane] = u[2, lane] + A * f0[2] + B * rz
-        return u
-
-    return field_lanes, affine_lanes, compound_lanes, load_lanes, store_lanes
+    return field_lanes, affine_lanes, load_lanes, store_lanes
 
 
 def _lane_kernel(lanes, chunks=1):
@@ -235,7 +149,7 @@ def _lane_kernel(lanes, chunks=1):
     load the last vertex and store nothing. ``zero`` is a zero 3 × lanes matrix that fixes the
     overload's precision.
     """
-    field_lanes, _, _, load_lanes, store_lanes = _lane_parts(lanes)
+    field_lanes, _, load_lanes, store_lanes = _lane_parts(lanes)
 
     @wp.kernel
     def step(
@@ -300,14 +214,18 @@ def _lane_kernel(lanes, chunks=1):
 
 
 def _mixed_kernel(lanes, chunks=1):
-    """The RK4 step and displacement kernels of segments of plain grabs and plain affine brushes:
-    the grab lane kernels with the compact affine records (``affine_lanes``) summed in each stage."""
-    field_lanes, affine_lanes, compound_lanes, load_lanes, store_lanes = _lane_parts(lanes)
+    """The RK4 step and displacement kernels of segments of lane-capable records: the grab lane
+    kernels with the compact affine (``affine_lanes``), compound, classic, vector-field and sharp
+    records (kernels/lanes.py) summed in each stage. A family with no record costs an empty loop."""
+    field_lanes, affine_lanes, load_lanes, store_lanes = _lane_parts(lanes)
+    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes)
 
     @wp.func
-    def both(grabs: wp.array(dtype=Any), affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any), p: Any,
-             tau: Any):
-        return field_lanes(grabs, p, tau) + affine_lanes(affines, p, tau) + compound_lanes(compounds, p, tau)
+    def every(grabs: wp.array(dtype=Any), affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any),
+              classics: wp.array(dtype=Any), fields: wp.array(dtype=Any), sharps: wp.array(dtype=Any), p: Any,
+              tau: Any):
+        u = field_lanes(grabs, p, tau) + affine_lanes(affines, p, tau) + compound_lanes(compounds, p, tau)
+        return u + classic_lanes(classics, p, tau) + vector_field_lanes(fields, p, tau) + sharp_lanes(sharps, p, tau)
 
     @wp.kernel
     def step(
@@ -320,6 +238,15 @@ def _mixed_kernel(lanes, chunks=1):
         compounds_a: wp.array(dtype=Any),
         compounds_b: wp.array(dtype=Any),
         compounds_c: wp.array(dtype=Any),
+        classics_a: wp.array(dtype=Any),
+        classics_b: wp.array(dtype=Any),
+        classics_c: wp.array(dtype=Any),
+        fields_a: wp.array(dtype=Any),
+        fields_b: wp.array(dtype=Any),
+        fields_c: wp.array(dtype=Any),
+        sharps_a: wp.array(dtype=Any),
+        sharps_b: wp.array(dtype=Any),
+        sharps_c: wp.array(dtype=Any),
         clock: wp.array(dtype=Any),
         slot: wp.int32,
         zero: Any,
@@ -342,10 +269,10 @@ def _mixed_kernel(lanes, chunks=1):
             p = p_next
             if chunk + 1 < chunks:
                 p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
-            k1 = both(grabs_a, affines_a, compounds_a, p, tau_a)
-            k2 = both(grabs_b, affines_b, compounds_b, p + half * k1, tau_b)
-            k3 = both(grabs_b, affines_b, compounds_b, p + half * k2, tau_b)
-            k4 = both(grabs_c, affines_c, compounds_c, p + h * k3, tau_c)
+            k1 = every(grabs_a, affines_a, compounds_a, classics_a, fields_a, sharps_a, p, tau_a)
+            k2 = every(grabs_b, affines_b, compounds_b, classics_b, fields_b, sharps_b, p + half * k1, tau_b)
+            k3 = every(grabs_b, affines_b, compounds_b, classics_b, fields_b, sharps_b, p + half * k2, tau_b)
+            k4 = every(grabs_c, affines_c, compounds_c, classics_c, fields_c, sharps_c, p + h * k3, tau_c)
             store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
 
     @wp.kernel
@@ -353,6 +280,9 @@ def _mixed_kernel(lanes, chunks=1):
         grabs: wp.array(dtype=Any),
         affines: wp.array(dtype=Any),
         compounds: wp.array(dtype=Any),
+        classics: wp.array(dtype=Any),
+        fields: wp.array(dtype=Any),
+        sharps: wp.array(dtype=Any),
         tau: Any,
         zero: Any,
         block_step: wp.int32,
@@ -368,14 +298,15 @@ def _mixed_kernel(lanes, chunks=1):
             p = p_next
             if chunk + 1 < chunks:
                 p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
-            store_lanes(out, both(grabs, affines, compounds, p, tau), block, block_step, lane_step)
+            store_lanes(out, every(grabs, affines, compounds, classics, fields, sharps, p, tau), block, block_step,
+                        lane_step)
 
     for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
         rows = wp.array(dtype=row)
-        wp.overload(step, {**_step_types(row, vec, scalar), "affines_a": rows, "affines_b": rows, "affines_c": rows,
-                           "compounds_a": rows, "compounds_b": rows, "compounds_c": rows, "zero": zero})
-        wp.overload(evaluate, {"grabs": rows, "affines": rows, "compounds": rows, "tau": scalar, "zero": zero,
+        families = {f"{name}_{stage}": rows for name in MIXED_FAMILIES[1:] for stage in "abc"}
+        wp.overload(step, {**_step_types(row, vec, scalar), **families, "zero": zero})
+        wp.overload(evaluate, {**{name: rows for name in MIXED_FAMILIES}, "tau": scalar, "zero": zero,
                                "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
     return step, evaluate
 
@@ -388,7 +319,9 @@ def _step_types(row, vec, scalar):
 
 GRAB_ROWS = 4  # vec4 rows per compact grab record (packing.grabs_to_device writes them)
 AFFINE_ROWS = 5  # vec4 rows per compact affine record (packing.affines_to_device writes them)
-COMPOUND_ROWS = 6  # vec4 rows per compact bi-/tri-scale record (packing.compounds_to_device writes them)
+# the mixed kernel's record families, in argument order, and each one's rows per record
+MIXED_FAMILIES = ("grabs", "affines", "compounds", "classics", "fields", "sharps")
+MIXED_ROWS = (GRAB_ROWS, AFFINE_ROWS, COMPOUND_ROWS, CLASSIC_ROWS, FIELD_ROWS, SHARP_ROWS)
 CPU_LANES, CPU_CHUNKS = 16, 1
 CUDA_LANES, CUDA_CHUNKS = 4, 4
 _LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
@@ -440,27 +373,39 @@ def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks
     wp.launch(evaluate, dim=threads, inputs=[grabs, scalar(tau), *layout, points], outputs=[out], device=device)
 
 
-def launch_rk4_mixed(grabs, affines, compounds, clock, slot, x_in, x_out, *, device, lanes=None, chunks=None):
-    """One RK4 step over compact grab, affine and compound records (each a tuple of the three
-    stage arrays, as for launch_rk4_grabs; any may hold no record)."""
+def _mixed_rows(stages, scalar, device):
+    """Each family's stage arrays, checked (a family passed as None: no record)."""
+    row = wp.vec4d if scalar == wp.float64 else wp.vec4f
+    count = max(len(arrays) for arrays in stages if arrays is not None)
+    out = []
+    for name, per, arrays in zip(MIXED_FAMILIES, MIXED_ROWS, stages):
+        if arrays is None:
+            arrays = (wp.zeros(0, dtype=row, device=device),) * count
+        _check_rows(*arrays, per=per, what=name[:-1])
+        out += arrays
+    return out
+
+
+def launch_rk4_mixed(grabs, affines, compounds, clock, slot, x_in, x_out, *, device, classics=None, fields=None,
+                     sharps=None, lanes=None, chunks=None):
+    """One RK4 step over compact grab, affine, compound, classic, vector-field and sharp records
+    (each a tuple of the three stage arrays, as for launch_rk4_grabs; any may hold no record, and
+    classics, fields and sharps may be None)."""
     device = wp.get_device(device)
-    _check_rows(*grabs)
-    _check_rows(*affines, per=AFFINE_ROWS, what="affine")
-    _check_rows(*compounds, per=COMPOUND_ROWS, what="compound")
+    rows = _mixed_rows((grabs, affines, compounds, classics, fields, sharps), clock.dtype, device)
     lanes, chunks = _shape(device, lanes, chunks)
     (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device, mixed=True)
-    wp.launch(step, dim=threads, inputs=[*grabs, *affines, *compounds, clock, slot, *layout, x_in], outputs=[x_out],
-              device=device)
+    wp.launch(step, dim=threads, inputs=[*rows, clock, slot, *layout, x_in], outputs=[x_out], device=device)
 
 
-def launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, *, device, lanes=None, chunks=None):
-    """out[i] = Σ of the compact grab, affine and compound records at points[i], tau seconds into the segment."""
+def launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, *, device, classics=None, fields=None,
+                          sharps=None, lanes=None, chunks=None):
+    """out[i] = Σ of the compact records (as for launch_rk4_mixed, one array each) at points[i], tau
+    seconds into the segment."""
     device = wp.get_device(device)
-    _check_rows(grabs)
-    _check_rows(affines, per=AFFINE_ROWS, what="affine")
-    _check_rows(compounds, per=COMPOUND_ROWS, what="compound")
-    lanes, chunks = _shape(device, lanes, chunks)
     scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
+    families = [None if a is None else (a,) for a in (grabs, affines, compounds, classics, fields, sharps)]
+    rows = _mixed_rows(families, scalar, device)
+    lanes, chunks = _shape(device, lanes, chunks)
     (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device, mixed=True)
-    wp.launch(evaluate, dim=threads, inputs=[grabs, affines, compounds, scalar(tau), *layout, points],
-              outputs=[out], device=device)
+    wp.launch(evaluate, dim=threads, inputs=[*rows, scalar(tau), *layout, points], outputs=[out], device=device)

@@ -11,7 +11,17 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels import AFFINE_ROWS, COMPOUND_ROWS, GRAB_ROWS, BrushF32, BrushF64
+from warp_kelvin.kernels import (
+    AFFINE_ROWS,
+    CLASSIC_ROWS,
+    COMPOUND_ROWS,
+    CUSP_BILAPLACIAN_CUTOFF,
+    FIELD_ROWS,
+    GRAB_ROWS,
+    SHARP_ROWS,
+    BrushF32,
+    BrushF64,
+)
 from warp_kelvin.kernels.constants import BrushKind, SharpKernel
 
 from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
@@ -194,45 +204,122 @@ def is_plain_compound(p: Packed) -> bool:
 
 def compounds_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
     """The compact records of bi-/tri-scale Kelvinlets (all must be) as vec4f/vec4d rows, COMPOUND_ROWS
-    per record: (centre, x1), (centre velocity, x2), (f or F row 0, x3), (F row 1, c), (F row 2, tr F),
-    (a, b, scale count, 1 for an affine record), with the divided-difference nodes x_i = ε_i² (a
-    repeated node for bi-scale) and c = w1(x1 − x2)[(x1 − x3)] formed in float64."""
+    per record: (centre, x0), (centre velocity, x1), (f or F row 0, x2), (F row 1, tr F), (F row 2,
+    variant), (k0, k1, k2, k3), with the divided-difference nodes x_i = ε_i² (a repeated node for
+    bi-scale), variant = 1 for tri-scale + 2 for affine, and with c = w1(x1 − x2)[(x1 − x3)] the
+    constants (c(a − b), ca/2, cb, 0) of a grab or (cb, c(b − a), 1.5ca, 3cb) of an affine record
+    (kernels/lanes.py, compound_lanes), all formed in float64."""
     rows = np.zeros((len(packed_list), COMPOUND_ROWS, 4), dtype=np.float64)
     for row, p in zip(rows, packed_list):
         x1, x2 = float(p.eps[0]) ** 2, float(p.eps[1]) ** 2
-        x3 = float(p.eps[2]) ** 2 if p.scale_count == 3 else x2
-        c = float(p.weights[0]) * (x1 - x2) * ((x1 - x3) if p.scale_count == 3 else 1.0)
+        tri = p.scale_count == 3
+        x3 = float(p.eps[2]) ** 2 if tri else x2
+        c = float(p.weights[0]) * (x1 - x2) * ((x1 - x3) if tri else 1.0)
         affine = p.kind == BrushKind.KELVINLET_AFFINE
         F = np.asarray(p.matrix, dtype=np.float64) if affine else np.zeros((3, 3))
         row[0] = (*p.center, x1)
         row[1] = (*p.center_velocity, x2)
         row[2] = (*(F[0] if affine else p.vector), x3)
-        row[3] = (*F[1], c)
-        row[4] = (*F[2], np.trace(F))
-        row[5] = (p.a, p.b, p.scale_count, 1.0 if affine else 0.0)
+        row[3] = (*F[1], np.trace(F))
+        row[4] = (*F[2], int(tri) + 2 * int(affine))
+        a, b = c * p.a, c * p.b
+        row[5] = (b, b - a, 1.5 * a, 3.0 * b) if affine else (a - b, 0.5 * a, b, 0.0)
+    return _rows(rows, precision, device)
+
+
+def is_lane_classic(p: Packed) -> bool:
+    """A classic falloff brush on every mesh (the compact classic lanes take it)."""
+    return p.kind == BrushKind.CLASSIC and not p.targeted
+
+
+def classics_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
+    """The compact records of classic brushes (all must be) as vec4f/vec4d rows, CLASSIC_ROWS per
+    record: (centre, 1/R²), (centre velocity, falloff), (L row i, Δ_i) for i = 0, 1, 2."""
+    rows = np.zeros((len(packed_list), CLASSIC_ROWS, 4), dtype=np.float64)
+    for row, p in zip(rows, packed_list):
+        L = np.asarray(p.matrix, dtype=np.float64)
+        row[0] = (*p.center, p.inv_radius ** 2)
+        row[1] = (*p.center_velocity, int(p.falloff))
+        for i in range(3):
+            row[2 + i] = (*L[i], p.vector[i])
+    return _rows(rows, precision, device)
+
+
+def is_lane_field(p: Packed) -> bool:
+    """A vector-field brush on every mesh (the compact vector-field lanes take it)."""
+    return p.kind in (BrushKind.FIELD_TRANSLATE, BrushKind.FIELD_ROTATE) and not p.targeted
+
+
+def fields_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
+    """The compact records of vector-field brushes (all must be) as vec4f/vec4d rows, FIELD_ROWS per
+    record: (centre, r_i), (centre velocity, 1/(r_o − r_i)), (D = ∇e × ∇f or ω a, 1 for a rotation),
+    (the unit axis a, 0)."""
+    rows = np.zeros((len(packed_list), FIELD_ROWS, 4), dtype=np.float64)
+    for row, p in zip(rows, packed_list):
+        inner, outer = float(p.eps[0]), float(p.eps[1])
+        rotate = p.kind == BrushKind.FIELD_ROTATE
+        row[0] = (*p.center, inner)
+        row[1] = (*p.center_velocity, 1.0 / (outer - inner))
+        row[2] = (*(p.vector if rotate else np.cross(p.vector, p.direction)), float(rotate))
+        row[3, :3] = p.direction
+    return _rows(rows, precision, device)
+
+
+def is_lane_sharp(p: Packed) -> bool:
+    """A sharp Kelvinlet grab on every mesh (the compact sharp lanes take it)."""
+    return (p.kind == BrushKind.KELVINLET_GRAB and p.scale_count == 1 and p.kernel != SharpKernel.REGULARIZED
+            and not p.targeted)
+
+
+def sharps_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
+    """The compact records of sharp Kelvinlets (all must be) as vec4f/vec4d rows, SHARP_ROWS per
+    record: (centre, ε² or the cusp bi-Laplacian's cutoff), (centre velocity, kernel), (f, ε or 1/ε),
+    (k0, k1, k2, k3), the kernel's constants (kernels/lanes.py, sharp_lanes) formed in float64."""
+    rows = np.zeros((len(packed_list), SHARP_ROWS, 4), dtype=np.float64)
+    for row, p in zip(rows, packed_list):
+        e, a, b = float(p.eps[0]), p.a, p.b
+        kernel = SharpKernel(p.kernel)
+        row[0] = (*p.center, e * e)
+        row[1] = (*p.center_velocity, int(kernel))
+        row[2] = (*p.vector, e)
+        if kernel is SharpKernel.LAPLACIAN:
+            row[3] = (b / e ** 3, 7.5 * a / e ** 3, -3.0 * b / e ** 5, 0.0)
+        elif kernel is SharpKernel.BILAPLACIAN:
+            row[3] = (472.5 * a / e ** 5, -(315.0 * a + 105.0 * b) / e ** 5, 945.0 * b / e ** 7, 0.0)
+        elif kernel is SharpKernel.CUSP:
+            row[3] = (a, 2.0 * b, 0.0, 0.0)
+        else:
+            row[0, 3] = CUSP_BILAPLACIAN_CUTOFF[precision]
+            row[2, 3] = 1.0 / e
+            row[3] = (9.0 * a / e ** 5, 18.0 * b / e ** 5, 18.0 * b / e ** 7, 1.0 / e)
+    return _rows(rows, precision, device)
+
+
+def _rows(rows: np.ndarray, precision: str, device: "str | wp.Device") -> wp.array:
+    """(records, rows, 4) float64 as a wp.array of vec4f/vec4d rows in ``precision``."""
     dtype, vec4 = (np.float32, wp.vec4f) if precision == "float32" else (np.float64, wp.vec4d)
     return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
 
 
-Mixed = tuple[wp.array, wp.array, wp.array]  # compact grab, affine and compound rows
+# compact grab, affine, compound, classic, vector-field and sharp rows (kernels/grab.py, MIXED_FAMILIES)
+Mixed = tuple[wp.array, wp.array, wp.array, wp.array, wp.array, wp.array]
+
+# each family of the mixed lane kernel: which records it takes, and its rows
+LANE_FAMILIES: tuple[tuple[Callable[[Packed], bool], Callable[..., wp.array]], ...] = (
+    (is_plain_grab, grabs_to_device), (is_plain_affine, affines_to_device), (is_plain_compound, compounds_to_device),
+    (is_lane_classic, classics_to_device), (is_lane_field, fields_to_device), (is_lane_sharp, sharps_to_device))
 
 
 def compact_mixed(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> Mixed | None:
-    """(grab rows, affine rows, compound rows) when every record is a plain grab, a plain affine
-    Kelvinlet or a bi-/tri-scale compound and not all are plain grabs (the mixed lane kernels of
-    kernels/grab.py take them), else None."""
-    grabs = [p for p in packed_list if is_plain_grab(p)]
-    affines = [p for p in packed_list if is_plain_affine(p)]
-    compounds = [p for p in packed_list if is_plain_compound(p)]
-    if len(grabs) == len(packed_list) or len(grabs) + len(affines) + len(compounds) != len(packed_list):
+    """The rows of each family of LANE_FAMILIES when every record belongs to one of them and not all
+    are plain grabs (the mixed lane kernels of kernels/grab.py take them), else None."""
+    families = [[p for p in packed_list if takes(p)] for takes, _ in LANE_FAMILIES]
+    if len(families[0]) == len(packed_list) or sum(map(len, families)) != len(packed_list):
         return None
     dtype = wp.vec4f if precision == "float32" else wp.vec4d
-
-    def rows(records: list[Packed], to_rows: Callable[..., wp.array]) -> wp.array:
-        return to_rows(records, precision=precision, device=device) if records else \
-            wp.zeros(0, dtype=dtype, device=device)
-
-    return rows(grabs, grabs_to_device), rows(affines, affines_to_device), rows(compounds, compounds_to_device)
+    return cast(Mixed, tuple(to_rows(records, precision=precision, device=device) if records else
+                             wp.zeros(0, dtype=dtype, device=device)
+                             for records, (_, to_rows) in zip(families, LANE_FAMILIES)))
 
 
 def compact_grabs(packed_list: Sequence[Packed], *, precision: str,

@@ -31,8 +31,9 @@ class Segment:
         targets: wp.array2d uint8 (records, meshes): 1 where the record acts on the mesh.
         active: the active brushes when they must be packed per stage time, else None.
         grabs: compact grab rows (``packing.grabs_to_device``) when every record is a plain grab.
-        mixed: (compact grab, affine and compound rows) when every record is a plain grab, a plain
-            affine Kelvinlet (twist, scale, pinch, affine) or a bi-/tri-scale compound, not all grabs.
+        mixed: the compact rows of each family of ``packing.LANE_FAMILIES`` when every record belongs
+            to one (plain grabs and affine Kelvinlets, bi-/tri-scale compounds, classic, vector-field
+            and sharp brushes, none targeted), not all plain grabs.
     """
 
     def __init__(self, start: float, records: wp.array, targets: wp.array, active: list[Any] | None = None,

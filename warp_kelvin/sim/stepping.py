@@ -35,7 +35,8 @@ IMPLICIT_RELATIVE_TOLERANCE = {"float32": 1e-6, "float64": 1e-12}
 
 class Stepper:
     """Launches of one step: the plain-grab lane kernel for RK4 over segments of plain grabs, the
-    mixed lane kernel over segments of plain grabs, plain affine Kelvinlets and compounds, the general RK4,
+    mixed lane kernel over segments of lane-capable records (plain grabs and affine Kelvinlets,
+    compounds, classic, vector-field and sharp brushes on every mesh), the general RK4,
     Euler or implicit Euler kernel otherwise, run over vertex slices by ``runner``.
 
     Args:
@@ -79,11 +80,13 @@ class Stepper:
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_rk4_grabs(grabs, self.clock.array, slot, a[sl], b[sl], device=device))
         elif self.integrator is Integrator.RK4 and segment.mixed is not None and segment.active is None:
-            grab_rows, affine_rows, compound_rows = ((rows,) * 3 for rows in segment.mixed)
+            grab_rows, affine_rows, compound_rows, classic_rows, field_rows, sharp_rows = (
+                (rows,) * 3 for rows in segment.mixed)
 
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_rk4_mixed(grab_rows, affine_rows, compound_rows, self.clock.array, slot, a[sl],
-                                                b[sl], device=device))
+                                                b[sl], device=device, classics=classic_rows, fields=field_rows,
+                                                sharps=sharp_rows))
         else:
             kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
 
