@@ -214,7 +214,7 @@ def family_lanes(lanes):
         tiny = type(tau)(1.0e-30)
         u = p * zero
         for k in range(fields.shape[0] // FIELD_ROWS):
-            # (centre, r_i), (centre velocity, 1/(r_o − r_i)), (D or ω a, 1 for a rotation), (a, 0)
+            # (centre, r_i w), (centre velocity, w), (D or ω a, 1 for a rotation), (a, 30 w); w = 1/(r_o − r_i)
             j = k * FIELD_ROWS
             g0 = load_row(fields, j)
             g1 = load_row(fields, j + 1)
@@ -230,12 +230,13 @@ def family_lanes(lanes):
                 rz = p[2, lane] - cz
                 s2 = rx * rx + ry * ry + rz * rz
                 inv_s = rsqrt(wp.max(s2, tiny))
-                t = wp.min(wp.max((s2 * inv_s - g0[3]) * g1[3], zero), one)
+                t = wp.min(wp.max(s2 * inv_s * g1[3] - g0[3], zero), one)
                 m = one - t
-                keep = m * m * m * (m * (m * type(tau)(6.0) - type(tau)(15.0)) + type(tau)(10.0))
+                # balanced products: a shallow expression tree for the SLP vectorizer
+                keep = (m * m) * (m * (m * (type(tau)(6.0) * m - type(tau)(15.0)) + type(tau)(10.0)))
                 tm = t * m
                 c[0, lane] = keep * keep
-                c[1, lane] = keep * type(tau)(30.0) * tm * tm * g1[3] * inv_s
+                c[1, lane] = (keep * tm) * (tm * axis[3] * inv_s)
                 c[2, lane] = s2
             if v[3] != zero:
                 for lane in range(lanes):

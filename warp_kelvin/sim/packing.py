@@ -252,16 +252,17 @@ def is_lane_field(p: Packed) -> bool:
 
 def fields_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
     """The compact records of vector-field brushes (all must be) as vec4f/vec4d rows, FIELD_ROWS per
-    record: (centre, r_i), (centre velocity, 1/(r_o − r_i)), (D = ∇e × ∇f or ω a, 1 for a rotation),
-    (the unit axis a, 0)."""
+    record: (centre, r_i w), (centre velocity, w), (D = ∇e × ∇f or ω a, 1 for a rotation), (the unit
+    axis a, 30 w), w = 1/(r_o − r_i)."""
     rows = np.zeros((len(packed_list), FIELD_ROWS, 4), dtype=np.float64)
     for row, p in zip(rows, packed_list):
         inner, outer = float(p.eps[0]), float(p.eps[1])
         rotate = p.kind == BrushKind.FIELD_ROTATE
-        row[0] = (*p.center, inner)
-        row[1] = (*p.center_velocity, 1.0 / (outer - inner))
+        w = 1.0 / (outer - inner)
+        row[0] = (*p.center, inner * w)
+        row[1] = (*p.center_velocity, w)
         row[2] = (*(p.vector if rotate else np.cross(p.vector, p.direction)), float(rotate))
-        row[3, :3] = p.direction
+        row[3] = (*p.direction, 30.0 * w)
     return _rows(rows, precision, device)
 
 
