@@ -207,14 +207,16 @@ def family_lanes(lanes):
         """Σ of compact vector-field records. With s = |r|, t = (s − r_i)/(r_o − r_i) clamped to
         [0, 1], keep = 1 − B(t) = B(1 − t) and h = keep·B'(t)/((r_o − r_i)s), v = ∇p × ∇q expands to
           translate: v = (keep² − h s²) D + h (r·D) r   (D = ∇e × ∇f, the stroke velocity),
-          rotate:    v = [keep² − (h/2)(s² + (a·r)²)] (ω a × r),
+          rotate:    v = [keep² − (h/2)(|a|²s² + (a·r)²)] (ω a × r)   (e = ω a·r, f = ½|a × r|²,
+                     ∇f = r − (a·r) a as in ``field_brush``),
         exactly 0 for s ≥ r_o (keep = 0) and the rigid motion for s ≤ r_i (h = 0)."""
         zero = type(tau)(0.0)
         one = type(tau)(1.0)
         tiny = type(tau)(1.0e-30)
         u = p * zero
         for k in range(fields.shape[0] // FIELD_ROWS):
-            # (centre, r_i w), (centre velocity, w), (D or ω a, 1 for a rotation), (a, 30 w); w = 1/(r_o − r_i)
+            # (centre, r_i w), (centre velocity, w), (D or ω a, |a|² for a rotation, 0 for a translation),
+            # (a, 30 w); w = 1/(r_o − r_i)
             j = k * FIELD_ROWS
             g0 = load_row(fields, j)
             g1 = load_row(fields, j + 1)
@@ -244,7 +246,7 @@ def family_lanes(lanes):
                     ry = p[1, lane] - cy
                     rz = p[2, lane] - cz
                     ar = axis[0] * rx + axis[1] * ry + axis[2] * rz
-                    q = c[0, lane] - type(tau)(0.5) * c[1, lane] * (c[2, lane] + ar * ar)
+                    q = c[0, lane] - type(tau)(0.5) * c[1, lane] * (v[3] * c[2, lane] + ar * ar)
                     u[0, lane] = u[0, lane] + q * (v[1] * rz - v[2] * ry)
                     u[1, lane] = u[1, lane] + q * (v[2] * rx - v[0] * rz)
                     u[2, lane] = u[2, lane] + q * (v[0] * ry - v[1] * rx)
@@ -316,7 +318,7 @@ def family_lanes(lanes):
                     c[0, lane] = (kk[0] * (type(tau)(3.0) - s * inv) - kk[1]) * d
                     c[1, lane] = kk[1] * inv * d * inv_s
             else:  # cusp bi-Laplacian: kernels.kelvinlet.sharp_cusp_bilaplacian, R = |r|/ε ≤ the cutoff
-                # k = (9a/ε⁵, 18b/ε⁵, 18b/ε⁷, 1/ε); the polynomials in y = R² by Estrin's scheme (a
+                # k = (2⁻⁴⁰·9a/ε⁵, 2⁻⁴⁰·18b/ε⁵, 18b/ε⁷, 1/ε); the polynomials in y = R² by Estrin's scheme (a
                 # shallow tree for the SLP vectorizer); two square roots and two divisions a lane
                 for lane in range(lanes):
                     R = wp.min(wp.sqrt(c[2, lane]) * kk[3], g0[3])
@@ -339,13 +341,17 @@ def family_lanes(lanes):
                     Nb = _c(tau, 1225.0) + _c(tau, 3216.0) * y + y2 * (_c(tau, 2912.0) + _c(tau, 896.0) * y)
                     NB = (_c(tau, 16384.0) + _c(tau, 48231.0) * y + y2 * (_c(tau, 60624.0) + _c(tau, 35616.0) * y)
                           + y4 * _c(tau, 8064.0))
-                    # A = (k0 a_part + k1 b_part)/X⁵, a_part = −X Na/d1, b_part = −X³ Nb/d2: one division
+                    # A = (k0 a_part + k1 b_part)/X⁵ with a_part = −X Na/d1, b_part = −X³ Nb/d2, one
+                    # division; k0, k1 and the denominator carry a factor 2⁻⁴⁰ (float32 range for ε ≥ 2e-5)
                     d1 = Q * R1 + _c(tau, 512.0) * R * X5
                     d2 = _c(tau, 128.0) * R * X5 + S * X * R1
                     inside = wp.where(R < g0[3], one, zero)
-                    c[0, lane] = -inside * X * (kk[0] * Na * d2 + kk[1] * X2 * Nb * d1) / (d1 * d2 * X5)
-                    # C = B/|r|·…: 18b N_B/((128 X⁴R₁ + P R) X⁴R₁ R ε⁷), → 0 times (r·f) r at the centre
-                    c[1, lane] = inside * kk[2] * NB / ((_c(tau, 128.0) * R19 + P * R) * R19 * wp.max(R, tiny))
+                    c[0, lane] = (-inside * X * (kk[0] * Na * d2 + kk[1] * X2 * Nb * d1)
+                                  / (d1 * d2 * X5 * _c(tau, 9.094947017729282e-13)))
+                    # C = B/|r| = 18b N_B/((128 X⁴R₁ + P R) X⁴R₁ R ε⁷), finite for R ≥ 1e-10 (float32 range
+                    # for ε ≥ 2e-4); its product with (r·f) r → 0 at the centre
+                    c[1, lane] = (inside * kk[2] * NB
+                                  / ((_c(tau, 128.0) * R19 + P * R) * R19 * wp.max(R, _c(tau, 1.0e-10))))
             for lane in range(lanes):
                 rx = p[0, lane] - cx
                 ry = p[1, lane] - cy

@@ -140,13 +140,15 @@ def classic_brush(rng, falloff):
 
 def field_brush(rng, kind):
     inner = float(rng.choice([0.0, rng.uniform(0.02, 0.2)]))
-    load = ({"axis": [0.48, 0.6, 0.64], "angle": float(rng.uniform(-1, 1))} if kind == "field.rotate"
+    axis = [0.48 * (1 + 5e-7), 0.6, 0.64]  # a unit vector within the 1e-6 the brush allows
+    load = ({"axis": axis, "angle": float(rng.uniform(-1, 1))} if kind == "field.rotate"
             else {"displacement": list(rng.normal(size=3) * 0.1)})
     return {"type": kind, "inner_radius": inner, "outer_radius": inner + float(rng.uniform(0.1, 0.5))} | load
 
 
 def sharp_brush(rng, kernel):
-    return {"type": "kelvinlet.grab", "radius": float(rng.uniform(0.05, 0.4)), "kernel": kernel,
+    radius = float(rng.choice([rng.uniform(0.05, 0.4), 0.002]))  # a tiny radius: large powers of 1/ε
+    return {"type": "kelvinlet.grab", "radius": radius, "kernel": kernel,
             "displacement": list(rng.normal(size=3) * 0.1)}
 
 
@@ -187,11 +189,14 @@ def sample_points(rng, centre, table):
 
 
 def lane_records(table, rng):
-    """The brush's host records, its centre moving at a random velocity."""
-    records = pack(wk.brush_from_dict(table | {"center": list(rng.normal(size=3) * 0.5)}), MATERIAL, time=0.0,
+    """The brush's host records, its centre moving at a random velocity, both on the brush's own scale
+    (float32 resolves positions to 6e-8 of their size: a brush of radius ε far from the origin is
+    resolved only to that over ε, whichever kernel evaluates it)."""
+    size = min(0.5, 2.0 * table.get("radius", table.get("outer_radius")))
+    records = pack(wk.brush_from_dict(table | {"center": list(rng.normal(size=3) * size)}), MATERIAL, time=0.0,
                    velocity=False)
     for p in records:
-        p.center_velocity = rng.normal(size=3)
+        p.center_velocity = rng.normal(size=3) * size
     return records
 
 
@@ -231,6 +236,13 @@ def test_lane_records_match_numpy(family, variant, precision, device):
         scale = np.abs(expected).max()
         assert scale > 0
         np.testing.assert_allclose(u, expected, rtol=0, atol=TOLERANCE[precision] * scale)
+        # exactly at the centre (r = 0 in either precision), the segment start
+        at_centre = records[0].center.astype(np.float32).astype(np.float64)[None]
+        for p in records:
+            p.center = at_centre[0]
+        u0 = evaluate_lanes(records, at_centre, 0.0, precision=precision, device=device)
+        np.testing.assert_allclose(u0, sum(reference(p, at_centre, 0.0) for p in records), rtol=0,
+                                   atol=TOLERANCE[precision] * scale)
 
 
 STROKES = [

@@ -246,14 +246,19 @@ def classics_to_device(packed_list: Sequence[Packed], *, precision: str, device:
 
 
 def is_lane_field(p: Packed) -> bool:
-    """A vector-field brush on every mesh (the compact vector-field lanes take it)."""
+    """A vector-field brush on every mesh (the compact vector-field lanes take it); a rotation's ∇e
+    must be parallel to its axis (∇e = ω a, as ``field.rotate`` makes it)."""
+    if p.kind == BrushKind.FIELD_ROTATE:
+        g, a = np.asarray(p.vector, np.float64), np.asarray(p.direction, np.float64)
+        if np.linalg.norm(np.cross(g, a)) > 1e-12 * np.linalg.norm(g) * np.linalg.norm(a):
+            return False
     return p.kind in (BrushKind.FIELD_TRANSLATE, BrushKind.FIELD_ROTATE) and not p.targeted
 
 
 def fields_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
     """The compact records of vector-field brushes (all must be) as vec4f/vec4d rows, FIELD_ROWS per
-    record: (centre, r_i w), (centre velocity, w), (D = ∇e × ∇f or ω a, 1 for a rotation), (the unit
-    axis a, 30 w), w = 1/(r_o − r_i)."""
+    record: (centre, r_i w), (centre velocity, w), (D = ∇e × ∇f, 0) of a translation or (ω a, |a|²)
+    of a rotation, (the axis a, 30 w), w = 1/(r_o − r_i)."""
     rows = np.zeros((len(packed_list), FIELD_ROWS, 4), dtype=np.float64)
     for row, p in zip(rows, packed_list):
         inner, outer = float(p.eps[0]), float(p.eps[1])
@@ -261,8 +266,9 @@ def fields_to_device(packed_list: Sequence[Packed], *, precision: str, device: "
         w = 1.0 / (outer - inner)
         row[0] = (*p.center, inner * w)
         row[1] = (*p.center_velocity, w)
-        row[2] = (*(p.vector if rotate else np.cross(p.vector, p.direction)), float(rotate))
-        row[3] = (*p.direction, 30.0 * w)
+        a = np.asarray(p.direction, np.float64)
+        row[2] = (*p.vector, a @ a) if rotate else (*np.cross(p.vector, a), 0.0)
+        row[3] = (*a, 30.0 * w)
     return _rows(rows, precision, device)
 
 
@@ -292,7 +298,7 @@ def sharps_to_device(packed_list: Sequence[Packed], *, precision: str, device: "
         else:
             row[0, 3] = CUSP_BILAPLACIAN_CUTOFF[precision]
             row[2, 3] = 1.0 / e
-            row[3] = (9.0 * a / e ** 5, 18.0 * b / e ** 5, 18.0 * b / e ** 7, 1.0 / e)
+            row[3] = (2.0 ** -40 * 9.0 * a / e ** 5, 2.0 ** -40 * 18.0 * b / e ** 5, 18.0 * b / e ** 7, 1.0 / e)
     return _rows(rows, precision, device)
 
 
