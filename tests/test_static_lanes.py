@@ -328,5 +328,5 @@ def test_lane_records_agree_on_cpu_and_cuda(precision, device):
     x = rng.normal(size=(4099, 3)) * 0.6
     on_cpu = evaluate_lanes(records, x, 0.21, precision=precision, device="cpu")
     on_cuda = evaluate_lanes(records, x, 0.21, precision=precision, device=device)
-    tolerance = 1e-13 if precision == "float64" else 2e-6
-    np.testing.assert_allclose(on_cuda, on_cpu, rtol=0, atol=tolerance * np.abs(on_cpu).max())
+    # each within TOLERANCE of float64 (CUDA's float32 runs with fast math)
+    np.testing.assert_allclose(on_cuda, on_cpu, rtol=0, atol=TOLERANCE[precision] * np.abs(on_cpu).max())
