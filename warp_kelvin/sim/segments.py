@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
+from .dynamic_packing import DynamicLanes, Settling, compact_dynamic
 from .packing import Mixed, Packed, compact_grabs, compact_mixed, pack, to_device
 
 if TYPE_CHECKING:
@@ -33,16 +34,20 @@ class Segment:
         grabs: compact grab rows (``packing.grabs_to_device``) when every record is a plain grab.
         mixed: (compact grab, affine and compound rows) when every record is a plain grab, a plain
             affine Kelvinlet (twist, scale, pinch, affine) or a bi-/tri-scale compound, not all grabs.
+        dynamic: the dynamic lane arrays (``dynamic_packing.DynamicLanes``) when every record is a
+            plain grab or an untargeted dynamic grab or affine term, at least one dynamic.
     """
 
     def __init__(self, start: float, records: wp.array, targets: wp.array, active: list[Any] | None = None,
-                 grabs: wp.array | None = None, mixed: Mixed | None = None) -> None:
+                 grabs: wp.array | None = None, mixed: Mixed | None = None,
+                 dynamic: DynamicLanes | None = None) -> None:
         self.start = start
         self.records = records
         self.targets = targets
         self.active = active
         self.grabs = grabs
         self.mixed = mixed
+        self.dynamic = dynamic
 
 
 class Packer:
@@ -62,20 +67,26 @@ class Packer:
         self.device = device
 
     def pack(self, brushes: Sequence[Any], *, time: float, inside: float | None = None,
-             velocity: bool = True) -> tuple[wp.array, list[Any], wp.array | None,
-                                             Mixed | None]:
+             velocity: bool = True, retired: frozenset[tuple[int, float]] | set[tuple[int, float]] = frozenset(),
+             ) -> tuple[wp.array, list[Any], wp.array | None,
+                                             Mixed | None, DynamicLanes | None]:
         """(device records, the brush each record belongs to, compact grab rows or None, compact grab
-        and affine rows or None) of ``brushes`` with their centres where they are at ``time``."""
+        and affine rows or None, dynamic lane arrays or None) of ``brushes`` with their centres where
+        they are at ``time``; ``retired``: (id of the brush, onset) of settled load terms, left out."""
         records: list[Packed] = []
         owners: list[Any] = []
         for b in brushes:
             mine = pack(b, self.material, time=time, inside=inside, velocity=velocity, targeted=b.targets is not None)
+            if retired and b.dynamic:
+                mine = [p for p in mine if (id(b), p.onset) not in retired]
             records += mine
             owners += [b] * len(mine)
         grabs = compact_grabs(records, precision=self.precision, device=self.device)
         mixed = None if grabs is not None else compact_mixed(records, precision=self.precision, device=self.device)
+        dynamic = None if grabs is not None or mixed is not None else \
+            compact_dynamic(records, precision=self.precision, device=self.device, segment_start=time)
         device_records = to_device(records, precision=self.precision, device=self.device, segment_start=time)
-        return device_records, owners, grabs, mixed
+        return device_records, owners, grabs, mixed, dynamic
 
     def target_table(self, owners: Sequence[Any]) -> wp.array:
         """(records, meshes) uint8 on the device: 1 where the record's brush acts on the mesh (one row
@@ -100,10 +111,19 @@ class Segments:
         self.events = events
         self.schedule = schedule
         self.packer = packer
+        self.settling = Settling(packer.material)
         self._cache: dict[int, Segment] = {}
 
     def clear(self) -> None:
         self._cache.clear()
+
+    def settle(self, state: wp.array, t: float) -> bool:
+        """Retire the advected dynamic load terms settled by time t (``dynamic_packing.Settling``); True
+        when one did (the segments are then packed again without it)."""
+        if not self.settling.settle(self.events.brushes, state, t):
+            return False
+        self._cache.clear()
+        return True
 
     def at(self, t_mid: float) -> Segment:
         """The segment holding time ``t_mid``."""
@@ -111,10 +131,11 @@ class Segments:
         if k not in self._cache:
             start = self.schedule.segment_start(k)
             active = [b for b in self.events.brushes if b.start <= t_mid < b.end]
-            records, owners, grabs, mixed = self.packer.pack(active, time=start, inside=t_mid)
+            records, owners, grabs, mixed, dynamic = self.packer.pack(active, time=start, inside=t_mid,
+                                                                      retired=self.settling.retired)
             moving = [b for b in active if getattr(b, "pins", None) and np.any(b.center_velocity(t_mid) != 0)]
             self._cache[k] = Segment(start, records, self.packer.target_table(owners),
-                                     active=active if moving else None, grabs=grabs, mixed=mixed)
+                                     active=active if moving else None, grabs=grabs, mixed=mixed, dynamic=dynamic)
         return self._cache[k]
 
     def stages(self, t: float, h: float) -> tuple[Segment, tuple[wp.array, ...], ClockEntry]:
@@ -123,7 +144,8 @@ class Segments:
         segment = self.at(mid)
         if segment.active is None:
             return segment, (segment.records,) * 3, entry(segment, t, h)
-        records = tuple(self.packer.pack(segment.active, time=s, inside=mid)[0] for s in (t, mid, t + h))
+        records = tuple(self.packer.pack(segment.active, time=s, inside=mid, retired=self.settling.retired)[0]
+                        for s in (t, mid, t + h))
         return segment, records, (0.0, 0.0, 0.0, h)
 
 

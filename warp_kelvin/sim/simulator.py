@@ -108,6 +108,8 @@ class Simulator:
         The step must not straddle a breakpoint (``advance`` splits steps so that none does).
         """
         self.resolve(state_in, t + 0.5 * h)
+        if self.segments.settle(state_in, t):
+            self.graph_cache.clear()
         segment, records, clock_entry = self.segments.stages(t, h)
         launch = self.stepper.launch(segment, records)
         self._write_clock([clock_entry])
@@ -150,6 +152,8 @@ class Simulator:
         """advance() as a CUDA graph; False when the span does not qualify."""
         first, last = (t + 0.5 * h for t, h in (plan[0], plan[-1]))
         self.resolve(state, first)
+        if self.segments.settle(state, plan[0][0]):
+            self.graph_cache.clear()
         k = self.schedule.segment_index(first)
         segment = self.segments.at(first)
         if self.schedule.segment_index(last) != k or segment.active is not None:

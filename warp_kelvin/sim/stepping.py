@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import warp as wp
 
 from warp_kelvin.kernels import launch_euler, launch_implicit_euler, launch_rk4, launch_rk4_grabs, launch_rk4_mixed
+from warp_kelvin.kernels.dynamic_lanes import launch_rk4_dynamic, launch_stage_coefficients
 
 from ..errors import ConvergenceError
 
@@ -35,7 +36,8 @@ IMPLICIT_RELATIVE_TOLERANCE = {"float32": 1e-6, "float64": 1e-12}
 
 class Stepper:
     """Launches of one step: the plain-grab lane kernel for RK4 over segments of plain grabs, the
-    mixed lane kernel over segments of plain grabs, plain affine Kelvinlets and compounds, the general RK4,
+    mixed lane kernel over segments of plain grabs, plain affine Kelvinlets and compounds, the
+    dynamic lane kernel over segments of plain grabs and advected dynamic terms, the general RK4,
     Euler or implicit Euler kernel otherwise, run over vertex slices by ``runner``.
 
     Args:
@@ -84,6 +86,14 @@ class Stepper:
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_rk4_mixed(grab_rows, affine_rows, compound_rows, self.clock.array, slot, a[sl],
                                                 b[sl], device=device))
+        elif self.integrator is Integrator.RK4 and segment.dynamic is not None and segment.active is None:
+            d = segment.dynamic
+
+            def launch(a: wp.array, b: wp.array, slot: int) -> None:
+                launch_stage_coefficients(d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs, self.clock.array,
+                                          slot, device=device)
+                run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs,
+                                                  self.clock.array, slot, a[sl], b[sl], device=device))
         else:
             kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
 

@@ -1,0 +1,682 @@
+"""RK4 steps and displacements of advected dynamic Kelvinlets (grab and affine, every response) and
+plain grabs: compact records, several vertices per thread, in the working precision.
+
+The general kernel evaluates a dynamic record in float64 for one vertex at a time, regenerating
+the series of kernels/dynamic.py at every vertex. Here, per step:
+
+1. ``stage_coefficients`` (one thread per record and RK4 stage time) writes, in float64, what
+   depends only on the record and the time: for each wave γ ∈ {β, α} c = γt, the switch threshold
+   (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
+   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in);
+2. the lane kernels (16 vertices a thread on the CPU, blocks of 4 on CUDA, as kernels/grab.py)
+   take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
+   direct closed forms elsewhere, chosen with selects; a block computes the series only when one
+   of its lanes needs it, and the direct forms only when one lane is outside it.
+
+In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
+shrinks), which takes LANE_TERMS terms. The direct pulse is a difference W(r, r + c) − W(r, r − c)
+that cancels like r/c right after the onset: while βt < PRECISE_BELOW·ε a float32 record takes its
+direct forms in float64 (``precise``). Everything else is float32 in float32 mode.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
+from .dynamic import _PI
+from .grab import load_row, rsqrt
+
+# LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
+wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
+
+# 1/√x without a square root or a division on the CPU: the bit-level first guess and three Newton
+# steps (≤ 2 ulp; the lanes' square roots and divisions were most of their time); rsqrtf on CUDA.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return rsqrtf(x);
+#else
+    union { float f; unsigned int i; } v;
+    v.f = x;
+    v.i = 0x5f375a86u - (v.i >> 1);
+    float y = v.f;
+    const float h = 0.5f * x;
+    y = y * (1.5f - h * y * y);
+    y = y * (1.5f - h * y * y);
+    y = y * (1.5f - h * y * y);
+    return y;
+#endif
+""")
+def rsqrt_lane(x: wp.float32) -> wp.float32: ...
+
+
+@wp.func_native("return 1.0 / sqrt(x);")
+def rsqrt_lane(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
+
+
+# Series terms (powers of y = r²/S², constant first) and where the direct forms take over, r = switch·S.
+TERMS = 31
+LANE_TERMS = wp.constant(TERMS)
+SWITCH_F32 = 0.6
+SWITCH_F64 = 0.15
+# A float32 record evaluates its direct forms in float64 while βt < PRECISE_BELOW·ε (pulse, push).
+PRECISE_BELOW = 0.05
+PRECISE_AFTER = 10.0
+
+# The static row of a compact dynamic record (float64): centre, onset (seconds after the segment
+# start), ε, α, β, ρ, response, pressure, then f (grab) or F row-major (affine), then tr F.
+S_CENTER = wp.constant(0)
+S_ONSET = wp.constant(3)
+S_EPS = wp.constant(4)
+S_ALPHA = wp.constant(5)
+S_BETA = wp.constant(6)
+S_RHO = wp.constant(7)
+S_RESPONSE = wp.constant(8)
+S_PRESSURE = wp.constant(9)
+S_LOAD = wp.constant(10)
+S_TRACE = wp.constant(19)
+STATIC = 20
+
+# A coefficient row (float64) of one record at one stage time: live (t > 0), precise, then the β
+# wave at C_BETA and the α wave at C_ALPHA: c = γt, threshold, 1/S², k, k₂, V (LANE_TERMS
+# coefficients), V' (LANE_TERMS − 1), V'' (LANE_TERMS − 2).
+C_LIVE = wp.constant(0)
+C_PRECISE = wp.constant(1)
+W_C = wp.constant(0)
+W_SWITCH = wp.constant(1)
+W_INV_S2 = wp.constant(2)
+W_K = wp.constant(3)
+W_K2 = wp.constant(4)
+W_V0 = wp.constant(5)
+W_V1 = wp.constant(5 + TERMS)
+W_V2 = wp.constant(5 + 2 * TERMS - 1)
+WAVE = 5 + 3 * TERMS - 3
+C_BETA = wp.constant(2)
+C_ALPHA = wp.constant(2 + WAVE)
+ROW = 2 + 2 * WAVE
+
+
+@wp.func
+def _add_term(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, k: wp.int32,
+              term: wp.float64):
+    if k < LANE_TERMS:
+        coeffs[stage, j, base + W_V0 + k] = coeffs[stage, j, base + W_V0 + k] + term
+
+
+@wp.func
+def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+                  c: wp.float64, eps: wp.float64, response: wp.int32):
+    """The raw coefficients a_k of ``dynamic_series`` (kernels/dynamic.py: the same recurrences and
+    terms), collected by power of y, into the V slots of the wave at ``base``."""
+    S2 = eps * eps + c * c
+    S = wp.sqrt(S2)
+    x = -c / S
+    ch = c / S
+    e2 = eps * eps / S2
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    three = wp.float64(3.0)
+    for k in range(LANE_TERMS):
+        coeffs[stage, j, base + W_V0 + k] = wp.float64(0.0)
+    P_prev = wp.float64(0.0)
+    P = one
+    Cm_prev = wp.float64(0.0)
+    Cm = one
+    C3_1 = wp.float64(0.0)
+    C3_2 = wp.float64(0.0)
+    C3_3 = wp.float64(0.0)
+    C3 = one
+    n_max = 2 * LANE_TERMS + 2
+    for n in range(n_max + 1):
+        if n == 1:
+            P_prev = one
+            P = x
+            Cm_prev = one
+            Cm = -x
+            C3_1 = one
+            C3 = three * x
+        elif n >= 2:
+            fn = wp.float64(n)
+            P_next = ((two * fn - one) * x * P - (fn - one) * P_prev) / fn
+            P_prev = P
+            P = P_next
+            Cm_next = (two * x * (fn - wp.float64(1.5)) * Cm - (fn - three) * Cm_prev) / fn
+            Cm_prev = Cm
+            Cm = Cm_next
+            C3_next = (two * x * (fn + wp.float64(0.5)) * C3 - (fn + one) * C3_1) / fn
+            C3_3 = C3_2
+            C3_2 = C3_1
+            C3_1 = C3
+            C3 = C3_next
+        w0 = two * Cm - e2 * P
+        w1 = -((two * ch * ch * ch + three * e2 * ch) * C3 + (wp.float64(6.0) * ch * ch + three * e2) * C3_1
+               + wp.float64(6.0) * ch * C3_2 + two * C3_3)
+        p_hat = ch * P + P_prev
+        odd = n % 2 == 1
+        if response == RESPONSE_PULSE:
+            if n >= 2:
+                _add_term(coeffs, stage, j, base, (n - 2) // 2, wp.where(odd, w0, w1))
+        elif response == RESPONSE_PULSE_RATE:
+            if n >= 3:
+                _add_term(coeffs, stage, j, base, (n - 3) // 2, wp.float64(n) * wp.where(odd, w1, w0))
+        else:
+            if odd:
+                _add_term(coeffs, stage, j, base, (n - 1) // 2, -two * p_hat)
+                if n >= 3:
+                    _add_term(coeffs, stage, j, base, (n - 3) // 2, two * ch * ch * p_hat + two * ch * e2 * P)
+
+
+@wp.func
+def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, t: wp.float64,
+              eps: wp.float64, gamma: wp.float64, rho: wp.float64, response: wp.int32, switch_at: wp.float64):
+    """One wave of a coefficient row (the factors of ``dynamic_V``)."""
+    c = gamma * t
+    S2 = eps * eps + c * c
+    S = wp.sqrt(S2)
+    _series_terms(coeffs, stage, j, base, c, eps, response)
+    k_direct = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma)
+    k = wp.float64(0.0)
+    k2 = wp.float64(0.0)
+    if response == RESPONSE_PULSE:
+        k = wp.float64(2.0) / (wp.float64(16.0) * _PI * rho * gamma * S2)
+    elif response == RESPONSE_PULSE_RATE:
+        k = wp.float64(2.0) / (wp.float64(16.0) * _PI * rho * S2 * S)
+        k_direct = k_direct * gamma
+    else:
+        k2 = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma * gamma)
+        k = k2 / S
+        k_direct = k_direct / gamma
+    coeffs[stage, j, base + W_C] = c
+    coeffs[stage, j, base + W_SWITCH] = switch_at * switch_at * S2
+    coeffs[stage, j, base + W_INV_S2] = wp.float64(1.0) / S2
+    coeffs[stage, j, base + W_K] = k_direct
+    coeffs[stage, j, base + W_K2] = k2
+    k1 = k / S2
+    k2s = k / (S2 * S2)
+    # V' and V'' first: they read the raw a_k that the V slots still hold.
+    for m in range(LANE_TERMS - 1):
+        coeffs[stage, j, base + W_V1 + m] = k1 * wp.float64(m + 1) * coeffs[stage, j, base + W_V0 + m + 1]
+    for m in range(LANE_TERMS - 2):
+        coeffs[stage, j, base + W_V2 + m] = k2s * wp.float64((m + 2) * (m + 1)) * coeffs[stage, j, base + W_V0 + m + 2]
+    for m in range(LANE_TERMS):
+        coeffs[stage, j, base + W_V0 + m] = k * coeffs[stage, j, base + W_V0 + m]
+
+
+@wp.kernel
+def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dtype=Any), slot: wp.int32,
+                       switch_at: wp.float64, precise_below: wp.float64,
+                       precise_after: wp.float64, coeffs: wp.array3d(dtype=wp.float64)):
+    """coeffs[stage, j]: record j's coefficient row at the step's stage time clock[slot + stage]."""
+    stage, j = wp.tid()
+    t = wp.float64(clock[slot + stage]) - records[j, S_ONSET]
+    live = t > wp.float64(0.0)
+    coeffs[stage, j, C_LIVE] = wp.where(live, wp.float64(1.0), wp.float64(0.0))
+    if live:
+        eps = records[j, S_EPS]
+        beta = records[j, S_BETA]
+        response = wp.int32(records[j, S_RESPONSE])
+        c = beta * t
+        precise = (response != RESPONSE_PULSE_RATE and c < precise_below * eps) or c > precise_after * eps
+        coeffs[stage, j, C_PRECISE] = wp.where(precise, wp.float64(1.0), wp.float64(0.0))
+        _wave_row(coeffs, stage, j, C_BETA, t, eps, beta, records[j, S_RHO], response, switch_at)
+        if records[j, S_PRESSURE] != wp.float64(0.0):
+            _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch_at)
+
+
+def _lane_parts(lanes):
+    """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block)."""
+
+    @wp.func
+    def rsqrt_v(x: Any):
+        y = x
+        for lane in range(lanes):
+            y[lane] = rsqrt_lane(x[lane])
+        return y
+
+    @wp.func
+    def fill(like: Any, value: Any):
+        out = like
+        for lane in range(lanes):
+            out[lane] = value
+        return out
+
+    @wp.func
+    def direct_lanes(s: Any, floor: Any, c: Any, e2: Any, e4: Any, k: Any, response: wp.int32, second: wp.int32):
+        """The direct forms of one wave (kernels/dynamic.py ``dynamic_direct`` and ``dynamic_V_direct``)
+        at each lane's s = s[0, lane] (rows: V, V', V''); lanes inside the series take s = floor (> 0,
+        finite), to be replaced; V'' only with ``second``. Written as operations on whole lane
+        vectors, which vectorize where one long expression per lane does not."""
+        sl = s[0]
+        for lane in range(lanes):
+            sl[lane] = wp.max(sl[lane], floor)
+        ir = rsqrt_v(sl)
+        r = wp.cw_mul(sl, ir)
+        cv = fill(sl, c)
+        e2v = fill(sl, e2)
+        Rp = r + cv
+        Rm = r - cv
+        Rp2 = wp.cw_mul(Rp, Rp)
+        Rm2 = wp.cw_mul(Rm, Rm)
+        Ap = Rp2 + e2v
+        Am = Rm2 + e2v
+        ip = rsqrt_v(Ap)
+        im = rsqrt_v(Am)
+        ip2 = wp.cw_mul(ip, ip)
+        im2 = wp.cw_mul(im, im)
+        ip3 = wp.cw_mul(ip, ip2)
+        im3 = wp.cw_mul(im, im2)
+        ip5 = wp.cw_mul(ip3, ip2)
+        im5 = wp.cw_mul(im3, im2)
+        two = type(c)(2.0)
+        three = type(c)(3.0)
+        five = type(c)(5.0)
+        seven = type(c)(7.0)
+        D0 = sl * type(c)(0.0)
+        D1 = D0
+        D2 = D0
+        if response == RESPONSE_PULSE:
+            # W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
+            Wp = (wp.cw_mul(two * Rp2 + e2v - three * wp.cw_mul(r, Rp), ip)
+                  + wp.cw_mul(wp.cw_mul(r, wp.cw_mul(Rp, Rp2)), ip3))
+            Wm = (wp.cw_mul(two * Rm2 + e2v - three * wp.cw_mul(r, Rm), im)
+                  + wp.cw_mul(wp.cw_mul(r, wp.cw_mul(Rm, Rm2)), im3))
+            D0 = Wp - Wm
+            q3 = -three * e4
+            D1 = q3 * wp.cw_mul(r, ip5 - im5)
+            if second != 0:
+                D2 = q3 * ((ip5 - five * wp.cw_mul(wp.cw_mul(r, Rp), wp.cw_mul(ip5, ip2)))
+                           - (im5 - five * wp.cw_mul(wp.cw_mul(r, Rm), wp.cw_mul(im5, im2))))
+        elif response == RESPONSE_PULSE_RATE:
+            ip7 = wp.cw_mul(ip5, ip2)
+            im7 = wp.cw_mul(im5, im2)
+            qv = fill(sl, three * e4 * c)
+            D0 = (wp.cw_mul(wp.cw_mul(Rp, Rp2), two * Rp2 + five * e2v) + qv)
+            D0 = wp.cw_mul(D0, ip5) + wp.cw_mul(wp.cw_mul(wp.cw_mul(Rm, Rm2), two * Rm2 + five * e2v) - qv, im5)
+            g = wp.cw_mul(Rp, ip7) + wp.cw_mul(Rm, im7)
+            k15 = type(c)(15.0) * e4
+            D1 = k15 * wp.cw_mul(r, g)
+            if second != 0:
+                D2 = k15 * (g + wp.cw_mul(r, wp.cw_mul(Ap - seven * Rp2, wp.cw_mul(ip7, ip2))
+                                          + wp.cw_mul(Am - seven * Rm2, wp.cw_mul(im7, im2))))
+        else:
+            ie = rsqrt_v(sl + e2v)
+            ie3 = wp.cw_mul(ie, wp.cw_mul(ie, ie))
+            D0 = (two * wp.cw_mul(wp.cw_mul(r, sl), ie)
+                  - wp.cw_mul(wp.cw_mul(Rp, Rm), wp.cw_mul(Rp, ip) + wp.cw_mul(Rm, im)) + (c * e2) * (ip - im))
+            G = (wp.cw_mul(wp.cw_mul(Rp, two * Rp2 + three * e2v), ip3)
+                 + wp.cw_mul(wp.cw_mul(Rm, two * Rm2 + three * e2v), im3)
+                 - two * wp.cw_mul(wp.cw_mul(r, two * sl + three * e2v), ie3))
+            D1 = -wp.cw_mul(r, G)
+            if second != 0:
+                D2 = -G - (three * e4) * wp.cw_mul(r, ip5 + im5 - two * wp.cw_mul(ie3, wp.cw_mul(ie, ie)))
+        ir2 = wp.cw_mul(ir, ir)
+        ir3 = wp.cw_mul(ir, ir2)
+        v0 = k * wp.cw_mul(D0, ir3)
+        v1 = (type(c)(0.5) * k) * wp.cw_mul(D1 - three * wp.cw_mul(D0, ir), wp.cw_mul(ir2, ir2))
+        V = s * type(c)(0.0)
+        for lane in range(lanes):
+            V[0, lane] = v0[lane]
+            V[1, lane] = v1[lane]
+        if second != 0:
+            v2 = (type(c)(0.25) * k) * wp.cw_mul(D2 - seven * wp.cw_mul(D1, ir) + type(c)(15.0) * wp.cw_mul(D0, ir2),
+                                                 wp.cw_mul(ir3, ir2))
+            for lane in range(lanes):
+                V[2, lane] = v2[lane]
+        return V
+
+    @wp.func
+    def series_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
+                     eps: wp.float64, response: wp.int32, second: wp.int32):
+        """(V, ∂V/∂s, ∂²V/∂s²) of one wave from its series at each lane's s = s[0, lane] (Horner)."""
+        zero = s[0, 0] * type(s[0, 0])(0.0)
+        V = s * zero
+        inv_S2 = type(zero)(coeffs[stage, j, base + W_INV_S2])
+        y = s * zero
+        top0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 1])
+        top1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 2])
+        for lane in range(lanes):
+            y[0, lane] = s[0, lane] * inv_S2
+            V[0, lane] = top0
+            V[1, lane] = top1
+        for m in range(LANE_TERMS - 1):
+            a0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 2 - m])
+            for lane in range(lanes):
+                V[0, lane] = V[0, lane] * y[0, lane] + a0
+        for m in range(LANE_TERMS - 2):
+            a1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 3 - m])
+            for lane in range(lanes):
+                V[1, lane] = V[1, lane] * y[0, lane] + a1
+        if second != 0:
+            top2 = type(zero)(coeffs[stage, j, base + W_V2 + LANE_TERMS - 3])
+            for lane in range(lanes):
+                V[2, lane] = top2
+            for m in range(LANE_TERMS - 3):
+                a2 = type(zero)(coeffs[stage, j, base + W_V2 + LANE_TERMS - 4 - m])
+                for lane in range(lanes):
+                    V[2, lane] = V[2, lane] * y[0, lane] + a2
+        if response == RESPONSE_PUSH:
+            # The push's 2/r_e part is exact (its own series would only converge for r < ε).
+            k2 = type(zero)(coeffs[stage, j, base + W_K2])
+            eps2 = type(zero)(eps * eps)
+            for lane in range(lanes):
+                ie = rsqrt_lane(s[0, lane] + eps2)
+                ie3 = ie * ie * ie
+                V[0, lane] = V[0, lane] + type(zero)(2.0) * k2 * ie
+                V[1, lane] = V[1, lane] - k2 * ie3
+                V[2, lane] = V[2, lane] + type(zero)(1.5) * k2 * ie3 * ie * ie
+        return V
+
+    @wp.func
+    def wave_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
+                   eps: wp.float64, response: wp.int32, second: wp.int32):
+        """(V, ∂V/∂s, ∂²V/∂s²) of one wave at each lane (the columns; V'' only with ``second``):
+        the series where s < (switch·S)², the direct forms elsewhere, chosen lane by lane."""
+        zero = s[0, 0] * type(s[0, 0])(0.0)
+        threshold = type(zero)(coeffs[stage, j, base + W_SWITCH])
+        inside = 0
+        for lane in range(lanes):
+            inside = inside + wp.where(s[0, lane] < threshold, 1, 0)
+        V = s * zero
+        if inside > 0:
+            V = series_lanes(coeffs, stage, j, base, s, eps, response, second)
+        if inside < lanes:
+            e2 = type(zero)(eps * eps)
+            D = direct_lanes(s, threshold, type(zero)(coeffs[stage, j, base + W_C]), e2, e2 * e2,
+                             type(zero)(coeffs[stage, j, base + W_K]), response, second)
+            for lane in range(lanes):
+                out = s[0, lane] < threshold
+                V[0, lane] = wp.where(out, V[0, lane], D[0, lane])
+                V[1, lane] = wp.where(out, V[1, lane], D[1, lane])
+                V[2, lane] = wp.where(out, V[2, lane], D[2, lane])
+        return V
+
+    @wp.func
+    def record_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                     j: wp.int32, second: wp.int32, p: Any):
+        """The field of compact dynamic record j (grab: second = 0, affine: second = 1) at the block,
+        in the precision of p."""
+        zero = p[0, 0] * type(p[0, 0])(0.0)
+        u = p * zero
+        cx = type(zero)(rows[j, S_CENTER + 0])
+        cy = type(zero)(rows[j, S_CENTER + 1])
+        cz = type(zero)(rows[j, S_CENTER + 2])
+        d = p * zero  # rows: r
+        s = p * zero  # row 0: r²
+        for lane in range(lanes):
+            rx = p[0, lane] - cx
+            ry = p[1, lane] - cy
+            rz = p[2, lane] - cz
+            d[0, lane] = rx
+            d[1, lane] = ry
+            d[2, lane] = rz
+            s[0, lane] = rx * rx + ry * ry + rz * rz
+        eps = rows[j, S_EPS]
+        response = wp.int32(rows[j, S_RESPONSE])
+        Vb = wave_lanes(coeffs, stage, j, C_BETA, s, eps, response, second)
+        Va = p * zero
+        if rows[j, S_PRESSURE] != wp.float64(0.0):
+            Va = wave_lanes(coeffs, stage, j, C_ALPHA, s, eps, response, second)
+        two = type(zero)(2.0)
+        if second == 0:
+            fx = type(zero)(rows[j, S_LOAD + 0])
+            fy = type(zero)(rows[j, S_LOAD + 1])
+            fz = type(zero)(rows[j, S_LOAD + 2])
+            for lane in range(lanes):
+                rx = d[0, lane]
+                ry = d[1, lane]
+                rz = d[2, lane]
+                A = Va[0, lane] + two * (Vb[0, lane] + s[0, lane] * Vb[1, lane])
+                B = two * (Va[1, lane] - Vb[1, lane]) * (rx * fx + ry * fy + rz * fz)
+                u[0, lane] = A * fx + B * rx
+                u[1, lane] = A * fy + B * ry
+                u[2, lane] = A * fz + B * rz
+        else:
+            f00 = type(zero)(rows[j, S_LOAD + 0])
+            f01 = type(zero)(rows[j, S_LOAD + 1])
+            f02 = type(zero)(rows[j, S_LOAD + 2])
+            f10 = type(zero)(rows[j, S_LOAD + 3])
+            f11 = type(zero)(rows[j, S_LOAD + 4])
+            f12 = type(zero)(rows[j, S_LOAD + 5])
+            f20 = type(zero)(rows[j, S_LOAD + 6])
+            f21 = type(zero)(rows[j, S_LOAD + 7])
+            f22 = type(zero)(rows[j, S_LOAD + 8])
+            trace = type(zero)(rows[j, S_TRACE])
+            for lane in range(lanes):
+                rx = d[0, lane]
+                ry = d[1, lane]
+                rz = d[2, lane]
+                frx = f00 * rx + f01 * ry + f02 * rz
+                fry = f10 * rx + f11 * ry + f12 * rz
+                frz = f20 * rx + f21 * ry + f22 * rz
+                ftx = f00 * rx + f10 * ry + f20 * rz + trace * rx
+                fty = f01 * rx + f11 * ry + f21 * rz + trace * ry
+                ftz = f02 * rx + f12 * ry + f22 * rz + trace * rz
+                # ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r)
+                B = two * (Va[1, lane] - Vb[1, lane])
+                Ar = (two * Va[1, lane] + type(zero)(8.0) * Vb[1, lane]
+                      + type(zero)(4.0) * s[0, lane] * Vb[2, lane])
+                Br = type(zero)(4.0) * (Va[2, lane] - Vb[2, lane]) * (rx * frx + ry * fry + rz * frz)
+                u[0, lane] = Ar * frx + Br * rx + B * ftx
+                u[1, lane] = Ar * fry + Br * ry + B * fty
+                u[2, lane] = Ar * frz + Br * rz + B * ftz
+        return u
+
+    @wp.func
+    def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                      second: wp.int32, p: Any, zero64: Any, tau: Any):
+        """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block; a
+        record flagged precise at this stage is evaluated in float64 (positions converted exactly)."""
+        u = p * type(tau)(0.0)
+        for j in range(rows.shape[0]):
+            if coeffs[stage, j, C_LIVE] != wp.float64(0.0):
+                if coeffs[stage, j, C_PRECISE] != wp.float64(0.0):
+                    p64 = zero64
+                    for lane in range(lanes):
+                        p64[0, lane] = wp.float64(p[0, lane])
+                        p64[1, lane] = wp.float64(p[1, lane])
+                        p64[2, lane] = wp.float64(p[2, lane])
+                    w = record_lanes(rows, coeffs, stage, j, second, p64)
+                    for lane in range(lanes):
+                        u[0, lane] = u[0, lane] + type(tau)(w[0, lane])
+                        u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
+                        u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
+                else:
+                    u = u + record_lanes(rows, coeffs, stage, j, second, p)
+        return u
+
+    @wp.func
+    def grab_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
+        """Σ of compact plain-grab records (kernels/grab.py's layout) at the block."""
+        u = p * type(tau)(0.0)
+        for r in range(grabs.shape[0] // 4):
+            j = r * 4
+            g0 = load_row(grabs, j)
+            g1 = load_row(grabs, j + 1)
+            g2 = load_row(grabs, j + 2)
+            b_term = load_row(grabs, j + 3)[0]
+            cx = g0[0] + tau * g1[0]
+            cy = g0[1] + tau * g1[1]
+            cz = g0[2] + tau * g1[2]
+            for lane in range(lanes):
+                rx = p[0, lane] - cx
+                ry = p[1, lane] - cy
+                rz = p[2, lane] - cz
+                inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                inv3 = inv * inv * inv
+                a = g1[3] * inv + g2[3] * inv3
+                b = b_term * inv3 * (rx * g2[0] + ry * g2[1] + rz * g2[2])
+                u[0, lane] = u[0, lane] + a * g2[0] + b * rx
+                u[1, lane] = u[1, lane] + a * g2[1] + b * ry
+                u[2, lane] = u[2, lane] + a * g2[2] + b * rz
+        return u
+
+    @wp.func
+    def field_lanes(grabs: wp.array(dtype=Any), dgrabs: wp.array2d(dtype=wp.float64),
+                    dgrab_coeffs: wp.array3d(dtype=wp.float64), daffines: wp.array2d(dtype=wp.float64),
+                    daffine_coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, p: Any, zero64: Any, tau: Any):
+        return (grab_lanes(grabs, p, tau) + dynamic_lanes(dgrabs, dgrab_coeffs, stage, 0, p, zero64, tau)
+                + dynamic_lanes(daffines, daffine_coeffs, stage, 1, p, zero64, tau))
+
+    @wp.func
+    def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
+        n = x_in.shape[0]
+        for lane in range(lanes):
+            x = x_in[wp.min(block * block_step + lane * lane_step, n - 1)]
+            p[0, lane] = x[0]
+            p[1, lane] = x[1]
+            p[2, lane] = x[2]
+        return p
+
+    @wp.func
+    def store_lanes(out: wp.array(dtype=Any), q: Any, block: wp.int32, block_step: wp.int32, lane_step: wp.int32):
+        n = out.shape[0]
+        if block < (n + lanes - 1) // lanes:
+            for lane in range(lanes):
+                i = block * block_step + lane * lane_step
+                if i < n:
+                    out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
+
+    return field_lanes, load_lanes, store_lanes
+
+
+def _lane_kernel(lanes, chunks=1):
+    """The RK4 step and the evaluation kernel over plain grabs and compact dynamic records, with
+    ``lanes`` vertices per block and ``chunks`` blocks per thread (the layout of kernels/grab.py's
+    lane kernels). The dynamic records' coefficient rows of the three stage times are written by
+    ``stage_coefficients`` before the step."""
+    field_lanes, load_lanes, store_lanes = _lane_parts(lanes)
+
+    @wp.kernel
+    def step(
+        grabs: wp.array(dtype=Any),
+        dgrabs: wp.array2d(dtype=wp.float64),
+        dgrab_coeffs: wp.array3d(dtype=wp.float64),
+        daffines: wp.array2d(dtype=wp.float64),
+        daffine_coeffs: wp.array3d(dtype=wp.float64),
+        clock: wp.array(dtype=Any),
+        slot: wp.int32,
+        zero: Any,
+        zero64: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        x_in: wp.array(dtype=Any),
+        x_out: wp.array(dtype=Any),
+    ):
+        first = wp.tid()
+        tau_a = clock[slot]
+        tau_b = clock[slot + 1]
+        tau_c = clock[slot + 2]
+        h = clock[slot + 3]
+        half = h * type(h)(0.5)
+        sixth = h / type(h)(6.0)
+        p_next = load_lanes(x_in, first, block_step, lane_step, zero)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = p_next
+            if chunk + 1 < chunks:
+                p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
+            k1 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 0, p, zero64, tau_a)
+            k2 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 1, p + half * k1, zero64, tau_b)
+            k3 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 1, p + half * k2, zero64, tau_b)
+            k4 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 2, p + h * k3, zero64, tau_c)
+            store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
+
+    @wp.kernel
+    def evaluate(
+        grabs: wp.array(dtype=Any),
+        dgrabs: wp.array2d(dtype=wp.float64),
+        dgrab_coeffs: wp.array3d(dtype=wp.float64),
+        daffines: wp.array2d(dtype=wp.float64),
+        daffine_coeffs: wp.array3d(dtype=wp.float64),
+        tau: Any,
+        zero: Any,
+        zero64: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        points: wp.array(dtype=Any),
+        out: wp.array(dtype=Any),
+    ):
+        """out = Σ of the records at the points at tau (the coefficient rows' stage 0)."""
+        first = wp.tid()
+        p_next = load_lanes(points, first, block_step, lane_step, zero)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = p_next
+            if chunk + 1 < chunks:
+                p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
+            store_lanes(out, field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 0, p, zero64, tau),
+                        block, block_step, lane_step)
+
+    zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
+    for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
+        zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
+        common = {"grabs": wp.array(dtype=row), "zero": zero, "zero64": zero64}
+        wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
+                           "x_out": wp.array(dtype=vec)})
+        wp.overload(evaluate, {**common, "tau": scalar, "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
+    return step, evaluate
+
+
+for _scalar in (wp.float32, wp.float64):
+    wp.overload(stage_coefficients, {"clock": wp.array(dtype=_scalar)})
+
+CPU_LANES, CPU_CHUNKS = 16, 1
+CUDA_LANES, CUDA_CHUNKS = 4, 4
+_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
+
+
+def _shape(device, lanes, chunks):
+    lanes = lanes or (CUDA_LANES if device.is_cuda else CPU_LANES)
+    return lanes, chunks or (CUDA_CHUNKS if device.is_cuda else CPU_CHUNKS)
+
+
+def _layout(n, lanes, chunks, scalar, device):
+    kernels = _KERNELS.get((lanes, chunks)) or _KERNELS.setdefault((lanes, chunks), _lane_kernel(lanes, chunks))
+    blocks = (n + lanes - 1) // lanes
+    threads = (blocks + chunks - 1) // chunks
+    zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
+    zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)()
+    block_step, lane_step = (1, blocks) if device.is_cuda else (lanes, 1)
+    return kernels, threads, [zero, zero64, block_step, lane_step, threads]
+
+
+def _switch(scalar):
+    return (SWITCH_F32, PRECISE_BELOW, PRECISE_AFTER) if scalar == wp.float32 else (SWITCH_F64, 0.0, 1e300)
+
+
+def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device):
+    """The coefficient rows of both record arrays at the stage times clock[slot : slot + 3]
+    (each coefficient array is (3, records, ROW) float64)."""
+    switch, precise_below, precise_after = _switch(clock.dtype)
+    for static, coeffs in ((dgrabs, dgrab_coeffs), (daffines, daffine_coeffs)):
+        if static.shape[0]:
+            wp.launch(stage_coefficients, dim=(3, static.shape[0]),
+                      inputs=[static, clock, slot, wp.float64(switch), wp.float64(precise_below),
+                              wp.float64(precise_after)], outputs=[coeffs],
+                      device=device)
+
+
+def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,
+                       lanes=None, chunks=None):
+    """One RK4 step over compact plain-grab rows (kernels/grab.py's layout) and compact dynamic grab
+    and affine records whose coefficient rows ``launch_stage_coefficients`` wrote for this step."""
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, lanes, chunks)
+    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device)
+    wp.launch(step, dim=threads, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *layout,
+                                         x_in], outputs=[x_out], device=device)
+
+
+def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, device, lanes=None, chunks=None):
+    """out[i] = Σ of the compact records at points[i], tau seconds after the segment start."""
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, lanes, chunks)
+    scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
+    clock = wp.array([tau, tau, tau, 0.0], dtype=scalar, device=device)
+    coeffs = [wp.zeros((3, max(a.shape[0], 1), ROW), dtype=wp.float64, device=device) for a in (dgrabs, daffines)]
+    launch_stage_coefficients(dgrabs, coeffs[0], daffines, coeffs[1], clock, 0, device=device)
+    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device)
+    wp.launch(evaluate, dim=threads, inputs=[grabs, dgrabs, coeffs[0], daffines, coeffs[1], scalar(tau), *layout,
+                                             points], outputs=[out], device=device)

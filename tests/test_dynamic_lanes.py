@@ -1,0 +1,206 @@
+"""The dynamic lane kernel (kernels/dynamic_lanes.py: compact dynamic grab and affine records, every
+response) against the independent mpmath reference (tests/dynamic_reference.py), through the
+Simulator against the general kernel, on the CPU and CUDA; and the retirement of settled advected
+load terms (warp_kelvin/sim/dynamic_packing.py ``Settling``)."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_kelvin as wk
+from tests import dynamic_reference as ref
+from warp_kelvin.brushes.dynamic import wave_speeds
+from warp_kelvin.kernels.constants import BrushKind, Response
+from warp_kelvin.kernels.dynamic_lanes import STATIC, launch_evaluate_dynamic_lanes
+from warp_kelvin.sim.dynamic_packing import dynamic_static_rows
+from warp_kelvin.sim.packing import Packed
+
+EPS = 0.4
+CENTER = np.array([0.1, -0.2, 0.05])
+RESPONSES = {"pulse": Response.PULSE, "push": Response.PUSH, "rate": Response.PULSE_RATE}
+
+
+def _records(kind, response, nu, rng, count=2):
+    material = wk.Material(poisson_ratio=nu)
+    alpha, beta, pressure = wave_speeds(material)
+    records = []
+    for _ in range(count):
+        p = Packed(kind=kind, response=int(RESPONSES[response]), pressure=pressure, onset=0.0,
+                   alpha=alpha if pressure else 0.0, beta=beta, density=material.density,
+                   eps=np.array([EPS, 0.0, 0.0]), center=CENTER)
+        if kind == BrushKind.DYNAMIC_GRAB:
+            p.vector = rng.normal(size=3)
+        else:
+            p.matrix = rng.normal(size=(3, 3))
+        records.append(p)
+    return records, material, alpha, beta
+
+
+def _points(t, alpha, beta, rng):
+    """Radii: 0, the centre's neighbourhood, both wavefronts, random (a fixed set of directions)."""
+    radii = [0.0, 1e-3 * EPS, 0.3 * EPS, beta * t, alpha * t if math.isfinite(alpha) else 2 * EPS,
+             beta * t + 0.5 * EPS, *rng.uniform(0.0, beta * t + 4 * EPS, 6)]
+    dirs = rng.normal(size=(len(radii), 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    return CENTER + dirs * np.array(radii)[:, None]
+
+
+_CACHE: dict = {}
+
+
+def _reference(kind, response, points, loads, t, material):
+    """Σ of the records at the points, from the mpmath closed forms (r = 0: the limit at r = 1e-9 ε)."""
+    out = np.zeros_like(points)
+    for i, x in enumerate(points):
+        r_vec = x - CENTER
+        r = max(float(np.linalg.norm(r_vec)), 1e-9 * EPS)
+        key = (response, r, t, material.poisson_ratio)
+        if key not in _CACHE:
+            _CACHE[key] = tuple(float(v) for v in ref.coefficients(response, r, t, EPS, material.shear_modulus,
+                                                                   material.poisson_ratio, material.density))
+        A, B, dA, dB = _CACHE[key]
+        for load in loads:
+            if kind == BrushKind.DYNAMIC_GRAB:
+                out[i] += A * load + B * (r_vec @ load) * r_vec
+            else:
+                Fr = load @ r_vec
+                out[i] += dA / r * Fr + dB / r * (r_vec @ Fr) * r_vec + B * (load.T @ r_vec + np.trace(load) * r_vec)
+    return out
+
+
+def _evaluate(records, kind, points, t, precision, device):
+    vec, vec4 = (wp.vec3f, wp.vec4f) if precision == "float32" else (wp.vec3d, wp.vec4d)
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
+    grabs = wp.zeros(0, dtype=vec4, device=device)
+    x = wp.array(points, dtype=vec, device=device)
+    out = wp.zeros_like(x)
+    dgrabs, daffines = (rows, empty) if kind == BrushKind.DYNAMIC_GRAB else (empty, rows)
+    launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, t, x, out, device=device)
+    return out.numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("response", ["pulse", "push", "rate"])
+@pytest.mark.parametrize("nu", [0.3, 0.5])
+def test_lanes_match_the_mpmath_reference(device, precision, kind, response, nu):
+    rng = np.random.default_rng(hash((int(kind), response, nu)) % 2**32)
+    records, material, alpha, beta = _records(kind, response, nu, rng)
+    loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
+    # just after the onset (float32 takes its direct forms in float64 there), ordinary times, late
+    for t in (1e-4 * EPS / beta, 0.3 * EPS / beta, 2.5 * EPS / beta, 14 * EPS / beta):
+        points = _points(t, alpha, beta, rng)
+        if precision == "float32":
+            points = points.astype(np.float32).astype(np.float64)
+        u = _evaluate(records, kind, points, t, precision, device)
+        expected = _reference(kind, response, points, loads, t, material)
+        scale = np.abs(expected).max()
+        # float64: the general kernel's bound (README Accuracy); the push just after its onset loses
+        # up to 1.0e-7 where its series cancels against the exact 2/r_e part (the forms of dynamic.py)
+        tolerance = 1e-5 if precision == "float32" else (2e-7 if response == "push" and t < 1e-3 else 1e-7)
+        assert np.abs(u - expected).max() <= tolerance * scale, (t, np.abs(u - expected).max() / scale)
+
+
+def test_lanes_on_cuda_match_the_cpu_cuda():
+    if not wp.is_cuda_available():
+        pytest.skip("no CUDA device")
+    rng = np.random.default_rng(3)
+    for kind in (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE):
+        for response in RESPONSES:
+            records, _, alpha, beta = _records(kind, response, 0.3, rng, count=5)
+            for t in (1e-4, 0.2, 3.0):
+                points = np.concatenate([_points(t, alpha, beta, rng), rng.normal(size=(301, 3))])
+                for precision in ("float32", "float64"):
+                    cpu = _evaluate(records, kind, points, t, precision, "cpu")
+                    gpu = _evaluate(records, kind, points, t, precision, "cuda:0")
+                    tolerance = 2e-6 if precision == "float32" else 1e-12
+                    assert np.abs(cpu - gpu).max() <= tolerance * np.abs(cpu).max()
+
+
+# -- RK4 through the Simulator -----------------------------------------------------------------------------
+
+BRUSHES = [
+    {"type": "dynamic.grab", "center": [0.1, 0.0, 0.0], "radius": 0.2, "displacement": [0.0, 0.04, 0.02],
+     "profile": "step", "evaluation": "advected"},
+    {"type": "dynamic.grab", "center": [-0.2, 0.1, 0.0], "radius": 0.25, "displacement": [0.03, 0.0, 0.0],
+     "profile": "impulse", "evaluation": "advected", "start": 0.05},
+    {"type": "dynamic.twist", "center": [0.0, -0.1, 0.1], "radius": 0.3, "axis": [0, 1, 0], "angle": 0.3,
+     "profile": "hold", "hold": 0.15, "evaluation": "advected"},
+    {"type": "dynamic.affine", "center": [0.2, 0.2, -0.1], "radius": 0.2, "profile": "impulse",
+     "gradient": [[0.05, 0.1, 0], [-0.05, 0, 0.05], [0, 0.02, -0.05]], "evaluation": "advected", "start": 0.1},
+    {"type": "kelvinlet.grab", "center": [0.0, 0.2, 0.0], "radius": 0.2, "displacement": [0.05, 0, 0],
+     "duration": 0.4},
+]
+MATERIAL = wk.Material(poisson_ratio=0.3)
+
+
+def simulate(brushes, points, *, precision, device, steps=12, h=0.025):
+    sim = wk.Simulator(wk.BrushModel(brushes, material=MATERIAL, vertex_count=len(points)), precision=precision,
+                       device=device, threads=1)
+    a, b = sim.state(points), sim.state(points)
+    a, b = sim.advance(a, b, 0.0, steps * h, steps=steps)
+    segment = sim.segments.at(0.5 * steps * h)
+    sim.close()
+    return a.numpy().astype(np.float64), segment
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_rk4_step_matches_the_general_kernel(device, precision):
+    rng = np.random.default_rng(11)
+    points = np.concatenate([rng.normal(size=(1001, 3)) * 0.4, [[0.1, 0.0, 0.0], [0.0, -0.1, 0.1]]])
+    brushes = [wk.brush_from_dict(b) for b in BRUSHES]
+    lanes, segment = simulate(brushes, points, precision=precision, device=device)
+    assert segment.dynamic is not None and segment.dynamic.count >= 4  # the dynamic lane kernel ran
+    general, other = simulate([dataclasses.replace(b, targets=("mesh",)) for b in brushes], points,
+                              precision=precision, device=device)
+    assert other.dynamic is None
+    moved = np.abs(general - points).max()
+    assert moved > 0.01
+    tolerance = 1e-10 if precision == "float64" else 1e-5
+    assert np.abs(lanes - general).max() <= tolerance * moved
+
+
+# -- retirement of settled advected terms -------------------------------------------------------------------
+
+
+def _impulses(count, spacing, rng):
+    return [wk.brush_from_dict({"type": "dynamic.grab", "center": list(rng.normal(size=3) * 0.2), "radius": 0.1,
+                                "displacement": list(rng.normal(size=3) * 0.01), "evaluation": "advected",
+                                "profile": "impulse" if k % 2 else "step", "start": k * spacing})
+            for k in range(count)]
+
+
+def _run(brushes, points, t1, steps, *, retire):
+    sim = wk.Simulator(wk.BrushModel(brushes, material=MATERIAL, vertex_count=len(points)), precision="float64")
+    if not retire:
+        sim.segments.settling.settle = lambda *args: False
+    a, b = sim.state(points), sim.state(points)
+    a, _ = sim.advance(a, b, 0.0, t1, steps=steps)
+    live = sim.segments.at(t1 - 1e-9).records.shape[0]
+    return a.numpy(), live, len(sim.segments.settling.retired), sim
+
+
+def test_retirement_keeps_the_result_and_drops_the_terms():
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-0.4, 0.4, size=(400, 3))
+    brushes = _impulses(8, 0.25, rng)
+    t1 = 4.0
+    kept, live_kept, _, _ = _run(brushes, points, t1, 160, retire=False)
+    retired, live, count, sim = _run(brushes, points, t1, 160, retire=True)
+    beta = wave_speeds(MATERIAL)[1]
+    # the last onset is at 1.75 s; the farthest reach is below 1.5 and 24 radii are 2.4: by 4 s the
+    # first terms' fronts (onsets ≤ 0.0…0.25) are 24 radii past every vertex
+    assert live_kept == 8
+    assert count >= 1 and live == 8 - count
+    moved = np.abs(kept - points).max()
+    assert moved > 1e-3
+    assert np.abs(retired - kept).max() <= 1e-6 * moved
+    # every retired term is really settled: its shear front is SETTLE_RADII radii past every vertex
+    for b in brushes:
+        if (id(b), b.start) in sim.segments.settling.retired:
+            reach = np.linalg.norm(retired - np.asarray(b.center), axis=1).max()
+            assert beta * (t1 - b.start) >= reach + 24 * b.radius
