@@ -14,9 +14,13 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    of its lanes needs it, and the direct forms only when one lane is outside it.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
-shrinks), which takes LANE_TERMS terms. The direct pulse is a difference W(r, r + c) − W(r, r − c)
-that cancels like r/c right after the onset: while βt < PRECISE_BELOW·ε a float32 record takes its
-direct forms in float64 (``precise``). Everything else is float32 in float32 mode.
+shrinks), which takes LANE_TERMS terms. Two places where float32 does not hold 1e-5 of the
+largest displacement: right after the onset the direct pulse is a difference W(r, r + c) −
+W(r, r − c) that cancels like r/c (and the push's series against its exact 2/r_e part), and late,
+at the wavefronts r ≈ γt ≫ ε, the field varies over ε while float32 positions round at 6e-8·r.
+So a float32 record is evaluated in float64 (``precise``, chosen per stage time) while
+βt < PRECISE_BELOW·ε or βt > PRECISE_AFTER·ε; measured against the mpmath reference, float32
+elsewhere stays below 3e-6 of the largest displacement (tests/test_dynamic_lanes.py allows 1e-5).
 """
 
 from typing import Any
@@ -59,7 +63,7 @@ TERMS = 31
 LANE_TERMS = wp.constant(TERMS)
 SWITCH_F32 = 0.6
 SWITCH_F64 = 0.15
-# A float32 record evaluates its direct forms in float64 while βt < PRECISE_BELOW·ε (pulse, push).
+# A float32 record is evaluated in float64 while βt < PRECISE_BELOW·ε (pulse, push) or βt > PRECISE_AFTER·ε.
 PRECISE_BELOW = 0.05
 PRECISE_AFTER = 10.0
 

@@ -1,10 +1,16 @@
 """Evaluation rate of every brush family in one RK4 step (``Simulator.step``), beside the plain grab.
 
     python tools/family_bench.py [--device cuda] [--vertices 1000000] [--brushes 16] [--json OUT]
+    python tools/family_bench.py --long-shot [--vertices 200000] [--json OUT]
 
 One run, every family measured in turns for ``--rounds`` rounds (median of ``--repeats`` steps
 each); rates count one evaluation per vertex, brush, RK4 stage and scale (a tri-scale brush is
 three). Ratios to the plain grab of the same round are what to compare on shared machines.
+
+``--long-shot``: 500 advected dynamic grabs (impulses and steps, one load term each) spread over
+2,400 frames at 24 fps; one RK4 step at the last frame with the settled terms retired, beside the
+same step with only the still-ringing brushes and the same step with every term kept (retirement
+off), in turns (CPU time, median of ``--repeats`` steps each).
 """
 
 import argparse
@@ -28,7 +34,60 @@ FAMILIES = {
                       "outer_radius": 0.4}, 1),
     "dynamic-grab": ({"type": "dynamic.grab", "displacement": [0.05, 0, 0], "radius": 0.2, "profile": "step",
                       "evaluation": "advected"}, 1),
+    "dynamic-affine": ({"type": "dynamic.affine", "gradient": [[0.1, 0.2, 0], [-0.1, 0, 0.1], [0, 0.05, -0.1]],
+                        "radius": 0.2, "profile": "step", "evaluation": "advected"}, 1),
 }
+
+
+def long_shot(args: argparse.Namespace) -> dict:
+    """The --long-shot measurement (see the module doc)."""
+    import warp as wp
+
+    import warp_kelvin as wk
+
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-0.5, 0.5, size=(args.vertices, 3))
+    material = wk.Material(poisson_ratio=0.3)
+    fps, frames, count = 24.0, 2400, 500
+    brushes = [wk.brush_from_dict({"type": "dynamic.grab", "center": list(rng.uniform(-0.4, 0.4, 3)), "radius": 0.1,
+                                   "displacement": list(rng.normal(size=3) * 0.01), "evaluation": "advected",
+                                   "profile": "impulse" if k % 2 else "step",
+                                   "start": float(k) * (frames - 1) / fps / count})
+               for k in range(count)]
+    t, h = (frames - 1) / fps, 1.0 / fps
+
+    def simulator(chosen: list, *, retire: bool) -> tuple:
+        sim = wk.Simulator(wk.BrushModel(chosen, material=material, vertex_count=args.vertices),
+                           precision=args.precision, device=args.device)
+        if not retire:
+            sim.segments.settling.settle = lambda *a: False
+        s0, s1 = sim.state(pts), sim.state(pts)
+        sim.step(s0, s1, t, h)  # compiles, packs and (with retirement) retires the settled terms
+        return sim, s0, s1
+
+    retired = simulator(brushes, retire=True)
+    gone = retired[0].segments.settling.retired
+    ringing = [b for b in brushes if (id(b), b.start) not in gone and b.start <= t]
+    runs = {"retired": retired, "ringing only": simulator(ringing, retire=True),
+            "every term": simulator(brushes, retire=False)}
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(args.rounds):
+        for name, (sim, s0, s1) in runs.items():
+            steps = []
+            for _ in range(args.repeats):
+                start = time.process_time()
+                sim.step(s0, s1, t, h)
+                wp.synchronize_device(args.device)
+                steps.append(time.process_time() - start)
+            times[name].append(float(np.median(steps)))
+    records = {name: int(sim.segments.at(t + 0.5 * h).records.shape[0]) for name, (sim, _, _) in runs.items()}
+    for sim, _, _ in runs.values():
+        sim.close()
+    return {"vertices": args.vertices, "impulses": count, "frames": frames, "precision": args.precision,
+            "retired": len(gone), "records": records,
+            "step_s": {name: [round(v, 5) for v in vs] for name, vs in times.items()},
+            "retired_vs_ringing_only": [round(a / b, 3) for a, b in zip(times["retired"], times["ringing only"])],
+            "every_term_vs_retired": [round(a / b, 2) for a, b in zip(times["every term"], times["retired"])]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,8 +98,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--precision", default="float32")
+    parser.add_argument("--families", help="comma-separated subset (the plain grab is always measured)")
+    parser.add_argument("--long-shot", action="store_true", help="the retirement measurement instead")
     parser.add_argument("--json")
     args = parser.parse_args(argv)
+    if args.long_shot:
+        import warp as wp
+
+        wp.config.quiet = True
+        result = json.dumps(long_shot(args), indent=1)
+        print(result)
+        if args.json:
+            with open(args.json, "w") as fh:
+                fh.write(result)
+        return 0
+    families = FAMILIES if not args.families else \
+        {name: FAMILIES[name] for name in ["grab", *args.families.split(",")] if name in FAMILIES}
     import warp as wp
 
     wp.config.quiet = True
@@ -50,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     pts = rng.normal(size=(args.vertices, 3)) * 0.5
     material = wk.Material(poisson_ratio=0.3)
     sims = {}
-    for name, (table, _) in FAMILIES.items():
+    for name, (table, _) in families.items():
         brushes = []
         for _ in range(args.brushes):
             extra = {"center": list(rng.normal(size=3) * 0.3)}
@@ -63,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         sim.step(s0, s1, 0.1, 0.01)  # compiles and packs
         wp.synchronize_device(args.device)
         sims[name] = (sim, s0, s1)
-    rates: dict[str, list[float]] = {name: [] for name in FAMILIES}
+    rates: dict[str, list[float]] = {name: [] for name in families}
     for _ in range(args.rounds):
         for name, (sim, s0, s1) in sims.items():
             times = []
