@@ -247,14 +247,15 @@ def _lane_parts(lanes):
     @wp.func
     def direct_lanes(s: Any, floor: Any, c: Any, e2: Any, e4: Any, k: Any, response: wp.int32, second: wp.int32):
         """The direct forms of one wave (kernels/dynamic.py ``dynamic_direct`` and ``dynamic_V_direct``)
-        at each lane's s = s[0, lane] (rows: V, V', V''); lanes inside the series take s = floor (> 0,
-        finite), to be replaced; V'' only with ``second``. Written as operations on whole lane
+        at each lane's s = s[0, lane] (rows: V, V', V''), with 1/r and r of max(s, floor) in the rows
+        s[1] and s[2]; lanes inside the series take s = floor (> 0, finite), to be replaced; V'' only
+        with ``second``. Written as operations on whole lane
         vectors, which vectorize where one long expression per lane does not."""
         sl = s[0]
         for lane in range(lanes):
             sl[lane] = wp.max(sl[lane], floor)
-        ir = rsqrt_v(sl)
-        r = wp.cw_mul(sl, ir)
+        ir = s[1]
+        r = s[2]
         cv = fill(sl, c)
         e2v = fill(sl, e2)
         Rp = r + cv
@@ -385,7 +386,8 @@ def _lane_parts(lanes):
             V = series_lanes(coeffs, stage, j, base, s, eps, response, second)
         if inside < lanes:
             e2 = type(zero)(eps * eps)
-            D = direct_lanes(s, threshold, type(zero)(coeffs[stage, j, base + W_C]), e2, e2 * e2,
+            floor = type(zero)(coeffs[stage, j, C_BETA + W_SWITCH])  # where record_lanes clamped 1/r and r
+            D = direct_lanes(s, floor, type(zero)(coeffs[stage, j, base + W_C]), e2, e2 * e2,
                              type(zero)(coeffs[stage, j, base + W_K]), response, second)
             for lane in range(lanes):
                 out = s[0, lane] < threshold
@@ -405,7 +407,8 @@ def _lane_parts(lanes):
         cy = type(zero)(rows[j, S_CENTER + 1])
         cz = type(zero)(rows[j, S_CENTER + 2])
         d = p * zero  # rows: r
-        s = p * zero  # row 0: r²
+        s = p * zero  # rows: r², then 1/r and r of max(r², the β wave's threshold) for the direct forms
+        floor = type(zero)(coeffs[stage, j, C_BETA + W_SWITCH])
         for lane in range(lanes):
             rx = p[0, lane] - cx
             ry = p[1, lane] - cy
@@ -414,6 +417,11 @@ def _lane_parts(lanes):
             d[1, lane] = ry
             d[2, lane] = rz
             s[0, lane] = rx * rx + ry * ry + rz * rz
+        for lane in range(lanes):
+            clamped = wp.max(s[0, lane], floor)
+            ir = rsqrt_lane(clamped)
+            s[1, lane] = ir
+            s[2, lane] = clamped * ir
         eps = rows[j, S_EPS]
         response = wp.int32(rows[j, S_RESPONSE])
         Vb = wave_lanes(coeffs, stage, j, C_BETA, s, eps, response, second)

@@ -5,6 +5,7 @@ load terms (warp_kelvin/sim/dynamic_packing.py ``Settling``)."""
 
 import dataclasses
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -88,7 +89,7 @@ def _evaluate(records, kind, points, t, precision, device):
 @pytest.mark.parametrize("response", ["pulse", "push", "rate"])
 @pytest.mark.parametrize("nu", [0.3, 0.5])
 def test_lanes_match_the_mpmath_reference(device, precision, kind, response, nu):
-    rng = np.random.default_rng(hash((int(kind), response, nu)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{int(kind)} {response} {nu}".encode()))
     records, material, alpha, beta = _records(kind, response, nu, rng)
     loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
     # just after the onset (float32 takes its direct forms in float64 there), ordinary times, late
@@ -100,8 +101,9 @@ def test_lanes_match_the_mpmath_reference(device, precision, kind, response, nu)
         expected = _reference(kind, response, points, loads, t, material)
         scale = np.abs(expected).max()
         # float64: the general kernel's bound (README Accuracy); the push just after its onset loses
-        # up to 1.0e-7 where its series cancels against the exact 2/r_e part (the forms of dynamic.py)
-        tolerance = 1e-5 if precision == "float32" else (2e-7 if response == "push" and t < 1e-3 else 1e-7)
+        # 2e-8 to a few 1e-7 (by the load) where its series cancels against the exact 2/r_e part (the
+        # forms of dynamic.py; float32 records take float64 there too)
+        tolerance = 1e-5 if precision == "float32" else (1e-6 if response == "push" and t < 1e-3 else 1e-7)
         assert np.abs(u - expected).max() <= tolerance * scale, (t, np.abs(u - expected).max() / scale)
 
 
