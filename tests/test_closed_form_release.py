@@ -49,3 +49,53 @@ def test_settled_onsets_release_their_snapshots_and_the_frames_do_not_change(mon
     for f in kept:
         assert kept[f].tobytes() == released[f].tobytes()
     assert np.abs(kept[scene.frames[-1]] - kept[scene.frames[0]]).max() > 1e-3
+
+
+def test_a_step_keeps_its_snapshot_while_its_velocity_terms_retire():
+    """A step's velocity is a pulse, which retires; its displacement (a push) never does, so its
+    onset's snapshot stays (the velocities of a bake read both)."""
+    scene = wk.Scene.from_dict({
+        "scene": {"name": "s", "frame_start": 1, "frame_end": 120, "fps": 24.0, "substeps": 2},
+        "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 2}],
+        "material": {"poisson_ratio": 0.3, "shear_modulus": 1.0, "density": 1.0},
+        "brush": [{"type": "dynamic.grab", "center": [0.0, 0.0, 0.0], "radius": 0.1, "profile": "step",
+                   "displacement": [0.0, 0.0, 0.02], "start": 0.1}]})
+    run = Run(scene)
+    velocity = run.simulator.state(np.zeros((run.state.shape[0], 3)))
+    last = None
+    for _, t, points in run.frames():
+        run.velocity(t, velocity)
+        last = points.numpy().copy()
+    assert run.dynamics is not None and 0.1 in run.dynamics._snapshots
+    assert len(run.dynamics.active(scene.time_of(scene.frames[-1]), velocity=True)) == 0  # the pulse retired
+    assert np.abs(last - scene.rest_points()).max() > 1e-3  # the push stays
+
+
+def test_a_late_frame_evaluated_alone_holds_few_snapshots(monkeypatch):
+    """--frames A:B of a closed-form scene: the onsets before A are snapshotted one at a time and
+    released at once where settled, instead of all being held."""
+    rng = np.random.default_rng(3)
+    scene = wk.Scene.from_dict({
+        "scene": {"name": "shot", "frame_start": 1, "frame_end": 240, "fps": 24.0, "substeps": 2},
+        "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 2}],
+        "material": {"poisson_ratio": 0.3, "shear_modulus": 1.0, "density": 1.0},
+        "brush": [{"type": "dynamic.grab", "center": [float(c) for c in rng.normal(size=3) * 0.2],
+                   "radius": 0.1, "profile": "impulse", "displacement": [0.0, 0.0, 0.02],
+                   "start": round(0.1 + k * 9.0 / 40, 6)} for k in range(40)]})
+    peak = [0]
+    keep = ClosedFormDynamics.snapshot
+
+    def counted(self, t, state, **kw):
+        keep(self, t, state, **kw)
+        peak[0] = max(peak[0], len(self._snapshots))
+
+    monkeypatch.setattr(ClosedFormDynamics, "snapshot", counted)
+    run = Run(scene)
+    assert run.closed_form
+    alone = {f: p.numpy().copy() for f, _, p in run.frames(range(230, 241))}
+    assert peak[0] < 20  # of 40 onsets
+    monkeypatch.setattr(ClosedFormDynamics, "_release", lambda self, *args: None)
+    monkeypatch.setattr(ClosedFormDynamics, "_settled", lambda self, *args: False)
+    whole = {f: p.numpy().copy() for f, _, p in Run(scene).frames(range(230, 241))}
+    for f in alone:
+        assert alone[f].tobytes() == whole[f].tobytes()

@@ -305,8 +305,9 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
     impulses ringing then, and then with every impulse; one JSON line each, with the process's peak
     resident memory after that variant (the high-water mark: the ringing-only run comes first).
 
-    ``closed-form`` (onset evaluation): positions snapshotted at every onset up to the last frame (as a
-    closed-form bake reaching that frame does), then the frame's Σ u_k timed; ``advected``: one RK4
+    ``closed-form`` (onset evaluation): positions snapshotted at every onset up to the last frame, in
+    time order, the active terms taken at each (as a closed-form bake reaching that frame does, so the
+    snapshots of settled onsets are released), then the frame's Σ u_k timed; ``advected``: one RK4
     substep from the last frame's time."""
     import gc
 
@@ -328,13 +329,13 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
             dynamics = ClosedFormDynamics(sim, sim.state(x))
             for onset in (s for s in dynamics.onsets if s <= t):
                 dynamics.snapshot(onset, state)
+                dynamics.active(onset)  # as a bake's frames do: releases the snapshots of settled onsets
 
             def run() -> None:
                 dynamics.field(state, t, scratch)
                 wp.synchronize_device(device)
 
-            active = getattr(dynamics, "active", None)
-            summed = len(active(t)) if active is not None else None
+            summed = len(dynamics.active(t))
         else:
             def run() -> None:
                 sim.step(state, scratch, t, H)

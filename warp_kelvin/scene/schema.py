@@ -122,7 +122,7 @@ class SceneSection(BaseModel):
     integrator: IntegratorName = "rk4"
     """Time integrator of dx/dt = Σ v(x, t): explicit Euler, RK4 or implicit Euler."""
     precision: Literal["float32", "float64"] = "float32"
-    """Floating-point precision of the simulation (dynamic and sharp Kelvinlets are evaluated in float64 either way)."""
+    """Floating-point precision of the simulation (float32: closed-form dynamic, tiny sharp Kelvinlets in float64)."""
     device: Annotated[StrictStr, Field(pattern=r"^(cpu|cuda|cuda:\d+|auto)$")] = "cpu"
     """`cpu`, `cuda`, `cuda:N` or `auto` (`cuda` without a GPU is an error; `auto` falls back to the CPU)."""
     up_axis: Literal["Y", "Z"] = "Y"

@@ -97,7 +97,7 @@ class Run:
                 if previous is None or skip:
                     for onset in (s for s in onsets if s <= t):
                         assert self.dynamics is not None  # onsets come from it
-                        self.dynamics.snapshot(onset, self.state)
+                        self.dynamics.snapshot(onset, self.state, now=t)
                 else:
                     self.state, self._scratch = sim.advance(self.state, self._scratch, previous, t, steps=substeps,
                                                             stops=onsets, on_stop=self._snapshot)

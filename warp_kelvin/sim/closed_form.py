@@ -92,12 +92,17 @@ class ClosedFormDynamics:
         return sorted({t for i in self.indices if brushes[i].evaluation == "onset"
                        for t in brushes[i].breakpoints()})
 
-    def snapshot(self, t: float, state: wp.array) -> None:
-        """Keep the positions in ``state`` as the reference of the load terms starting at time t."""
+    def snapshot(self, t: float, state: wp.array, *, now: float | None = None) -> None:
+        """Keep the positions in ``state`` as the reference of the load terms starting at time t; with
+        ``now`` (a frame evaluated on its own, later than t), released at once if they have all retired
+        by then, so that at most one settled snapshot is held at a time."""
         if t not in self._snapshots and t not in self._released:
             self.simulator.resolve(state, t)
             self._snapshots[t] = wp.clone(state)
             self._groups.clear()
+            if now is not None and self._settled(t, now):
+                del self._snapshots[t]
+                self._released.add(t)
 
     def _positions(self, brush: Any, onset: float) -> wp.array:
         return self.rest if brush.evaluation == "rest" else self._snapshots[onset]
@@ -151,15 +156,29 @@ class ClosedFormDynamics:
         retires = self._retires[velocity]
         for k in np.nonzero(np.isnan(retires[:started]))[0]:
             retires[k] = terms[k].retire = self._retire(terms[k])
-        self._release(t, onsets[:started], self._onset_mode[velocity][:started], retires[:started])
+        self._release(t)
         return [terms[k] for k in np.nonzero(retires[:started] > t)[0]]
 
-    def _release(self, t: float, onsets: np.ndarray, onset_mode: np.ndarray, retires: np.ndarray) -> None:
-        """Drop the snapshots of onsets (by t) whose every term has retired by t (the arrays: onset, whether
-        its brush is evaluated at the onset positions, and retirement time of each term started by t)."""
+    def _settled(self, onset: float, t: float) -> bool:
+        """Every term of an onset-mode brush starting at ``onset`` has retired by t, in both term lists
+        (the displacement's and the velocity's: a step's velocity is a pulse, which retires, while its
+        displacement, a push, never does); False when no such term starts then."""
+        found = False
+        for velocity in (False, True):
+            terms, onsets = self._term_list(velocity=velocity)
+            retires = self._retires[velocity]
+            mine = np.nonzero((onsets == onset) & self._onset_mode[velocity])[0]
+            for k in mine[np.isnan(retires[mine])]:
+                retires[k] = terms[k].retire = self._retire(terms[k])
+            if len(mine) and not bool(np.all(retires[mine] <= t)):
+                return False
+            found = found or len(mine) > 0
+        return found
+
+    def _release(self, t: float) -> None:
+        """Drop the snapshots of the onsets (by t) whose every term has retired by t."""
         for onset in [s for s in self._snapshots if s <= t]:
-            mine = (onsets == onset) & onset_mode  # a rest-mode term never reads a snapshot
-            if mine.any() and bool(np.all(retires[mine] <= t)):
+            if self._settled(onset, t):
                 del self._snapshots[onset]
                 self._released.add(onset)
                 self._groups.clear()

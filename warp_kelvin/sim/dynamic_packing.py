@@ -7,6 +7,7 @@ affine) of static rows, and for each a (3, records, ROW) array of coefficient ro
 ``launch_stage_coefficients`` fills at the three RK4 stage times of every step.
 """
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -118,17 +119,25 @@ class Settling:
     bounding box seen from its centre: β(t − onset) ≥ R + SETTLE_RADII·ε. The front then keeps
     moving away at β, so a vertex that moves slower than the shear wave stays where the term's
     velocity is below the settled residual. The positions are read only at a term's first step and
-    when its predicted retirement time (from the last bounding box) has come.
+    when its predicted retirement time (from the last bounding box) has come. A term retired at time
+    T is left out only of what is packed for times ≥ T, so a simulator asked about an earlier time
+    (``velocity``, a step from an earlier state) still sums it.
     """
 
     def __init__(self, material: Any) -> None:
         self.material = material
-        self.retired: set[tuple[int, float]] = set()  # (id of the brush, onset)
+        self.retired: dict[tuple[int, float], float] = {}  # (id of the brush, onset) -> the time it retired
+        self._times: list[float] = []  # the retirement times, sorted
         self._due: dict[tuple[int, float], float] = {}  # -> predicted retirement time
 
     def _terms(self, brushes: Sequence[Any], t: float) -> list[tuple[Any, float]]:
         return [(b, onset) for b in brushes if b.dynamic and b.evaluation == "advected" and b.start <= t
                 for onset in b.breakpoints() if onset < t and (id(b), onset) not in self.retired]
+
+    def count(self, t: float) -> int:
+        """How many terms had retired by time t (with the segment index, it names what a segment packed
+        for time t holds)."""
+        return bisect.bisect_right(self._times, t)
 
     def settle(self, brushes: Sequence[Any], state: wp.array, t: float) -> bool:
         """Retire the terms settled by time t at the positions in ``state``; True when one retired."""
@@ -147,7 +156,8 @@ class Settling:
             retire = onset + (reach + SETTLE_RADII * b.radius) / beta
             key = (id(b), onset)
             if retire <= t:
-                self.retired.add(key)
+                self.retired[key] = t
+                bisect.insort(self._times, t)
                 self._due.pop(key, None)
                 changed = True
             else:

@@ -317,9 +317,17 @@ LANE_FAMILIES: tuple[tuple[Callable[[Packed], bool], Callable[..., wp.array]], .
     (is_lane_classic, classics_to_device), (is_lane_field, fields_to_device), (is_lane_sharp, sharps_to_device))
 
 
+# The float32 sharp lanes scale by ε; below this radius their powers (up to 1/ε⁷) leave float32's
+# range, and such records take the general kernel, which evaluates sharp kernels in float64.
+SHARP_FLOAT32_MIN_RADIUS = 1e-3
+
+
 def compact_mixed(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> Mixed | None:
     """The rows of each family of LANE_FAMILIES when every record belongs to one of them and not all
     are plain grabs (the mixed lane kernels of kernels/grab.py take them), else None."""
+    if precision == "float32" and any(is_lane_sharp(p) and float(p.eps[0]) < SHARP_FLOAT32_MIN_RADIUS
+                                      for p in packed_list):
+        return None
     families = [[p for p in packed_list if takes(p)] for takes, _ in LANE_FAMILIES]
     if len(families[0]) == len(packed_list) or sum(map(len, families)) != len(packed_list):
         return None

@@ -5,7 +5,8 @@ brushes are packed once (cached) and a step is one kernel launch. A pinned strok
 moves re-solves its pins at every stage time: its segment is packed per stage instead.
 """
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -68,18 +69,20 @@ class Packer:
         self.device = device
 
     def pack(self, brushes: Sequence[Any], *, time: float, inside: float | None = None,
-             velocity: bool = True, retired: frozenset[tuple[int, float]] | set[tuple[int, float]] = frozenset(),
+             velocity: bool = True, retired: Mapping[tuple[int, float], float] | None = None,
              ) -> tuple[wp.array, list[Any], wp.array | None,
                                              Mixed | None, DynamicLanes | None]:
         """(device records, the brush each record belongs to, compact grab rows or None, compact grab
         and affine rows or None, dynamic lane arrays or None) of ``brushes`` with their centres where
-        they are at ``time``; ``retired``: (id of the brush, onset) of settled load terms, left out."""
+        they are at ``time``; ``retired``: (id of the brush, onset) -> the time a settled load term
+        retired, left out where that is at or before ``inside`` (default ``time``)."""
         records: list[Packed] = []
         owners: list[Any] = []
         for b in brushes:
             mine = pack(b, self.material, time=time, inside=inside, velocity=velocity, targeted=b.targets is not None)
             if retired and b.dynamic:
-                mine = [p for p in mine if (id(b), p.onset) not in retired]
+                now = time if inside is None else inside
+                mine = [p for p in mine if retired.get((id(b), p.onset), math.inf) > now]
             records += mine
             owners += [b] * len(mine)
         grabs = compact_grabs(records, precision=self.precision, device=self.device)
@@ -113,7 +116,7 @@ class Segments:
         self.schedule = schedule
         self.packer = packer
         self.settling = Settling(packer.material)
-        self._cache: dict[int, Segment] = {}
+        self._cache: dict[tuple[int, int], Segment] = {}
 
     def clear(self) -> None:
         self._cache.clear()
@@ -126,18 +129,23 @@ class Segments:
         self._cache.clear()
         return True
 
+    def key(self, t_mid: float) -> tuple[int, int]:
+        """What names the segment packed for time ``t_mid``: its index and how many terms had retired by then."""
+        return self.schedule.segment_index(t_mid), self.settling.count(t_mid)
+
     def at(self, t_mid: float) -> Segment:
         """The segment holding time ``t_mid``."""
-        k = self.schedule.segment_index(t_mid)
-        if k not in self._cache:
+        key = self.key(t_mid)
+        if key not in self._cache:
+            k = key[0]
             start = self.schedule.segment_start(k)
             active = [b for b in self.events.brushes if b.start <= t_mid < b.end]
             records, owners, grabs, mixed, dynamic = self.packer.pack(active, time=start, inside=t_mid,
                                                                       retired=self.settling.retired)
             moving = [b for b in active if getattr(b, "pins", None) and np.any(b.center_velocity(t_mid) != 0)]
-            self._cache[k] = Segment(start, records, self.packer.target_table(owners),
-                                     active=active if moving else None, grabs=grabs, mixed=mixed, dynamic=dynamic)
-        return self._cache[k]
+            self._cache[key] = Segment(start, records, self.packer.target_table(owners),
+                                       active=active if moving else None, grabs=grabs, mixed=mixed, dynamic=dynamic)
+        return self._cache[key]
 
     def stages(self, t: float, h: float) -> tuple[Segment, tuple[wp.array, ...], ClockEntry]:
         """(segment, its three record arrays at t, t + h/2, t + h, the step's clock entry) of one step."""

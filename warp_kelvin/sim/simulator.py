@@ -167,7 +167,7 @@ class Simulator:
                 launch(a, b, s * self.clock.stride)
                 a, b = b, a
 
-        self.graph_cache.run((k, len(plan), state.ptr, scratch.ptr), launch_all)
+        self.graph_cache.run((self.segments.key(first), len(plan), state.ptr, scratch.ptr), launch_all)
         return True
 
     def velocity(self, state: wp.array, t: float, out: wp.array) -> None:
