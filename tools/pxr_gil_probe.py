@@ -1,5 +1,5 @@
 """Does pxr release the GIL while it writes? A USD writer thread beside a GIL-bound Python loop,
-and beside Warp CPU kernels (which release it), each timed alone and together.
+and beside Warp CPU kernels (the project's RK4 steps, which release it), each timed alone and together.
 
     python tools/pxr_gil_probe.py [--json OUT]
 
@@ -27,16 +27,17 @@ def main() -> None:
 
     points = np.random.default_rng(0).random((1_000_000, 3)).astype(np.float32)
 
-    @wp.kernel
-    def burn(a: wp.array(dtype=float), n: int):
-        i = wp.tid()
-        x = a[i]
-        for _ in range(n):
-            x = wp.sin(x) + 1.0
-        a[i] = x
+    import warp_kelvin as wk
 
-    work = wp.zeros(200_000, dtype=float, device="cpu")
-    wp.launch(burn, dim=work.shape[0], inputs=[work, 1], device="cpu")
+    # the project's own kernels: one RK4 step of 200k vertices x 64 plain grabs (1 thread)
+    rng = np.random.default_rng(1)
+    grabs = [wk.brush_from_dict({"type": "kelvinlet.grab", "center": list(rng.normal(size=3) * 0.3), "radius": 0.2,
+                                 "displacement": [0.05, 0.0, 0.0], "duration": 1.0}) for _ in range(64)]
+    x = rng.normal(size=(200_000, 3)) * 0.5
+    sim = wk.Simulator(wk.BrushModel(grabs, material=wk.Material(poisson_ratio=0.3), vertex_count=len(x)),
+                       device="cpu", threads=1)
+    state, scratch = sim.state(x), sim.state(x)
+    sim.step(state, scratch, 0.1, 0.01)  # compiles and packs
     folder = tempfile.mkdtemp()
 
     def write() -> None:
@@ -57,7 +58,7 @@ def main() -> None:
 
     def kernels() -> None:
         for _ in range(20):
-            wp.launch(burn, dim=work.shape[0], inputs=[work, 60], device="cpu")
+            sim.step(state, scratch, 0.1, 0.01)
         wp.synchronize()
 
     def timed(fn) -> float:
