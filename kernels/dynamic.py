@@ -44,6 +44,45 @@ def _accumulate(v: wp.vec3d, term: wp.float64, k: wp.int32, y: wp.float64):
     return out
 
 
+# The three Gegenbauer recurrences of the series, degree n: (P_(n−1), P_n, Cm_(n−1), Cm_n, C3_(n−3),
+# C3_(n−2), C3_(n−1), C3_n) with P (λ = ½), Cm (λ = −½) and C3 (λ = 3/2) of x.
+Gegenbauer = wp.types.vector(length=8, dtype=wp.float64)
+
+
+@wp.func
+def gegenbauer_start():
+    """The recurrences at degree 0."""
+    return Gegenbauer(wp.float64(0.0), wp.float64(1.0), wp.float64(0.0), wp.float64(1.0), wp.float64(0.0),
+                      wp.float64(0.0), wp.float64(0.0), wp.float64(1.0))
+
+
+@wp.func
+def gegenbauer_next(g: Gegenbauer, n: wp.int32, x: wp.float64):
+    """The recurrences at degree n ≥ 1 from degree n − 1."""
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    three = wp.float64(3.0)
+    if n == 1:
+        return Gegenbauer(one, x, one, -x, wp.float64(0.0), wp.float64(0.0), one, three * x)
+    fn = wp.float64(n)
+    P_next = ((two * fn - one) * x * g[1] - (fn - one) * g[0]) / fn
+    Cm_next = (two * x * (fn - wp.float64(1.5)) * g[3] - (fn - three) * g[2]) / fn
+    C3_next = (two * x * (fn + wp.float64(0.5)) * g[7] - (fn + one) * g[6]) / fn
+    return Gegenbauer(g[1], P_next, g[3], Cm_next, g[5], g[6], g[7], C3_next)
+
+
+@wp.func
+def series_weights(g: Gegenbauer, ch: wp.float64, e2: wp.float64):
+    """(ŵ0_n, ŵ1_n, p̂_n, 2ĉ²p̂_n + 2ĉ(ε/S)²P_n) of degree n (see ``dynamic_series``), e2 = (ε/S)²."""
+    two = wp.float64(2.0)
+    three = wp.float64(3.0)
+    w0 = two * g[3] - e2 * g[1]
+    w1 = -((two * ch * ch * ch + three * e2 * ch) * g[7] + (wp.float64(6.0) * ch * ch + three * e2) * g[6]
+           + wp.float64(6.0) * ch * g[5] + two * g[4])
+    p_hat = ch * g[1] + g[0]
+    return wp.vec4d(w0, w1, p_hat, two * ch * ch * p_hat + two * ch * e2 * g[1])
+
+
 @wp.func
 def dynamic_series(s: wp.float64, c: wp.float64, eps: wp.float64, response: wp.int32):
     """Dimensionless series sums (Σ, Σ', Σ'') in y = s/S² for one response (see module doc).
@@ -59,45 +98,17 @@ def dynamic_series(s: wp.float64, c: wp.float64, eps: wp.float64, response: wp.i
     ch = c / S
     e2 = eps * eps / S2
     y = s / S2
-    one = wp.float64(1.0)
     two = wp.float64(2.0)
-    three = wp.float64(3.0)
-    # Gegenbauer recurrences: P (λ = ½), Cm (λ = −½), C3 (λ = 3/2), with history.
-    P_prev = wp.float64(0.0)
-    P = one
-    Cm_prev = wp.float64(0.0)
-    Cm = one
-    C3_1 = wp.float64(0.0)
-    C3_2 = wp.float64(0.0)
-    C3_3 = wp.float64(0.0)
-    C3 = one
+    g = gegenbauer_start()
     sums = wp.vec3d()
     n_max = 2 * SERIES_ORDER + 4
     for n in range(n_max + 1):
-        if n == 1:
-            P_prev = one
-            P = x
-            Cm_prev = one
-            Cm = -x
-            C3_1 = one
-            C3 = three * x
-        elif n >= 2:
-            fn = wp.float64(n)
-            P_next = ((two * fn - one) * x * P - (fn - one) * P_prev) / fn
-            P_prev = P
-            P = P_next
-            Cm_next = (two * x * (fn - wp.float64(1.5)) * Cm - (fn - three) * Cm_prev) / fn
-            Cm_prev = Cm
-            Cm = Cm_next
-            C3_next = (two * x * (fn + wp.float64(0.5)) * C3 - (fn + one) * C3_1) / fn
-            C3_3 = C3_2
-            C3_2 = C3_1
-            C3_1 = C3
-            C3 = C3_next
-        w0 = two * Cm - e2 * P
-        w1 = -((two * ch * ch * ch + three * e2 * ch) * C3 + (wp.float64(6.0) * ch * ch + three * e2) * C3_1
-               + wp.float64(6.0) * ch * C3_2 + two * C3_3)
-        p_hat = ch * P + P_prev
+        if n >= 1:
+            g = gegenbauer_next(g, n, x)
+        w = series_weights(g, ch, e2)
+        w0 = w[0]
+        w1 = w[1]
+        p_hat = w[2]
         odd = n % 2 == 1
         if response == RESPONSE_PULSE:
             if n >= 2 and (n - 2) // 2 <= SERIES_ORDER:
@@ -110,7 +121,7 @@ def dynamic_series(s: wp.float64, c: wp.float64, eps: wp.float64, response: wp.i
                 if (n - 1) // 2 <= SERIES_ORDER:
                     sums = _accumulate(sums, -two * p_hat, (n - 1) // 2, y)
                 if n >= 3 and (n - 3) // 2 <= SERIES_ORDER:
-                    sums = _accumulate(sums, two * ch * ch * p_hat + two * ch * e2 * P, (n - 3) // 2, y)
+                    sums = _accumulate(sums, w[3], (n - 3) // 2, y)
     return sums
 
 

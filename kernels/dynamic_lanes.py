@@ -28,7 +28,7 @@ from typing import Any
 import warp as wp
 
 from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
-from .dynamic import _PI
+from .dynamic import _PI, gegenbauer_next, gegenbauer_start, series_weights
 from .grab import load_row, rsqrt
 
 # LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
@@ -117,45 +117,18 @@ def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.i
     x = -c / S
     ch = c / S
     e2 = eps * eps / S2
-    one = wp.float64(1.0)
     two = wp.float64(2.0)
-    three = wp.float64(3.0)
     for k in range(LANE_TERMS):
         coeffs[stage, j, base + W_V0 + k] = wp.float64(0.0)
-    P_prev = wp.float64(0.0)
-    P = one
-    Cm_prev = wp.float64(0.0)
-    Cm = one
-    C3_1 = wp.float64(0.0)
-    C3_2 = wp.float64(0.0)
-    C3_3 = wp.float64(0.0)
-    C3 = one
+    g = gegenbauer_start()
     n_max = 2 * LANE_TERMS + 2
     for n in range(n_max + 1):
-        if n == 1:
-            P_prev = one
-            P = x
-            Cm_prev = one
-            Cm = -x
-            C3_1 = one
-            C3 = three * x
-        elif n >= 2:
-            fn = wp.float64(n)
-            P_next = ((two * fn - one) * x * P - (fn - one) * P_prev) / fn
-            P_prev = P
-            P = P_next
-            Cm_next = (two * x * (fn - wp.float64(1.5)) * Cm - (fn - three) * Cm_prev) / fn
-            Cm_prev = Cm
-            Cm = Cm_next
-            C3_next = (two * x * (fn + wp.float64(0.5)) * C3 - (fn + one) * C3_1) / fn
-            C3_3 = C3_2
-            C3_2 = C3_1
-            C3_1 = C3
-            C3 = C3_next
-        w0 = two * Cm - e2 * P
-        w1 = -((two * ch * ch * ch + three * e2 * ch) * C3 + (wp.float64(6.0) * ch * ch + three * e2) * C3_1
-               + wp.float64(6.0) * ch * C3_2 + two * C3_3)
-        p_hat = ch * P + P_prev
+        if n >= 1:
+            g = gegenbauer_next(g, n, x)
+        w = series_weights(g, ch, e2)
+        w0 = w[0]
+        w1 = w[1]
+        p_hat = w[2]
         odd = n % 2 == 1
         if response == RESPONSE_PULSE:
             if n >= 2:
@@ -167,7 +140,7 @@ def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.i
             if odd:
                 _add_term(coeffs, stage, j, base, (n - 1) // 2, -two * p_hat)
                 if n >= 3:
-                    _add_term(coeffs, stage, j, base, (n - 3) // 2, two * ch * ch * p_hat + two * ch * e2 * P)
+                    _add_term(coeffs, stage, j, base, (n - 3) // 2, w[3])
 
 
 @wp.func
