@@ -38,3 +38,11 @@ def test_numpy_baseline_agrees_with_the_warp_step():
                                rtol=0, atol=1e-13)
     np.testing.assert_allclose(read(), expected, rtol=0, atol=1e-12)
     assert run_workload("field", "warp-cpu", 100, 1, repeats=1)["evals_per_s"] > 0
+
+
+def test_an_unknown_backend_is_refused(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--workload", "field", "--backend", "nump", "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--backend" in err and "nump" in err and "warp-cpu" in err
+    assert not out.exists()

@@ -43,6 +43,7 @@ GRAPH_STEPS = 10  # CUDA timings: per call of this many replayed as one CUDA gra
 # and as many as fill PIPELINED_SECONDS
 PIPELINED_FRAMES, PIPELINED_SECONDS = 10, 0.05
 
+BACKENDS = ("numpy", "libigl", "warp-cpu", "warp-cpu-threads", "warp-cuda")
 WORKLOADS = ("field", "displacement", "dynamic", "closed-form", "bake", "family", "mixed", "long-shot")
 FULL = {
     "field": {"numpy": [(100_000, 16), (1_000_000, 16)], "libigl": [(100, 1), (1000, 1)],

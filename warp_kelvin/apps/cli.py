@@ -188,6 +188,9 @@ def _bench(args: argparse.Namespace) -> int:
         if w not in bench.WORKLOADS:
             raise SceneError("unknown workload", key="--workload", value=w, allowed=", ".join(bench.WORKLOADS))
     backends = tuple(args.backend.split(",")) if args.backend else None
+    for b in backends or ():
+        if b not in bench.BACKENDS:
+            raise SceneError("unknown backend", key="--backend", value=b, allowed=", ".join(bench.BACKENDS))
     report = bench.run(quick=args.quick, workloads=workloads, backends=backends)
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
