@@ -286,8 +286,12 @@ def test_ctrl_c_leaves_no_manifest_naming_a_missing_layer(client, shot, tmp_path
     with pytest.raises(Interrupted) as info:
         wk.bake_many(paths, out_dir=out, client=client, clips=CLIPS, progress=stop_after_the_first)
     assert info.value.written
-    for manifest in out.glob("*.usdc"):  # every manifest there is complete: its layers are all in place
-        assert manifest.stem in info.value.written
+    # a task already running on the test's own client goes on after the cancel (Dask cannot stop
+    # it), so a manifest may appear after the exception; every manifest there is complete: its
+    # layers are all in place (the manifest is renamed into place after them)
+    names = {p.stem for p in out.glob("*.usdc")}
+    assert set(info.value.written) <= names
+    for manifest in out.glob("*.usdc"):
         assert clips_up_to_date(manifest, wk.Scene.from_dict({**closed_form(source, name=manifest.stem)}), CLIPS)
 
 

@@ -590,6 +590,8 @@ def bake_many(scenes: Iterable[str | Path], *, out_dir: str | Path, client: "Cli
     Raises:
         SceneError: ``workers`` below 1, ``out_dir`` a file, ``clips`` below 1, a sweep path a scene lacks.
         Interrupted: (a KeyboardInterrupt) Ctrl-C; its ``written`` names the shots written so far.
+            With a ``client`` of your own, a task already running on a worker is not stopped by the
+            cancel: its shot may be written (whole, by a rename) after this is raised.
     """
     from ..io.writers import check_clips
 
