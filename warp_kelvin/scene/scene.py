@@ -8,6 +8,7 @@ value and what is allowed.
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -99,7 +100,11 @@ def _pydantic_error(err: "pydantic.ValidationError", raw: Any, file: str | None)
               for op, words in _BOUNDS.items() if isinstance(ctx.get(op), (int, float))]
     if bounds:
         allowed = bounds[0]
-    return SceneError("invalid value", file=file, key=key, value=first.get("input"), allowed=allowed)
+    value = first.get("input")
+    if isinstance(value, float) and not math.isfinite(value):  # NaN fails every bound: say what it is
+        allowed = f"a finite number{' ' + allowed if bounds else ''}"
+        return SceneError("not a finite number", file=file, key=key, value=value, allowed=allowed)
+    return SceneError("invalid value", file=file, key=key, value=value, allowed=allowed)
 
 
 @dataclass(frozen=True)
