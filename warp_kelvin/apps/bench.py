@@ -514,7 +514,8 @@ def _family_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
         reps = 1 if backend == "numpy" else repeats
         for r in bench_families.run_family(backend, n, b, rounds=rounds, repeats=reps):
             rows.append(r)
-            note = r["family"] + (f": {r['vs_grab']:.3f}× grab ({r['vs_grab_min']:.3f}–{r['vs_grab_max']:.3f})"
+            note = r["family"] + (f": {r['vs_grab']:.3f}× grab ({r['vs_grab_min']:.3f}–{r['vs_grab_max']:.3f}; "
+                                  f"CPU time {r['vs_grab_cpu_min']:.3f}–{r['vs_grab_cpu_max']:.3f})"
                                   if "vs_grab" in r else "")
             out(table_row("family", backend, r["precision"], r["threads"], f"{n:,}", b, f"{r['median_s'] * 1e3:.3f}",
                           f"{r['evals_per_s'] / 1e9:.3f}", note))

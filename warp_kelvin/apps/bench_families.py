@@ -139,10 +139,12 @@ def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
 
 def run_family(backend: str, n: int, b: int, *, precision: str = "float32", rounds: int = 3,
                repeats: int = 5, families: Sequence[str] = tuple(FAMILIES)) -> list[dict[str, Any]]:
-    """One RK4 step of n vertices × b brushes of each family on one backend: the families take turns
-    in each of ``rounds`` rounds (after one warm-up step each), ``repeats`` steps each per round; a
-    row per family with the median over rounds of its evaluations per second and of its ratio to
-    the plain grab of the same round."""
+    """One RK4 step of n vertices × b brushes of each family on one backend: in each of ``rounds``
+    rounds (after one warm-up step each), ``repeats`` steps of every family, the families taking
+    turns within each repeat so that a change of load on a shared machine falls on all of them
+    alike; a row per family with the median over rounds of its evaluations per second and of its
+    ratio to the plain grab of the same round, by wall time and by process CPU time (``_cpu``: the
+    time the process waits for a core does not count)."""
     if not available(backend):
         return []
     x = family_points(n)
@@ -150,17 +152,22 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
     for run, _, _ in steps.values():
         run()
     rates: dict[str, list[float]] = {name: [] for name in families}
+    cpu_rates: dict[str, list[float]] = {name: [] for name in families}
     medians: dict[str, list[float]] = {name: [] for name in families}
     for _ in range(rounds):
-        for name, (run, _, _) in steps.items():
-            times = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
+        times: dict[str, list[float]] = {name: [] for name in families}
+        cpu: dict[str, list[float]] = {name: [] for name in families}
+        for _ in range(repeats):
+            for name, (run, _, _) in steps.items():
+                t0, c0 = time.perf_counter(), time.process_time()
                 run()
-                times.append(time.perf_counter() - t0)
-            median = statistics.median(times)
-            medians[name].append(median)
-            rates[name].append(4.0 * n * b * FAMILIES[name][1] / median)
+                times[name].append(time.perf_counter() - t0)
+                cpu[name].append(time.process_time() - c0)
+        for name in families:
+            evaluations = 4.0 * n * b * FAMILIES[name][1]
+            medians[name].append(statistics.median(times[name]))
+            rates[name].append(evaluations / medians[name][-1])
+            cpu_rates[name].append(evaluations / statistics.median(cpu[name]))
     for _, _, close in steps.values():
         close()
     rows = []
@@ -174,6 +181,9 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
         if grab:
             ratios = [r / g for r, g in zip(rates[name], grab)]
             row.update(vs_grab=statistics.median(ratios), vs_grab_min=min(ratios), vs_grab_max=max(ratios))
+            cpu_ratios = [r / g for r, g in zip(cpu_rates[name], cpu_rates["grab"])]
+            row.update(vs_grab_cpu=statistics.median(cpu_ratios), vs_grab_cpu_min=min(cpu_ratios),
+                       vs_grab_cpu_max=max(cpu_ratios))
         rows.append(row)
     return rows
 
