@@ -46,6 +46,15 @@ class SharpKernel(IntEnum):
         return self.name.lower().replace("_", "-")
 
 
+class AffineVariant(IntEnum):
+    """Which parts of F = S + W (symmetric, skew) a compact affine lane record has."""
+
+    GENERAL = 0  # both
+    ROTATION = 1  # W only, tr F = 0 (a twist)
+    ISOTROPIC = 2  # S = sI only (a scale)
+    SYMMETRIC = 3  # S only (a pinch)
+
+
 class Response(IntEnum):
     """Dynamic Kelvinlet responses: impulse (pulse), step (push), and ∂t of the pulse."""
 
@@ -76,6 +85,11 @@ SHARP_LAPLACIAN = _constant(SharpKernel.LAPLACIAN)
 SHARP_BILAPLACIAN = _constant(SharpKernel.BILAPLACIAN)
 SHARP_CUSP = _constant(SharpKernel.CUSP)
 SHARP_CUSP_BILAPLACIAN = _constant(SharpKernel.CUSP_BILAPLACIAN)
+
+AFFINE_GENERAL = _constant(AffineVariant.GENERAL)
+AFFINE_ROTATION = _constant(AffineVariant.ROTATION)
+AFFINE_ISOTROPIC = _constant(AffineVariant.ISOTROPIC)
+AFFINE_SYMMETRIC = _constant(AffineVariant.SYMMETRIC)
 
 RESPONSE_PULSE = _constant(Response.PULSE)
 RESPONSE_PUSH = _constant(Response.PUSH)

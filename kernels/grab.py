@@ -24,6 +24,7 @@ from typing import Any
 
 import warp as wp
 
+from .constants import AFFINE_GENERAL, AFFINE_ISOTROPIC, AFFINE_ROTATION
 from .lanes import CLASSIC_ROWS, COMPOUND_ROWS, FIELD_ROWS, SHARP_ROWS, family_lanes, load_row, rsqrt
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
@@ -77,40 +78,84 @@ def _lane_parts(lanes):
     @wp.func
     def affine_lanes(affines: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact affine records (twist, scale, pinch, affine; single scale) at the block:
-        ũ = (β − a/r_e³ − (3/2)aε²/r_e⁵) F r + β Fᵀr + (β tr F − 3b (rᵀFr)/r_e⁵) r, β = b/r_e³."""
+        ũ = α F r + β Fᵀr + γ r with β = b/r_e³, α = β − a/r_e³ − (3/2)aε²/r_e⁵ and
+        γ = β tr F − 3b (rᵀFr)/r_e⁵. With F = S + W (symmetric and skew parts, W r = w × r) this is
+          ũ = (α + β) S r + (α − β) w × r + γ r,   rᵀFr = rᵀSr,
+        and each record's variant keeps only the parts it has: a rotation (S = 0, tr F = 0: a twist)
+        ũ = −(a/r_e³ + (3/2)aε²/r_e⁵) w × r; an isotropic S = sI with w = 0 (a scale)
+        ũ = s(5β − a/r_e³ − (3/2)aε²/r_e⁵ − 3b|r|²/r_e⁵) r; a symmetric F (w = 0: a pinch); or all."""
         u = p * type(tau)(0.0)
         for r in range(affines.shape[0] // AFFINE_ROWS):
-            # (centre, ε²), (centre velocity, tr F), (F row 0, a), (F row 1, (3/2)aε²), (F row 2, b)
+            # (centre, ε²), (centre velocity, tr F), (S00, S11, S22, a), (S01, S02, S12, (3/2)aε²),
+            # (w, b), (variant, 0, 0, 0)
             j = r * AFFINE_ROWS
             g0 = load_row(affines, j)
             g1 = load_row(affines, j + 1)
-            f0 = load_row(affines, j + 2)
-            f1 = load_row(affines, j + 3)
-            f2 = load_row(affines, j + 4)
+            sd = load_row(affines, j + 2)
+            so = load_row(affines, j + 3)
+            w = load_row(affines, j + 4)
+            variant = wp.int32(load_row(affines, j + 5)[0])
             cx = g0[0] + tau * g1[0]
             cy = g0[1] + tau * g1[1]
             cz = g0[2] + tau * g1[2]
-            three_b = type(tau)(3.0) * f2[3]
-            for lane in range(lanes):
-                rx = p[0, lane] - cx
-                ry = p[1, lane] - cy
-                rz = p[2, lane] - cz
-                inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
-                inv2 = inv * inv
-                inv3 = inv * inv2
-                inv5 = inv3 * inv2
-                frx = f0[0] * rx + f0[1] * ry + f0[2] * rz
-                fry = f1[0] * rx + f1[1] * ry + f1[2] * rz
-                frz = f2[0] * rx + f2[1] * ry + f2[2] * rz
-                ftx = f0[0] * rx + f1[0] * ry + f2[0] * rz
-                fty = f0[1] * rx + f1[1] * ry + f2[1] * rz
-                ftz = f0[2] * rx + f1[2] * ry + f2[2] * rz
-                beta = f2[3] * inv3
-                alpha = beta - f0[3] * inv3 - f1[3] * inv5
-                gamma = beta * g1[3] - three_b * inv5 * (rx * frx + ry * fry + rz * frz)
-                u[0, lane] = u[0, lane] + alpha * frx + beta * ftx + gamma * rx
-                u[1, lane] = u[1, lane] + alpha * fry + beta * fty + gamma * ry
-                u[2, lane] = u[2, lane] + alpha * frz + beta * ftz + gamma * rz
+            three_b = type(tau)(3.0) * w[3]
+            if variant == AFFINE_ROTATION:
+                for lane in range(lanes):
+                    rx = p[0, lane] - cx
+                    ry = p[1, lane] - cy
+                    rz = p[2, lane] - cz
+                    inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                    inv2 = inv * inv
+                    inv3 = inv * inv2
+                    q = -(sd[3] * inv3 + so[3] * inv3 * inv2)
+                    u[0, lane] = u[0, lane] + q * (w[1] * rz - w[2] * ry)
+                    u[1, lane] = u[1, lane] + q * (w[2] * rx - w[0] * rz)
+                    u[2, lane] = u[2, lane] + q * (w[0] * ry - w[1] * rx)
+            elif variant == AFFINE_ISOTROPIC:
+                five_b = type(tau)(5.0) * w[3]
+                for lane in range(lanes):
+                    rx = p[0, lane] - cx
+                    ry = p[1, lane] - cy
+                    rz = p[2, lane] - cz
+                    d2 = rx * rx + ry * ry + rz * rz
+                    inv = rsqrt(g0[3] + d2)
+                    inv2 = inv * inv
+                    inv3 = inv * inv2
+                    inv5 = inv3 * inv2
+                    q = sd[0] * ((five_b - sd[3]) * inv3 - (so[3] + three_b * d2) * inv5)
+                    u[0, lane] = u[0, lane] + q * rx
+                    u[1, lane] = u[1, lane] + q * ry
+                    u[2, lane] = u[2, lane] + q * rz
+            else:  # symmetric (w = 0) or general
+                for lane in range(lanes):
+                    rx = p[0, lane] - cx
+                    ry = p[1, lane] - cy
+                    rz = p[2, lane] - cz
+                    inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                    inv2 = inv * inv
+                    inv3 = inv * inv2
+                    inv5 = inv3 * inv2
+                    srx = sd[0] * rx + so[0] * ry + so[1] * rz
+                    sry = so[0] * rx + sd[1] * ry + so[2] * rz
+                    srz = so[1] * rx + so[2] * ry + sd[2] * rz
+                    beta = w[3] * inv3
+                    apb = beta + beta - sd[3] * inv3 - so[3] * inv5
+                    gamma = beta * g1[3] - three_b * inv5 * (rx * srx + ry * sry + rz * srz)
+                    u[0, lane] = u[0, lane] + apb * srx + gamma * rx
+                    u[1, lane] = u[1, lane] + apb * sry + gamma * ry
+                    u[2, lane] = u[2, lane] + apb * srz + gamma * rz
+                if variant == AFFINE_GENERAL:
+                    for lane in range(lanes):
+                        rx = p[0, lane] - cx
+                        ry = p[1, lane] - cy
+                        rz = p[2, lane] - cz
+                        inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                        inv2 = inv * inv
+                        inv3 = inv * inv2
+                        q = -(sd[3] * inv3 + so[3] * inv3 * inv2)
+                        u[0, lane] = u[0, lane] + q * (w[1] * rz - w[2] * ry)
+                        u[1, lane] = u[1, lane] + q * (w[2] * rx - w[0] * rz)
+                        u[2, lane] = u[2, lane] + q * (w[0] * ry - w[1] * rx)
         return u
 
     @wp.func
@@ -318,7 +363,7 @@ def _step_types(row, vec, scalar):
 
 
 GRAB_ROWS = 4  # vec4 rows per compact grab record (packing.grabs_to_device writes them)
-AFFINE_ROWS = 5  # vec4 rows per compact affine record (packing.affines_to_device writes them)
+AFFINE_ROWS = 6  # vec4 rows per compact affine record (packing.affines_to_device writes them)
 # the mixed kernel's record families, in argument order, and each one's rows per record
 MIXED_FAMILIES = ("grabs", "affines", "compounds", "classics", "fields", "sharps")
 MIXED_ROWS = (GRAB_ROWS, AFFINE_ROWS, COMPOUND_ROWS, CLASSIC_ROWS, FIELD_ROWS, SHARP_ROWS)

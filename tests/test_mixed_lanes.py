@@ -97,3 +97,24 @@ def test_mixed_evaluation_matches_the_general_kernel(device, precision):
     u, ref = out_lanes.numpy().astype(np.float64), out_general.numpy().astype(np.float64)
     tolerance = 1e-13 if precision == "float64" else 1e-6
     assert np.abs(u - ref).max() <= tolerance * np.abs(ref).max()
+
+
+def test_each_affine_record_takes_the_lanes_of_the_parts_it_has():
+    """A twist's force matrix is a rotation, a scale's isotropic, a pinch's symmetric and a general
+    gradient's all three (the mixed-evaluation test above then checks every variant's lanes)."""
+    from warp_kelvin.kernels.constants import AffineVariant
+    from warp_kelvin.sim.packing import affine_variant
+
+    expected = {"kelvinlet.twist": AffineVariant.ROTATION, "kelvinlet.scale": AffineVariant.ISOTROPIC,
+                "kelvinlet.pinch": AffineVariant.SYMMETRIC, "kelvinlet.affine": AffineVariant.GENERAL}
+    seen = set()
+    for table in BRUSHES:
+        if table["type"] in expected and "pins" not in table and table.get("scales", 1) == 1:
+            (record,) = pack(wk.brush_from_dict(table), MATERIAL, time=0.0, velocity=False)
+            F = np.asarray(record.matrix, dtype=np.float64)
+            S, w, variant = affine_variant(F)
+            assert variant == expected[table["type"]], table["type"]
+            W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+            np.testing.assert_allclose(S + W, F, rtol=0, atol=1e-15 * np.abs(F).max())
+            seen.add(table["type"])
+    assert seen == set(expected)

@@ -3,9 +3,12 @@
     python tools/family_bench.py [--device cuda] [--vertices 1000000] [--brushes 16] [--json OUT]
     python tools/family_bench.py --long-shot [--vertices 200000] [--json OUT]
 
-One run, every family measured in turns for ``--rounds`` rounds (median of ``--repeats`` steps
-each); rates count one evaluation per vertex, brush, RK4 stage and scale (a tri-scale brush is
-three). Ratios to the plain grab of the same round are what to compare on shared machines.
+One run, every family measured in turns within each of ``--repeats`` steps, for ``--rounds``
+rounds (the median of each family's steps in a round); ``vs_grab`` from wall time,
+``vs_grab_cpu_time`` from process CPU time (steadier on a shared machine: time the process waits
+for a core does not count; compare one-thread runs only). Rates count one evaluation per vertex,
+brush, RK4 stage and scale (a tri-scale brush is three). Ratios to the plain grab of the same
+round are what to compare on shared machines.
 
 ``--long-shot``: 500 advected dynamic grabs (impulses and steps, one load term each) spread over
 2,400 frames at 24 fps; one RK4 step at the last frame with the settled terms retired, beside the
@@ -153,16 +156,24 @@ def main(argv: list[str] | None = None) -> int:
         wp.synchronize_device(args.device)
         sims[name] = (sim, s0, s1)
     rates: dict[str, list[float]] = {name: [] for name in families}
+    cpu_rates: dict[str, list[float]] = {name: [] for name in families}
     for _ in range(args.rounds):
-        for name, (sim, s0, s1) in sims.items():
-            times = []
-            for _ in range(args.repeats):
-                t = time.perf_counter()
+        # the families in turns within each repeat, so that a change of load on a shared machine
+        # falls on all of them alike; wall and CPU time (process_time: preemption by other
+        # processes does not count) of each step
+        times: dict[str, list[float]] = {name: [] for name in sims}
+        cpu: dict[str, list[float]] = {name: [] for name in sims}
+        for _ in range(args.repeats):
+            for name, (sim, s0, s1) in sims.items():
+                t, c = time.perf_counter(), time.process_time()
                 sim.step(s0, s1, 0.1, 0.01)
                 wp.synchronize_device(args.device)
-                times.append(time.perf_counter() - t)
-            scales = FAMILIES[name][1]
-            rates[name].append(args.vertices * args.brushes * 4 * scales / float(np.median(times)))
+                times[name].append(time.perf_counter() - t)
+                cpu[name].append(time.process_time() - c)
+        for name in sims:
+            evaluations = args.vertices * args.brushes * 4 * FAMILIES[name][1]
+            rates[name].append(evaluations / float(np.median(times[name])))
+            cpu_rates[name].append(evaluations / float(np.median(cpu[name])))
     for sim, _, _ in sims.values():
         sim.close()
     grab = np.array(rates["grab"])
@@ -170,7 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     out = {"device": str(getattr(device, "name", args.device)),
            "vertices": args.vertices, "brushes": args.brushes, "precision": args.precision,
            "families": {name: {"G_evals_per_s": [round(r / 1e9, 4) for r in rs],
-                               "vs_grab": [round(r / g, 3) for r, g in zip(rs, grab)]}
+                               "vs_grab": [round(r / g, 3) for r, g in zip(rs, grab)],
+                               "vs_grab_cpu_time": [round(r / g, 3) for r, g in zip(cpu_rates[name],
+                                                                                     cpu_rates["grab"])]}
                         for name, rs in rates.items()}}
     text = json.dumps(out, indent=1)
     print(text)

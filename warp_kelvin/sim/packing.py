@@ -22,7 +22,7 @@ from warp_kelvin.kernels import (
     BrushF32,
     BrushF64,
 )
-from warp_kelvin.kernels.constants import BrushKind, SharpKernel
+from warp_kelvin.kernels.constants import AffineVariant, BrushKind, SharpKernel
 
 from ..brushes.fields import ClassicTerm, DynamicTerm, KelvinletTerm, VectorFieldTerm
 from ..material import Material
@@ -179,18 +179,35 @@ def is_plain_affine(p: Packed) -> bool:
             and not p.targeted)
 
 
+def affine_variant(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, AffineVariant]:
+    """(S, w, variant) of a force matrix F = S + W: S = (F + Fᵀ)/2, W r = w × r, and the parts that are
+    exactly nonzero (a twist's F is a rotation, a scale's isotropic, a pinch's symmetric)."""
+    S = 0.5 * (F + F.T)
+    W = 0.5 * (F - F.T)
+    w = np.array([W[2, 1], W[0, 2], W[1, 0]])
+    if not S.any():
+        return S, w, AffineVariant.ROTATION
+    if not w.any():
+        isotropic = np.array_equal(S, S[0, 0] * np.eye(3))
+        return S, w, AffineVariant.ISOTROPIC if isotropic else AffineVariant.SYMMETRIC
+    return S, w, AffineVariant.GENERAL
+
+
 def affines_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
     """The compact records of plain affine Kelvinlets (all must be) as vec4f/vec4d rows, AFFINE_ROWS
-    per record: (centre, ε²), (centre velocity, tr F), (F row 0, a), (F row 1, (3/2)aε²), (F row 2, b)."""
+    per record: (centre, ε²), (centre velocity, tr F), (S00, S11, S22, a), (S01, S02, S12, (3/2)aε²),
+    (w, b), (variant, 0, 0, 0), with F = S + W split by ``affine_variant``."""
     rows = np.zeros((len(packed_list), AFFINE_ROWS, 4), dtype=np.float64)
     for row, p in zip(rows, packed_list):
         e2 = float(p.eps[0]) ** 2
         F = np.asarray(p.matrix, dtype=np.float64)
+        S, w, variant = affine_variant(F)
         row[0] = (*p.center, e2)
         row[1] = (*p.center_velocity, np.trace(F))
-        row[2] = (*F[0], p.a)
-        row[3] = (*F[1], 1.5 * p.a * e2)
-        row[4] = (*F[2], p.b)
+        row[2] = (S[0, 0], S[1, 1], S[2, 2], p.a)
+        row[3] = (S[0, 1], S[0, 2], S[1, 2], 1.5 * p.a * e2)
+        row[4] = (*w, p.b)
+        row[5, 0] = int(variant)
     dtype, vec4 = (np.float32, wp.vec4f) if precision == "float32" else (np.float64, wp.vec4d)
     return wp.array(rows.reshape(-1, 4).astype(dtype), dtype=vec4, device=device)
 
