@@ -500,10 +500,13 @@ def test_the_sweep_has_at_least_150_distinct_cases():
 
 
 def test_a_non_finite_frame_is_an_error_naming_the_brush_and_frame(tmp_path, capsys):
-    """A float32 twist of radius 1e-9 centred on a vertex makes NaN there: exit 1, nothing written."""
+    """A float32 pinch of radius 1e-9 centred on a vertex makes NaN there (1/ε⁵ overflows, times
+    r = 0): exit 1, nothing written."""
     d = base_scene()
     d["scene"]["precision"] = "float32"
-    d["brush"][0].update(center=[0.5, 0.1, 0.1], radius=1e-9, name="pinprick")
+    d["brush"][0] = {"type": "kelvinlet.pinch", "center": [0.5, 0.1, 0.1], "radius": 1e-9, "name": "pinprick",
+                     "matrix": [[0.1, 0.0, 0.0], [0.0, -0.1, 0.0], [0.0, 0.0, 0.0]],
+                     "duration": 0.05}
     path = prepare(tmp_path, d)
     err = assert_refused(tmp_path, capsys, ["bake", path, "--quiet", "-o", tmp_path / "out.usdc"],
                          ["shot.toml", "frame 2", "brush 0 ('pinprick')", "not finite"], code=1)
