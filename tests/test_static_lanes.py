@@ -164,8 +164,26 @@ def compound_brush(rng, kind):
 CASES = ([("classic", f) for f in ("smooth", "linear", "constant", "gaussian")]
          + [("field", k) for k in ("field.translate", "field.rotate")]
          + [("sharp", k.label) for k in SharpKernel if k is not SharpKernel.REGULARIZED]
-         + [("compound", k) for k in ("kelvinlet.grab", "kelvinlet.twist", "kelvinlet.scale", "kelvinlet.affine")])
-MAKERS = {"classic": classic_brush, "field": field_brush, "sharp": sharp_brush, "compound": compound_brush}
+         + [("compound", k) for k in ("kelvinlet.grab", "kelvinlet.twist", "kelvinlet.scale", "kelvinlet.affine")]
+         + [("single", k) for k in ("kelvinlet.grab", "kelvinlet.twist", "kelvinlet.scale", "kelvinlet.pinch",
+                                    "kelvinlet.affine")])
+
+
+def single_brush(rng, kind):
+    """A single-scale regularized grab or affine Kelvinlet (the plain grab and affine lanes; every
+    variant of the affine record: a twist's rotation, a scale's isotropic, a pinch's symmetric F)."""
+    if kind == "kelvinlet.pinch":
+        m = rng.normal(size=(3, 3)) * 0.2
+        m = 0.5 * (m + m.T)
+        load = {"matrix": (m - np.trace(m) / 3 * np.eye(3)).tolist()}
+        table = {"type": kind, "radius": float(rng.uniform(0.05, 0.5))} | load
+    else:
+        table = compound_brush(rng, kind)
+    return {k: v for k, v in table.items() if k not in ("scales", "scale_ratio")}
+
+
+MAKERS = {"classic": classic_brush, "field": field_brush, "sharp": sharp_brush, "compound": compound_brush,
+          "single": single_brush}
 
 
 def boundary_radii(table):
