@@ -1,5 +1,6 @@
-"""Settled onset-mode impulses release their position snapshots: memory stays flat in the number of
-past impulses, and the frames are the same, bit for bit, as with every snapshot kept."""
+"""Settled onset-mode impulses (and folded pushes) release their position snapshots: memory stays
+flat in the number of past impulses, and the frames are the same, bit for bit, as with every
+snapshot kept."""
 
 import numpy as np
 
@@ -51,9 +52,9 @@ def test_settled_onsets_release_their_snapshots_and_the_frames_do_not_change(mon
     assert np.abs(kept[scene.frames[-1]] - kept[scene.frames[0]]).max() > 1e-3
 
 
-def test_a_step_keeps_its_snapshot_while_its_velocity_terms_retire():
-    """A step's velocity is a pulse, which retires; its displacement (a push) never does, so its
-    onset's snapshot stays (the velocities of a bake read both)."""
+def test_a_settled_step_releases_its_snapshot_and_keeps_its_displacement():
+    """A step's velocity is a pulse, which retires; its displacement (a push) is folded into the
+    settled array once settled, so its onset's snapshot is released and the push stays."""
     scene = wk.Scene.from_dict({
         "scene": {"name": "s", "frame_start": 1, "frame_end": 120, "fps": 24.0, "substeps": 2},
         "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 2}],
@@ -66,8 +67,9 @@ def test_a_step_keeps_its_snapshot_while_its_velocity_terms_retire():
     for _, t, points in run.frames():
         run.velocity(t, velocity)
         last = points.numpy().copy()
-    assert run.dynamics is not None and 0.1 in run.dynamics._snapshots
+    assert run.dynamics is not None and 0.1 not in run.dynamics._snapshots and 0.1 in run.dynamics._released
     assert len(run.dynamics.active(scene.time_of(scene.frames[-1]), velocity=True)) == 0  # the pulse retired
+    assert len(run.dynamics.active(scene.time_of(scene.frames[-1]))) == 0 and run.dynamics._folded == 1
     assert np.abs(last - scene.rest_points()).max() > 1e-3  # the push stays
 
 
