@@ -2,6 +2,7 @@
 
     python tools/family_bench.py [--device cuda] [--vertices 1000000] [--brushes 16] [--json OUT]
     python tools/family_bench.py --long-shot [--vertices 200000] [--json OUT]
+    python tools/family_bench.py --long-shot --closed-form [--vertices 10000] [--json OUT]
 
 One run, every family measured in turns for ``--rounds`` rounds (median of ``--repeats`` steps
 each); rates count one evaluation per vertex, brush, RK4 stage and scale (a tri-scale brush is
@@ -11,6 +12,13 @@ three). Ratios to the plain grab of the same round are what to compare on shared
 2,400 frames at 24 fps; one RK4 step at the last frame with the settled terms retired, beside the
 same step with only the still-ringing brushes and the same step with every term kept (retirement
 off), in turns (CPU time, median of ``--repeats`` steps each).
+
+``--long-shot --closed-form``: the long shot of ``warp-kelvin bench`` (500 onset-mode loads, impulses
+and steps, grabs and affines, over 2,400 frames, apps/bench_families.py) reached in time order as a
+bake does, then the last frame's closed-form Σ u_k with settled pushes folded into the settled array,
+beside the same frame with only the still-ringing loads and with every push kept dynamic (folding
+off), in turns (wall time, median of ``--repeats`` evaluations each), with the terms summed and the
+snapshots held by each.
 """
 
 import argparse
@@ -106,6 +114,54 @@ def long_shot(args: argparse.Namespace) -> dict:
             "every_term_vs_retired": [round(a / b, 2) for a, b in zip(times["every term"], times["retired"])]}
 
 
+def closed_form_long_shot(args: argparse.Namespace) -> dict:
+    """The --long-shot --closed-form measurement (see the module doc)."""
+    import warp as wp
+
+    import warp_kelvin as wk
+    from warp_kelvin.apps import bench_families as bf
+    from warp_kelvin.sim.closed_form import ClosedFormDynamics
+
+    frames, count = 2400, 500
+    x = np.random.default_rng(4).random((args.vertices, 3))
+    t = (frames - 1) / bf.FPS
+    brushes = bf.long_shot_brushes(count, frames, evaluation="onset")
+    still = bf.ringing(brushes, x, t)
+
+    def prepared(chosen: list, *, fold: bool) -> tuple:
+        sim = wk.Simulator(wk.BrushModel(chosen, material=bf.MATERIAL, vertex_count=args.vertices),
+                           precision=args.precision, device=args.device)
+        state, out = sim.state(x), sim.state(x)
+        dynamics = ClosedFormDynamics(sim, sim.state(x), fold_pushes=fold)
+        for onset in (s for s in dynamics.onsets if s <= t):
+            dynamics.snapshot(onset, state)
+            dynamics.active(onset)
+        dynamics.field(state, t, out)  # packs the records
+        return sim, state, out, dynamics
+
+    runs = {"folded": prepared(brushes, fold=True), "ringing only": prepared(still, fold=True),
+            "every push kept": prepared(brushes, fold=False)}
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(args.rounds):
+        for name, (_, state, out, dynamics) in runs.items():
+            calls = []
+            for _ in range(args.repeats):
+                start = time.perf_counter()
+                dynamics.field(state, t, out)
+                wp.synchronize_device(args.device)
+                calls.append(time.perf_counter() - start)
+            times[name].append(float(np.median(calls)))
+    held = {name: {"summed": len(d.active(t)), "snapshots": len(d._snapshots), "folded_pushes": d._folded}
+            for name, (_, _, _, d) in runs.items()}
+    for sim, _, _, _ in runs.values():
+        sim.close()
+    return {"vertices": args.vertices, "loads": count, "frames": frames, "precision": args.precision,
+            "ringing": len(still), "held": held,
+            "frame_s": {name: [round(v, 5) for v in vs] for name, vs in times.items()},
+            "folded_vs_ringing_only": [round(a / b, 3) for a, b in zip(times["folded"], times["ringing only"])],
+            "kept_vs_folded": [round(a / b, 2) for a, b in zip(times["every push kept"], times["folded"])]}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu")
@@ -116,13 +172,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--precision", default="float32")
     parser.add_argument("--families", help="comma-separated subset (the plain grab is always measured)")
     parser.add_argument("--long-shot", action="store_true", help="the retirement measurement instead")
+    parser.add_argument("--closed-form", action="store_true",
+                        help="with --long-shot: the closed-form frame with settled pushes folded")
     parser.add_argument("--json")
     args = parser.parse_args(argv)
     if args.long_shot:
         import warp as wp
 
         wp.config.quiet = True
-        result = json.dumps(long_shot(args), indent=1)
+        result = json.dumps(closed_form_long_shot(args) if args.closed_form else long_shot(args), indent=1)
         print(result)
         if args.json:
             with open(args.json, "w") as fh:

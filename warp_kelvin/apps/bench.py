@@ -489,7 +489,7 @@ LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (di
           "family: one RK4 step per family (a bi/tri-scale brush counts one evaluation per scale), families in "
           "turns, × grab: the ratio to the plain grab of the same backend and round",
           "mixed: one RK4 step of the showcase's mix of families; long-shot: the last frame of 500 impulses "
-          "over 2,400 frames, every impulse against those still ringing")
+          "and steps over 2,400 frames, every load against those still ringing")
 
 
 def table_row(*cells: object) -> str:
@@ -545,8 +545,10 @@ def _long_shot_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int
             rows.append(r)
             what = "a closed-form frame" if r["evaluation"] == "closed-form" else "an advected RK4 step"
             note = (f"{r['evaluation']}, {r['variant']}: {what} at t = {r['time_s']:.1f} s, {r['brushes']} of "
-                    f"{impulses} impulses ({r['ringing']} ringing"
-                    + (f", {r['summed_terms']} summed" if "summed_terms" in r else "") + ")"
+                    f"{impulses} impulses and steps ({r['ringing']} ringing"
+                    + (f", {r['summed_terms']} summed" if "summed_terms" in r else "")
+                    + (f", {r['snapshots']} snapshots held, {r['folded_pushes']} pushes folded"
+                       if "snapshots" in r else "") + ")"
                     + (f", {r['vs_ringing']:.2f}× the ringing-only time" if "vs_ringing" in r else "")
                     + f", peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB"
                     + (f", device {r['peak_device_bytes'] / 2**20:.0f} MiB" if "peak_device_bytes" in r else ""))

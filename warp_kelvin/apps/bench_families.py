@@ -260,15 +260,17 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
 
 
 def long_shot_brushes(impulses: int, frames: int, *, evaluation: str, seed: int = 3) -> list[Any]:
-    """``impulses`` dynamic impulses (grabs and affines, half each; radius 0.1) centred in the unit
-    cube, onsets uniform over the first 99.5 % of ``frames`` frames at 24 fps."""
+    """``impulses`` dynamic loads (grabs and affines, half each; impulses and steps, half each;
+    radius 0.1) centred in the unit cube, onsets uniform over the first 99.5 % of ``frames`` frames
+    at 24 fps."""
     rng = np.random.default_rng(seed)
     end = (frames - 1) / FPS
     starts = np.sort(rng.uniform(0.0, 0.995 * end, impulses))
     out = []
     for i, start in enumerate(starts):
-        table: dict[str, Any] = {"center": [float(c) for c in rng.random(3)], "radius": 0.1, "profile": "impulse",
-                                 "evaluation": evaluation, "start": float(start)}
+        table: dict[str, Any] = {"center": [float(c) for c in rng.random(3)], "radius": 0.1,
+                                 "profile": "impulse" if i % 4 < 2 else "step", "evaluation": evaluation,
+                                 "start": float(start)}
         if i % 2 == 0:
             table |= {"type": "dynamic.grab", "displacement": [float(c) for c in rng.normal(size=3) * 0.012]}
         else:
@@ -278,15 +280,20 @@ def long_shot_brushes(impulses: int, frames: int, *, evaluation: str, seed: int 
 
 
 def ringing(brushes: Sequence[Any], x: np.ndarray, t: float, material: Material = MATERIAL) -> list[Any]:
-    """The impulses still ringing at time t: started, and their shear front not yet SETTLE_RADII
-    radii past the farthest vertex (the regularized pulse is then below 1e-7 of its centre peak)."""
+    """The loads still ringing at time t: started, and their shear front not yet SETTLE_RADII radii
+    past the farthest vertex (the regularized pulse is then below 1e-7 of its centre peak), or, for
+    a closed-form step, PUSH_SETTLE_RADII radii (the push is then within 8.4e-8 of its static field,
+    which replaces it; an advected step's velocity is a pulse)."""
     from ..brushes.follow import SETTLE_RADII
+    from ..sim.closed_form import PUSH_SETTLE_RADII
 
     beta = math.sqrt(material.shear_modulus / material.density)
     out = []
     for b in brushes:
         reach = float(np.linalg.norm(x - np.asarray(b.center), axis=1).max())
-        if b.start <= t < b.start + (reach + SETTLE_RADII * b.radius) / beta:
+        push = b.profile != "impulse" and b.evaluation != "advected"
+        margin = PUSH_SETTLE_RADII if push else SETTLE_RADII
+        if b.start <= t < b.start + (reach + margin * b.radius) / beta:
             out.append(b)
     return out
 
@@ -302,13 +309,14 @@ def _peak_memory(device: wp.Device) -> dict[str, int]:
 
 def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames: int, repeats: int) -> None:
     """In a fresh process (its peak memory is its own): the last frame of the long shot with only the
-    impulses ringing then, and then with every impulse; one JSON line each, with the process's peak
-    resident memory after that variant (the high-water mark: the ringing-only run comes first).
+    loads ringing then, and then with every impulse and step; one JSON line each, with the process's
+    peak resident memory after that variant (the high-water mark: the ringing-only run comes first).
 
     ``closed-form`` (onset evaluation): positions snapshotted at every onset up to the last frame, in
     time order, the active terms taken at each (as a closed-form bake reaching that frame does, so the
-    snapshots of settled onsets are released), then the frame's Σ u_k timed; ``advected``: one RK4
-    substep from the last frame's time."""
+    snapshots of settled onsets are released and settled pushes folded into the settled array), then
+    the frame's Σ u_k timed, with the terms summed, the snapshots held and the pushes folded;
+    ``advected``: one RK4 substep from the last frame's time."""
     import gc
 
     from ..sim.closed_form import ClosedFormDynamics
@@ -325,6 +333,7 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
                         threads=_threads(backend))
         state, scratch = sim.state(x), sim.state(x)
         summed = None
+        held: dict[str, int] = {}
         if evaluation == "closed-form":
             dynamics = ClosedFormDynamics(sim, sim.state(x))
             for onset in (s for s in dynamics.onsets if s <= t):
@@ -336,6 +345,7 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
                 wp.synchronize_device(device)
 
             summed = len(dynamics.active(t))
+            held = {"snapshots": len(dynamics._snapshots), "folded_pushes": dynamics._folded}
         else:
             def run() -> None:
                 sim.step(state, scratch, t, H)
@@ -355,7 +365,7 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
                                   "max_s": max(times), "repeats": len(times), "first_call_s": first}
         if summed is not None:
             result["summed_terms"] = summed
-        return result
+        return result | held
 
     for variant, used in (("ringing", still), ("all", brushes)):
         result = measure(variant, used)
@@ -366,8 +376,8 @@ def long_shot_child(evaluation: str, backend: str, n: int, impulses: int, frames
 
 def run_long_shot(backend: str, n: int, impulses: int, frames: int, *, repeats: int = 5) -> list[dict[str, Any]]:
     """The long shot's last frame on one backend: closed-form and advected evaluation (a fresh process
-    each), each with only the ringing impulses and with every one; the ``all`` rows carry the ratio
-    ``vs_ringing`` of their time to the ringing-only time."""
+    each), each with only the ringing loads and with every impulse and step; the ``all`` rows carry the
+    ratio ``vs_ringing`` of their time to the ringing-only time."""
     if not available(backend):
         return []
     rows = []

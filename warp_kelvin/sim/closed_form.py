@@ -21,7 +21,7 @@ leaves the sum. After the margin, |u_push(t) − u_static| ≤ (1 + M²)^(−5/2
 value (M = PUSH_SETTLE_RADII): the residual is −∫_t^∞ u_pulse, largest at the centre of a brush
 whose reach is 0, where 2ΔU_β(0, t) = −aε⁴/S⁵ (S² = ε² + β²t²) against the centre value
 (3a − 2b)/(2ε), a ratio 2a/(3a − 2b) ≤ 1 (equality at ν = ½); the affine pushes' residuals are
-below 1e-8 of their peak. A settled push has no velocity (its velocity terms are pulses, which
+below 5e-9 of their peak. A settled push has no velocity (its velocity terms are pulses, which
 retire on their own).
 
 Which terms are summed at time t depends only on t, so the result never depends on which frames
@@ -61,9 +61,10 @@ IMPULSE_RESPONSES = (int(Response.PULSE), int(Response.PULSE_RATE))
 
 # A push is replaced by its static field once its shear front is PUSH_SETTLE_RADII radii past the farthest
 # vertex it reaches: the residual is then at most (1 + 26²)^(−5/2) = 8.4e-8 of the static centre value (the
-# bound is reached at the centre of a brush of reach 0 at ν = ½; 8.1e-8 to 8.4e-8 over ν ∈ {0, 0.3, 0.45, 0.5}
-# and reach/ε ∈ [0, 10] with the closed forms in mpmath, affine pushes below 1e-8 of their peak). At
-# SETTLE_RADII it would be 1.3e-7: the push decays like t⁻⁵, the pulse like t⁻⁶.
+# bound is reached at the centre of a brush of reach 0 at ν = ½: 7.0e-8 at ν = 0 to 8.4e-8 at ν = ½, measured
+# over ν ∈ {0, 0.3, 0.45, 0.5} and reach/ε ∈ [0, 10] with the closed forms in mpmath, tools/push_residual.py;
+# affine pushes stay below 5e-9 of their peak). At SETTLE_RADII it would be 1.3e-7: the push decays like t⁻⁵,
+# the pulse like t⁻⁶.
 PUSH_SETTLE_RADII = 26.0
 STATIC_KINDS = {int(BrushKind.DYNAMIC_GRAB): BrushKind.KELVINLET_GRAB,
                 int(BrushKind.DYNAMIC_AFFINE): BrushKind.KELVINLET_AFFINE}
