@@ -146,8 +146,9 @@ class ClosedFormDynamics:
 
     def snapshot(self, t: float, state: wp.array, *, now: float | None = None) -> None:
         """Keep the positions in ``state`` as the reference of the load terms starting at time t; with
-        ``now`` (a frame evaluated on its own, later than t), released at once if they have all retired
-        by then, so that at most one settled snapshot is held at a time."""
+        ``now`` (a frame evaluated on its own, later than t), the pushes settled by then are folded and
+        the snapshot is released at once if its terms have all retired or been folded, so that at most
+        one settled snapshot is held at a time."""
         if t not in self._snapshots and t not in self._released:
             self.simulator.resolve(state, t)
             self._snapshots[t] = wp.clone(state)
