@@ -146,9 +146,10 @@ def _bi_differences(q: Any, x0: Any, x1: Any):
     return dg01, dp01, p1, dt01, p1 * v1
 
 
-# Beyond R = |r|/ε = cutoff the cusp bi-Laplacian is set to 0: its denominators reach R³², the
-# float32 range at R ≈ 10. At the float32 cutoff R = 8 it is 2e-9 of its centre value (7.8e-11
-# along f); the float64 records cut at R = 1000.
+# Beyond R = |r|/ε = cutoff the cusp bi-Laplacian is set to 0. At the float32 cutoff R = 8 it is
+# 2e-9 of its centre value (7.8e-11 along f), below float32's resolution of the centre value; the
+# float64 records cut at R = 1000. The lanes' largest product, (R + R₁) R R₁⁹ ≈ 2R¹¹, stays in
+# float32 range to R ≈ 3000.
 CUSP_BILAPLACIAN_CUTOFF = {"float32": 8.0, "float64": 1000.0}
 
 
@@ -273,7 +274,7 @@ def family_lanes(lanes):
         tiny = type(tau)(1.0e-30)
         u = p * zero
         for k in range(sharps.shape[0] // SHARP_ROWS):
-            # (centre, ε² or the cutoff), (centre velocity, kernel), (f, ε or 1/ε), (k0, k1, k2, k3)
+            # (centre, ε² or the cutoff), (centre velocity, kernel), (f, ε or 1/ε²), (k0, k1, k2, k3)
             j = k * SHARP_ROWS
             g0 = load_row(sharps, j)
             g1 = load_row(sharps, j + 1)
@@ -318,40 +319,34 @@ def family_lanes(lanes):
                     c[0, lane] = (kk[0] * (type(tau)(3.0) - s * inv) - kk[1]) * d
                     c[1, lane] = kk[1] * inv * d * inv_s
             else:  # cusp bi-Laplacian: kernels.kelvinlet.sharp_cusp_bilaplacian, R = |r|/ε ≤ the cutoff
-                # k = (2⁻⁴⁰·9a/ε⁵, 2⁻⁴⁰·18b/ε⁵, 18b/ε⁷, 1/ε); the polynomials in y = R² by Estrin's scheme (a
-                # shallow tree for the SLP vectorizer); two square roots and two divisions a lane
+                # With q = R₁ − R = 1/(R + R₁) and w = q² in (0, 1], the printed A and B are (sympy)
+                #   A = 9(a − b/2)[G(w) − κ]/(ε⁵ R₁⁹),  G = w(w⁴ + 8w³ + 27w² + 48w + 42),  κ = (21a + 7b)/(a − b/2),
+                #   B = 9b q H(w)/(ε⁷ R R₁⁹),  H = w⁴ + 9w³ + 36w² + 84w + 126:
+                # polynomials with positive coefficients, so nothing cancels but A's own zero; k = (9(a − b/2)/ε⁵,
+                # κ, 9b/ε⁷, 1/ε), and X = R₁² = |r|²/ε² + 1 is formed beside R (f[3] = 1/ε²: the two square
+                # roots at once). One division gives every factor: inv = 1/((R + R₁) R R₁⁹) is q/(R R₁⁹), then
+                # q = inv R R₁⁹ and 1/R₁⁹ = inv (R + R₁) R, with R floored at 1e-10 (B diverges like 1/R; its
+                # product with (r·f) r → 0 at the centre). Two square roots and one division a lane.
+                cut2 = g0[3] * g0[3]
                 for lane in range(lanes):
                     R = wp.min(wp.sqrt(c[2, lane]) * kk[3], g0[3])
-                    y = R * R
-                    y2 = y * y
-                    y4 = y2 * y2
-                    X = y + one
+                    X = wp.min(c[2, lane] * f[3], cut2) + one
                     R1 = wp.sqrt(X)
                     X2 = X * X
-                    X5 = X2 * X2 * X
-                    R19 = X2 * X2 * R1
-                    Q = (_c(tau, 105.0) + _c(tau, 1260.0) * y + y2 * (_c(tau, 3360.0) + _c(tau, 4032.0) * y)
-                         + y4 * (_c(tau, 2304.0) + _c(tau, 512.0) * y))
-                    S = (_c(tau, 35.0) + _c(tau, 280.0) * y + y2 * (_c(tau, 560.0) + _c(tau, 448.0) * y)
-                         + y4 * _c(tau, 128.0))
-                    P = (_c(tau, 315.0) + _c(tau, 840.0) * y + y2 * (_c(tau, 1008.0) + _c(tau, 576.0) * y)
-                         + y4 * _c(tau, 128.0))
-                    Na = (_c(tau, -11025.0) - _c(tau, 2456.0) * y + y2 * (_c(tau, 66096.0) + _c(tau, 123264.0) * y)
-                          + y4 * (_c(tau, 86016.0) + _c(tau, 21504.0) * y))
-                    Nb = _c(tau, 1225.0) + _c(tau, 3216.0) * y + y2 * (_c(tau, 2912.0) + _c(tau, 896.0) * y)
-                    NB = (_c(tau, 16384.0) + _c(tau, 48231.0) * y + y2 * (_c(tau, 60624.0) + _c(tau, 35616.0) * y)
-                          + y4 * _c(tau, 8064.0))
-                    # A = (k0 a_part + k1 b_part)/X⁵ with a_part = −X Na/d1, b_part = −X³ Nb/d2, one
-                    # division; k0, k1 and the denominator carry a factor 2⁻⁴⁰ (float32 range for ε ≥ 2e-5)
-                    d1 = Q * R1 + _c(tau, 512.0) * R * X5
-                    d2 = _c(tau, 128.0) * R * X5 + S * X * R1
-                    inside = wp.where(R < g0[3], one, zero)
-                    c[0, lane] = (-inside * X * (kk[0] * Na * d2 + kk[1] * X2 * Nb * d1)
-                                  / (d1 * d2 * X5 * _c(tau, 9.094947017729282e-13)))
-                    # C = B/|r| = 18b N_B/((128 X⁴R₁ + P R) X⁴R₁ R ε⁷), finite for R ≥ 1e-10 (float32 range
-                    # for ε ≥ 2e-4); its product with (r·f) r → 0 at the centre
-                    c[1, lane] = (inside * kk[2] * NB
-                                  / ((_c(tau, 128.0) * R19 + P * R) * R19 * wp.max(R, _c(tau, 1.0e-10))))
+                    Rm = wp.max(R, _c(tau, 1.0e-10))
+                    T = Rm * (X2 * X2) * R1
+                    Rs = R + R1
+                    inv = one / (Rs * T)
+                    q = inv * T
+                    w = q * q
+                    w2 = w * w
+                    h = wp.where(R < g0[3], inv, zero)
+                    # G − κ and H by Estrin's scheme (a shallow tree: the chain from the division is short,
+                    # and the SLP vectorizer takes it whole); their factors formed beside them
+                    c[0, lane] = ((w * (_c(tau, 42.0) + _c(tau, 48.0) * w) - kk[1])
+                                  + w * w2 * ((_c(tau, 27.0) + _c(tau, 8.0) * w) + w2)) * (kk[0] * h * (Rs * Rm))
+                    c[1, lane] = ((_c(tau, 126.0) + _c(tau, 84.0) * w)
+                                  + w2 * ((_c(tau, 36.0) + _c(tau, 9.0) * w) + w2)) * (kk[2] * h)
             for lane in range(lanes):
                 rx = p[0, lane] - cx
                 ry = p[1, lane] - cy

@@ -280,7 +280,7 @@ def is_lane_sharp(p: Packed) -> bool:
 
 def sharps_to_device(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> wp.array:
     """The compact records of sharp Kelvinlets (all must be) as vec4f/vec4d rows, SHARP_ROWS per
-    record: (centre, ε² or the cusp bi-Laplacian's cutoff), (centre velocity, kernel), (f, ε or 1/ε),
+    record: (centre, ε² or the cusp bi-Laplacian's cutoff), (centre velocity, kernel), (f, ε or 1/ε²),
     (k0, k1, k2, k3), the kernel's constants (kernels/lanes.py, sharp_lanes) formed in float64."""
     rows = np.zeros((len(packed_list), SHARP_ROWS, 4), dtype=np.float64)
     for row, p in zip(rows, packed_list):
@@ -297,8 +297,8 @@ def sharps_to_device(packed_list: Sequence[Packed], *, precision: str, device: "
             row[3] = (a, 2.0 * b, 0.0, 0.0)
         else:
             row[0, 3] = CUSP_BILAPLACIAN_CUTOFF[precision]
-            row[2, 3] = 1.0 / e
-            row[3] = (2.0 ** -40 * 9.0 * a / e ** 5, 2.0 ** -40 * 18.0 * b / e ** 5, 18.0 * b / e ** 7, 1.0 / e)
+            row[2, 3] = 1.0 / (e * e)
+            row[3] = (9.0 * (a - 0.5 * b) / e ** 5, (21.0 * a + 7.0 * b) / (a - 0.5 * b), 9.0 * b / e ** 7, 1.0 / e)
     return _rows(rows, precision, device)
 
 
