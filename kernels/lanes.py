@@ -43,6 +43,22 @@ def rsqrt(x: wp.float32) -> wp.float32: ...
 def rsqrt(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
 
 
+# √x beside rsqrt(x) of the same x: x·rsqrtf(x) on CUDA, sharing rsqrt's one MUFU.RSQ; sqrtf on the
+# CPU, the square root rsqrt divides by, so that what needs only √x does not wait on the division.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return x * rsqrtf(x);
+#else
+    return sqrtf(x);
+#endif
+""")
+def sqrt_by_rsqrt(x: wp.float32) -> wp.float32: ...
+
+
+@wp.func_native("return sqrt(x);")
+def sqrt_by_rsqrt(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
+
+
 # Row i of a contiguous array of float4 rows: one 128-bit load on CUDA (the array's allocation is
 # 16-byte aligned), where Warp loads a vec4f as four 32-bit loads.
 @wp.func_native("""
@@ -146,6 +162,23 @@ def _bi_differences(q: Any, x0: Any, x1: Any):
     return dg01, dp01, p1, dt01, p1 * v1
 
 
+@wp.func
+def _field_blend(s2: Any, inner_w: Any, w: Any):
+    """(keep, t m, s, 1/s) of a vector-field record at s² = |r|² (see ``vector_field_lanes``):
+    t = (s − r_i) w clamped to [0, 1], m = 1 − t, keep = B(m) = m³(6m² − 15m + 10)."""
+    zero = type(s2)(0.0)
+    one = type(s2)(1.0)
+    s2 = wp.max(s2, type(s2)(1.0e-30))
+    s = sqrt_by_rsqrt(s2)
+    inv_s = rsqrt(s2)
+    t = wp.min(wp.max(s * w - inner_w, zero), one)
+    m = one - t
+    m2 = m * m
+    # Estrin's scheme: a shallow tree for the SLP vectorizer
+    keep = (m2 * m) * ((type(s2)(10.0) - type(s2)(15.0) * m) + type(s2)(6.0) * m2)
+    return keep, t * m, s, inv_s
+
+
 # Beyond R = |r|/ε = cutoff the cusp bi-Laplacian is set to 0. At the float32 cutoff R = 8 it is
 # 2e-9 of its centre value (7.8e-11 along f), below float32's resolution of the centre value; the
 # float64 records cut at R = 1000. The lanes' largest product, (R + R₁) R R₁⁹ ≈ 2R¹¹, stays in
@@ -210,14 +243,17 @@ def family_lanes(lanes):
           translate: v = (keep² − h s²) D + h (r·D) r   (D = ∇e × ∇f, the stroke velocity),
           rotate:    v = [keep² − (h/2)(|a|²s² + (a·r)²)] (ω a × r)   (e = ω a·r, f = ½|a × r|²,
                      ∇f = r − (a·r) a as in ``field_brush``),
-        exactly 0 for s ≥ r_o (keep = 0) and the rigid motion for s ≤ r_i (h = 0)."""
+        exactly 0 for s ≥ r_o (keep = 0) and the rigid motion for s ≤ r_i (h = 0). With B'(t) = 30(t m)²
+        (m = 1 − t) and W = 30/(r_o − r_i), h = keep W (t m)²/s, so that
+          translate: v = keep (keep − W (t m)² s) D + keep W (t m)²/s (r·D) r,
+          rotate:    v = keep [keep − (t m)²/s (½W|a|² s² + ½W (a·r)²)] (ω a × r),
+        one pass over the lanes a record."""
         zero = type(tau)(0.0)
-        one = type(tau)(1.0)
-        tiny = type(tau)(1.0e-30)
+        half = type(tau)(0.5)
         u = p * zero
         for k in range(fields.shape[0] // FIELD_ROWS):
             # (centre, r_i w), (centre velocity, w), (D or ω a, |a|² for a rotation, 0 for a translation),
-            # (a, 30 w); w = 1/(r_o − r_i)
+            # (a, W = 30 w); w = 1/(r_o − r_i)
             j = k * FIELD_ROWS
             g0 = load_row(fields, j)
             g1 = load_row(fields, j + 1)
@@ -226,28 +262,17 @@ def family_lanes(lanes):
             cx = g0[0] + tau * g1[0]
             cy = g0[1] + tau * g1[1]
             cz = g0[2] + tau * g1[2]
-            c = p * zero  # rows: keep², h, s²
-            for lane in range(lanes):
-                rx = p[0, lane] - cx
-                ry = p[1, lane] - cy
-                rz = p[2, lane] - cz
-                s2 = rx * rx + ry * ry + rz * rz
-                inv_s = rsqrt(wp.max(s2, tiny))
-                t = wp.min(wp.max(s2 * inv_s * g1[3] - g0[3], zero), one)
-                m = one - t
-                # balanced products: a shallow expression tree for the SLP vectorizer
-                keep = (m * m) * (m * (m * (type(tau)(6.0) * m - type(tau)(15.0)) + type(tau)(10.0)))
-                tm = t * m
-                c[0, lane] = keep * keep
-                c[1, lane] = (keep * tm) * (tm * axis[3] * inv_s)
-                c[2, lane] = s2
             if v[3] != zero:
+                ka = half * axis[3] * v[3]
+                kb = half * axis[3]
                 for lane in range(lanes):
                     rx = p[0, lane] - cx
                     ry = p[1, lane] - cy
                     rz = p[2, lane] - cz
+                    s2 = rx * rx + ry * ry + rz * rz
+                    keep, tm, s, inv_s = _field_blend(s2, g0[3], g1[3])
                     ar = axis[0] * rx + axis[1] * ry + axis[2] * rz
-                    q = c[0, lane] - type(tau)(0.5) * c[1, lane] * (v[3] * c[2, lane] + ar * ar)
+                    q = keep * (keep - (tm * tm * inv_s) * (ka * s2 + kb * ar * ar))
                     u[0, lane] = u[0, lane] + q * (v[1] * rz - v[2] * ry)
                     u[1, lane] = u[1, lane] + q * (v[2] * rx - v[0] * rz)
                     u[2, lane] = u[2, lane] + q * (v[0] * ry - v[1] * rx)
@@ -256,9 +281,10 @@ def family_lanes(lanes):
                     rx = p[0, lane] - cx
                     ry = p[1, lane] - cy
                     rz = p[2, lane] - cz
-                    h = c[1, lane]
-                    q = c[0, lane] - h * c[2, lane]
-                    hd = h * (rx * v[0] + ry * v[1] + rz * v[2])
+                    keep, tm, s, inv_s = _field_blend(rx * rx + ry * ry + rz * rz, g0[3], g1[3])
+                    g = tm * tm * axis[3]
+                    q = keep * (keep - g * s)
+                    hd = (keep * g * inv_s) * (rx * v[0] + ry * v[1] + rz * v[2])
                     u[0, lane] = u[0, lane] + q * v[0] + hd * rx
                     u[1, lane] = u[1, lane] + q * v[1] + hd * ry
                     u[2, lane] = u[2, lane] + q * v[2] + hd * rz
