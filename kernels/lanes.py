@@ -43,6 +43,22 @@ def rsqrt(x: wp.float32) -> wp.float32: ...
 def rsqrt(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
 
 
+# √x beside rsqrt(x) of the same x: x·rsqrtf(x) on CUDA, sharing rsqrt's one MUFU.RSQ; sqrtf on the
+# CPU, the square root rsqrt divides by, so that what needs only √x does not wait on the division.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return x * rsqrtf(x);
+#else
+    return sqrtf(x);
+#endif
+""")
+def sqrt_by_rsqrt(x: wp.float32) -> wp.float32: ...
+
+
+@wp.func_native("return sqrt(x);")
+def sqrt_by_rsqrt(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
+
+
 # Row i of a contiguous array of float4 rows: one 128-bit load on CUDA (the array's allocation is
 # 16-byte aligned), where Warp loads a vec4f as four 32-bit loads.
 @wp.func_native("""
@@ -146,9 +162,27 @@ def _bi_differences(q: Any, x0: Any, x1: Any):
     return dg01, dp01, p1, dt01, p1 * v1
 
 
-# Beyond R = |r|/ε = cutoff the cusp bi-Laplacian is set to 0: its denominators reach R³², the
-# float32 range at R ≈ 10. At the float32 cutoff R = 8 it is 2e-9 of its centre value (7.8e-11
-# along f); the float64 records cut at R = 1000.
+@wp.func
+def _field_blend(s2: Any, inner_w: Any, w: Any):
+    """(keep, t m, s, 1/s) of a vector-field record at s² = |r|² (see ``vector_field_lanes``):
+    t = (s − r_i) w clamped to [0, 1], m = 1 − t, keep = B(m) = m³(6m² − 15m + 10)."""
+    zero = type(s2)(0.0)
+    one = type(s2)(1.0)
+    s2 = wp.max(s2, type(s2)(1.0e-30))
+    s = sqrt_by_rsqrt(s2)
+    inv_s = rsqrt(s2)
+    t = wp.min(wp.max(s * w - inner_w, zero), one)
+    m = one - t
+    m2 = m * m
+    # Estrin's scheme: a shallow tree for the SLP vectorizer
+    keep = (m2 * m) * ((type(s2)(10.0) - type(s2)(15.0) * m) + type(s2)(6.0) * m2)
+    return keep, t * m, s, inv_s
+
+
+# Beyond R = |r|/ε = cutoff the cusp bi-Laplacian is set to 0. At the float32 cutoff R = 8 it is
+# 2e-9 of its centre value (7.8e-11 along f), below float32's resolution of the centre value; the
+# float64 records cut at R = 1000. The lanes' largest product, (R + R₁) R R₁⁹ ≈ 2R¹¹, stays in
+# float32 range to R ≈ 3000.
 CUSP_BILAPLACIAN_CUTOFF = {"float32": 8.0, "float64": 1000.0}
 
 
@@ -209,14 +243,17 @@ def family_lanes(lanes):
           translate: v = (keep² − h s²) D + h (r·D) r   (D = ∇e × ∇f, the stroke velocity),
           rotate:    v = [keep² − (h/2)(|a|²s² + (a·r)²)] (ω a × r)   (e = ω a·r, f = ½|a × r|²,
                      ∇f = r − (a·r) a as in ``field_brush``),
-        exactly 0 for s ≥ r_o (keep = 0) and the rigid motion for s ≤ r_i (h = 0)."""
+        exactly 0 for s ≥ r_o (keep = 0) and the rigid motion for s ≤ r_i (h = 0). With B'(t) = 30(t m)²
+        (m = 1 − t) and W = 30/(r_o − r_i), h = keep W (t m)²/s, so that
+          translate: v = keep (keep − W (t m)² s) D + keep W (t m)²/s (r·D) r,
+          rotate:    v = keep [keep − (t m)²/s (½W|a|² s² + ½W (a·r)²)] (ω a × r),
+        one pass over the lanes a record."""
         zero = type(tau)(0.0)
-        one = type(tau)(1.0)
-        tiny = type(tau)(1.0e-30)
+        half = type(tau)(0.5)
         u = p * zero
         for k in range(fields.shape[0] // FIELD_ROWS):
             # (centre, r_i w), (centre velocity, w), (D or ω a, |a|² for a rotation, 0 for a translation),
-            # (a, 30 w); w = 1/(r_o − r_i)
+            # (a, W = 30 w); w = 1/(r_o − r_i)
             j = k * FIELD_ROWS
             g0 = load_row(fields, j)
             g1 = load_row(fields, j + 1)
@@ -225,28 +262,17 @@ def family_lanes(lanes):
             cx = g0[0] + tau * g1[0]
             cy = g0[1] + tau * g1[1]
             cz = g0[2] + tau * g1[2]
-            c = p * zero  # rows: keep², h, s²
-            for lane in range(lanes):
-                rx = p[0, lane] - cx
-                ry = p[1, lane] - cy
-                rz = p[2, lane] - cz
-                s2 = rx * rx + ry * ry + rz * rz
-                inv_s = rsqrt(wp.max(s2, tiny))
-                t = wp.min(wp.max(s2 * inv_s * g1[3] - g0[3], zero), one)
-                m = one - t
-                # balanced products: a shallow expression tree for the SLP vectorizer
-                keep = (m * m) * (m * (m * (type(tau)(6.0) * m - type(tau)(15.0)) + type(tau)(10.0)))
-                tm = t * m
-                c[0, lane] = keep * keep
-                c[1, lane] = (keep * tm) * (tm * axis[3] * inv_s)
-                c[2, lane] = s2
             if v[3] != zero:
+                ka = half * axis[3] * v[3]
+                kb = half * axis[3]
                 for lane in range(lanes):
                     rx = p[0, lane] - cx
                     ry = p[1, lane] - cy
                     rz = p[2, lane] - cz
+                    s2 = rx * rx + ry * ry + rz * rz
+                    keep, tm, s, inv_s = _field_blend(s2, g0[3], g1[3])
                     ar = axis[0] * rx + axis[1] * ry + axis[2] * rz
-                    q = c[0, lane] - type(tau)(0.5) * c[1, lane] * (v[3] * c[2, lane] + ar * ar)
+                    q = keep * (keep - (tm * tm * inv_s) * (ka * s2 + kb * ar * ar))
                     u[0, lane] = u[0, lane] + q * (v[1] * rz - v[2] * ry)
                     u[1, lane] = u[1, lane] + q * (v[2] * rx - v[0] * rz)
                     u[2, lane] = u[2, lane] + q * (v[0] * ry - v[1] * rx)
@@ -255,9 +281,10 @@ def family_lanes(lanes):
                     rx = p[0, lane] - cx
                     ry = p[1, lane] - cy
                     rz = p[2, lane] - cz
-                    h = c[1, lane]
-                    q = c[0, lane] - h * c[2, lane]
-                    hd = h * (rx * v[0] + ry * v[1] + rz * v[2])
+                    keep, tm, s, inv_s = _field_blend(rx * rx + ry * ry + rz * rz, g0[3], g1[3])
+                    g = tm * tm * axis[3]
+                    q = keep * (keep - g * s)
+                    hd = (keep * g * inv_s) * (rx * v[0] + ry * v[1] + rz * v[2])
                     u[0, lane] = u[0, lane] + q * v[0] + hd * rx
                     u[1, lane] = u[1, lane] + q * v[1] + hd * ry
                     u[2, lane] = u[2, lane] + q * v[2] + hd * rz
@@ -273,7 +300,7 @@ def family_lanes(lanes):
         tiny = type(tau)(1.0e-30)
         u = p * zero
         for k in range(sharps.shape[0] // SHARP_ROWS):
-            # (centre, ε² or the cutoff), (centre velocity, kernel), (f, ε or 1/ε), (k0, k1, k2, k3)
+            # (centre, ε² or the cutoff), (centre velocity, kernel), (f, ε or 1/ε²), (k0, k1, k2, k3)
             j = k * SHARP_ROWS
             g0 = load_row(sharps, j)
             g1 = load_row(sharps, j + 1)
@@ -318,40 +345,34 @@ def family_lanes(lanes):
                     c[0, lane] = (kk[0] * (type(tau)(3.0) - s * inv) - kk[1]) * d
                     c[1, lane] = kk[1] * inv * d * inv_s
             else:  # cusp bi-Laplacian: kernels.kelvinlet.sharp_cusp_bilaplacian, R = |r|/ε ≤ the cutoff
-                # k = (2⁻⁴⁰·9a/ε⁵, 2⁻⁴⁰·18b/ε⁵, 18b/ε⁷, 1/ε); the polynomials in y = R² by Estrin's scheme (a
-                # shallow tree for the SLP vectorizer); two square roots and two divisions a lane
+                # With q = R₁ − R = 1/(R + R₁) and w = q² in (0, 1], the printed A and B are (sympy)
+                #   A = 9(a − b/2)[G(w) − κ]/(ε⁵ R₁⁹),  G = w(w⁴ + 8w³ + 27w² + 48w + 42),  κ = (21a + 7b)/(a − b/2),
+                #   B = 9b q H(w)/(ε⁷ R R₁⁹),  H = w⁴ + 9w³ + 36w² + 84w + 126:
+                # polynomials with positive coefficients, so nothing cancels but A's own zero; k = (9(a − b/2)/ε⁵,
+                # κ, 9b/ε⁷, 1/ε), and X = R₁² = |r|²/ε² + 1 is formed beside R (f[3] = 1/ε²: the two square
+                # roots at once). One division gives every factor: inv = 1/((R + R₁) R R₁⁹) is q/(R R₁⁹), then
+                # q = inv R R₁⁹ and 1/R₁⁹ = inv (R + R₁) R, with R floored at 1e-10 (B diverges like 1/R; its
+                # product with (r·f) r → 0 at the centre). Two square roots and one division a lane.
+                cut2 = g0[3] * g0[3]
                 for lane in range(lanes):
                     R = wp.min(wp.sqrt(c[2, lane]) * kk[3], g0[3])
-                    y = R * R
-                    y2 = y * y
-                    y4 = y2 * y2
-                    X = y + one
+                    X = wp.min(c[2, lane] * f[3], cut2) + one
                     R1 = wp.sqrt(X)
                     X2 = X * X
-                    X5 = X2 * X2 * X
-                    R19 = X2 * X2 * R1
-                    Q = (_c(tau, 105.0) + _c(tau, 1260.0) * y + y2 * (_c(tau, 3360.0) + _c(tau, 4032.0) * y)
-                         + y4 * (_c(tau, 2304.0) + _c(tau, 512.0) * y))
-                    S = (_c(tau, 35.0) + _c(tau, 280.0) * y + y2 * (_c(tau, 560.0) + _c(tau, 448.0) * y)
-                         + y4 * _c(tau, 128.0))
-                    P = (_c(tau, 315.0) + _c(tau, 840.0) * y + y2 * (_c(tau, 1008.0) + _c(tau, 576.0) * y)
-                         + y4 * _c(tau, 128.0))
-                    Na = (_c(tau, -11025.0) - _c(tau, 2456.0) * y + y2 * (_c(tau, 66096.0) + _c(tau, 123264.0) * y)
-                          + y4 * (_c(tau, 86016.0) + _c(tau, 21504.0) * y))
-                    Nb = _c(tau, 1225.0) + _c(tau, 3216.0) * y + y2 * (_c(tau, 2912.0) + _c(tau, 896.0) * y)
-                    NB = (_c(tau, 16384.0) + _c(tau, 48231.0) * y + y2 * (_c(tau, 60624.0) + _c(tau, 35616.0) * y)
-                          + y4 * _c(tau, 8064.0))
-                    # A = (k0 a_part + k1 b_part)/X⁵ with a_part = −X Na/d1, b_part = −X³ Nb/d2, one
-                    # division; k0, k1 and the denominator carry a factor 2⁻⁴⁰ (float32 range for ε ≥ 2e-5)
-                    d1 = Q * R1 + _c(tau, 512.0) * R * X5
-                    d2 = _c(tau, 128.0) * R * X5 + S * X * R1
-                    inside = wp.where(R < g0[3], one, zero)
-                    c[0, lane] = (-inside * X * (kk[0] * Na * d2 + kk[1] * X2 * Nb * d1)
-                                  / (d1 * d2 * X5 * _c(tau, 9.094947017729282e-13)))
-                    # C = B/|r| = 18b N_B/((128 X⁴R₁ + P R) X⁴R₁ R ε⁷), finite for R ≥ 1e-10 (float32 range
-                    # for ε ≥ 2e-4); its product with (r·f) r → 0 at the centre
-                    c[1, lane] = (inside * kk[2] * NB
-                                  / ((_c(tau, 128.0) * R19 + P * R) * R19 * wp.max(R, _c(tau, 1.0e-10))))
+                    Rm = wp.max(R, _c(tau, 1.0e-10))
+                    T = Rm * (X2 * X2) * R1
+                    Rs = R + R1
+                    inv = one / (Rs * T)
+                    q = inv * T
+                    w = q * q
+                    w2 = w * w
+                    h = wp.where(R < g0[3], inv, zero)
+                    # G − κ and H by Estrin's scheme (a shallow tree: the chain from the division is short,
+                    # and the SLP vectorizer takes it whole); their factors formed beside them
+                    c[0, lane] = ((w * (_c(tau, 42.0) + _c(tau, 48.0) * w) - kk[1])
+                                  + w * w2 * ((_c(tau, 27.0) + _c(tau, 8.0) * w) + w2)) * (kk[0] * h * (Rs * Rm))
+                    c[1, lane] = ((_c(tau, 126.0) + _c(tau, 84.0) * w)
+                                  + w2 * ((_c(tau, 36.0) + _c(tau, 9.0) * w) + w2)) * (kk[2] * h)
             for lane in range(lanes):
                 rx = p[0, lane] - cx
                 ry = p[1, lane] - cy
