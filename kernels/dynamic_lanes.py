@@ -32,7 +32,12 @@ from .dynamic import _PI, gegenbauer_next, gegenbauer_start, series_weights
 from .grab import load_row, rsqrt
 
 # LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
-wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
+# Multiply-adds contracted to FMAs, and every function inlined into the kernels, so that the 3 ×
+# lanes blocks of the per-wave functions stay in registers instead of going through the stack
+# (measured: the inlining alone 1.3× on the CPU at 200k vertices × 16 records).
+wp.set_module_options({"cpu_compiler_flags": "-march=native -ffp-contract=fast -mllvm=-inline-threshold=100000"
+                                             " -mllvm=-inline-cold-callsite-threshold=100000",
+                       "enable_backward": False, "fast_math": True})
 
 # 1/√x without a square root or a division on the CPU: the bit-level first guess and three Newton
 # steps (≤ 2 ulp; the lanes' square roots and divisions were most of their time); rsqrtf on CUDA.
@@ -56,6 +61,49 @@ def rsqrt_lane(x: wp.float32) -> wp.float32: ...
 
 @wp.func_native("return 1.0 / sqrt(x);")
 def rsqrt_lane(x: wp.float64) -> wp.float64: ...  # noqa: F811  (the float64 overload)
+
+
+# 1/√x of 16 lanes at once: with AVX-512 the hardware estimate (relative error ≤ 2⁻¹⁴) and one
+# Newton step (≤ 1.5·2⁻²⁸ + 2 ulp), eight lanes an instruction; elsewhere as rsqrt_lane.
+@wp.func_native("""
+    wp::vec_t<16, wp::float32> y;
+#if !defined(__CUDA_ARCH__) && defined(__AVX512VL__)
+    typedef float lanes8 __attribute__((vector_size(32)));
+    for (int i = 0; i < 16; i += 8) {
+        lanes8 v;
+        __builtin_memcpy(&v, &x.c[i], sizeof(v));
+        const lanes8 e = __builtin_ia32_rsqrt14ps256_mask(v, (lanes8){0, 0, 0, 0, 0, 0, 0, 0}, (unsigned char)0xff);
+        const lanes8 r = e * (1.5f - (0.5f * v) * (e * e));
+        __builtin_memcpy(&y.c[i], &r, sizeof(r));
+    }
+#elif defined(__CUDA_ARCH__)
+    for (int i = 0; i < 16; ++i)
+        y.c[i] = rsqrtf(x.c[i]);
+#else
+    for (int i = 0; i < 16; ++i) {
+        union { float f; unsigned int i; } v;
+        v.f = x.c[i];
+        v.i = 0x5f375a86u - (v.i >> 1);
+        float e = v.f;
+        const float h = 0.5f * x.c[i];
+        e = e * (1.5f - h * e * e);
+        e = e * (1.5f - h * e * e);
+        y.c[i] = e * (1.5f - h * e * e);
+    }
+#endif
+    return y;
+""")
+def rsqrt_16(x: wp.types.vector(length=16, dtype=wp.float32)) -> wp.types.vector(length=16, dtype=wp.float32): ...
+
+
+@wp.func_native("""
+    wp::vec_t<16, wp::float64> y;
+    for (int i = 0; i < 16; ++i)
+        y.c[i] = 1.0 / sqrt(x.c[i]);
+    return y;
+""")
+def rsqrt_16(x: wp.types.vector(length=16, dtype=wp.float64)  # noqa: F811  (the float64 overload)
+             ) -> wp.types.vector(length=16, dtype=wp.float64): ...
 
 
 # Series terms (powers of y = r²/S², constant first) and where the direct forms take over, r = switch·S.
@@ -204,11 +252,13 @@ def _lane_parts(lanes):
     """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block)."""
 
     @wp.func
-    def rsqrt_v(x: Any):
+    def rsqrt_lanes(x: Any):
         y = x
         for lane in range(lanes):
             y[lane] = rsqrt_lane(x[lane])
         return y
+
+    rsqrt_v = rsqrt_16 if lanes == 16 else rsqrt_lanes
 
     @wp.func
     def fill(like: Any, value: Any):
@@ -310,28 +360,39 @@ def _lane_parts(lanes):
         V = s * zero
         inv_S2 = type(zero)(coeffs[stage, j, base + W_INV_S2])
         y = s * zero
-        top0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 1])
+        # One loop for the two or three polynomials (independent multiply-add chains; the same
+        # operations as three separate Horner loops): V leads by one step, V'' trails V' by one.
+        a_top = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 1])
+        a_next = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 2])
         top1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 2])
         for lane in range(lanes):
             y[0, lane] = s[0, lane] * inv_S2
-            V[0, lane] = top0
+            V[0, lane] = a_top * y[0, lane] + a_next
             V[1, lane] = top1
-        for m in range(LANE_TERMS - 1):
-            a0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 2 - m])
-            for lane in range(lanes):
-                V[0, lane] = V[0, lane] * y[0, lane] + a0
-        for m in range(LANE_TERMS - 2):
-            a1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 3 - m])
-            for lane in range(lanes):
-                V[1, lane] = V[1, lane] * y[0, lane] + a1
         if second != 0:
             top2 = type(zero)(coeffs[stage, j, base + W_V2 + LANE_TERMS - 3])
             for lane in range(lanes):
                 V[2, lane] = top2
             for m in range(LANE_TERMS - 3):
+                a0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 3 - m])
+                a1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 3 - m])
                 a2 = type(zero)(coeffs[stage, j, base + W_V2 + LANE_TERMS - 4 - m])
                 for lane in range(lanes):
+                    V[0, lane] = V[0, lane] * y[0, lane] + a0
+                    V[1, lane] = V[1, lane] * y[0, lane] + a1
                     V[2, lane] = V[2, lane] * y[0, lane] + a2
+            a0 = type(zero)(coeffs[stage, j, base + W_V0])
+            a1 = type(zero)(coeffs[stage, j, base + W_V1])
+            for lane in range(lanes):
+                V[0, lane] = V[0, lane] * y[0, lane] + a0
+                V[1, lane] = V[1, lane] * y[0, lane] + a1
+        else:
+            for m in range(LANE_TERMS - 2):
+                a0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 3 - m])
+                a1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 3 - m])
+                for lane in range(lanes):
+                    V[0, lane] = V[0, lane] * y[0, lane] + a0
+                    V[1, lane] = V[1, lane] * y[0, lane] + a1
         if response == RESPONSE_PUSH:
             # The push's 2/r_e part is exact (its own series would only converge for r < ε).
             k2 = type(zero)(coeffs[stage, j, base + W_K2])
@@ -390,11 +451,13 @@ def _lane_parts(lanes):
             d[1, lane] = ry
             d[2, lane] = rz
             s[0, lane] = rx * rx + ry * ry + rz * rz
+        clamped = s[0]
         for lane in range(lanes):
-            clamped = wp.max(s[0, lane], floor)
-            ir = rsqrt_lane(clamped)
-            s[1, lane] = ir
-            s[2, lane] = clamped * ir
+            clamped[lane] = wp.max(s[0, lane], floor)
+        ir = rsqrt_v(clamped)
+        for lane in range(lanes):
+            s[1, lane] = ir[lane]
+            s[2, lane] = clamped[lane] * ir[lane]
         eps = rows[j, S_EPS]
         response = wp.int32(rows[j, S_RESPONSE])
         Vb = wave_lanes(coeffs, stage, j, C_BETA, s, eps, response, second)
