@@ -28,14 +28,8 @@ from .constants import AFFINE_GENERAL, AFFINE_ISOTROPIC, AFFINE_ROTATION
 from .lanes import CLASSIC_ROWS, COMPOUND_ROWS, FIELD_ROWS, SHARP_ROWS, family_lanes, load_row, rsqrt
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
-# keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes). Multiply-
-# adds contracted to FMAs (Warp's CPU build fuses none across statements) and 512-bit vectors where
-# the CPU has them (-march=native alone prefers 256-bit halves on AVX-512 Xeons): the 16 float32
-# lanes of a block are one register (measured at 200k vertices × 16 brushes, one thread: the plain
-# grab 1.4–1.6×, the other families 1.1–1.3×). IEEE semantics are otherwise kept: no fast math on
-# the CPU (it changes what NaN and infinity do).
-wp.set_module_options({"cpu_compiler_flags": "-march=native -ffp-contract=fast -mprefer-vector-width=512",
-                       "enable_backward": False, "fast_math": True})
+# keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes).
+wp.set_module_options({"cpu_compiler_flags": "-march=native", "enable_backward": False, "fast_math": True})
 
 
 @wp.func
