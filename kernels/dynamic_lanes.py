@@ -18,9 +18,14 @@ shrinks), which takes LANE_TERMS terms. Two places where float32 does not hold 1
 largest displacement: right after the onset the direct pulse is a difference W(r, r + c) −
 W(r, r − c) that cancels like r/c (and the push's series against its exact 2/r_e part), and late,
 at the wavefronts r ≈ γt ≫ ε, the field varies over ε while float32 positions round at 6e-8·r.
-So a float32 record is evaluated in float64 (``precise``, chosen per stage time) while
-βt < PRECISE_BELOW·ε or βt > PRECISE_AFTER·ε; measured against the mpmath reference, float32
-elsewhere stays below 3e-6 of the largest displacement (tests/test_dynamic_lanes.py allows 1e-5).
+So a float32 record is evaluated in float64 (``precise``, chosen per stage time, with the float64
+switch SWITCH_F64: the float32 switch's 31-term truncation, amplified by the early cancellation,
+costs 2e-5) while βt < PRECISE_BELOW_PULSE·ε (pulse; the direct pulse's error grows like ε/βt,
+6e-6 at 0.06ε), βt < PRECISE_BELOW_PUSH·ε (push; like (ε/βt)², 8e-6 at 0.2ε, 8e-5 at 0.06ε, just
+outside the series at 0.6–1.0 S) or βt > PRECISE_AFTER·ε. Measured against the mpmath reference on
+a dense radial sweep (tests/test_dynamic_lanes.py; bound 1e-5), float32 stays within 2.6e-6 of the
+largest displacement for βt ≤ 5ε and 5.2e-6 up to 10ε (at the wavefronts r ≈ γt, from float32 r − γt),
+the float64-evaluated records within 2e-7.
 """
 
 from typing import Any
@@ -111,8 +116,10 @@ TERMS = 31
 LANE_TERMS = wp.constant(TERMS)
 SWITCH_F32 = 0.6
 SWITCH_F64 = 0.15
-# A float32 record is evaluated in float64 while βt < PRECISE_BELOW·ε (pulse, push) or βt > PRECISE_AFTER·ε.
-PRECISE_BELOW = 0.05
+# A float32 record is evaluated in float64 (and switches at SWITCH_F64·S, as float64 records do)
+# while βt < PRECISE_BELOW_PULSE·ε (pulse), βt < PRECISE_BELOW_PUSH·ε (push) or βt > PRECISE_AFTER·ε.
+PRECISE_BELOW_PULSE = 0.15
+PRECISE_BELOW_PUSH = 0.4
 PRECISE_AFTER = 10.0
 
 # The static row of a compact dynamic record (float64): centre, onset (seconds after the segment
@@ -229,9 +236,11 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
 
 @wp.kernel
 def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dtype=Any), slot: wp.int32,
-                       switch_at: wp.float64, precise_below: wp.float64,
-                       precise_after: wp.float64, coeffs: wp.array3d(dtype=wp.float64)):
-    """coeffs[stage, j]: record j's coefficient row at the step's stage time clock[slot + stage]."""
+                       switch_at: wp.float64, switch_precise: wp.float64, precise_below_pulse: wp.float64,
+                       precise_below_push: wp.float64, precise_after: wp.float64,
+                       coeffs: wp.array3d(dtype=wp.float64)):
+    """coeffs[stage, j]: record j's coefficient row at the step's stage time clock[slot + stage]; a
+    record evaluated in float64 at that time (precise) switches to its direct forms at switch_precise·S."""
     stage, j = wp.tid()
     t = wp.float64(clock[slot + stage]) - records[j, S_ONSET]
     live = t > wp.float64(0.0)
@@ -241,11 +250,14 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
         beta = records[j, S_BETA]
         response = wp.int32(records[j, S_RESPONSE])
         c = beta * t
-        precise = (response != RESPONSE_PULSE_RATE and c < precise_below * eps) or c > precise_after * eps
+        below = wp.where(response == RESPONSE_PUSH, precise_below_push,
+                         wp.where(response == RESPONSE_PULSE, precise_below_pulse, wp.float64(0.0)))
+        precise = c < below * eps or c > precise_after * eps
         coeffs[stage, j, C_PRECISE] = wp.where(precise, wp.float64(1.0), wp.float64(0.0))
-        _wave_row(coeffs, stage, j, C_BETA, t, eps, beta, records[j, S_RHO], response, switch_at)
+        switch = wp.where(precise, switch_precise, switch_at)
+        _wave_row(coeffs, stage, j, C_BETA, t, eps, beta, records[j, S_RHO], response, switch)
         if records[j, S_PRESSURE] != wp.float64(0.0):
-            _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch_at)
+            _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch)
 
 
 def _lane_parts(lanes):
@@ -691,19 +703,20 @@ def _layout(n, lanes, chunks, scalar, device):
 
 
 def _switch(scalar):
-    return (SWITCH_F32, PRECISE_BELOW, PRECISE_AFTER) if scalar == wp.float32 else (SWITCH_F64, 0.0, 1e300)
+    """(switch, precise switch, precise below: pulse, push, precise after) of records in ``scalar``."""
+    if scalar == wp.float32:
+        return SWITCH_F32, SWITCH_F64, PRECISE_BELOW_PULSE, PRECISE_BELOW_PUSH, PRECISE_AFTER
+    return SWITCH_F64, SWITCH_F64, 0.0, 0.0, 1e300
 
 
 def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device):
     """The coefficient rows of both record arrays at the stage times clock[slot : slot + 3]
     (each coefficient array is (3, records, ROW) float64)."""
-    switch, precise_below, precise_after = _switch(clock.dtype)
+    switches = [wp.float64(v) for v in _switch(clock.dtype)]
     for static, coeffs in ((dgrabs, dgrab_coeffs), (daffines, daffine_coeffs)):
         if static.shape[0]:
-            wp.launch(stage_coefficients, dim=(3, static.shape[0]),
-                      inputs=[static, clock, slot, wp.float64(switch), wp.float64(precise_below),
-                              wp.float64(precise_after)], outputs=[coeffs],
-                      device=device)
+            wp.launch(stage_coefficients, dim=(3, static.shape[0]), inputs=[static, clock, slot, *switches],
+                      outputs=[coeffs], device=device)
 
 
 def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,

@@ -107,6 +107,46 @@ def test_lanes_match_the_mpmath_reference(device, precision, kind, response, nu)
         assert np.abs(u - expected).max() <= tolerance * scale, (t, np.abs(u - expected).max() / scale)
 
 
+def _dense_points(t, alpha, beta, rng):
+    """Dense radii where the lane forms are weakest: both series/direct switches (0.15 S, 0.6 S) and
+    past them to 1.2 S, both wavefronts, r = 0, random (random directions)."""
+    c = beta * t
+    S = math.hypot(EPS, c)
+    front = alpha * t if math.isfinite(alpha) else 2 * EPS
+    radii = [0.0, 1e-3 * EPS, *np.linspace(0.1 * S, 0.25 * S, 8), *np.linspace(0.5 * S, 1.2 * S, 36),
+             *(c + EPS * np.linspace(-0.3, 0.3, 5)), *(front + EPS * np.linspace(-0.3, 0.3, 5)),
+             *rng.uniform(0.0, c + 4 * EPS, 10)]
+    dirs = rng.normal(size=(len(radii), 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    return CENTER + dirs * np.maximum(np.array(radii), 0.0)[:, None]
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("response", ["pulse", "push"])
+@pytest.mark.parametrize("nu", [0.3, 0.5])
+def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind, response, nu):
+    """A dense radial sweep at βt = 1e-4 ε (float32 records in float64: the series must stop at the
+    float64 switch, 0.15 S), 0.06 ε (the direct pulse and push cancel just outside the series: the
+    push lost 8e-5 in float32 there), ordinary and late times (the wavefronts)."""
+    rng = np.random.default_rng(zlib.crc32(f"dense {int(kind)} {response} {nu}".encode()))
+    records, material, alpha, beta = _records(kind, response, nu, rng)
+    loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
+    failures = []
+    for bt in (1e-4, 0.06, 1.0, 9.0):
+        t = bt * EPS / beta
+        points = _dense_points(t, alpha, beta, rng)
+        if precision == "float32":
+            points = points.astype(np.float32).astype(np.float64)
+        u = _evaluate(records, kind, points, t, precision, device)
+        expected = _reference(kind, response, points, loads, t, material)
+        error = np.abs(u - expected).max() / np.abs(expected).max()
+        tolerance = 1e-5 if precision == "float32" else (1e-6 if response == "push" and bt < 1e-3 else 1e-7)
+        if error > tolerance:
+            failures.append((bt, float(error)))
+    assert not failures, failures
+
+
 def test_lanes_on_cuda_match_the_cpu_cuda():
     if not wp.is_cuda_available():
         pytest.skip("no CUDA device")
