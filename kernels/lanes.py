@@ -352,7 +352,9 @@ def family_lanes(lanes):
                 # κ, 9b/ε⁷, 1/ε), and X = R₁² = |r|²/ε² + 1 is formed beside R (f[3] = 1/ε²: the two square
                 # roots at once). One division gives every factor: inv = 1/((R + R₁) R R₁⁹) is q/(R R₁⁹), then
                 # q = inv R R₁⁹ and 1/R₁⁹ = inv (R + R₁) R, with R floored at 1e-10 (B diverges like 1/R; its
-                # product with (r·f) r → 0 at the centre). Two square roots and one division a lane.
+                # product with (r·f) r → 0 at the centre; in float32 9b/ε⁷ times 1e10 stays finite for
+                # ε ≥ 2e-4, and float32 sharp records are taken only for ε ≥ 1e-3, SHARP_FLOAT32_MIN_RADIUS).
+                # Two square roots and one division a lane.
                 cut2 = g0[3] * g0[3]
                 for lane in range(lanes):
                     R = wp.min(wp.sqrt(c[2, lane]) * kk[3], g0[3])

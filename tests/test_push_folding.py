@@ -228,3 +228,53 @@ def test_snapshots_are_released_and_memory_is_one_array(monkeypatch):
     assert len(kept_run.dynamics._snapshots) == 30 and kept_run.dynamics._settled_u is None
     assert max(held) == 30
 
+
+
+def anchored_shot(evaluation):
+    """An onset-mode step, then an anchored step (placed at a vertex when it starts) in ``evaluation``
+    mode, both settled by the last frames."""
+    return wk.Scene.from_dict({
+        "scene": {"name": "anchored", "frame_start": 1, "frame_end": 150, "fps": 24.0, "substeps": 2,
+                  "precision": "float64"},
+        "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 2}],
+        "material": {"poisson_ratio": 0.3, "shear_modulus": 1.0, "density": 1.0},
+        "brush": [{"type": "dynamic.grab", "radius": 0.1, "evaluation": "onset", "center": [0.1, 0, 0],
+                   "profile": "step", "displacement": [0.0, 0.02, 0.0], "start": 0.1},
+                  {"type": "dynamic.grab", "radius": 0.1, "evaluation": evaluation,
+                   "anchor": {"mesh": "ball", "vertex": 5}, "profile": "step", "displacement": [0.0, 0.0, 0.02],
+                   "start": 0.2}]})
+
+
+@pytest.mark.parametrize("evaluation", ["rest", "onset"])
+def test_an_anchored_push_folds_only_once_placed_when_frames_are_evaluated_alone(evaluation):
+    """Frames 140–150 alone: the anchored push is folded only after its brush is placed (at its start),
+    and the frames are bitwise those of the whole run."""
+    shot = anchored_shot(evaluation)
+    whole = {f: p.numpy().copy() for f, _, p in Run(shot).frames(range(1, 151))}
+    run = Run(shot)
+    alone = {f: p.numpy().copy() for f, _, p in run.frames(range(140, 151))}
+    assert run.dynamics._folded == 2  # both pushes settled and folded
+    for f in alone:
+        assert alone[f].tobytes() == whole[f].tobytes(), f
+
+
+def test_an_earlier_time_after_a_fold_is_refused_not_answered_wrong():
+    """The fold is kept as the run goes forward: a time before the last folded push's fold time would
+    get its static field (before the push even started), so it raises instead."""
+    shot = wk.Scene.from_dict({
+        "scene": {"name": "late", "frame_start": 1, "frame_end": 110, "fps": 24.0, "substeps": 2,
+                  "precision": "float64"},
+        "mesh": [{"name": "ball", "primitive": "icosphere", "radius": 0.5, "subdivisions": 2}],
+        "material": {"poisson_ratio": 0.3},
+        "brush": [{"type": "dynamic.grab", "radius": 0.1, "evaluation": "rest", "center": [0.1, 0, 0],
+                   "profile": "step", "displacement": [0.0, 0.02, 0.0], "start": 0.5}]})
+    run = Run(shot)
+    for _ in run.frames():
+        pass
+    assert run.dynamics._folded == 1
+    import warp as wp
+
+    out = wp.zeros_like(run.state)
+    with pytest.raises(RuntimeError, match="go forward in time"):
+        run.dynamics.field(run.state, shot.time_of(5), out)
+    run.dynamics.field(run.state, shot.time_of(110), out)  # the last frame's time is still answered

@@ -130,6 +130,7 @@ class ClosedFormDynamics:
         self._pushes: np.ndarray = np.zeros(0, dtype=np.int64)  # indices of the folding pushes, in onset order
         self._folded = 0  # pushes[:folded] are in the settled array
         self._settled_u: wp.array | None = None  # float64 Σ of the folded pushes' static fields at their positions
+        self._static_u: wp.array | None = None  # one push's static field (scratch)
         self._settled_out: wp.array | None = None  # the same in the run's precision
         self._settled_stale = False
         self._groups: dict[tuple[tuple[int, ...], bool], list[Group]] = {}
@@ -153,8 +154,8 @@ class ClosedFormDynamics:
             self.simulator.resolve(state, t)
             self._snapshots[t] = wp.clone(state)
             self._groups.clear()
-            if now is not None:
-                self._fold(now)
+            if now is not None:  # only the brushes resolved by t: one starting later may move yet
+                self._fold(now, resolved=t)
                 if self._settled(t, now):
                     del self._snapshots[t]
                     self._released.add(t)
@@ -230,6 +231,12 @@ class ClosedFormDynamics:
     def active(self, t: float, *, velocity: bool = False) -> list[_Term]:
         """The terms summed at time t, in onset order: started by t, not yet settled and not folded."""
         terms, onsets = self._term_list(velocity=velocity)
+        if self._folded:
+            last = self._terms[False][int(self._pushes[self._folded - 1])]
+            if last.retire > t:
+                raise RuntimeError(f"closed-form dynamics go forward in time: asked for t = {t:g} after the pushes "
+                                   f"settled by t = {last.retire:g} were folded into the static field; "
+                                   "evaluate earlier times with a new Run")
         started = int(np.searchsorted(onsets, t, side="right"))
         self._compute_retires(started, velocity=velocity)
         if not velocity:
@@ -240,17 +247,19 @@ class ClosedFormDynamics:
             live[self._pushes[:self._folded][self._pushes[:self._folded] < started]] = False
         return [terms[k] for k in np.nonzero(live)[0]]
 
-    def _fold(self, t: float) -> None:
+    def _fold(self, t: float, *, resolved: float | None = None) -> None:
         """Add the static field of every push whose fold time is ≤ t into the settled array, in onset
         order, from the first push not yet folded; stops at a push whose onset has no snapshot yet
-        (a frame evaluated on its own takes the onsets one at a time)."""
+        (a frame evaluated on its own takes the onsets one at a time) or, with ``resolved``, starts
+        after the time the brushes are resolved to (an anchored brush is placed at its start)."""
         terms, onsets = self._term_list(velocity=False)
         brushes = self.simulator.events.brushes
+        last_onset = t if resolved is None else min(t, resolved)
         while self._folded < len(self._pushes):
             k = int(self._pushes[self._folded])
             term = terms[k]
             b = brushes[term.brush]
-            if term.onset > t or (b.evaluation == "onset" and term.onset not in self._snapshots):
+            if term.onset > last_onset or (b.evaluation == "onset" and term.onset not in self._snapshots):
                 return
             self._compute_retires(int(np.searchsorted(onsets, term.onset, side="right")), velocity=False)
             if term.retire > t:
@@ -261,7 +270,7 @@ class ClosedFormDynamics:
 
     def _add_static(self, term: _Term, positions: wp.array) -> None:
         """settled += the static field of a push at ``positions``, evaluated in float64."""
-        if self._settled_u is None:
+        if self._settled_u is None or self._static_u is None:
             self._settled_u = wp.zeros(positions.shape[0], dtype=wp.vec3d, device=self.device)
             self._static_u = wp.empty_like(self._settled_u)
         points = positions
