@@ -86,7 +86,6 @@ SHARP_BILAPLACIAN = _constant(SharpKernel.BILAPLACIAN)
 SHARP_CUSP = _constant(SharpKernel.CUSP)
 SHARP_CUSP_BILAPLACIAN = _constant(SharpKernel.CUSP_BILAPLACIAN)
 
-AFFINE_GENERAL = _constant(AffineVariant.GENERAL)
 AFFINE_ROTATION = _constant(AffineVariant.ROTATION)
 AFFINE_ISOTROPIC = _constant(AffineVariant.ISOTROPIC)
 AFFINE_SYMMETRIC = _constant(AffineVariant.SYMMETRIC)

@@ -24,7 +24,7 @@ from typing import Any
 
 import warp as wp
 
-from .constants import AFFINE_GENERAL, AFFINE_ISOTROPIC, AFFINE_ROTATION
+from .constants import AFFINE_ISOTROPIC, AFFINE_ROTATION, AFFINE_SYMMETRIC
 from .lanes import CLASSIC_ROWS, COMPOUND_ROWS, FIELD_ROWS, SHARP_ROWS, family_lanes, load_row, rsqrt
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
@@ -81,9 +81,10 @@ def _lane_parts(lanes):
         ũ = α F r + β Fᵀr + γ r with β = b/r_e³, α = β − a/r_e³ − (3/2)aε²/r_e⁵ and
         γ = β tr F − 3b (rᵀFr)/r_e⁵. With F = S + W (symmetric and skew parts, W r = w × r) this is
           ũ = (α + β) S r + (α − β) w × r + γ r,   rᵀFr = rᵀSr,
-        and each record's variant keeps only the parts it has: a rotation (S = 0, tr F = 0: a twist)
-        ũ = −(a/r_e³ + (3/2)aε²/r_e⁵) w × r; an isotropic S = sI with w = 0 (a scale)
-        ũ = s(5β − a/r_e³ − (3/2)aε²/r_e⁵ − 3b|r|²/r_e⁵) r; a symmetric F (w = 0: a pinch); or all."""
+        and a rotation (S = 0, tr F = 0: a twist) keeps only ũ = −(a/r_e³ + (3/2)aε²/r_e⁵) w × r and an
+        isotropic S = sI with w = 0 (a scale) only ũ = s(5β − a/r_e³ − (3/2)aε²/r_e⁵ − 3b|r|²/r_e⁵) r;
+        a symmetric F (w = 0: a pinch) drops the cross product, and a general F takes both parts in
+        one pass."""
         u = p * type(tau)(0.0)
         for r in range(affines.shape[0] // AFFINE_ROWS):
             # (centre, ε²), (centre velocity, tr F), (S00, S11, S22, a), (S01, S02, S12, (3/2)aε²),
@@ -126,7 +127,7 @@ def _lane_parts(lanes):
                     u[0, lane] = u[0, lane] + q * rx
                     u[1, lane] = u[1, lane] + q * ry
                     u[2, lane] = u[2, lane] + q * rz
-            else:  # symmetric (w = 0) or general
+            elif variant == AFFINE_SYMMETRIC:  # w = 0
                 for lane in range(lanes):
                     rx = p[0, lane] - cx
                     ry = p[1, lane] - cy
@@ -144,18 +145,25 @@ def _lane_parts(lanes):
                     u[0, lane] = u[0, lane] + apb * srx + gamma * rx
                     u[1, lane] = u[1, lane] + apb * sry + gamma * ry
                     u[2, lane] = u[2, lane] + apb * srz + gamma * rz
-                if variant == AFFINE_GENERAL:
-                    for lane in range(lanes):
-                        rx = p[0, lane] - cx
-                        ry = p[1, lane] - cy
-                        rz = p[2, lane] - cz
-                        inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
-                        inv2 = inv * inv
-                        inv3 = inv * inv2
-                        q = -(sd[3] * inv3 + so[3] * inv3 * inv2)
-                        u[0, lane] = u[0, lane] + q * (w[1] * rz - w[2] * ry)
-                        u[1, lane] = u[1, lane] + q * (w[2] * rx - w[0] * rz)
-                        u[2, lane] = u[2, lane] + q * (w[0] * ry - w[1] * rx)
+            else:  # general: both parts in one pass
+                for lane in range(lanes):
+                    rx = p[0, lane] - cx
+                    ry = p[1, lane] - cy
+                    rz = p[2, lane] - cz
+                    inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                    inv2 = inv * inv
+                    inv3 = inv * inv2
+                    inv5 = inv3 * inv2
+                    srx = sd[0] * rx + so[0] * ry + so[1] * rz
+                    sry = so[0] * rx + sd[1] * ry + so[2] * rz
+                    srz = so[1] * rx + so[2] * ry + sd[2] * rz
+                    beta = w[3] * inv3
+                    amb = -(sd[3] * inv3 + so[3] * inv5)
+                    apb = beta + beta + amb
+                    gamma = beta * g1[3] - three_b * inv5 * (rx * srx + ry * sry + rz * srz)
+                    u[0, lane] = u[0, lane] + apb * srx + gamma * rx + amb * (w[1] * rz - w[2] * ry)
+                    u[1, lane] = u[1, lane] + apb * sry + gamma * ry + amb * (w[2] * rx - w[0] * rz)
+                    u[2, lane] = u[2, lane] + apb * srz + gamma * rz + amb * (w[0] * ry - w[1] * rx)
         return u
 
     @wp.func
