@@ -35,6 +35,7 @@ import warp as wp
 from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
 from .dynamic import _PI, gegenbauer_next, gegenbauer_start, series_weights
 from .grab import load_row, rsqrt
+from .modules import shape_module
 
 # LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
 # Multiply-adds contracted to FMAs, and every function inlined into the kernels, so that the 3 ×
@@ -260,10 +261,11 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
             _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch)
 
 
-def _lane_parts(lanes):
-    """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block)."""
+def _lane_parts(lanes, module):
+    """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block), in the
+    Warp module ``module``."""
 
-    @wp.func
+    @wp.func(module=module)
     def rsqrt_lanes(x: Any):
         y = x
         for lane in range(lanes):
@@ -272,14 +274,14 @@ def _lane_parts(lanes):
 
     rsqrt_v = rsqrt_16 if lanes == 16 else rsqrt_lanes
 
-    @wp.func
+    @wp.func(module=module)
     def fill(like: Any, value: Any):
         out = like
         for lane in range(lanes):
             out[lane] = value
         return out
 
-    @wp.func
+    @wp.func(module=module)
     def direct_lanes(s: Any, floor: Any, c: Any, e2: Any, e4: Any, k: Any, response: wp.int32, second: wp.int32):
         """The direct forms of one wave (kernels/dynamic.py ``dynamic_direct`` and ``dynamic_V_direct``)
         at each lane's s = s[0, lane] (rows: V, V', V''), with 1/r and r of max(s, floor) in the rows
@@ -364,7 +366,7 @@ def _lane_parts(lanes):
                 V[2, lane] = v2[lane]
         return V
 
-    @wp.func
+    @wp.func(module=module)
     def series_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
                      eps: wp.float64, response: wp.int32, second: wp.int32):
         """(V, ∂V/∂s, ∂²V/∂s²) of one wave from its series at each lane's s = s[0, lane] (Horner)."""
@@ -417,7 +419,7 @@ def _lane_parts(lanes):
                 V[2, lane] = V[2, lane] + type(zero)(1.5) * k2 * ie3 * ie * ie
         return V
 
-    @wp.func
+    @wp.func(module=module)
     def wave_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
                    eps: wp.float64, response: wp.int32, second: wp.int32):
         """(V, ∂V/∂s, ∂²V/∂s²) of one wave at each lane (the columns; V'' only with ``second``):
@@ -442,7 +444,7 @@ def _lane_parts(lanes):
                 V[2, lane] = wp.where(out, V[2, lane], D[2, lane])
         return V
 
-    @wp.func
+    @wp.func(module=module)
     def record_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
                      j: wp.int32, second: wp.int32, p: Any):
         """The field of compact dynamic record j (grab: second = 0, affine: second = 1) at the block,
@@ -521,7 +523,7 @@ def _lane_parts(lanes):
                 u[2, lane] = Ar * frz + Br * rz + B * ftz
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
                       second: wp.int32, p: Any, zero64: Any, tau: Any):
         """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block; a
@@ -544,7 +546,7 @@ def _lane_parts(lanes):
                     u = u + record_lanes(rows, coeffs, stage, j, second, p)
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def grab_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact plain-grab records (kernels/grab.py's layout) at the block."""
         u = p * type(tau)(0.0)
@@ -570,14 +572,14 @@ def _lane_parts(lanes):
                 u[2, lane] = u[2, lane] + a * g2[2] + b * rz
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def field_lanes(grabs: wp.array(dtype=Any), dgrabs: wp.array2d(dtype=wp.float64),
                     dgrab_coeffs: wp.array3d(dtype=wp.float64), daffines: wp.array2d(dtype=wp.float64),
                     daffine_coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, p: Any, zero64: Any, tau: Any):
         return (grab_lanes(grabs, p, tau) + dynamic_lanes(dgrabs, dgrab_coeffs, stage, 0, p, zero64, tau)
                 + dynamic_lanes(daffines, daffine_coeffs, stage, 1, p, zero64, tau))
 
-    @wp.func
+    @wp.func(module=module)
     def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
         n = x_in.shape[0]
         for lane in range(lanes):
@@ -587,7 +589,7 @@ def _lane_parts(lanes):
             p[2, lane] = x[2]
         return p
 
-    @wp.func
+    @wp.func(module=module)
     def store_lanes(out: wp.array(dtype=Any), q: Any, block: wp.int32, block_step: wp.int32, lane_step: wp.int32):
         n = out.shape[0]
         if block < (n + lanes - 1) // lanes:
@@ -604,9 +606,10 @@ def _lane_kernel(lanes, chunks=1):
     ``lanes`` vertices per block and ``chunks`` blocks per thread (the layout of kernels/grab.py's
     lane kernels). The dynamic records' coefficient rows of the three stage times are written by
     ``stage_coefficients`` before the step."""
-    field_lanes, load_lanes, store_lanes = _lane_parts(lanes)
+    module = shape_module(__name__, "rk4", lanes, chunks)
+    field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def step(
         grabs: wp.array(dtype=Any),
         dgrabs: wp.array2d(dtype=wp.float64),
@@ -642,7 +645,7 @@ def _lane_kernel(lanes, chunks=1):
             k4 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 2, p + h * k3, zero64, tau_c)
             store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def evaluate(
         grabs: wp.array(dtype=Any),
         dgrabs: wp.array2d(dtype=wp.float64),

@@ -31,6 +31,7 @@ from .dynamic import (
     gegenbauer_start,
     series_weights,
 )
+from .modules import shape_module
 
 wp.set_module_options({"enable_backward": False})
 
@@ -146,11 +147,12 @@ def _lane_kernel(lanes):
     (Horner, lane by lane in the inner loop: SIMD on the CPU); the direct closed forms run lane by
     lane, only where r ≥ SERIES_SWITCH·S. Indices past the last vertex load the last vertex and store
     nothing. ``zero`` is a zero 3 × lanes matrix in the records' precision (it fixes the overload)."""
+    module = shape_module(__name__, "vertex", lanes)
     lane_s = wp.types.vector(length=lanes, dtype=wp.float64)
     lane_i = wp.types.vector(length=lanes, dtype=wp.int32)
     lane_v = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
 
-    @wp.func
+    @wp.func(module=module)
     def wave_lanes(coeffs: wp.array2d(dtype=wp.float64), j: wp.int32, base: wp.int32, s: lane_s, t: wp.float64,
                    eps: wp.float64, gamma: wp.float64, rho: wp.float64, response: wp.int32):
         """(V, ∂V/∂s, ∂²V/∂s²) of one wave at each lane's s = r² (the columns) from the series of
@@ -203,7 +205,7 @@ def _lane_kernel(lanes):
                 V[2, lane] = v2[lane]
         return V
 
-    @wp.func
+    @wp.func(module=module)
     def field_lanes(records: wp.array(dtype=Any), targets: wp.array2d(dtype=wp.uint8),
                     coeffs: wp.array2d(dtype=wp.float64), meshes: lane_i, p: Any, tau: Any):
         """Σ_j of the dynamic records at the lanes' points (``field_at`` for dynamic records)."""
@@ -269,7 +271,7 @@ def _lane_kernel(lanes):
                         u[2, lane] = u[2, lane] + du[2]
         return u
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def evaluate(
         records: wp.array(dtype=Any),
         targets: wp.array2d(dtype=wp.uint8),

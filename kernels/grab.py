@@ -26,6 +26,7 @@ import warp as wp
 
 from .constants import AFFINE_ISOTROPIC, AFFINE_ROTATION, AFFINE_SYMMETRIC
 from .lanes import CLASSIC_ROWS, COMPOUND_ROWS, FIELD_ROWS, SHARP_ROWS, family_lanes, load_row, rsqrt
+from .modules import shape_module
 
 # LLVM's default SLP settings: Warp's global CPU flags cap the SLP recursion depth at 4, which
 # keeps the lane loops below from vectorizing fully (measured: 1.8× slower at 16 lanes).
@@ -41,11 +42,11 @@ def plain_grab(center: Any, force: Any, k: Any, x: Any):
     return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
 
 
-def _lane_parts(lanes):
+def _lane_parts(lanes, module):
     """The per-block functions of the lane kernels (``lanes`` vertices per block): the fields of
     compact grab and affine records at a 3 × lanes block of points, and the block's load and store."""
 
-    @wp.func
+    @wp.func(module=module)
     def field_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
         u = p * type(tau)(0.0)
         # A loop over records, not range(0, rows, GRAB_ROWS): LLVM does not vectorize the lanes
@@ -75,7 +76,7 @@ def _lane_parts(lanes):
                 u[2, lane] = u[2, lane] + a * f[2] + b * rz
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def affine_lanes(affines: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact affine records (twist, scale, pinch, affine; single scale) at the block:
         ũ = α F r + β Fᵀr + γ r with β = b/r_e³, α = β − a/r_e³ − (3/2)aε²/r_e⁵ and
@@ -166,7 +167,7 @@ def _lane_parts(lanes):
                     u[2, lane] = u[2, lane] + apb * srz + gamma * rz + amb * (w[0] * ry - w[1] * rx)
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
         n = x_in.shape[0]
         for lane in range(lanes):
@@ -176,7 +177,7 @@ def _lane_parts(lanes):
             p[2, lane] = x[2]
         return p
 
-    @wp.func
+    @wp.func(module=module)
     def store_lanes(out: wp.array(dtype=Any), q: Any, block: wp.int32, block_step: wp.int32, lane_step: wp.int32):
         n = out.shape[0]
         if block < (n + lanes - 1) // lanes:
@@ -202,9 +203,10 @@ def _lane_kernel(lanes, chunks=1):
     load the last vertex and store nothing. ``zero`` is a zero 3 × lanes matrix that fixes the
     overload's precision.
     """
-    field_lanes, _, load_lanes, store_lanes = _lane_parts(lanes)
+    module = shape_module(__name__, "grab", lanes, chunks)
+    field_lanes, _, load_lanes, store_lanes = _lane_parts(lanes, module)
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def step(
         grabs_a: wp.array(dtype=Any),
         grabs_b: wp.array(dtype=Any),
@@ -237,7 +239,7 @@ def _lane_kernel(lanes, chunks=1):
             k4 = field_lanes(grabs_c, p + h * k3, tau_c)
             store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def evaluate(
         grabs: wp.array(dtype=Any),
         tau: Any,
@@ -270,17 +272,18 @@ def _mixed_kernel(lanes, chunks=1):
     """The RK4 step and displacement kernels of segments of lane-capable records: the grab lane
     kernels with the compact affine (``affine_lanes``), compound, classic, vector-field and sharp
     records (kernels/lanes.py) summed in each stage. A family with no record costs an empty loop."""
-    field_lanes, affine_lanes, load_lanes, store_lanes = _lane_parts(lanes)
-    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes)
+    module = shape_module(__name__, "mixed", lanes, chunks)
+    field_lanes, affine_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
+    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
 
-    @wp.func
+    @wp.func(module=module)
     def every(grabs: wp.array(dtype=Any), affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any),
               classics: wp.array(dtype=Any), fields: wp.array(dtype=Any), sharps: wp.array(dtype=Any), p: Any,
               tau: Any):
         u = field_lanes(grabs, p, tau) + affine_lanes(affines, p, tau) + compound_lanes(compounds, p, tau)
         return u + classic_lanes(classics, p, tau) + vector_field_lanes(fields, p, tau) + sharp_lanes(sharps, p, tau)
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def step(
         grabs_a: wp.array(dtype=Any),
         grabs_b: wp.array(dtype=Any),
@@ -328,7 +331,7 @@ def _mixed_kernel(lanes, chunks=1):
             k4 = every(grabs_c, affines_c, compounds_c, classics_c, fields_c, sharps_c, p + h * k3, tau_c)
             store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def evaluate(
         grabs: wp.array(dtype=Any),
         affines: wp.array(dtype=Any),

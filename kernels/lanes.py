@@ -186,10 +186,11 @@ def _field_blend(s2: Any, inner_w: Any, w: Any):
 CUSP_BILAPLACIAN_CUTOFF = {"float32": 8.0, "float64": 1000.0}
 
 
-def family_lanes(lanes):
-    """(classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes) for ``lanes`` vertices a block."""
+def family_lanes(lanes, module):
+    """(classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes) for ``lanes`` vertices a block,
+    in the Warp module ``module``."""
 
-    @wp.func
+    @wp.func(module=module)
     def classic_lanes(classics: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact classic records: w(|r|/R)·(Δ + L r), every falloff 0 for |r| ≥ R."""
         zero = type(tau)(0.0)
@@ -236,7 +237,7 @@ def family_lanes(lanes):
                 u[2, lane] = u[2, lane] + wk * (l2[3] + l2[0] * rx + l2[1] * ry + l2[2] * rz)
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def vector_field_lanes(fields: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact vector-field records. With s = |r|, t = (s − r_i)/(r_o − r_i) clamped to
         [0, 1], keep = 1 − B(t) = B(1 − t) and h = keep·B'(t)/((r_o − r_i)s), v = ∇p × ∇q expands to
@@ -290,7 +291,7 @@ def family_lanes(lanes):
                     u[2, lane] = u[2, lane] + q * v[2] + hd * rz
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def sharp_lanes(sharps: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact sharp-Kelvinlet records, u = A f + C (r·f) r (C = B, or B times the 1/|r|
         the cusps' B carries), in forms scaled by ε so that no power overflows float32:
@@ -386,7 +387,7 @@ def family_lanes(lanes):
                 u[2, lane] = u[2, lane] + a * f[2] + b * rz
         return u
 
-    @wp.func
+    @wp.func(module=module)
     def compound_lanes(compounds: wp.array(dtype=Any), p: Any, tau: Any):
         """Σ of compact bi-/tri-scale records in the divided-difference form of
         ``kelvinlet.compound_grab_dd``/``compound_affine_dd`` (no cancellation in either precision),

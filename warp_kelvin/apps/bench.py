@@ -504,12 +504,13 @@ def table_header() -> list[str]:
 
 def _family_rows(*, quick: bool, backends: Sequence[str] | None, repeats: int,
                  out: Callable[[str], object]) -> list[dict[str, Any]]:
-    n, b = bench_families.FAMILY_SIZE["quick" if quick else "full"]
+    size = "quick" if quick else "full"
     rounds = 2 if quick else 3
     rows: list[dict[str, Any]] = []
     for backend in bench_families.BACKENDS:
         if backends and backend not in backends:
             continue
+        n, b = (bench_families.CUDA_FAMILY_SIZE if backend == "warp-cuda" else bench_families.FAMILY_SIZE)[size]
         # NumPy: one step per family and round (seconds each at the full size)
         reps = 1 if backend == "numpy" else repeats
         for r in bench_families.run_family(backend, n, b, rounds=rounds, repeats=reps):

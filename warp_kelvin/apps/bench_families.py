@@ -63,6 +63,9 @@ FAMILIES: dict[str, tuple[dict[str, Any], int]] = {
 }
 
 FAMILY_SIZE = {"full": (200_000, 16), "quick": (2_000, 2)}
+# on CUDA (the issue's GPU size): 1M vertices × 16 brushes, timed over frames as a simulation runs
+CUDA_FAMILY_SIZE = {"full": (1_000_000, 16), "quick": (20_000, 4)}
+CUDA_FRAMES, CUDA_STEPS = 4, 10
 MIXED_VERTICES = {"full": 1_000_000, "quick": 20_000}
 # long shot: backend -> (vertices, impulses, frames); fewer vertices on the CPU, where an advected
 # step over 500 impulses takes tens of seconds
@@ -106,24 +109,43 @@ def family_brushes(name: str, count: int, seed: int = 1) -> list[Any]:
 
 
 def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
-             t: float = STEP_TIME) -> tuple[Callable[[], None], Callable[[], np.ndarray], Callable[[], None]]:
-    """(run one RK4 step, read its result as (N, 3) float64, close) on one backend."""
+             t: float = STEP_TIME) -> tuple[Callable[[], None], Callable[[], np.ndarray], Callable[[], None], int]:
+    """(run, read one RK4 step from x as (N, 3) float64, close, RK4 steps per run) on one backend.
+
+    ``run`` takes one step, except on CUDA: there it advances CUDA_FRAMES frames of CUDA_STEPS
+    steps, launched back to back, each frame replayed as one CUDA graph (as a simulation runs, so
+    that the host's per-launch work overlaps the GPU's rather than being timed as if it were)."""
     if backend == "numpy":
         result: dict[str, np.ndarray] = {}
 
         def run_numpy() -> None:
             result["x"] = bench_numpy.rk4_step(brushes, MATERIAL, x, t, H)
 
-        return run_numpy, lambda: result["x"], lambda: None
+        def read_numpy() -> np.ndarray:
+            if "x" not in result:
+                run_numpy()
+            return result["x"]
+
+        return run_numpy, read_numpy, lambda: None, 1
     sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision,
                     device=_device_of(backend), threads=_threads(backend))
     a, b = sim.state(x), sim.state(x)
+    cuda = backend == "warp-cuda"
 
     def run() -> None:
-        sim.step(a, b, t, H)
+        if cuda:
+            for _ in range(CUDA_FRAMES):
+                sim.advance(a, b, t, t + CUDA_STEPS * H, steps=CUDA_STEPS)
+        else:
+            sim.step(a, b, t, H)
         wp.synchronize_device(sim.device)
 
-    return run, lambda: b.numpy().reshape(-1, 3).astype(np.float64), sim.close
+    def read() -> np.ndarray:
+        fresh, out = sim.state(x), sim.state(x)
+        sim.step(fresh, out, t, H)
+        return out.numpy().reshape(-1, 3).astype(np.float64)
+
+    return run, read, sim.close, CUDA_FRAMES * CUDA_STEPS if cuda else 1
 
 
 def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
@@ -149,7 +171,7 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
         return []
     x = family_points(n)
     steps = {name: _stepper(backend, family_brushes(name, b), x, precision=precision) for name in families}
-    for run, _, _ in steps.values():
+    for run, _, _, _ in steps.values():
         run()
     rates: dict[str, list[float]] = {name: [] for name in families}
     cpu_rates: dict[str, list[float]] = {name: [] for name in families}
@@ -158,17 +180,18 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
         times: dict[str, list[float]] = {name: [] for name in families}
         cpu: dict[str, list[float]] = {name: [] for name in families}
         for _ in range(repeats):
-            for name, (run, _, _) in steps.items():
+            for name, (run, _, _, _) in steps.items():
                 t0, c0 = time.perf_counter(), time.process_time()
                 run()
                 times[name].append(time.perf_counter() - t0)
                 cpu[name].append(time.process_time() - c0)
         for name in families:
-            evaluations = 4.0 * n * b * FAMILIES[name][1]
-            medians[name].append(statistics.median(times[name]))
+            per_run = steps[name][3]
+            evaluations = 4.0 * n * b * FAMILIES[name][1]  # per RK4 step
+            medians[name].append(statistics.median(times[name]) / per_run)
             rates[name].append(evaluations / medians[name][-1])
-            cpu_rates[name].append(evaluations / statistics.median(cpu[name]))
-    for _, _, close in steps.values():
+            cpu_rates[name].append(evaluations * per_run / statistics.median(cpu[name]))
+    for _, _, close, _ in steps.values():
         close()
     rows = []
     grab = rates.get("grab")
@@ -240,7 +263,7 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
     for backend in backends:
         if not available(backend):
             continue
-        run, read, close = _stepper(backend, brushes, x, precision=precision)
+        run, read, close, per_run = _stepper(backend, brushes, x, precision=precision)
         run()
         times = []
         for _ in range(repeats):
@@ -249,10 +272,11 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
             times.append(time.perf_counter() - t0)
         out = read()
         close()
-        median = statistics.median(times)
+        median = statistics.median(times) / per_run
         row = _row_base("mixed", backend, precision)
         row.update(vertices=n, brushes=len(brushes), mix=mix_summary(tables), evaluations_per_vertex=evaluations,
-                   median_s=median, min_s=min(times), max_s=max(times), evals_per_s=4.0 * n * evaluations / median)
+                   median_s=median, min_s=min(times) / per_run, max_s=max(times) / per_run,
+                   evals_per_s=4.0 * n * evaluations / median)
         if backend == "numpy":
             reference = out
         elif reference is not None:
