@@ -212,6 +212,8 @@ def main() -> None:
         "device": str(wp.get_device(device)), "normals": scene.meshes[0].has_normals, "velocities": args.velocities,
         "repeats": args.repeats, "median_s": medians, "all_s": times, "output_bytes": sizes,
         "serial_over_process": medians["serial"] / medians["process"],
+        "serial_over_pxr": medians["serial"] / medians["pxr"],
+        "process_over_pxr": medians["process"] / medians["pxr"],
         "ideal_s": max(medians["simulate"], medians["child_writer"]),
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version(),

@@ -13,7 +13,6 @@ import argparse
 import importlib
 import os
 import pkgutil
-import re
 import sys
 import time
 
@@ -21,24 +20,18 @@ import time
 def cuda_modules(wp):
     """Names (after ``warp_kelvin.kernels.``) of the Warp modules with kernels a CUDA run builds."""
     import warp_kelvin.kernels as package
+    from warp_kelvin.kernels.modules import device_modules
 
     for info in pkgutil.iter_modules(package.__path__):
         importlib.import_module(f"{package.__name__}.{info.name}")
-    from warp._src.context import user_modules
+    cuda = wp.get_device("cuda:0") if wp.is_cuda_available() else _NoCuda()
+    return [m.name[len(package.__name__) + 1:] for m in device_modules(cuda)]
 
-    names = []
-    for full, module in sorted(user_modules.items()):
-        if not full.startswith(package.__name__ + ".") or not module.kernels:
-            continue
-        name = full[len(package.__name__) + 1:]
-        shape = re.fullmatch(r"(\w+?)_[a-z0-9]+_(\d+)x(\d+)", name)
-        if shape:
-            owner = importlib.import_module(f"{package.__name__}.{shape[1]}")
-            cuda = (getattr(owner, "CUDA_LANES", 1), getattr(owner, "CUDA_CHUNKS", 1))
-            if (int(shape[2]), int(shape[3])) != cuda:
-                continue
-        names.append(name)
-    return names
+
+class _NoCuda:
+    """Stands for a CUDA device where none is present (NVRTC needs none)."""
+
+    is_cuda = True
 
 
 def main(argv=None):

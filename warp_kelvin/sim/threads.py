@@ -3,8 +3,15 @@
 Warp releases the GIL during CPU launches and every vertex is independent, so slices launched
 from threads run in parallel and give bitwise the result of one launch. Slice edges fall on
 multiples of the CPU lane kernels' block (16 vertices): every vertex keeps its SIMD lane.
+
+The vertices are cut into SLICES_PER_THREAD slices a thread, and each thread takes the next
+slice not yet taken until none is left: on a shared machine, where one core can run at half the
+speed of the other for a while, two fixed halves finish when the slower half does (two threads
+then ran 1.1–1.5× as fast as one in some of ten runs), while the faster thread takes more of the
+small slices.
 """
 
+import itertools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -12,10 +19,12 @@ import numpy as np
 import warp as wp
 
 from warp_kelvin.kernels.grab import CPU_LANES
+from warp_kelvin.kernels.modules import device_modules
 
 # Fewer vertices than this per thread are not split: at 20k vertices × 4 grabs a step takes about
 # 0.3 ms and two threads ran it 0.69–0.97× as fast as one (measured on 2 cores); at 100k, 1.3–1.4×.
 MIN_SLICE_VERTICES = 32_768
+SLICES_PER_THREAD = 4
 
 
 class SliceRunner:
@@ -33,7 +42,8 @@ class SliceRunner:
         self.device = device
         self._pool: ThreadPoolExecutor | None = None
         if self.threads > 1 and not device.is_cuda:
-            wp.load_module("warp_kelvin.kernels", device=device, recursive=True)  # before any thread
+            for module in device_modules(device):  # built before any thread launches
+                wp.load_module(module, device=device)
 
     def __call__(self, launch: Callable[[slice], object]) -> None:
         n = self.vertex_count
@@ -43,11 +53,20 @@ class SliceRunner:
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=self.threads - 1, thread_name_prefix="warp-kelvin")
-        edges = np.linspace(0, n // CPU_LANES, threads + 1).astype(int) * CPU_LANES
+        pieces = max(threads, min(threads * SLICES_PER_THREAD, 2 * n // MIN_SLICE_VERTICES))
+        edges = np.linspace(0, n // CPU_LANES, pieces + 1).astype(int) * CPU_LANES
         edges[-1] = n
         slices = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
-        futures = [self._pool.submit(launch, sl) for sl in slices[1:]]
-        launch(slices[0])  # the calling thread takes the first slice itself: one hand-off fewer
+        taken = itertools.count()  # next() on a count is atomic under the GIL
+
+        def work() -> None:
+            for k in iter(lambda: next(taken), None):
+                if k >= len(slices):
+                    return
+                launch(slices[k])
+
+        futures = [self._pool.submit(work) for _ in range(threads - 1)]
+        work()  # the calling thread takes slices too: one hand-off fewer
         for f in futures:
             f.result()
 
