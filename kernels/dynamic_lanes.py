@@ -155,6 +155,97 @@ C_BETA = wp.constant(2)
 C_ALPHA = wp.constant(2 + WAVE)
 ROW = 2 + 2 * WAVE
 
+# The series of one wave at 16 lanes (series_lanes' operations, in its order): Horner in y = s/S²
+# over the coefficient row (read through a pointer: Warp's indexing wraps negative indices and
+# multiplies by the strides at every term), V leading by one term and V'' trailing V' by one.
+_SERIES_16 = """
+    typedef T lanes_t __attribute__((vector_size(8 * sizeof(T))));
+    const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int step = coeffs.strides[2];
+#define A(i) ((T)(*(const double*)(row + (size_t)(base + (i)) * step)))
+    const int n = LANE_TERMS_;
+    wp::mat_t<3, 16, T> V;
+#if defined(__CUDA_ARCH__)
+    const T inv_S2 = A(W_INV_S2_);
+    for (int lane = 0; lane < 16; ++lane) {
+        const T y = s.c[lane] * inv_S2;
+        T v0 = A(W_V0_ + n - 1) * y + A(W_V0_ + n - 2);
+        T v1 = A(W_V1_ + n - 2);
+        T v2 = second ? A(W_V2_ + n - 3) : T(0);
+        for (int m = 0; m < n - 3; ++m) {
+            v0 = v0 * y + A(W_V0_ + n - 3 - m);
+            v1 = v1 * y + A(W_V1_ + n - 3 - m);
+            if (second) v2 = v2 * y + A(W_V2_ + n - 4 - m);
+        }
+        v0 = v0 * y + A(W_V0_);
+        v1 = v1 * y + A(W_V1_);
+        V.data[0][lane] = v0; V.data[1][lane] = v1; V.data[2][lane] = v2;
+    }
+#else
+    const T inv_S2 = A(W_INV_S2_);
+    lanes_t y[2], v0[2], v1[2], v2[2];
+    for (int h = 0; h < 2; ++h) {
+        __builtin_memcpy(&y[h], &s.c[8 * h], sizeof(lanes_t));
+        y[h] = y[h] * inv_S2;
+        v0[h] = y[h] * A(W_V0_ + n - 1) + A(W_V0_ + n - 2);
+        v1[h] = (lanes_t){} + A(W_V1_ + n - 2);
+        v2[h] = (lanes_t){};
+    }
+    if (second) {
+        for (int h = 0; h < 2; ++h)
+            v2[h] = v2[h] + A(W_V2_ + n - 3);
+        for (int m = 0; m < n - 3; ++m) {
+            const T a0 = A(W_V0_ + n - 3 - m), a1 = A(W_V1_ + n - 3 - m), a2 = A(W_V2_ + n - 4 - m);
+            for (int h = 0; h < 2; ++h) {
+                v0[h] = v0[h] * y[h] + a0;
+                v1[h] = v1[h] * y[h] + a1;
+                v2[h] = v2[h] * y[h] + a2;
+            }
+        }
+        const T a0 = A(W_V0_), a1 = A(W_V1_);
+        for (int h = 0; h < 2; ++h) {
+            v0[h] = v0[h] * y[h] + a0;
+            v1[h] = v1[h] * y[h] + a1;
+        }
+    } else {
+        for (int m = 0; m < n - 2; ++m) {
+            const T a0 = A(W_V0_ + n - 3 - m), a1 = A(W_V1_ + n - 3 - m);
+            for (int h = 0; h < 2; ++h) {
+                v0[h] = v0[h] * y[h] + a0;
+                v1[h] = v1[h] * y[h] + a1;
+            }
+        }
+    }
+    for (int h = 0; h < 2; ++h) {
+        __builtin_memcpy(&V.data[0][8 * h], &v0[h], sizeof(lanes_t));
+        __builtin_memcpy(&V.data[1][8 * h], &v1[h], sizeof(lanes_t));
+        __builtin_memcpy(&V.data[2][8 * h], &v2[h], sizeof(lanes_t));
+    }
+#endif
+#undef A
+    return V;
+"""
+
+
+def _series_snippet(scalar):
+    return ("    typedef " + scalar + " T;\n" + _SERIES_16
+            .replace("LANE_TERMS_", str(TERMS)).replace("W_INV_S2_", "2").replace("W_V0_", "5")
+            .replace("W_V1_", str(5 + TERMS)).replace("W_V2_", str(5 + 2 * TERMS - 1)))
+
+
+
+
+@wp.func_native(_series_snippet("float"))
+def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+              s: wp.types.vector(length=16, dtype=wp.float32), second: wp.int32
+              ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
+@wp.func_native(_series_snippet("double"))
+def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,  # noqa: F811
+              s: wp.types.vector(length=16, dtype=wp.float64), second: wp.int32
+              ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float64): ...
+
 
 @wp.func
 def _add_term(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, k: wp.int32,
@@ -341,16 +432,17 @@ def _lane_parts(lanes, module):
                 D2 = k15 * (g + wp.cw_mul(r, wp.cw_mul(Ap - seven * Rp2, wp.cw_mul(ip7, ip2))
                                           + wp.cw_mul(Am - seven * Rm2, wp.cw_mul(im7, im2))))
         else:
-            ie = rsqrt_v(sl + e2v)
-            ie3 = wp.cw_mul(ie, wp.cw_mul(ie, ie))
-            D0 = (two * wp.cw_mul(wp.cw_mul(r, sl), ie)
-                  - wp.cw_mul(wp.cw_mul(Rp, Rm), wp.cw_mul(Rp, ip) + wp.cw_mul(Rm, im)) + (c * e2) * (ip - im))
-            G = (wp.cw_mul(wp.cw_mul(Rp, two * Rp2 + three * e2v), ip3)
-                 + wp.cw_mul(wp.cw_mul(Rm, two * Rm2 + three * e2v), im3)
-                 - two * wp.cw_mul(wp.cw_mul(r, two * sl + three * e2v), ie3))
+            # The wave part only: the push's exact 2/r_e part, common to both waves and to the
+            # series, is added once per record by record_lanes. With A± = R±² + ε² and i± = A±^(-1/2),
+            # R±(2R±² + 3ε²)i±³ = 2R± i± + ε² R± i±³.
+            Xp = wp.cw_mul(Rp, ip)
+            Xm = wp.cw_mul(Rm, im)
+            X = Xp + Xm
+            D0 = (c * e2) * (ip - im) - wp.cw_mul(wp.cw_mul(Rp, Rm), X)
+            G = two * X + e2 * (wp.cw_mul(Xp, ip2) + wp.cw_mul(Xm, im2))
             D1 = -wp.cw_mul(r, G)
             if second != 0:
-                D2 = -G - (three * e4) * wp.cw_mul(r, ip5 + im5 - two * wp.cw_mul(ie3, wp.cw_mul(ie, ie)))
+                D2 = -G - (three * e4) * wp.cw_mul(r, ip5 + im5)
         ir2 = wp.cw_mul(ir, ir)
         ir3 = wp.cw_mul(ir, ir2)
         v0 = k * wp.cw_mul(D0, ir3)
@@ -407,17 +499,14 @@ def _lane_parts(lanes, module):
                 for lane in range(lanes):
                     V[0, lane] = V[0, lane] * y[0, lane] + a0
                     V[1, lane] = V[1, lane] * y[0, lane] + a1
-        if response == RESPONSE_PUSH:
-            # The push's 2/r_e part is exact (its own series would only converge for r < ε).
-            k2 = type(zero)(coeffs[stage, j, base + W_K2])
-            eps2 = type(zero)(eps * eps)
-            for lane in range(lanes):
-                ie = rsqrt_lane(s[0, lane] + eps2)
-                ie3 = ie * ie * ie
-                V[0, lane] = V[0, lane] + type(zero)(2.0) * k2 * ie
-                V[1, lane] = V[1, lane] - k2 * ie3
-                V[2, lane] = V[2, lane] + type(zero)(1.5) * k2 * ie3 * ie * ie
         return V
+
+    @wp.func(module=module)
+    def series_native(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
+                      eps: wp.float64, response: wp.int32, second: wp.int32):
+        return series_16(coeffs, stage, j, base, s[0], second)
+
+    series_v = series_native if lanes == 16 else series_lanes
 
     @wp.func(module=module)
     def wave_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
@@ -431,7 +520,7 @@ def _lane_parts(lanes, module):
             inside = inside + wp.where(s[0, lane] < threshold, 1, 0)
         V = s * zero
         if inside > 0:
-            V = series_lanes(coeffs, stage, j, base, s, eps, response, second)
+            V = series_v(coeffs, stage, j, base, s, eps, response, second)
         if inside < lanes:
             e2 = type(zero)(eps * eps)
             floor = type(zero)(coeffs[stage, j, C_BETA + W_SWITCH])  # where record_lanes clamped 1/r and r
@@ -474,10 +563,34 @@ def _lane_parts(lanes, module):
             s[2, lane] = clamped[lane] * ir[lane]
         eps = rows[j, S_EPS]
         response = wp.int32(rows[j, S_RESPONSE])
+        pressure = rows[j, S_PRESSURE] != wp.float64(0.0)
         Vb = wave_lanes(coeffs, stage, j, C_BETA, s, eps, response, second)
         Va = p * zero
-        if rows[j, S_PRESSURE] != wp.float64(0.0):
+        if pressure:
             Va = wave_lanes(coeffs, stage, j, C_ALPHA, s, eps, response, second)
+        if response == RESPONSE_PUSH:
+            # The push's exact 2/r_e part (V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, r_e² = r² + ε²),
+            # k₂ of each wave times the same terms, in the series as in the direct forms.
+            eps2 = type(zero)(eps * eps)
+            ie = s[0] * zero
+            for lane in range(lanes):
+                ie[lane] = s[0, lane] + eps2
+            ie = rsqrt_v(ie)
+            kb = type(zero)(coeffs[stage, j, C_BETA + W_K2])
+            ka = zero
+            if pressure:
+                ka = type(zero)(coeffs[stage, j, C_ALPHA + W_K2])
+            for lane in range(lanes):
+                e0 = type(zero)(2.0) * ie[lane]
+                ie2 = ie[lane] * ie[lane]
+                e1 = -ie2 * ie[lane]
+                e2 = type(zero)(-1.5) * ie2 * e1
+                Vb[0, lane] = Vb[0, lane] + kb * e0
+                Vb[1, lane] = Vb[1, lane] + kb * e1
+                Vb[2, lane] = Vb[2, lane] + kb * e2
+                Va[0, lane] = Va[0, lane] + ka * e0
+                Va[1, lane] = Va[1, lane] + ka * e1
+                Va[2, lane] = Va[2, lane] + ka * e2
         two = type(zero)(2.0)
         if second == 0:
             fx = type(zero)(rows[j, S_LOAD + 0])
