@@ -247,6 +247,237 @@ def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float64): ...
 
 
+# One compact record's field at a block of 16 float32 lanes (record_lanes' operations, in its
+# order), written on explicit vectors of 8 lanes on the CPU: Warp's lane loops, vectorized by LLVM,
+# gathered scalars into vectors and spilled (a quarter of the time in stack moves and shuffles).
+# A vector of 8 lanes takes the series only where one of its lanes needs it, and the direct forms
+# only where one is outside. CUDA (a 16-lane kernel made on request) runs the same code a lane at a time.
+_RECORD_16 = """
+#if defined(__CUDA_ARCH__)
+    typedef float V;
+    typedef int M;
+    const int W = 1;
+    auto rs = [](V x) -> V { return rsqrtf(x); };
+    auto bits = [](M m) -> int { return m ? 1 : 0; };
+    auto sel = [](M m, V a, V b) -> V { return m ? a : b; };
+    auto load = [](const float* a) -> V { return *a; };
+    auto store = [](float* a, V v) { *a = v; };
+#elif defined(__AVX512DQ__)
+    typedef float V __attribute__((vector_size(64)));
+    typedef int M __attribute__((vector_size(64)));
+    const int W = 16;
+    auto rs = [](V x) -> V {
+        const V e = __builtin_ia32_rsqrt14ps512_mask(x, (V){}, (unsigned short)0xffff);
+        return e * (1.5f - (0.5f * x) * (e * e));
+    };
+    auto bits = [](M m) -> int { return (int)__builtin_ia32_cvtd2mask512(m); };
+#else
+    typedef float V __attribute__((vector_size(32)));
+    typedef int M __attribute__((vector_size(32)));
+    const int W = 8;
+    auto rs = [](V x) -> V {
+        V y;
+        for (int i = 0; i < 8; ++i) {
+            union { float f; unsigned int i; } v;
+            v.f = x[i];
+            v.i = 0x5f375a86u - (v.i >> 1);
+            float e = v.f;
+            const float h = 0.5f * x[i];
+            e = e * (1.5f - h * e * e);
+            e = e * (1.5f - h * e * e);
+            y[i] = e * (1.5f - h * e * e);
+        }
+        return y;
+    };
+    auto bits = [](M m) -> int {
+#if defined(__AVX__)
+        return __builtin_ia32_movmskps256((V)m);
+#else
+        int b = 0;
+        for (int i = 0; i < 8; ++i)
+            b |= (m[i] != 0) << i;
+        return b;
+#endif
+    };
+#endif
+#if !defined(__CUDA_ARCH__)
+    auto sel = [](M m, V a, V b) -> V { return (V)((m & (M)a) | (~m & (M)b)); };
+    auto load = [](const float* a) -> V { V v; __builtin_memcpy(&v, a, sizeof(v)); return v; };
+    auto store = [](float* a, V v) { __builtin_memcpy(a, &v, sizeof(v)); };
+#endif
+    const int full = (1 << W) - 1;
+    const char* row = (const char*)rows.data + j * rows.strides[0];
+    const int row_step = rows.strides[1];
+    const char* crow = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int c_step = coeffs.strides[2];
+#define S_(i) (*(const double*)(row + (size_t)(i) * row_step))
+#define C_(i) (*(const double*)(crow + (size_t)(i) * c_step))
+    const float cx = (float)S_(S_CENTER_), cy = (float)S_(S_CENTER_ + 1), cz = (float)S_(S_CENTER_ + 2);
+    const double eps = S_(S_EPS_);
+    const int response = (int)S_(S_RESPONSE_);
+    const bool pressure = S_(S_PRESSURE_) != 0.0;
+    const float floor_ = (float)C_(C_BETA_ + W_SWITCH_);
+    const float e2 = (float)(eps * eps);
+    const float e4 = e2 * e2;
+    const int n = LANE_TERMS_;
+    wp::mat_t<3, 16, float> u;
+
+    // (V, V', V'') of the wave at base: the series where s < (switch S)², the direct forms elsewhere
+    auto wave = [&](int base, V s, V cl, V r, V ir, V& v0, V& v1, V& v2) {
+#define A_(i) ((float)C_(base + (i)))
+        const M in = s < (float)C_(base + W_SWITCH_);
+        const int inside = bits(in);
+        v0 = v1 = v2 = s * 0.0f;
+        if (inside != 0) {
+            const V y = s * A_(W_INV_S2_);
+            v0 = y * A_(W_V0_ + n - 1) + A_(W_V0_ + n - 2);
+            v1 = v1 + A_(W_V1_ + n - 2);
+            if (second != 0) {
+                v2 = v2 + A_(W_V2_ + n - 3);
+                for (int m = 0; m < n - 3; ++m) {
+                    v0 = v0 * y + A_(W_V0_ + n - 3 - m);
+                    v1 = v1 * y + A_(W_V1_ + n - 3 - m);
+                    v2 = v2 * y + A_(W_V2_ + n - 4 - m);
+                }
+                v0 = v0 * y + A_(W_V0_);
+                v1 = v1 * y + A_(W_V1_);
+            } else {
+                for (int m = 0; m < n - 2; ++m) {
+                    v0 = v0 * y + A_(W_V0_ + n - 3 - m);
+                    v1 = v1 * y + A_(W_V1_ + n - 3 - m);
+                }
+            }
+        }
+        if (inside != full) {
+            const float c = A_(W_C_);
+            const float k = A_(W_K_);
+            const V Rp = r + c, Rm = r - c;
+            const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
+            const V Ap = Rp2 + e2, Am = Rm2 + e2;
+            const V ip = rs(Ap), im = rs(Am);
+            const V ip2 = ip * ip, im2 = im * im;
+            const V ip3 = ip * ip2, im3 = im * im2;
+            const V ip5 = ip3 * ip2, im5 = im3 * im2;
+            V D0, D1, D2 = s * 0.0f;
+            if (response == RESPONSE_PULSE_) {
+                // W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
+                const V Wp = (2.0f * Rp2 + e2 - 3.0f * (r * Rp)) * ip + (r * (Rp * Rp2)) * ip3;
+                const V Wm = (2.0f * Rm2 + e2 - 3.0f * (r * Rm)) * im + (r * (Rm * Rm2)) * im3;
+                D0 = Wp - Wm;
+                const float q3 = -3.0f * e4;
+                D1 = q3 * (r * (ip5 - im5));
+                if (second != 0)
+                    D2 = q3 * ((ip5 - 5.0f * ((r * Rp) * (ip5 * ip2))) - (im5 - 5.0f * ((r * Rm) * (im5 * im2))));
+            } else if (response == RESPONSE_PULSE_RATE_) {
+                const V ip7 = ip5 * ip2, im7 = im5 * im2;
+                const float q = 3.0f * e4 * c;
+                D0 = (Rp * Rp2) * (2.0f * Rp2 + 5.0f * e2) + q;
+                D0 = D0 * ip5 + ((Rm * Rm2) * (2.0f * Rm2 + 5.0f * e2) - q) * im5;
+                const V g = Rp * ip7 + Rm * im7;
+                const float k15 = 15.0f * e4;
+                D1 = k15 * (r * g);
+                if (second != 0)
+                    D2 = k15 * (g + r * ((Ap - 7.0f * Rp2) * (ip7 * ip2) + (Am - 7.0f * Rm2) * (im7 * im2)));
+            } else {
+                // the push's wave part (its exact 2/r_e part is added per record, below)
+                const V Xp = Rp * ip, Xm = Rm * im;
+                const V X = Xp + Xm;
+                D0 = (c * e2) * (ip - im) - (Rp * Rm) * X;
+                const V G = 2.0f * X + e2 * (Xp * ip2 + Xm * im2);
+                D1 = -(r * G);
+                if (second != 0)
+                    D2 = -G - (3.0f * e4) * (r * (ip5 + im5));
+            }
+            const V ir2 = ir * ir, ir3 = ir * ir2;
+            const V d0 = k * (D0 * ir3);
+            const V d1 = (0.5f * k) * ((D1 - 3.0f * (D0 * ir)) * (ir2 * ir2));
+            v0 = sel(in, v0, d0);
+            v1 = sel(in, v1, d1);
+            if (second != 0) {
+                const V d2 = (0.25f * k) * ((D2 - 7.0f * (D1 * ir) + 15.0f * (D0 * ir2)) * (ir3 * ir2));
+                v2 = sel(in, v2, d2);
+            }
+        }
+#undef A_
+    };
+
+    for (int h = 0; h < 16; h += W) {
+        const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
+        const V s = rx * rx + ry * ry + rz * rz;
+        const V cl = sel(s > floor_, s, s * 0.0f + floor_);
+        const V ir = rs(cl);
+        const V r = cl * ir;
+        V b0, b1, b2, a0 = s * 0.0f, a1 = a0, a2 = a0;
+        wave(C_BETA_, s, cl, r, ir, b0, b1, b2);
+        if (pressure)
+            wave(C_ALPHA_, s, cl, r, ir, a0, a1, a2);
+        if (response == RESPONSE_PUSH_) {
+            // the exact 2/r_e part: V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, k₂ of each wave
+            const V ie = rs(s + e2);
+            const float kb = (float)C_(C_BETA_ + W_K2_);
+            const float ka = pressure ? (float)C_(C_ALPHA_ + W_K2_) : 0.0f;
+            const V t0 = 2.0f * ie;
+            const V ie2 = ie * ie;
+            const V t1 = -ie2 * ie;
+            const V t2 = -1.5f * ie2 * t1;
+            b0 = b0 + kb * t0; b1 = b1 + kb * t1; b2 = b2 + kb * t2;
+            a0 = a0 + ka * t0; a1 = a1 + ka * t1; a2 = a2 + ka * t2;
+        }
+        V ux, uy, uz;
+        if (second == 0) {
+            const float fx = (float)S_(S_LOAD_), fy = (float)S_(S_LOAD_ + 1), fz = (float)S_(S_LOAD_ + 2);
+            const V A = a0 + 2.0f * (b0 + s * b1);
+            const V B = 2.0f * (a1 - b1) * (rx * fx + ry * fy + rz * fz);
+            ux = A * fx + B * rx;
+            uy = A * fy + B * ry;
+            uz = A * fz + B * rz;
+        } else {
+            const float f00 = (float)S_(S_LOAD_), f01 = (float)S_(S_LOAD_ + 1), f02 = (float)S_(S_LOAD_ + 2);
+            const float f10 = (float)S_(S_LOAD_ + 3), f11 = (float)S_(S_LOAD_ + 4), f12 = (float)S_(S_LOAD_ + 5);
+            const float f20 = (float)S_(S_LOAD_ + 6), f21 = (float)S_(S_LOAD_ + 7), f22 = (float)S_(S_LOAD_ + 8);
+            const float trace = (float)S_(S_TRACE_);
+            const V frx = f00 * rx + f01 * ry + f02 * rz;
+            const V fry = f10 * rx + f11 * ry + f12 * rz;
+            const V frz = f20 * rx + f21 * ry + f22 * rz;
+            const V ftx = f00 * rx + f10 * ry + f20 * rz + trace * rx;
+            const V fty = f01 * rx + f11 * ry + f21 * rz + trace * ry;
+            const V ftz = f02 * rx + f12 * ry + f22 * rz + trace * rz;
+            // ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r)
+            const V B = 2.0f * (a1 - b1);
+            const V Ar = 2.0f * a1 + 8.0f * b1 + 4.0f * s * b2;
+            const V Br = 4.0f * (a2 - b2) * (rx * frx + ry * fry + rz * frz);
+            ux = Ar * frx + Br * rx + B * ftx;
+            uy = Ar * fry + Br * ry + B * fty;
+            uz = Ar * frz + Br * rz + B * ftz;
+        }
+        store(&u.data[0][h], ux);
+        store(&u.data[1][h], uy);
+        store(&u.data[2][h], uz);
+    }
+#undef S_
+#undef C_
+    return u;
+"""
+
+
+def _record_snippet():
+    names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
+             "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
+             "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
+             "W_V2_": W_V2, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
+             "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
+    out = _RECORD_16
+    for key in sorted(names, key=len, reverse=True):
+        out = out.replace(key, str(int(names[key])))
+    return out
+
+
+@wp.func_native(_record_snippet())
+def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+              j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)
+              ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
 @wp.func
 def _add_term(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, k: wp.int32,
               term: wp.float64):
@@ -636,6 +867,20 @@ def _lane_parts(lanes, module):
                 u[2, lane] = Ar * frz + Br * rz + B * ftz
         return u
 
+    if lanes == 16:
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                         j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)):
+            return record_16(rows, coeffs, stage, j, second, p)
+
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
+                         stage: wp.int32, j: wp.int32, second: wp.int32,
+                         p: wp.types.matrix(shape=(3, 16), dtype=wp.float64)):
+            return record_lanes(rows, coeffs, stage, j, second, p)
+    else:
+        record_block = record_lanes
+
     @wp.func(module=module)
     def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
                       second: wp.int32, p: Any, zero64: Any, tau: Any):
@@ -656,7 +901,7 @@ def _lane_parts(lanes, module):
                         u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
                         u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
                 else:
-                    u = u + record_lanes(rows, coeffs, stage, j, second, p)
+                    u = u + record_block(rows, coeffs, stage, j, second, p)
         return u
 
     @wp.func(module=module)
