@@ -150,7 +150,10 @@ W_K2 = wp.constant(4)
 W_V0 = wp.constant(5)
 W_V1 = wp.constant(5 + TERMS)
 W_V2 = wp.constant(5 + 2 * TERMS - 1)
-WAVE = 5 + 3 * TERMS - 3
+# then the same 3·LANE_TERMS − 3 coefficients as float32, two to a slot, from W_F32 (read by the
+# float32 lanes of record_16 without a conversion each)
+W_F32 = wp.constant(5 + 3 * TERMS - 3)
+WAVE = 5 + 3 * TERMS - 3 + (3 * TERMS - 2) // 2
 C_BETA = wp.constant(2)
 C_ALPHA = wp.constant(2 + WAVE)
 ROW = 2 + 2 * WAVE
@@ -328,25 +331,34 @@ _RECORD_16 = """
         const M in = s < (float)C_(base + W_SWITCH_);
         const int inside = bits(in);
         v0 = v1 = v2 = s * 0.0f;
-        if (inside != 0) {
+        // Horner over the coefficients read by F(index in the row)
+        auto horner = [&](auto F) {
             const V y = s * A_(W_INV_S2_);
-            v0 = y * A_(W_V0_ + n - 1) + A_(W_V0_ + n - 2);
-            v1 = v1 + A_(W_V1_ + n - 2);
+            v0 = y * F(W_V0_ + n - 1) + F(W_V0_ + n - 2);
+            v1 = v1 + F(W_V1_ + n - 2);
             if (second != 0) {
-                v2 = v2 + A_(W_V2_ + n - 3);
+                v2 = v2 + F(W_V2_ + n - 3);
                 for (int m = 0; m < n - 3; ++m) {
-                    v0 = v0 * y + A_(W_V0_ + n - 3 - m);
-                    v1 = v1 * y + A_(W_V1_ + n - 3 - m);
-                    v2 = v2 * y + A_(W_V2_ + n - 4 - m);
+                    v0 = v0 * y + F(W_V0_ + n - 3 - m);
+                    v1 = v1 * y + F(W_V1_ + n - 3 - m);
+                    v2 = v2 * y + F(W_V2_ + n - 4 - m);
                 }
-                v0 = v0 * y + A_(W_V0_);
-                v1 = v1 * y + A_(W_V1_);
+                v0 = v0 * y + F(W_V0_);
+                v1 = v1 * y + F(W_V1_);
             } else {
                 for (int m = 0; m < n - 2; ++m) {
-                    v0 = v0 * y + A_(W_V0_ + n - 3 - m);
-                    v1 = v1 * y + A_(W_V1_ + n - 3 - m);
+                    v0 = v0 * y + F(W_V0_ + n - 3 - m);
+                    v1 = v1 * y + F(W_V1_ + n - 3 - m);
                 }
             }
+        };
+        if (inside != 0) {
+            // the float32 copy of the coefficients where the rows are contiguous
+            const float* cf = (const float*)(crow + (size_t)(base + W_F32_) * c_step) - W_V0_;
+            if (c_step == sizeof(double))
+                horner([&](int i) -> float { return cf[i]; });
+            else
+                horner([&](int i) -> float { return A_(i); });
         }
         if (inside != full) {
             const float c = A_(W_C_);
@@ -464,7 +476,7 @@ def _record_snippet():
     names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
              "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
              "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
-             "W_V2_": W_V2, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
+             "W_V2_": W_V2, "W_F32_": W_F32, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
              "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
     out = _RECORD_16
     for key in sorted(names, key=len, reverse=True):
@@ -476,6 +488,19 @@ def _record_snippet():
 def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
               j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
+# The float32 copy of one wave's series coefficients (W_V0 onwards) at W_F32, two to a float64 slot.
+@wp.func_native("""
+    char* row = (char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int step = coeffs.strides[2];
+    for (int k = 0; k < count; ++k) {
+        const double v = *(const double*)(row + (size_t)(base + first + k) * step);
+        *(float*)(row + (size_t)(base + to + (k >> 1)) * step + (k & 1) * sizeof(float)) = (float)v;
+    }
+""")
+def _float32_copy(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+                  first: wp.int32, count: wp.int32, to: wp.int32): ...
 
 
 @wp.func
@@ -555,6 +580,7 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
         coeffs[stage, j, base + W_V2 + m] = k2s * wp.float64((m + 2) * (m + 1)) * coeffs[stage, j, base + W_V0 + m + 2]
     for m in range(LANE_TERMS):
         coeffs[stage, j, base + W_V0 + m] = k * coeffs[stage, j, base + W_V0 + m]
+    _float32_copy(coeffs, stage, j, base, W_V0, 3 * LANE_TERMS - 3, W_F32)
 
 
 @wp.kernel
