@@ -156,7 +156,14 @@ W_F32 = wp.constant(5 + 3 * TERMS - 3)
 WAVE = 5 + 3 * TERMS - 3 + (3 * TERMS - 2) // 2
 C_BETA = wp.constant(2)
 C_ALPHA = wp.constant(2 + WAVE)
-ROW = 2 + 2 * WAVE
+# then, from H_F32, what the float32 lanes read of the record at every block, as float32 (two to a
+# slot): the centre, ε², the β threshold, F (or f) row-major, tr F, then of each wave its threshold,
+# 1/S², c, k and k₂ (H_WAVE floats from H_BETA and H_ALPHA)
+H_F32 = wp.constant(2 + 2 * WAVE)
+H_BETA = wp.constant(15)
+H_ALPHA = wp.constant(20)
+H_COUNT = 25
+ROW = 2 + 2 * WAVE + (H_COUNT + 1) // 2
 
 # The series of one wave at 16 lanes (series_lanes' operations, in its order): Horner in y = s/S²
 # over the coefficient row (read through a pointer: Warp's indexing wraps negative indices and
@@ -315,12 +322,33 @@ _RECORD_16 = """
     const int c_step = coeffs.strides[2];
 #define S_(i) (*(const double*)(row + (size_t)(i) * row_step))
 #define C_(i) (*(const double*)(crow + (size_t)(i) * c_step))
-    const float cx = (float)S_(S_CENTER_), cy = (float)S_(S_CENTER_ + 1), cz = (float)S_(S_CENTER_ + 2);
-    const double eps = S_(S_EPS_);
+    // the record's float32 header (converted here where the rows are not contiguous)
+    float header[H_COUNT_];
+    const float* H = (const float*)(crow + (size_t)H_F32_ * c_step);
+    if (c_step != sizeof(double)) {
+        for (int i = 0; i < 3; ++i)
+            header[i] = (float)S_(S_CENTER_ + i);
+        header[3] = (float)(S_(S_EPS_) * S_(S_EPS_));
+        header[4] = (float)C_(C_BETA_ + W_SWITCH_);
+        for (int i = 0; i < 9; ++i)
+            header[5 + i] = (float)S_(S_LOAD_ + i);
+        header[14] = (float)S_(S_TRACE_);
+        for (int w = 0; w < 2; ++w) {
+            const int base = w == 0 ? C_BETA_ : C_ALPHA_;
+            float* h = header + (w == 0 ? H_BETA_ : H_ALPHA_);
+            h[0] = (float)C_(base + W_SWITCH_);
+            h[1] = (float)C_(base + W_INV_S2_);
+            h[2] = (float)C_(base + W_C_);
+            h[3] = (float)C_(base + W_K_);
+            h[4] = (float)C_(base + W_K2_);
+        }
+        H = header;
+    }
+    const float cx = H[0], cy = H[1], cz = H[2];
     const int response = (int)S_(S_RESPONSE_);
     const bool pressure = S_(S_PRESSURE_) != 0.0;
-    const float floor_ = (float)C_(C_BETA_ + W_SWITCH_);
-    const float e2 = (float)(eps * eps);
+    const float floor_ = H[4];
+    const float e2 = H[3];
     const float e4 = e2 * e2;
     const int n = LANE_TERMS_;
     wp::mat_t<3, 16, float> u;
@@ -328,12 +356,13 @@ _RECORD_16 = """
     // (V, V', V'') of the wave at base: the series where s < (switch S)², the direct forms elsewhere
     auto wave = [&](int base, V s, V cl, V r, V ir, V& v0, V& v1, V& v2) {
 #define A_(i) ((float)C_(base + (i)))
-        const M in = s < (float)C_(base + W_SWITCH_);
+        const float* Hw = H + (base == C_BETA_ ? H_BETA_ : H_ALPHA_);
+        const M in = s < Hw[0];
         const int inside = bits(in);
         v0 = v1 = v2 = s * 0.0f;
         // Horner over the coefficients read by F(index in the row)
         auto horner = [&](auto F) {
-            const V y = s * A_(W_INV_S2_);
+            const V y = s * Hw[1];
             v0 = y * F(W_V0_ + n - 1) + F(W_V0_ + n - 2);
             v1 = v1 + F(W_V1_ + n - 2);
             if (second != 0) {
@@ -361,8 +390,8 @@ _RECORD_16 = """
                 horner([&](int i) -> float { return A_(i); });
         }
         if (inside != full) {
-            const float c = A_(W_C_);
-            const float k = A_(W_K_);
+            const float c = Hw[2];
+            const float k = Hw[3];
             const V Rp = r + c, Rm = r - c;
             const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
             const V Ap = Rp2 + e2, Am = Rm2 + e2;
@@ -426,8 +455,8 @@ _RECORD_16 = """
         if (response == RESPONSE_PUSH_) {
             // the exact 2/r_e part: V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, k₂ of each wave
             const V ie = rs(s + e2);
-            const float kb = (float)C_(C_BETA_ + W_K2_);
-            const float ka = pressure ? (float)C_(C_ALPHA_ + W_K2_) : 0.0f;
+            const float kb = H[H_BETA_ + 4];
+            const float ka = pressure ? H[H_ALPHA_ + 4] : 0.0f;
             const V t0 = 2.0f * ie;
             const V ie2 = ie * ie;
             const V t1 = -ie2 * ie;
@@ -437,17 +466,17 @@ _RECORD_16 = """
         }
         V ux, uy, uz;
         if (second == 0) {
-            const float fx = (float)S_(S_LOAD_), fy = (float)S_(S_LOAD_ + 1), fz = (float)S_(S_LOAD_ + 2);
+            const float fx = H[5], fy = H[6], fz = H[7];
             const V A = a0 + 2.0f * (b0 + s * b1);
             const V B = 2.0f * (a1 - b1) * (rx * fx + ry * fy + rz * fz);
             ux = A * fx + B * rx;
             uy = A * fy + B * ry;
             uz = A * fz + B * rz;
         } else {
-            const float f00 = (float)S_(S_LOAD_), f01 = (float)S_(S_LOAD_ + 1), f02 = (float)S_(S_LOAD_ + 2);
-            const float f10 = (float)S_(S_LOAD_ + 3), f11 = (float)S_(S_LOAD_ + 4), f12 = (float)S_(S_LOAD_ + 5);
-            const float f20 = (float)S_(S_LOAD_ + 6), f21 = (float)S_(S_LOAD_ + 7), f22 = (float)S_(S_LOAD_ + 8);
-            const float trace = (float)S_(S_TRACE_);
+            const float f00 = H[5], f01 = H[6], f02 = H[7];
+            const float f10 = H[8], f11 = H[9], f12 = H[10];
+            const float f20 = H[11], f21 = H[12], f22 = H[13];
+            const float trace = H[14];
             const V frx = f00 * rx + f01 * ry + f02 * rz;
             const V fry = f10 * rx + f11 * ry + f12 * rz;
             const V frz = f20 * rx + f21 * ry + f22 * rz;
@@ -476,7 +505,7 @@ def _record_snippet():
     names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
              "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
              "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
-             "W_V2_": W_V2, "W_F32_": W_F32, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
+             "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA, "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
              "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
     out = _RECORD_16
     for key in sorted(names, key=len, reverse=True):
@@ -501,6 +530,16 @@ def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.fl
 """)
 def _float32_copy(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
                   first: wp.int32, count: wp.int32, to: wp.int32): ...
+
+
+
+# One float32 value at float index k from slot ``slot`` of a coefficient row (two to a float64 slot).
+@wp.func_native("""
+    char* row = (char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    *(float*)(row + (size_t)(slot + (k >> 1)) * coeffs.strides[2] + (k & 1) * sizeof(float)) = (float)value;
+""")
+def _put_float32(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, slot: wp.int32, k: wp.int32,
+                 value: wp.float64): ...
 
 
 @wp.func
@@ -607,6 +646,22 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
         _wave_row(coeffs, stage, j, C_BETA, t, eps, beta, records[j, S_RHO], response, switch)
         if records[j, S_PRESSURE] != wp.float64(0.0):
             _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch)
+        # the float32 header of record_16
+        for i in range(3):
+            _put_float32(coeffs, stage, j, H_F32, i, records[j, S_CENTER + i])
+        _put_float32(coeffs, stage, j, H_F32, 3, eps * eps)
+        _put_float32(coeffs, stage, j, H_F32, 4, coeffs[stage, j, C_BETA + W_SWITCH])
+        for i in range(9):
+            _put_float32(coeffs, stage, j, H_F32, 5 + i, records[j, S_LOAD + i])
+        _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
+        for w in range(2):
+            base = wp.where(w == 0, C_BETA, C_ALPHA)
+            h = wp.where(w == 0, H_BETA, H_ALPHA)
+            _put_float32(coeffs, stage, j, H_F32, h, coeffs[stage, j, base + W_SWITCH])
+            _put_float32(coeffs, stage, j, H_F32, h + 1, coeffs[stage, j, base + W_INV_S2])
+            _put_float32(coeffs, stage, j, H_F32, h + 2, coeffs[stage, j, base + W_C])
+            _put_float32(coeffs, stage, j, H_F32, h + 3, coeffs[stage, j, base + W_K])
+            _put_float32(coeffs, stage, j, H_F32, h + 4, coeffs[stage, j, base + W_K2])
 
 
 def _lane_parts(lanes, module):
