@@ -7,11 +7,16 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
 1. ``stage_coefficients`` (one thread per record and RK4 stage time) writes, in float64, what
    depends only on the record and the time: for each wave γ ∈ {β, α} c = γt, the switch threshold
    (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
-   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in);
+   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), then float32 copies of
+   the polynomials and of what a float32 block reads of the record (the header at H_F32);
 2. the lane kernels (16 vertices a thread on the CPU, blocks of 4 on CUDA, as kernels/grab.py)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
    direct closed forms elsewhere, chosen with selects; a block computes the series only when one
-   of its lanes needs it, and the direct forms only when one lane is outside it.
+   of its lanes needs it, and the direct forms only when one lane is outside it. The push's exact
+   2/r_e part, the same in both waves and in the series and the direct forms, is added once per
+   record (each wave's k₂ times it). A float32 block of 16 lanes runs ``record_16``: the same
+   operations in native code on explicit vectors (one AVX-512 register, else two of 8 lanes;
+   a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
 shrinks), which takes LANE_TERMS terms. Two places where float32 does not hold 1e-5 of the
@@ -505,7 +510,8 @@ def _record_snippet():
     names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
              "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
              "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
-             "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA, "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
+             "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA,
+             "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
              "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
     out = _RECORD_16
     for key in sorted(names, key=len, reverse=True):
