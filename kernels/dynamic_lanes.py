@@ -7,11 +7,16 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
 1. ``stage_coefficients`` (one thread per record and RK4 stage time) writes, in float64, what
    depends only on the record and the time: for each wave γ ∈ {β, α} c = γt, the switch threshold
    (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
-   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in);
+   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), then float32 copies of
+   the polynomials and of what a float32 block reads of the record (the header at H_F32);
 2. the lane kernels (16 vertices a thread on the CPU, blocks of 4 on CUDA, as kernels/grab.py)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
    direct closed forms elsewhere, chosen with selects; a block computes the series only when one
-   of its lanes needs it, and the direct forms only when one lane is outside it.
+   of its lanes needs it, and the direct forms only when one lane is outside it. The push's exact
+   2/r_e part, the same in both waves and in the series and the direct forms, is added once per
+   record (each wave's k₂ times it). A float32 block of 16 lanes runs ``record_16``: the same
+   operations in native code on explicit vectors (one AVX-512 register, else two of 8 lanes;
+   a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
 shrinks), which takes LANE_TERMS terms. Two places where float32 does not hold 1e-5 of the
@@ -150,10 +155,397 @@ W_K2 = wp.constant(4)
 W_V0 = wp.constant(5)
 W_V1 = wp.constant(5 + TERMS)
 W_V2 = wp.constant(5 + 2 * TERMS - 1)
-WAVE = 5 + 3 * TERMS - 3
+# then the same 3·LANE_TERMS − 3 coefficients as float32, two to a slot, from W_F32 (read by the
+# float32 lanes of record_16 without a conversion each)
+W_F32 = wp.constant(5 + 3 * TERMS - 3)
+WAVE = 5 + 3 * TERMS - 3 + (3 * TERMS - 2) // 2
 C_BETA = wp.constant(2)
 C_ALPHA = wp.constant(2 + WAVE)
-ROW = 2 + 2 * WAVE
+# then, from H_F32, what the float32 lanes read of the record at every block, as float32 (two to a
+# slot): the centre, ε², the β threshold, F (or f) row-major, tr F, then of each wave its threshold,
+# 1/S², c, k and k₂ (H_WAVE floats from H_BETA and H_ALPHA)
+H_F32 = wp.constant(2 + 2 * WAVE)
+H_BETA = wp.constant(15)
+H_ALPHA = wp.constant(20)
+H_COUNT = 25
+ROW = 2 + 2 * WAVE + (H_COUNT + 1) // 2
+
+# The series of one wave at 16 lanes (series_lanes' operations, in its order): Horner in y = s/S²
+# over the coefficient row (read through a pointer: Warp's indexing wraps negative indices and
+# multiplies by the strides at every term), V leading by one term and V'' trailing V' by one.
+_SERIES_16 = """
+    typedef T lanes_t __attribute__((vector_size(8 * sizeof(T))));
+    const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int step = coeffs.strides[2];
+#define A(i) ((T)(*(const double*)(row + (size_t)(base + (i)) * step)))
+    const int n = LANE_TERMS_;
+    wp::mat_t<3, 16, T> V;
+#if defined(__CUDA_ARCH__)
+    const T inv_S2 = A(W_INV_S2_);
+    for (int lane = 0; lane < 16; ++lane) {
+        const T y = s.c[lane] * inv_S2;
+        T v0 = A(W_V0_ + n - 1) * y + A(W_V0_ + n - 2);
+        T v1 = A(W_V1_ + n - 2);
+        T v2 = second ? A(W_V2_ + n - 3) : T(0);
+        for (int m = 0; m < n - 3; ++m) {
+            v0 = v0 * y + A(W_V0_ + n - 3 - m);
+            v1 = v1 * y + A(W_V1_ + n - 3 - m);
+            if (second) v2 = v2 * y + A(W_V2_ + n - 4 - m);
+        }
+        v0 = v0 * y + A(W_V0_);
+        v1 = v1 * y + A(W_V1_);
+        V.data[0][lane] = v0; V.data[1][lane] = v1; V.data[2][lane] = v2;
+    }
+#else
+    const T inv_S2 = A(W_INV_S2_);
+    lanes_t y[2], v0[2], v1[2], v2[2];
+    for (int h = 0; h < 2; ++h) {
+        __builtin_memcpy(&y[h], &s.c[8 * h], sizeof(lanes_t));
+        y[h] = y[h] * inv_S2;
+        v0[h] = y[h] * A(W_V0_ + n - 1) + A(W_V0_ + n - 2);
+        v1[h] = (lanes_t){} + A(W_V1_ + n - 2);
+        v2[h] = (lanes_t){};
+    }
+    if (second) {
+        for (int h = 0; h < 2; ++h)
+            v2[h] = v2[h] + A(W_V2_ + n - 3);
+        for (int m = 0; m < n - 3; ++m) {
+            const T a0 = A(W_V0_ + n - 3 - m), a1 = A(W_V1_ + n - 3 - m), a2 = A(W_V2_ + n - 4 - m);
+            for (int h = 0; h < 2; ++h) {
+                v0[h] = v0[h] * y[h] + a0;
+                v1[h] = v1[h] * y[h] + a1;
+                v2[h] = v2[h] * y[h] + a2;
+            }
+        }
+        const T a0 = A(W_V0_), a1 = A(W_V1_);
+        for (int h = 0; h < 2; ++h) {
+            v0[h] = v0[h] * y[h] + a0;
+            v1[h] = v1[h] * y[h] + a1;
+        }
+    } else {
+        for (int m = 0; m < n - 2; ++m) {
+            const T a0 = A(W_V0_ + n - 3 - m), a1 = A(W_V1_ + n - 3 - m);
+            for (int h = 0; h < 2; ++h) {
+                v0[h] = v0[h] * y[h] + a0;
+                v1[h] = v1[h] * y[h] + a1;
+            }
+        }
+    }
+    for (int h = 0; h < 2; ++h) {
+        __builtin_memcpy(&V.data[0][8 * h], &v0[h], sizeof(lanes_t));
+        __builtin_memcpy(&V.data[1][8 * h], &v1[h], sizeof(lanes_t));
+        __builtin_memcpy(&V.data[2][8 * h], &v2[h], sizeof(lanes_t));
+    }
+#endif
+#undef A
+    return V;
+"""
+
+
+def _series_snippet(scalar):
+    return ("    typedef " + scalar + " T;\n" + _SERIES_16
+            .replace("LANE_TERMS_", str(TERMS)).replace("W_INV_S2_", "2").replace("W_V0_", "5")
+            .replace("W_V1_", str(5 + TERMS)).replace("W_V2_", str(5 + 2 * TERMS - 1)))
+
+
+
+
+@wp.func_native(_series_snippet("float"))
+def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+              s: wp.types.vector(length=16, dtype=wp.float32), second: wp.int32
+              ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
+@wp.func_native(_series_snippet("double"))
+def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,  # noqa: F811
+              s: wp.types.vector(length=16, dtype=wp.float64), second: wp.int32
+              ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float64): ...
+
+
+# One compact record's field at a block of 16 float32 lanes (record_lanes' operations, in its
+# order), written on explicit vectors of 8 lanes on the CPU: Warp's lane loops, vectorized by LLVM,
+# gathered scalars into vectors and spilled (a quarter of the time in stack moves and shuffles).
+# A vector of 8 lanes takes the series only where one of its lanes needs it, and the direct forms
+# only where one is outside. CUDA (a 16-lane kernel made on request) runs the same code a lane at a time.
+_RECORD_16 = """
+#if defined(__CUDA_ARCH__)
+    typedef float V;
+    typedef int M;
+    const int W = 1;
+    auto rs = [](V x) -> V { return rsqrtf(x); };
+    auto bits = [](M m) -> int { return m ? 1 : 0; };
+    auto sel = [](M m, V a, V b) -> V { return m ? a : b; };
+    auto load = [](const float* a) -> V { return *a; };
+    auto store = [](float* a, V v) { *a = v; };
+#elif defined(__AVX512DQ__)
+    typedef float V __attribute__((vector_size(64)));
+    typedef int M __attribute__((vector_size(64)));
+    const int W = 16;
+    auto rs = [](V x) -> V {
+        const V e = __builtin_ia32_rsqrt14ps512_mask(x, (V){}, (unsigned short)0xffff);
+        return e * (1.5f - (0.5f * x) * (e * e));
+    };
+    auto bits = [](M m) -> int { return (int)__builtin_ia32_cvtd2mask512(m); };
+#else
+    typedef float V __attribute__((vector_size(32)));
+    typedef int M __attribute__((vector_size(32)));
+    const int W = 8;
+    auto rs = [](V x) -> V {
+        V y;
+        for (int i = 0; i < 8; ++i) {
+            union { float f; unsigned int i; } v;
+            v.f = x[i];
+            v.i = 0x5f375a86u - (v.i >> 1);
+            float e = v.f;
+            const float h = 0.5f * x[i];
+            e = e * (1.5f - h * e * e);
+            e = e * (1.5f - h * e * e);
+            y[i] = e * (1.5f - h * e * e);
+        }
+        return y;
+    };
+    auto bits = [](M m) -> int {
+#if defined(__AVX__)
+        return __builtin_ia32_movmskps256((V)m);
+#else
+        int b = 0;
+        for (int i = 0; i < 8; ++i)
+            b |= (m[i] != 0) << i;
+        return b;
+#endif
+    };
+#endif
+#if !defined(__CUDA_ARCH__)
+    auto sel = [](M m, V a, V b) -> V { return (V)((m & (M)a) | (~m & (M)b)); };
+    auto load = [](const float* a) -> V { V v; __builtin_memcpy(&v, a, sizeof(v)); return v; };
+    auto store = [](float* a, V v) { __builtin_memcpy(a, &v, sizeof(v)); };
+#endif
+    const int full = (1 << W) - 1;
+    const char* row = (const char*)rows.data + j * rows.strides[0];
+    const int row_step = rows.strides[1];
+    const char* crow = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int c_step = coeffs.strides[2];
+#define S_(i) (*(const double*)(row + (size_t)(i) * row_step))
+#define C_(i) (*(const double*)(crow + (size_t)(i) * c_step))
+    // the record's float32 header (converted here where the rows are not contiguous)
+    float header[H_COUNT_];
+    const float* H = (const float*)(crow + (size_t)H_F32_ * c_step);
+    if (c_step != sizeof(double)) {
+        for (int i = 0; i < 3; ++i)
+            header[i] = (float)S_(S_CENTER_ + i);
+        header[3] = (float)(S_(S_EPS_) * S_(S_EPS_));
+        header[4] = (float)C_(C_BETA_ + W_SWITCH_);
+        for (int i = 0; i < 9; ++i)
+            header[5 + i] = (float)S_(S_LOAD_ + i);
+        header[14] = (float)S_(S_TRACE_);
+        for (int w = 0; w < 2; ++w) {
+            const int base = w == 0 ? C_BETA_ : C_ALPHA_;
+            float* h = header + (w == 0 ? H_BETA_ : H_ALPHA_);
+            h[0] = (float)C_(base + W_SWITCH_);
+            h[1] = (float)C_(base + W_INV_S2_);
+            h[2] = (float)C_(base + W_C_);
+            h[3] = (float)C_(base + W_K_);
+            h[4] = (float)C_(base + W_K2_);
+        }
+        H = header;
+    }
+    const float cx = H[0], cy = H[1], cz = H[2];
+    const int response = (int)S_(S_RESPONSE_);
+    const bool pressure = S_(S_PRESSURE_) != 0.0;
+    const float floor_ = H[4];
+    const float e2 = H[3];
+    const float e4 = e2 * e2;
+    const int n = LANE_TERMS_;
+    wp::mat_t<3, 16, float> u;
+
+    // (V, V', V'') of the wave at base: the series where s < (switch S)², the direct forms elsewhere
+    auto wave = [&](int base, V s, V cl, V r, V ir, V& v0, V& v1, V& v2) {
+#define A_(i) ((float)C_(base + (i)))
+        const float* Hw = H + (base == C_BETA_ ? H_BETA_ : H_ALPHA_);
+        const M in = s < Hw[0];
+        const int inside = bits(in);
+        v0 = v1 = v2 = s * 0.0f;
+        // Horner over the coefficients read by F(index in the row)
+        auto horner = [&](auto F) {
+            const V y = s * Hw[1];
+            v0 = y * F(W_V0_ + n - 1) + F(W_V0_ + n - 2);
+            v1 = v1 + F(W_V1_ + n - 2);
+            if (second != 0) {
+                v2 = v2 + F(W_V2_ + n - 3);
+                for (int m = 0; m < n - 3; ++m) {
+                    v0 = v0 * y + F(W_V0_ + n - 3 - m);
+                    v1 = v1 * y + F(W_V1_ + n - 3 - m);
+                    v2 = v2 * y + F(W_V2_ + n - 4 - m);
+                }
+                v0 = v0 * y + F(W_V0_);
+                v1 = v1 * y + F(W_V1_);
+            } else {
+                for (int m = 0; m < n - 2; ++m) {
+                    v0 = v0 * y + F(W_V0_ + n - 3 - m);
+                    v1 = v1 * y + F(W_V1_ + n - 3 - m);
+                }
+            }
+        };
+        if (inside != 0) {
+            // the float32 copy of the coefficients where the rows are contiguous
+            const float* cf = (const float*)(crow + (size_t)(base + W_F32_) * c_step) - W_V0_;
+            if (c_step == sizeof(double))
+                horner([&](int i) -> float { return cf[i]; });
+            else
+                horner([&](int i) -> float { return A_(i); });
+        }
+        if (inside != full) {
+            const float c = Hw[2];
+            const float k = Hw[3];
+            const V Rp = r + c, Rm = r - c;
+            const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
+            const V Ap = Rp2 + e2, Am = Rm2 + e2;
+            const V ip = rs(Ap), im = rs(Am);
+            const V ip2 = ip * ip, im2 = im * im;
+            const V ip3 = ip * ip2, im3 = im * im2;
+            const V ip5 = ip3 * ip2, im5 = im3 * im2;
+            V D0, D1, D2 = s * 0.0f;
+            if (response == RESPONSE_PULSE_) {
+                // W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
+                const V Wp = (2.0f * Rp2 + e2 - 3.0f * (r * Rp)) * ip + (r * (Rp * Rp2)) * ip3;
+                const V Wm = (2.0f * Rm2 + e2 - 3.0f * (r * Rm)) * im + (r * (Rm * Rm2)) * im3;
+                D0 = Wp - Wm;
+                const float q3 = -3.0f * e4;
+                D1 = q3 * (r * (ip5 - im5));
+                if (second != 0)
+                    D2 = q3 * ((ip5 - 5.0f * ((r * Rp) * (ip5 * ip2))) - (im5 - 5.0f * ((r * Rm) * (im5 * im2))));
+            } else if (response == RESPONSE_PULSE_RATE_) {
+                const V ip7 = ip5 * ip2, im7 = im5 * im2;
+                const float q = 3.0f * e4 * c;
+                D0 = (Rp * Rp2) * (2.0f * Rp2 + 5.0f * e2) + q;
+                D0 = D0 * ip5 + ((Rm * Rm2) * (2.0f * Rm2 + 5.0f * e2) - q) * im5;
+                const V g = Rp * ip7 + Rm * im7;
+                const float k15 = 15.0f * e4;
+                D1 = k15 * (r * g);
+                if (second != 0)
+                    D2 = k15 * (g + r * ((Ap - 7.0f * Rp2) * (ip7 * ip2) + (Am - 7.0f * Rm2) * (im7 * im2)));
+            } else {
+                // the push's wave part (its exact 2/r_e part is added per record, below)
+                const V Xp = Rp * ip, Xm = Rm * im;
+                const V X = Xp + Xm;
+                D0 = (c * e2) * (ip - im) - (Rp * Rm) * X;
+                const V G = 2.0f * X + e2 * (Xp * ip2 + Xm * im2);
+                D1 = -(r * G);
+                if (second != 0)
+                    D2 = -G - (3.0f * e4) * (r * (ip5 + im5));
+            }
+            const V ir2 = ir * ir, ir3 = ir * ir2;
+            const V d0 = k * (D0 * ir3);
+            const V d1 = (0.5f * k) * ((D1 - 3.0f * (D0 * ir)) * (ir2 * ir2));
+            v0 = sel(in, v0, d0);
+            v1 = sel(in, v1, d1);
+            if (second != 0) {
+                const V d2 = (0.25f * k) * ((D2 - 7.0f * (D1 * ir) + 15.0f * (D0 * ir2)) * (ir3 * ir2));
+                v2 = sel(in, v2, d2);
+            }
+        }
+#undef A_
+    };
+
+    for (int h = 0; h < 16; h += W) {
+        const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
+        const V s = rx * rx + ry * ry + rz * rz;
+        const V cl = sel(s > floor_, s, s * 0.0f + floor_);
+        const V ir = rs(cl);
+        const V r = cl * ir;
+        V b0, b1, b2, a0 = s * 0.0f, a1 = a0, a2 = a0;
+        wave(C_BETA_, s, cl, r, ir, b0, b1, b2);
+        if (pressure)
+            wave(C_ALPHA_, s, cl, r, ir, a0, a1, a2);
+        if (response == RESPONSE_PUSH_) {
+            // the exact 2/r_e part: V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, k₂ of each wave
+            const V ie = rs(s + e2);
+            const float kb = H[H_BETA_ + 4];
+            const float ka = pressure ? H[H_ALPHA_ + 4] : 0.0f;
+            const V t0 = 2.0f * ie;
+            const V ie2 = ie * ie;
+            const V t1 = -ie2 * ie;
+            const V t2 = -1.5f * ie2 * t1;
+            b0 = b0 + kb * t0; b1 = b1 + kb * t1; b2 = b2 + kb * t2;
+            a0 = a0 + ka * t0; a1 = a1 + ka * t1; a2 = a2 + ka * t2;
+        }
+        V ux, uy, uz;
+        if (second == 0) {
+            const float fx = H[5], fy = H[6], fz = H[7];
+            const V A = a0 + 2.0f * (b0 + s * b1);
+            const V B = 2.0f * (a1 - b1) * (rx * fx + ry * fy + rz * fz);
+            ux = A * fx + B * rx;
+            uy = A * fy + B * ry;
+            uz = A * fz + B * rz;
+        } else {
+            const float f00 = H[5], f01 = H[6], f02 = H[7];
+            const float f10 = H[8], f11 = H[9], f12 = H[10];
+            const float f20 = H[11], f21 = H[12], f22 = H[13];
+            const float trace = H[14];
+            const V frx = f00 * rx + f01 * ry + f02 * rz;
+            const V fry = f10 * rx + f11 * ry + f12 * rz;
+            const V frz = f20 * rx + f21 * ry + f22 * rz;
+            const V ftx = f00 * rx + f10 * ry + f20 * rz + trace * rx;
+            const V fty = f01 * rx + f11 * ry + f21 * rz + trace * ry;
+            const V ftz = f02 * rx + f12 * ry + f22 * rz + trace * rz;
+            // ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r)
+            const V B = 2.0f * (a1 - b1);
+            const V Ar = 2.0f * a1 + 8.0f * b1 + 4.0f * s * b2;
+            const V Br = 4.0f * (a2 - b2) * (rx * frx + ry * fry + rz * frz);
+            ux = Ar * frx + Br * rx + B * ftx;
+            uy = Ar * fry + Br * ry + B * fty;
+            uz = Ar * frz + Br * rz + B * ftz;
+        }
+        store(&u.data[0][h], ux);
+        store(&u.data[1][h], uy);
+        store(&u.data[2][h], uz);
+    }
+#undef S_
+#undef C_
+    return u;
+"""
+
+
+def _record_snippet():
+    names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
+             "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
+             "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
+             "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA,
+             "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
+             "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
+    out = _RECORD_16
+    for key in sorted(names, key=len, reverse=True):
+        out = out.replace(key, str(int(names[key])))
+    return out
+
+
+@wp.func_native(_record_snippet())
+def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+              j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)
+              ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
+# The float32 copy of one wave's series coefficients (W_V0 onwards) at W_F32, two to a float64 slot.
+@wp.func_native("""
+    char* row = (char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int step = coeffs.strides[2];
+    for (int k = 0; k < count; ++k) {
+        const double v = *(const double*)(row + (size_t)(base + first + k) * step);
+        *(float*)(row + (size_t)(base + to + (k >> 1)) * step + (k & 1) * sizeof(float)) = (float)v;
+    }
+""")
+def _float32_copy(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+                  first: wp.int32, count: wp.int32, to: wp.int32): ...
+
+
+
+# One float32 value at float index k from slot ``slot`` of a coefficient row (two to a float64 slot).
+@wp.func_native("""
+    char* row = (char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    *(float*)(row + (size_t)(slot + (k >> 1)) * coeffs.strides[2] + (k & 1) * sizeof(float)) = (float)value;
+""")
+def _put_float32(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, slot: wp.int32, k: wp.int32,
+                 value: wp.float64): ...
 
 
 @wp.func
@@ -233,6 +625,7 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
         coeffs[stage, j, base + W_V2 + m] = k2s * wp.float64((m + 2) * (m + 1)) * coeffs[stage, j, base + W_V0 + m + 2]
     for m in range(LANE_TERMS):
         coeffs[stage, j, base + W_V0 + m] = k * coeffs[stage, j, base + W_V0 + m]
+    _float32_copy(coeffs, stage, j, base, W_V0, 3 * LANE_TERMS - 3, W_F32)
 
 
 @wp.kernel
@@ -259,6 +652,22 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
         _wave_row(coeffs, stage, j, C_BETA, t, eps, beta, records[j, S_RHO], response, switch)
         if records[j, S_PRESSURE] != wp.float64(0.0):
             _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch)
+        # the float32 header of record_16
+        for i in range(3):
+            _put_float32(coeffs, stage, j, H_F32, i, records[j, S_CENTER + i])
+        _put_float32(coeffs, stage, j, H_F32, 3, eps * eps)
+        _put_float32(coeffs, stage, j, H_F32, 4, coeffs[stage, j, C_BETA + W_SWITCH])
+        for i in range(9):
+            _put_float32(coeffs, stage, j, H_F32, 5 + i, records[j, S_LOAD + i])
+        _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
+        for w in range(2):
+            base = wp.where(w == 0, C_BETA, C_ALPHA)
+            h = wp.where(w == 0, H_BETA, H_ALPHA)
+            _put_float32(coeffs, stage, j, H_F32, h, coeffs[stage, j, base + W_SWITCH])
+            _put_float32(coeffs, stage, j, H_F32, h + 1, coeffs[stage, j, base + W_INV_S2])
+            _put_float32(coeffs, stage, j, H_F32, h + 2, coeffs[stage, j, base + W_C])
+            _put_float32(coeffs, stage, j, H_F32, h + 3, coeffs[stage, j, base + W_K])
+            _put_float32(coeffs, stage, j, H_F32, h + 4, coeffs[stage, j, base + W_K2])
 
 
 def _lane_parts(lanes, module):
@@ -341,16 +750,17 @@ def _lane_parts(lanes, module):
                 D2 = k15 * (g + wp.cw_mul(r, wp.cw_mul(Ap - seven * Rp2, wp.cw_mul(ip7, ip2))
                                           + wp.cw_mul(Am - seven * Rm2, wp.cw_mul(im7, im2))))
         else:
-            ie = rsqrt_v(sl + e2v)
-            ie3 = wp.cw_mul(ie, wp.cw_mul(ie, ie))
-            D0 = (two * wp.cw_mul(wp.cw_mul(r, sl), ie)
-                  - wp.cw_mul(wp.cw_mul(Rp, Rm), wp.cw_mul(Rp, ip) + wp.cw_mul(Rm, im)) + (c * e2) * (ip - im))
-            G = (wp.cw_mul(wp.cw_mul(Rp, two * Rp2 + three * e2v), ip3)
-                 + wp.cw_mul(wp.cw_mul(Rm, two * Rm2 + three * e2v), im3)
-                 - two * wp.cw_mul(wp.cw_mul(r, two * sl + three * e2v), ie3))
+            # The wave part only: the push's exact 2/r_e part, common to both waves and to the
+            # series, is added once per record by record_lanes. With A± = R±² + ε² and i± = A±^(-1/2),
+            # R±(2R±² + 3ε²)i±³ = 2R± i± + ε² R± i±³.
+            Xp = wp.cw_mul(Rp, ip)
+            Xm = wp.cw_mul(Rm, im)
+            X = Xp + Xm
+            D0 = (c * e2) * (ip - im) - wp.cw_mul(wp.cw_mul(Rp, Rm), X)
+            G = two * X + e2 * (wp.cw_mul(Xp, ip2) + wp.cw_mul(Xm, im2))
             D1 = -wp.cw_mul(r, G)
             if second != 0:
-                D2 = -G - (three * e4) * wp.cw_mul(r, ip5 + im5 - two * wp.cw_mul(ie3, wp.cw_mul(ie, ie)))
+                D2 = -G - (three * e4) * wp.cw_mul(r, ip5 + im5)
         ir2 = wp.cw_mul(ir, ir)
         ir3 = wp.cw_mul(ir, ir2)
         v0 = k * wp.cw_mul(D0, ir3)
@@ -407,17 +817,14 @@ def _lane_parts(lanes, module):
                 for lane in range(lanes):
                     V[0, lane] = V[0, lane] * y[0, lane] + a0
                     V[1, lane] = V[1, lane] * y[0, lane] + a1
-        if response == RESPONSE_PUSH:
-            # The push's 2/r_e part is exact (its own series would only converge for r < ε).
-            k2 = type(zero)(coeffs[stage, j, base + W_K2])
-            eps2 = type(zero)(eps * eps)
-            for lane in range(lanes):
-                ie = rsqrt_lane(s[0, lane] + eps2)
-                ie3 = ie * ie * ie
-                V[0, lane] = V[0, lane] + type(zero)(2.0) * k2 * ie
-                V[1, lane] = V[1, lane] - k2 * ie3
-                V[2, lane] = V[2, lane] + type(zero)(1.5) * k2 * ie3 * ie * ie
         return V
+
+    @wp.func(module=module)
+    def series_native(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
+                      eps: wp.float64, response: wp.int32, second: wp.int32):
+        return series_16(coeffs, stage, j, base, s[0], second)
+
+    series_v = series_native if lanes == 16 else series_lanes
 
     @wp.func(module=module)
     def wave_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
@@ -431,7 +838,7 @@ def _lane_parts(lanes, module):
             inside = inside + wp.where(s[0, lane] < threshold, 1, 0)
         V = s * zero
         if inside > 0:
-            V = series_lanes(coeffs, stage, j, base, s, eps, response, second)
+            V = series_v(coeffs, stage, j, base, s, eps, response, second)
         if inside < lanes:
             e2 = type(zero)(eps * eps)
             floor = type(zero)(coeffs[stage, j, C_BETA + W_SWITCH])  # where record_lanes clamped 1/r and r
@@ -474,10 +881,34 @@ def _lane_parts(lanes, module):
             s[2, lane] = clamped[lane] * ir[lane]
         eps = rows[j, S_EPS]
         response = wp.int32(rows[j, S_RESPONSE])
+        pressure = rows[j, S_PRESSURE] != wp.float64(0.0)
         Vb = wave_lanes(coeffs, stage, j, C_BETA, s, eps, response, second)
         Va = p * zero
-        if rows[j, S_PRESSURE] != wp.float64(0.0):
+        if pressure:
             Va = wave_lanes(coeffs, stage, j, C_ALPHA, s, eps, response, second)
+        if response == RESPONSE_PUSH:
+            # The push's exact 2/r_e part (V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, r_e² = r² + ε²),
+            # k₂ of each wave times the same terms, in the series as in the direct forms.
+            eps2 = type(zero)(eps * eps)
+            ie = s[0] * zero
+            for lane in range(lanes):
+                ie[lane] = s[0, lane] + eps2
+            ie = rsqrt_v(ie)
+            kb = type(zero)(coeffs[stage, j, C_BETA + W_K2])
+            ka = zero
+            if pressure:
+                ka = type(zero)(coeffs[stage, j, C_ALPHA + W_K2])
+            for lane in range(lanes):
+                e0 = type(zero)(2.0) * ie[lane]
+                ie2 = ie[lane] * ie[lane]
+                e1 = -ie2 * ie[lane]
+                e2 = type(zero)(-1.5) * ie2 * e1
+                Vb[0, lane] = Vb[0, lane] + kb * e0
+                Vb[1, lane] = Vb[1, lane] + kb * e1
+                Vb[2, lane] = Vb[2, lane] + kb * e2
+                Va[0, lane] = Va[0, lane] + ka * e0
+                Va[1, lane] = Va[1, lane] + ka * e1
+                Va[2, lane] = Va[2, lane] + ka * e2
         two = type(zero)(2.0)
         if second == 0:
             fx = type(zero)(rows[j, S_LOAD + 0])
@@ -523,6 +954,20 @@ def _lane_parts(lanes, module):
                 u[2, lane] = Ar * frz + Br * rz + B * ftz
         return u
 
+    if lanes == 16:
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                         j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)):
+            return record_16(rows, coeffs, stage, j, second, p)
+
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
+                         stage: wp.int32, j: wp.int32, second: wp.int32,
+                         p: wp.types.matrix(shape=(3, 16), dtype=wp.float64)):
+            return record_lanes(rows, coeffs, stage, j, second, p)
+    else:
+        record_block = record_lanes
+
     @wp.func(module=module)
     def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
                       second: wp.int32, p: Any, zero64: Any, tau: Any):
@@ -543,7 +988,7 @@ def _lane_parts(lanes, module):
                         u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
                         u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
                 else:
-                    u = u + record_lanes(rows, coeffs, stage, j, second, p)
+                    u = u + record_block(rows, coeffs, stage, j, second, p)
         return u
 
     @wp.func(module=module)
