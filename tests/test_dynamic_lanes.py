@@ -151,6 +151,7 @@ def test_lanes_on_cuda_match_the_cpu_cuda():
     if not wp.is_cuda_available():
         pytest.skip("no CUDA device")
     rng = np.random.default_rng(3)
+    failures, worst = [], {"float32": 0.0, "float64": 0.0}
     for kind in (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE):
         for response in RESPONSES:
             records, _, alpha, beta = _records(kind, response, 0.3, rng, count=5)
@@ -159,8 +160,18 @@ def test_lanes_on_cuda_match_the_cpu_cuda():
                 for precision in ("float32", "float64"):
                     cpu = _evaluate(records, kind, points, t, precision, "cpu")
                     gpu = _evaluate(records, kind, points, t, precision, "cuda:0")
-                    tolerance = 2e-6 if precision == "float32" else 1e-12
-                    assert np.abs(cpu - gpu).max() <= tolerance * np.abs(cpu).max()
+                    # Each device within its bound of the mpmath reference (float32: 1e-5, 5.2e-6
+                    # measured at the late wavefronts; float64: 1e-7, 1e-6 for a push right after its
+                    # onset, test_lanes_match_the_mpmath_reference_on_dense_radii): the devices contract and
+                    # order operations differently, and there the forms cancel. Measured on an H100:
+                    # float32 2.4e-6 (affine pulse, t = 3), float64 1.9e-8 (affine push, t = 1e-4).
+                    tolerance = 1e-5 if precision == "float32" else 1e-7
+                    error = float(np.abs(cpu - gpu).max() / np.abs(cpu).max())
+                    worst[precision] = max(worst[precision], error)
+                    if error > tolerance:
+                        failures.append((kind.name, response, t, precision, error))
+    print("worst CPU-vs-CUDA difference (of the largest displacement):", worst)
+    assert not failures, failures
 
 
 # -- RK4 through the Simulator -----------------------------------------------------------------------------

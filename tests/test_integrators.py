@@ -223,41 +223,8 @@ def test_small_steps_are_not_split():
     runner(seen.append)
     runner.close()
     seen.sort(key=lambda sl: sl.start)
-    # contiguous slices covering every vertex once, none under half a thread's minimum share
-    assert len(seen) >= 2 and seen[0].start == 0 and seen[-1].stop == 2 * MIN_SLICE_VERTICES
-    assert all(a.stop == b.start for a, b in zip(seen[:-1], seen[1:]))
-    assert all(sl.stop - sl.start >= MIN_SLICE_VERTICES // 2 for sl in seen)
-
-
-def test_a_slow_thread_leaves_its_share_to_the_other():
-    """Slices are taken in turn, not dealt out: while one thread is held up (a core busy with
-    something else), the other takes every slice left."""
-    import threading
-    import time
-
-    import warp as wp
-
-    from warp_kelvin.sim.threads import MIN_SLICE_VERTICES, SLICES_PER_THREAD, SliceRunner
-
-    n = 2 * SLICES_PER_THREAD * MIN_SLICE_VERTICES
-    runner = SliceRunner(n, threads=2, device=wp.get_device("cpu"))
-    caller = threading.get_ident()
-    taken: dict[str, list[slice]] = {"caller": [], "worker": []}
-
-    def launch(sl: slice) -> None:
-        if threading.get_ident() == caller:
-            taken["caller"].append(sl)
-            time.sleep(0.02)
-        else:
-            taken["worker"].append(sl)
-            time.sleep(1.0)  # held up on its first slice
-
-    runner(launch)
-    runner.close()
-    slices = sorted(taken["caller"] + taken["worker"], key=lambda sl: sl.start)
-    assert len(slices) == 2 * SLICES_PER_THREAD and slices[-1].stop == n
-    # the caller took every slice but the one the worker was held up on (two fixed halves: one each)
-    assert len(taken["worker"]) <= 1 and len(taken["caller"]) >= 2 * SLICES_PER_THREAD - 1
+    assert len(seen) == 2 and seen[0].start == 0 and seen[0].stop == seen[1].start
+    assert seen[1].stop == 2 * MIN_SLICE_VERTICES
 
 
 def test_frames_as_cuda_graphs_match_step_by_step_launches(device):

@@ -66,6 +66,8 @@ FAMILY_SIZE = {"full": (200_000, 16), "quick": (2_000, 2)}
 # on CUDA (the GPU size): 1M vertices × 16 brushes, timed over frames as a simulation runs
 CUDA_FAMILY_SIZE = {"full": (1_000_000, 16), "quick": (20_000, 4)}
 CUDA_FRAMES, CUDA_STEPS = 4, 10
+CUDA_TIMING = (f"per RK4 step of {CUDA_FRAMES} frames of {CUDA_STEPS} steps launched back to back, each frame one "
+               "CUDA graph, synchronized after the last")
 MIXED_VERTICES = {"full": 1_000_000, "quick": 20_000}
 # long shot: backend -> (vertices, impulses, frames); fewer vertices on the CPU, where an advected
 # step over 500 impulses takes tens of seconds
@@ -197,6 +199,8 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
     grab = rates.get("grab")
     for name in families:
         row = _row_base("family", backend, precision)
+        if backend == "warp-cuda":
+            row["timing"] = CUDA_TIMING
         row.update(family=name, brush_type=FAMILIES[name][0]["type"], scales=FAMILIES[name][1], vertices=n, brushes=b,
                    rounds=rounds, repeats=repeats, median_s=statistics.median(medians[name]),
                    evals_per_s=statistics.median(rates[name]), evals_per_s_min=min(rates[name]),
@@ -274,6 +278,8 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
         close()
         median = statistics.median(times) / per_run
         row = _row_base("mixed", backend, precision)
+        if backend == "warp-cuda":
+            row["timing"] = CUDA_TIMING
         row.update(vertices=n, brushes=len(brushes), mix=mix_summary(tables), evaluations_per_vertex=evaluations,
                    median_s=median, min_s=min(times) / per_run, max_s=max(times) / per_run,
                    evals_per_s=4.0 * n * evaluations / median)

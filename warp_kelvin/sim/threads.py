@@ -4,14 +4,13 @@ Warp releases the GIL during CPU launches and every vertex is independent, so sl
 from threads run in parallel and give bitwise the result of one launch. Slice edges fall on
 multiples of the CPU lane kernels' block (16 vertices): every vertex keeps its SIMD lane.
 
-The vertices are cut into SLICES_PER_THREAD slices a thread, and each thread takes the next
-slice not yet taken until none is left: on a shared machine, where one core can run at half the
-speed of the other for a while, two fixed halves finish when the slower half does (two threads
-then ran 1.1–1.5× as fast as one in some of ten runs), while the faster thread takes more of the
-small slices.
+One slice a thread. Slices taken in turn (4 a thread, the faster thread taking more) were tried
+against fixed halves on this shared 2-core machine, in turns, 30 runs of 1M × 16 grabs: runs
+under 1.7× one thread, 8 of 30 against 9 of 30, medians 1.82–1.85× against 1.69–1.93×
+(benchmarks/cpu_2core_threads_slices_ab.json): no better, and 3 % slower in the good runs (more
+launches), so the halves stayed.
 """
 
-import itertools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -24,7 +23,6 @@ from warp_kelvin.kernels.modules import device_modules
 # Fewer vertices than this per thread are not split: at 20k vertices × 4 grabs a step takes about
 # 0.3 ms and two threads ran it 0.69–0.97× as fast as one (measured on 2 cores); at 100k, 1.3–1.4×.
 MIN_SLICE_VERTICES = 32_768
-SLICES_PER_THREAD = 4
 
 
 class SliceRunner:
@@ -53,20 +51,11 @@ class SliceRunner:
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=self.threads - 1, thread_name_prefix="warp-kelvin")
-        pieces = max(threads, min(threads * SLICES_PER_THREAD, 2 * n // MIN_SLICE_VERTICES))
-        edges = np.linspace(0, n // CPU_LANES, pieces + 1).astype(int) * CPU_LANES
+        edges = np.linspace(0, n // CPU_LANES, threads + 1).astype(int) * CPU_LANES
         edges[-1] = n
         slices = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
-        taken = itertools.count()  # next() on a count is atomic under the GIL
-
-        def work() -> None:
-            for k in iter(lambda: next(taken), None):
-                if k >= len(slices):
-                    return
-                launch(slices[k])
-
-        futures = [self._pool.submit(work) for _ in range(threads - 1)]
-        work()  # the calling thread takes slices too: one hand-off fewer
+        futures = [self._pool.submit(launch, sl) for sl in slices[1:]]
+        launch(slices[0])  # the calling thread takes the first slice itself: one hand-off fewer
         for f in futures:
             f.result()
 
