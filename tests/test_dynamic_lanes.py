@@ -151,7 +151,7 @@ def test_lanes_on_cuda_match_the_cpu_cuda():
     if not wp.is_cuda_available():
         pytest.skip("no CUDA device")
     rng = np.random.default_rng(3)
-    failures, worst = [], {"float32": 0.0, "float64": 0.0}
+    failures, worst = [], {}
     for kind in (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE):
         for response in RESPONSES:
             records, _, alpha, beta = _records(kind, response, 0.3, rng, count=5)
@@ -160,14 +160,16 @@ def test_lanes_on_cuda_match_the_cpu_cuda():
                 for precision in ("float32", "float64"):
                     cpu = _evaluate(records, kind, points, t, precision, "cpu")
                     gpu = _evaluate(records, kind, points, t, precision, "cuda:0")
-                    # Each device within its bound of the mpmath reference (float32: 1e-5, 5.2e-6
-                    # measured at the late wavefronts; float64: 1e-7, 1e-6 for a push right after its
-                    # onset, test_lanes_match_the_mpmath_reference_on_dense_radii): the devices contract and
-                    # order operations differently, and there the forms cancel. Measured on an H100:
-                    # float32 2.4e-6 (affine pulse, t = 3), float64 1.9e-8 (affine push, t = 1e-4).
+                    # float32: each device within its bound of the mpmath reference (1e-5; 5.2e-6
+                    # measured at the late wavefronts, test_lanes_match_the_mpmath_reference_on_dense_radii).
+                    # float64: the devices contract and order operations differently, and right after
+                    # the onset the direct forms cancel like r/βt. Measured on an H100: float32 2.4e-6
+                    # (affine pulse, t = 3), float64 1.9e-8 (affine push, t = 1e-4), the worst of all;
+                    # the later times' float64 difference was not measured on its own.
                     tolerance = 1e-5 if precision == "float32" else 1e-7
                     error = float(np.abs(cpu - gpu).max() / np.abs(cpu).max())
-                    worst[precision] = max(worst[precision], error)
+                    key = f"{precision}, t {'< 1e-3' if t < 1e-3 else '>= 0.2'}"
+                    worst[key] = max(worst.get(key, 0.0), error)
                     if error > tolerance:
                         failures.append((kind.name, response, t, precision, error))
     print("worst CPU-vs-CUDA difference (of the largest displacement):", worst)

@@ -50,6 +50,12 @@ def main(argv=None):
     names = cuda_modules(wp)
     if args.modules:
         names = [n for n in args.modules.split(",") if n]
+    from warp._src.context import user_modules
+
+    unknown = [n for n in names if not getattr(user_modules.get(f"warp_kelvin.kernels.{n}"), "kernels", None)]
+    if unknown:
+        parser.error(f"--modules: no kernel module {', '.join(unknown)} (those with kernels: "
+                     f"{', '.join(cuda_modules(wp))}, and the CPU shapes)")
     for name in names:
         module = wp.get_module(f"warp_kelvin.kernels.{name}")
         for use_ptx in ([False, True] if args.ptx else [False]):

@@ -555,10 +555,12 @@ class WarmWarp(_WorkerPlugin):
 def warm_kernels() -> None:
     import warp as wp
 
-    from warp_kelvin import kernels  # noqa: F401  (defines the modules)
+    from warp_kelvin.kernels.modules import device_modules  # (importing the package defines the modules)
 
     wp.config.log_level = wp.LOG_WARNING
-    wp.load_module("warp_kelvin.kernels", device="cpu", recursive=True)
+    cpu = wp.get_device("cpu")
+    for module in device_modules(cpu):  # the CPU's block shapes only
+        wp.load_module(module, device=cpu)
 
 
 # -- the driver ----------------------------------------------------------------------------------------
