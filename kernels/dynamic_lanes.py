@@ -242,12 +242,21 @@ _SERIES_16 = """
 """
 
 
+def _native(snippet):
+    """A native snippet with its NAME_ placeholders replaced by this module's constants."""
+    names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
+             "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
+             "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
+             "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA,
+             "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
+             "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
+    for key in sorted(names, key=len, reverse=True):  # longest first: RESPONSE_PULSE_RATE_ before RESPONSE_PULSE_
+        snippet = snippet.replace(key, str(int(names[key])))
+    return snippet
+
+
 def _series_snippet(scalar):
-    return ("    typedef " + scalar + " T;\n" + _SERIES_16
-            .replace("LANE_TERMS_", str(TERMS)).replace("W_INV_S2_", "2").replace("W_V0_", "5")
-            .replace("W_V1_", str(5 + TERMS)).replace("W_V2_", str(5 + 2 * TERMS - 1)))
-
-
+    return "    typedef " + scalar + " T;\n" + _native(_SERIES_16)
 
 
 @wp.func_native(_series_snippet("float"))
@@ -506,20 +515,7 @@ _RECORD_16 = """
 """
 
 
-def _record_snippet():
-    names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
-             "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
-             "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
-             "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA,
-             "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
-             "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
-    out = _RECORD_16
-    for key in sorted(names, key=len, reverse=True):
-        out = out.replace(key, str(int(names[key])))
-    return out
-
-
-@wp.func_native(_record_snippet())
+@wp.func_native(_native(_RECORD_16))
 def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
               j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...

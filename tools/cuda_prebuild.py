@@ -24,12 +24,11 @@ def cuda_modules(wp):
 
     for info in pkgutil.iter_modules(package.__path__):
         importlib.import_module(f"{package.__name__}.{info.name}")
-    cuda = wp.get_device("cuda:0") if wp.is_cuda_available() else _NoCuda()
-    return [m.name[len(package.__name__) + 1:] for m in device_modules(cuda)]
+    return [m.name[len(package.__name__) + 1:] for m in device_modules(_Cuda())]
 
 
-class _NoCuda:
-    """Stands for a CUDA device where none is present (NVRTC needs none)."""
+class _Cuda:
+    """Stands for a CUDA device (NVRTC needs none, and Warp is not initialized yet)."""
 
     is_cuda = True
 
@@ -41,13 +40,10 @@ def main(argv=None):
     parser.add_argument("--ptx", action="store_true", help="also write PTX (used when the driver is older than NVRTC)")
     parser.add_argument("--modules", help="comma-separated module names (default: every one a CUDA run loads)")
     args = parser.parse_args(argv)
-    os.makedirs(args.cache_dir, exist_ok=True)
 
     import warp as wp
 
-    wp.config.kernel_cache_dir = os.path.abspath(args.cache_dir)
-    wp.init()
-    names = cuda_modules(wp)
+    names = cuda_modules(wp)  # defines the modules (no kernel is built, nor the cache folder made)
     if args.modules:
         names = [n for n in args.modules.split(",") if n]
     from warp._src.context import user_modules
@@ -56,6 +52,9 @@ def main(argv=None):
     if unknown:
         parser.error(f"--modules: no kernel module {', '.join(unknown)} (those with kernels: "
                      f"{', '.join(cuda_modules(wp))}, and the CPU shapes)")
+    os.makedirs(args.cache_dir, exist_ok=True)
+    wp.config.kernel_cache_dir = os.path.abspath(args.cache_dir)
+    wp.init()
     for name in names:
         module = wp.get_module(f"warp_kelvin.kernels.{name}")
         for use_ptx in ([False, True] if args.ptx else [False]):

@@ -152,10 +152,13 @@ def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
 
 def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
     numpy = backend == "numpy"
+    timing = "per call from Python" + ("" if numpy else ", synchronized")
+    if backend == "warp-cuda" and workload in ("family", "mixed"):  # _stepper's CUDA frames
+        timing = CUDA_TIMING
     return {"workload": workload, "backend": backend, "precision": "float64" if numpy else precision,
             "threads": _threads(backend),
             "device": wp.get_device("cuda:0").name if backend == "warp-cuda" else _cpu_name(),
-            "timing": "per call from Python" + ("" if numpy else ", synchronized")}
+            "timing": timing}
 
 
 # -- family -------------------------------------------------------------------------------------------
@@ -199,8 +202,6 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
     grab = rates.get("grab")
     for name in families:
         row = _row_base("family", backend, precision)
-        if backend == "warp-cuda":
-            row["timing"] = CUDA_TIMING
         row.update(family=name, brush_type=FAMILIES[name][0]["type"], scales=FAMILIES[name][1], vertices=n, brushes=b,
                    rounds=rounds, repeats=repeats, median_s=statistics.median(medians[name]),
                    evals_per_s=statistics.median(rates[name]), evals_per_s_min=min(rates[name]),
@@ -278,8 +279,6 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
         close()
         median = statistics.median(times) / per_run
         row = _row_base("mixed", backend, precision)
-        if backend == "warp-cuda":
-            row["timing"] = CUDA_TIMING
         row.update(vertices=n, brushes=len(brushes), mix=mix_summary(tables), evaluations_per_vertex=evaluations,
                    median_s=median, min_s=min(times) / per_run, max_s=max(times) / per_run,
                    evals_per_s=4.0 * n * evaluations / median)
