@@ -544,6 +544,50 @@ def _put_float32(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.in
                  value: wp.float64): ...
 
 
+# What the lanes read of a coefficient row, in their precision. A float32 lane reads the float32
+# copy that stage_coefficients wrote of the float64 value: the same number as converting it at
+# every block, without the conversion (on CUDA a float64-to-float32 conversion issues at an eighth
+# of the multiply-add rate, and the series took three per Horner step of a block). A float64 lane
+# reads the float64 value itself.
+@wp.func_native(_native("""
+    const int i = slot - W_V0_;
+    const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const float* a = (const float*)(row + (size_t)(base + W_F32_ + (i >> 1)) * coeffs.strides[2]) + (i & 1);
+#if defined(__CUDA_ARCH__)
+    return __ldg(a);
+#else
+    return *a;
+#endif
+"""))
+def coefficient(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, slot: wp.int32,
+                like: wp.float32) -> wp.float32: ...
+
+
+@wp.func_native("return wp::index(coeffs, stage, j, base + slot);")
+def coefficient(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,  # noqa: F811
+                slot: wp.int32, like: wp.float64) -> wp.float64: ...
+
+
+# Float k of a record's float32 header (H_F32) for a float32 lane, ``value`` (its float64 source)
+# for a float64 lane.
+@wp.func_native(_native("""
+    const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const float* a = (const float*)(row + (size_t)(H_F32_ + (k >> 1)) * coeffs.strides[2]) + (k & 1);
+#if defined(__CUDA_ARCH__)
+    return __ldg(a);
+#else
+    return *a;
+#endif
+"""))
+def header(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, k: wp.int32, value: wp.float64,
+           like: wp.float32) -> wp.float32: ...
+
+
+@wp.func_native("return value;")
+def header(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, k: wp.int32,  # noqa: F811
+           value: wp.float64, like: wp.float64) -> wp.float64: ...
+
+
 @wp.func
 def _add_term(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, k: wp.int32,
               term: wp.float64):
@@ -778,38 +822,39 @@ def _lane_parts(lanes, module):
         """(V, ∂V/∂s, ∂²V/∂s²) of one wave from its series at each lane's s = s[0, lane] (Horner)."""
         zero = s[0, 0] * type(s[0, 0])(0.0)
         V = s * zero
-        inv_S2 = type(zero)(coeffs[stage, j, base + W_INV_S2])
+        inv_S2 = header(coeffs, stage, j, wp.where(base == C_BETA, H_BETA, H_ALPHA) + 1,
+                        coeffs[stage, j, base + W_INV_S2], zero)
         y = s * zero
         # One loop for the two or three polynomials (independent multiply-add chains; the same
         # operations as three separate Horner loops): V leads by one step, V'' trails V' by one.
-        a_top = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 1])
-        a_next = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 2])
-        top1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 2])
+        a_top = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 1, zero)
+        a_next = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 2, zero)
+        top1 = coefficient(coeffs, stage, j, base, W_V1 + LANE_TERMS - 2, zero)
         for lane in range(lanes):
             y[0, lane] = s[0, lane] * inv_S2
             V[0, lane] = a_top * y[0, lane] + a_next
             V[1, lane] = top1
         if second != 0:
-            top2 = type(zero)(coeffs[stage, j, base + W_V2 + LANE_TERMS - 3])
+            top2 = coefficient(coeffs, stage, j, base, W_V2 + LANE_TERMS - 3, zero)
             for lane in range(lanes):
                 V[2, lane] = top2
             for m in range(LANE_TERMS - 3):
-                a0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 3 - m])
-                a1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 3 - m])
-                a2 = type(zero)(coeffs[stage, j, base + W_V2 + LANE_TERMS - 4 - m])
+                a0 = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 3 - m, zero)
+                a1 = coefficient(coeffs, stage, j, base, W_V1 + LANE_TERMS - 3 - m, zero)
+                a2 = coefficient(coeffs, stage, j, base, W_V2 + LANE_TERMS - 4 - m, zero)
                 for lane in range(lanes):
                     V[0, lane] = V[0, lane] * y[0, lane] + a0
                     V[1, lane] = V[1, lane] * y[0, lane] + a1
                     V[2, lane] = V[2, lane] * y[0, lane] + a2
-            a0 = type(zero)(coeffs[stage, j, base + W_V0])
-            a1 = type(zero)(coeffs[stage, j, base + W_V1])
+            a0 = coefficient(coeffs, stage, j, base, W_V0, zero)
+            a1 = coefficient(coeffs, stage, j, base, W_V1, zero)
             for lane in range(lanes):
                 V[0, lane] = V[0, lane] * y[0, lane] + a0
                 V[1, lane] = V[1, lane] * y[0, lane] + a1
         else:
             for m in range(LANE_TERMS - 2):
-                a0 = type(zero)(coeffs[stage, j, base + W_V0 + LANE_TERMS - 3 - m])
-                a1 = type(zero)(coeffs[stage, j, base + W_V1 + LANE_TERMS - 3 - m])
+                a0 = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 3 - m, zero)
+                a1 = coefficient(coeffs, stage, j, base, W_V1 + LANE_TERMS - 3 - m, zero)
                 for lane in range(lanes):
                     V[0, lane] = V[0, lane] * y[0, lane] + a0
                     V[1, lane] = V[1, lane] * y[0, lane] + a1
@@ -828,7 +873,8 @@ def _lane_parts(lanes, module):
         """(V, ∂V/∂s, ∂²V/∂s²) of one wave at each lane (the columns; V'' only with ``second``):
         the series where s < (switch·S)², the direct forms elsewhere, chosen lane by lane."""
         zero = s[0, 0] * type(s[0, 0])(0.0)
-        threshold = type(zero)(coeffs[stage, j, base + W_SWITCH])
+        h = wp.where(base == C_BETA, H_BETA, H_ALPHA)
+        threshold = header(coeffs, stage, j, h, coeffs[stage, j, base + W_SWITCH], zero)
         inside = 0
         for lane in range(lanes):
             inside = inside + wp.where(s[0, lane] < threshold, 1, 0)
@@ -836,10 +882,11 @@ def _lane_parts(lanes, module):
         if inside > 0:
             V = series_v(coeffs, stage, j, base, s, eps, response, second)
         if inside < lanes:
-            e2 = type(zero)(eps * eps)
-            floor = type(zero)(coeffs[stage, j, C_BETA + W_SWITCH])  # where record_lanes clamped 1/r and r
-            D = direct_lanes(s, floor, type(zero)(coeffs[stage, j, base + W_C]), e2, e2 * e2,
-                             type(zero)(coeffs[stage, j, base + W_K]), response, second)
+            e2 = header(coeffs, stage, j, 3, eps * eps, zero)
+            floor = header(coeffs, stage, j, 4, coeffs[stage, j, C_BETA + W_SWITCH], zero)  # record_lanes' clamp
+            D = direct_lanes(s, floor, header(coeffs, stage, j, h + 2, coeffs[stage, j, base + W_C], zero), e2,
+                             e2 * e2, header(coeffs, stage, j, h + 3, coeffs[stage, j, base + W_K], zero), response,
+                             second)
             for lane in range(lanes):
                 out = s[0, lane] < threshold
                 V[0, lane] = wp.where(out, V[0, lane], D[0, lane])
@@ -854,12 +901,12 @@ def _lane_parts(lanes, module):
         in the precision of p."""
         zero = p[0, 0] * type(p[0, 0])(0.0)
         u = p * zero
-        cx = type(zero)(rows[j, S_CENTER + 0])
-        cy = type(zero)(rows[j, S_CENTER + 1])
-        cz = type(zero)(rows[j, S_CENTER + 2])
+        cx = header(coeffs, stage, j, 0, rows[j, S_CENTER + 0], zero)
+        cy = header(coeffs, stage, j, 1, rows[j, S_CENTER + 1], zero)
+        cz = header(coeffs, stage, j, 2, rows[j, S_CENTER + 2], zero)
         d = p * zero  # rows: r
         s = p * zero  # rows: r², then 1/r and r of max(r², the β wave's threshold) for the direct forms
-        floor = type(zero)(coeffs[stage, j, C_BETA + W_SWITCH])
+        floor = header(coeffs, stage, j, 4, coeffs[stage, j, C_BETA + W_SWITCH], zero)
         for lane in range(lanes):
             rx = p[0, lane] - cx
             ry = p[1, lane] - cy
@@ -885,15 +932,15 @@ def _lane_parts(lanes, module):
         if response == RESPONSE_PUSH:
             # The push's exact 2/r_e part (V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, r_e² = r² + ε²),
             # k₂ of each wave times the same terms, in the series as in the direct forms.
-            eps2 = type(zero)(eps * eps)
+            eps2 = header(coeffs, stage, j, 3, eps * eps, zero)
             ie = s[0] * zero
             for lane in range(lanes):
                 ie[lane] = s[0, lane] + eps2
             ie = rsqrt_v(ie)
-            kb = type(zero)(coeffs[stage, j, C_BETA + W_K2])
+            kb = header(coeffs, stage, j, H_BETA + 4, coeffs[stage, j, C_BETA + W_K2], zero)
             ka = zero
             if pressure:
-                ka = type(zero)(coeffs[stage, j, C_ALPHA + W_K2])
+                ka = header(coeffs, stage, j, H_ALPHA + 4, coeffs[stage, j, C_ALPHA + W_K2], zero)
             for lane in range(lanes):
                 e0 = type(zero)(2.0) * ie[lane]
                 ie2 = ie[lane] * ie[lane]
@@ -907,9 +954,9 @@ def _lane_parts(lanes, module):
                 Va[2, lane] = Va[2, lane] + ka * e2
         two = type(zero)(2.0)
         if second == 0:
-            fx = type(zero)(rows[j, S_LOAD + 0])
-            fy = type(zero)(rows[j, S_LOAD + 1])
-            fz = type(zero)(rows[j, S_LOAD + 2])
+            fx = header(coeffs, stage, j, 5, rows[j, S_LOAD + 0], zero)
+            fy = header(coeffs, stage, j, 6, rows[j, S_LOAD + 1], zero)
+            fz = header(coeffs, stage, j, 7, rows[j, S_LOAD + 2], zero)
             for lane in range(lanes):
                 rx = d[0, lane]
                 ry = d[1, lane]
@@ -920,16 +967,16 @@ def _lane_parts(lanes, module):
                 u[1, lane] = A * fy + B * ry
                 u[2, lane] = A * fz + B * rz
         else:
-            f00 = type(zero)(rows[j, S_LOAD + 0])
-            f01 = type(zero)(rows[j, S_LOAD + 1])
-            f02 = type(zero)(rows[j, S_LOAD + 2])
-            f10 = type(zero)(rows[j, S_LOAD + 3])
-            f11 = type(zero)(rows[j, S_LOAD + 4])
-            f12 = type(zero)(rows[j, S_LOAD + 5])
-            f20 = type(zero)(rows[j, S_LOAD + 6])
-            f21 = type(zero)(rows[j, S_LOAD + 7])
-            f22 = type(zero)(rows[j, S_LOAD + 8])
-            trace = type(zero)(rows[j, S_TRACE])
+            f00 = header(coeffs, stage, j, 5, rows[j, S_LOAD + 0], zero)
+            f01 = header(coeffs, stage, j, 6, rows[j, S_LOAD + 1], zero)
+            f02 = header(coeffs, stage, j, 7, rows[j, S_LOAD + 2], zero)
+            f10 = header(coeffs, stage, j, 8, rows[j, S_LOAD + 3], zero)
+            f11 = header(coeffs, stage, j, 9, rows[j, S_LOAD + 4], zero)
+            f12 = header(coeffs, stage, j, 10, rows[j, S_LOAD + 5], zero)
+            f20 = header(coeffs, stage, j, 11, rows[j, S_LOAD + 6], zero)
+            f21 = header(coeffs, stage, j, 12, rows[j, S_LOAD + 7], zero)
+            f22 = header(coeffs, stage, j, 13, rows[j, S_LOAD + 8], zero)
+            trace = header(coeffs, stage, j, 14, rows[j, S_TRACE], zero)
             for lane in range(lanes):
                 rx = d[0, lane]
                 ry = d[1, lane]

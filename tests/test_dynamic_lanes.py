@@ -15,7 +15,7 @@ import warp_kelvin as wk
 from tests import dynamic_reference as ref
 from warp_kelvin.brushes.dynamic import wave_speeds
 from warp_kelvin.kernels.constants import BrushKind, Response
-from warp_kelvin.kernels.dynamic_lanes import STATIC, launch_evaluate_dynamic_lanes
+from warp_kelvin.kernels.dynamic_lanes import CUDA_CHUNKS, CUDA_LANES, STATIC, launch_evaluate_dynamic_lanes
 from warp_kelvin.sim.dynamic_packing import dynamic_static_rows
 from warp_kelvin.sim.packing import Packed
 
@@ -72,7 +72,7 @@ def _reference(kind, response, points, loads, t, material):
     return out
 
 
-def _evaluate(records, kind, points, t, precision, device):
+def _evaluate(records, kind, points, t, precision, device, shape=(None, None)):
     vec, vec4 = (wp.vec3f, wp.vec4f) if precision == "float32" else (wp.vec3d, wp.vec4d)
     rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
     empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
@@ -80,7 +80,7 @@ def _evaluate(records, kind, points, t, precision, device):
     x = wp.array(points, dtype=vec, device=device)
     out = wp.zeros_like(x)
     dgrabs, daffines = (rows, empty) if kind == BrushKind.DYNAMIC_GRAB else (empty, rows)
-    launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, t, x, out, device=device)
+    launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, t, x, out, device=device, lanes=shape[0], chunks=shape[1])
     return out.numpy().astype(np.float64)
 
 
@@ -147,7 +147,35 @@ def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind
     assert not failures, failures
 
 
-def test_lanes_on_cuda_match_the_cpu_cuda():
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("response", RESPONSES)
+def test_cuda_block_shape_matches_the_mpmath_reference_on_the_cpu(precision, kind, response):
+    """CUDA's block shape (CUDA_LANES × CUDA_CHUNKS) runs the Warp lane code, not the CPU's native
+    16-lane blocks, and float32 blocks read the float32 copies of the coefficient rows: the same
+    code on the CPU, on the dense sweep, within the same bounds."""
+    rng = np.random.default_rng(zlib.crc32(f"shape {int(kind)} {response}".encode()))
+    records, material, alpha, beta = _records(kind, response, 0.3, rng)
+    loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
+    failures = []
+    for bt in (1e-4, 0.06, 1.0, 9.0):
+        t = bt * EPS / beta
+        points = _dense_points(t, alpha, beta, rng)
+        if precision == "float32":
+            points = points.astype(np.float32).astype(np.float64)
+        u = _evaluate(records, kind, points, t, precision, "cpu", shape=(CUDA_LANES, CUDA_CHUNKS))
+        expected = _reference(kind, response, points, loads, t, material)
+        error = np.abs(u - expected).max() / np.abs(expected).max()
+        tolerance = 1e-5 if precision == "float32" else (1e-6 if response == "push" and bt < 1e-3 else 1e-7)
+        if error > tolerance:
+            failures.append((bt, float(error)))
+    assert not failures, failures
+
+
+@pytest.mark.parametrize("shape", [None, (8, 1), (4, 2), (2, 4)],
+                         ids=lambda s: "default" if s is None else f"{s[0]}x{s[1]}")
+def test_lanes_on_cuda_match_the_cpu_cuda(shape):
+    """On CUDA in its default block shape and in the others measured (tools/cuda_shape_sweep.py)."""
     if not wp.is_cuda_available():
         pytest.skip("no CUDA device")
     rng = np.random.default_rng(3)
@@ -159,7 +187,7 @@ def test_lanes_on_cuda_match_the_cpu_cuda():
                 points = np.concatenate([_points(t, alpha, beta, rng), rng.normal(size=(301, 3))])
                 for precision in ("float32", "float64"):
                     cpu = _evaluate(records, kind, points, t, precision, "cpu")
-                    gpu = _evaluate(records, kind, points, t, precision, "cuda:0")
+                    gpu = _evaluate(records, kind, points, t, precision, "cuda:0", shape=shape or (None, None))
                     # float32: each device within its bound of the mpmath reference (1e-5; 5.2e-6
                     # measured at the late wavefronts, test_lanes_match_the_mpmath_reference_on_dense_radii).
                     # float64: the devices contract and order operations differently, and right after
