@@ -268,11 +268,15 @@ def _lane_kernel(lanes, chunks=1):
     return step, evaluate
 
 
-def _mixed_kernel(lanes, chunks=1):
+def _mixed_kernel(lanes, chunks=1, families=None):
     """The RK4 step and displacement kernels of segments of lane-capable records: the grab lane
     kernels with the compact affine (``affine_lanes``), compound, classic, vector-field and sharp
-    records (kernels/lanes.py) summed in each stage. A family with no record costs an empty loop."""
-    module = shape_module(__name__, "mixed", lanes, chunks)
+    records (kernels/lanes.py) summed in each stage. A family with no record costs an empty loop.
+    ``families`` (a subset of MIXED_FAMILIES; default all): the kernels take every family's
+    arrays but compile only these families' loops."""
+    families = tuple(MIXED_FAMILIES if families is None else families)
+    tag = "" if families == MIXED_FAMILIES else "_" + "".join(str(MIXED_FAMILIES.index(f)) for f in families)
+    module = shape_module(__name__, "mixed" + tag, lanes, chunks)
     field_lanes, affine_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
     classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
 
@@ -280,8 +284,20 @@ def _mixed_kernel(lanes, chunks=1):
     def every(grabs: wp.array(dtype=Any), affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any),
               classics: wp.array(dtype=Any), fields: wp.array(dtype=Any), sharps: wp.array(dtype=Any), p: Any,
               tau: Any):
-        u = field_lanes(grabs, p, tau) + affine_lanes(affines, p, tau) + compound_lanes(compounds, p, tau)
-        return u + classic_lanes(classics, p, tau) + vector_field_lanes(fields, p, tau) + sharp_lanes(sharps, p, tau)
+        u = p * type(tau)(0.0)
+        if wp.static("grabs" in families):
+            u = u + field_lanes(grabs, p, tau)
+        if wp.static("affines" in families):
+            u = u + affine_lanes(affines, p, tau)
+        if wp.static("compounds" in families):
+            u = u + compound_lanes(compounds, p, tau)
+        if wp.static("classics" in families):
+            u = u + classic_lanes(classics, p, tau)
+        if wp.static("fields" in families):
+            u = u + vector_field_lanes(fields, p, tau)
+        if wp.static("sharps" in families):
+            u = u + sharp_lanes(sharps, p, tau)
+        return u
 
     @wp.kernel(module=module)
     def step(
@@ -360,8 +376,8 @@ def _mixed_kernel(lanes, chunks=1):
     for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
         rows = wp.array(dtype=row)
-        families = {f"{name}_{stage}": rows for name in MIXED_FAMILIES[1:] for stage in "abc"}
-        wp.overload(step, {**_step_types(row, vec, scalar), **families, "zero": zero})
+        arrays = {f"{name}_{stage}": rows for name in MIXED_FAMILIES[1:] for stage in "abc"}
+        wp.overload(step, {**_step_types(row, vec, scalar), **arrays, "zero": zero})
         wp.overload(evaluate, {**{name: rows for name in MIXED_FAMILIES}, "tau": scalar, "zero": zero,
                                "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
     return step, evaluate
@@ -384,15 +400,30 @@ _LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNK
 _MIXED_KERNELS = {shape: _mixed_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
 
 
-def _lane_launch(n, lanes, chunks, scalar, device, *, mixed=False):
-    """(step and evaluate kernels, thread count, their layout arguments) of one lane shape."""
-    table, make = (_MIXED_KERNELS, _mixed_kernel) if mixed else (_LANE_KERNELS, _lane_kernel)
-    kernels = table.get((lanes, chunks)) or table.setdefault((lanes, chunks), make(lanes, chunks))
+def _lane_launch(n, lanes, chunks, scalar, device, *, mixed=False, families=None):
+    """(step and evaluate kernels, thread count, their layout arguments) of one lane shape (the
+    mixed kernels of ``families`` only, when given)."""
+    if mixed and families is not None:
+        kernels = _mixed_kernels(lanes, chunks, families)
+    else:
+        table, make = (_MIXED_KERNELS, _mixed_kernel) if mixed else (_LANE_KERNELS, _lane_kernel)
+        kernels = table.get((lanes, chunks)) or table.setdefault((lanes, chunks), make(lanes, chunks))
     blocks = (n + lanes - 1) // lanes
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
     block_step, lane_step = (1, blocks) if device.is_cuda else (lanes, 1)
     return kernels, threads, [zero, block_step, lane_step, threads]
+
+
+def cuda_mixed_kernels(families):
+    """The CUDA shape's mixed kernels of ``families`` (MIXED_FAMILIES names, in that order), made
+    if not yet (tools/cuda_prebuild.py builds them ahead of time)."""
+    return _mixed_kernels(CUDA_LANES, CUDA_CHUNKS, tuple(families))
+
+
+def _mixed_kernels(lanes, chunks, families):
+    key = (lanes, chunks, families)
+    return _MIXED_KERNELS.get(key) or _MIXED_KERNELS.setdefault(key, _mixed_kernel(lanes, chunks, families))
 
 
 def _check_rows(*rows, per=GRAB_ROWS, what="grab"):
@@ -429,6 +460,17 @@ def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks
     wp.launch(evaluate, dim=threads, inputs=[grabs, scalar(tau), *layout, points], outputs=[out], device=device)
 
 
+def _present(stages, device, specialized):
+    """The families with a record in any stage (a tuple of MIXED_FAMILIES names), when not all of
+    them and ``specialized`` (None: on CUDA): their own mixed kernels compile only those families'
+    loops. Else None: the kernels of every family."""
+    if not (device.is_cuda if specialized is None else specialized):
+        return None
+    present = tuple(name for name, arrays in zip(MIXED_FAMILIES, stages)
+                    if arrays is not None and any(a.shape[0] for a in arrays))
+    return None if present == MIXED_FAMILIES or not present else present
+
+
 def _mixed_rows(stages, scalar, device):
     """Each family's stage arrays, checked (a family passed as None: no record)."""
     row = wp.vec4d if scalar == wp.float64 else wp.vec4f
@@ -443,19 +485,22 @@ def _mixed_rows(stages, scalar, device):
 
 
 def launch_rk4_mixed(grabs, affines, compounds, clock, slot, x_in, x_out, *, device, classics=None, fields=None,
-                     sharps=None, lanes=None, chunks=None):
+                     sharps=None, lanes=None, chunks=None, specialized=None):
     """One RK4 step over compact grab, affine, compound, classic, vector-field and sharp records
     (each a tuple of the three stage arrays, as for launch_rk4_grabs; any may hold no record, and
-    classics, fields and sharps may be None)."""
+    classics, fields and sharps may be None). ``specialized``: run kernels compiled for the
+    families with records only (default: on CUDA)."""
     device = wp.get_device(device)
-    rows = _mixed_rows((grabs, affines, compounds, classics, fields, sharps), clock.dtype, device)
+    stages = (grabs, affines, compounds, classics, fields, sharps)
+    rows = _mixed_rows(stages, clock.dtype, device)
     lanes, chunks = _shape(device, lanes, chunks)
-    (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device, mixed=True)
+    (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device, mixed=True,
+                                              families=_present(stages, device, specialized))
     wp.launch(step, dim=threads, inputs=[*rows, clock, slot, *layout, x_in], outputs=[x_out], device=device)
 
 
 def launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, *, device, classics=None, fields=None,
-                          sharps=None, lanes=None, chunks=None):
+                          sharps=None, lanes=None, chunks=None, specialized=None):
     """out[i] = Σ of the compact records (as for launch_rk4_mixed, one array each) at points[i], tau
     seconds into the segment."""
     device = wp.get_device(device)
@@ -463,5 +508,6 @@ def launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, *, device
     families = [None if a is None else (a,) for a in (grabs, affines, compounds, classics, fields, sharps)]
     rows = _mixed_rows(families, scalar, device)
     lanes, chunks = _shape(device, lanes, chunks)
-    (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device, mixed=True)
+    (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device, mixed=True,
+                                                  families=_present(families, device, specialized))
     wp.launch(evaluate, dim=threads, inputs=[*rows, scalar(tau), *layout, points], outputs=[out], device=device)

@@ -218,7 +218,7 @@ def lane_records(table, rng):
     return records
 
 
-def evaluate_lanes(records, x, tau, *, precision, device):
+def evaluate_lanes(records, x, tau, *, precision, device, specialized=None, shape=None):
     """Σ of the records' fields from the mixed lane kernel's evaluate (every record lane-capable)."""
     families = []
     for takes, to_rows in LANE_FAMILIES:
@@ -230,7 +230,8 @@ def evaluate_lanes(records, x, tau, *, precision, device):
     out = wp.zeros_like(points)
     grabs, affines, compounds, classics, fields, sharps = families
     launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, device=device, classics=classics,
-                          fields=fields, sharps=sharps)
+                          fields=fields, sharps=sharps, specialized=specialized, lanes=shape and shape[0],
+                          chunks=shape and shape[1])
     return out.numpy().astype(np.float64)
 
 
@@ -338,13 +339,46 @@ def test_rk4_steps_of_every_lane_family_match_numpy(precision, device):
 
 
 @pytest.mark.parametrize("precision", ["float64", "float32"])
-def test_lane_records_agree_on_cpu_and_cuda(precision, device):
+@pytest.mark.parametrize("families", [("classic",), ("field",), ("sharp",), ("compound",), ("sharp", "classic")],
+                         ids="+".join)
+def test_kernels_of_the_families_present_match_every_family(families, precision):
+    """A segment of some families only runs, on CUDA, kernels compiled for those families: on the
+    CPU (16 lanes), those kernels against the kernels of every family, and against NumPy."""
+    rng = np.random.default_rng(seed("static-lanes", "specialized", *families))
+    records = []
+    x = rng.normal(size=(515, 3)) * 0.5
+    tau = 0.375
+    for family in families:
+        variant = next(v for f, v in CASES if f == family)
+        table = MAKERS[family](rng, variant)
+        records += lane_records(table, rng)
+    if precision == "float32":  # the positions float32 holds
+        x = x.astype(np.float32).astype(np.float64)
+        for p in records:
+            p.center, p.center_velocity = (v.astype(np.float32).astype(np.float64)
+                                           for v in (p.center, p.center_velocity))
+    expected = sum(reference(p, x, tau) for p in records)
+    specialized = evaluate_lanes(records, x, tau, precision=precision, device="cpu", specialized=True)
+    every = evaluate_lanes(records, x, tau, precision=precision, device="cpu", specialized=False)
+    scale = np.abs(expected).max()
+    assert scale > 0
+    same = 1e-15 if precision == "float64" else 1e-6  # the same operations, but for adding the absent families' zeros
+    np.testing.assert_allclose(specialized, every, rtol=0, atol=same * scale)
+    np.testing.assert_allclose(specialized, expected, rtol=0, atol=TOLERANCE[precision] * scale)
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("shape", [None, (4, 2), (4, 1), (8, 2), (8, 1), (2, 4)],
+                         ids=lambda s: "default" if s is None else f"{s[0]}x{s[1]}")
+def test_lane_records_agree_on_cpu_and_cuda(precision, shape, device):
+    """Every family at once, on CUDA in its default block shape and in the others measured
+    (tools/cuda_shape_sweep.py), against the CPU."""
     if device == "cpu":
         pytest.skip("compares a CUDA device with the CPU")
     rng = np.random.default_rng(seed("static-lanes", "devices"))
     records = [p for family, variant in CASES for p in lane_records(MAKERS[family](rng, variant), rng)]
     x = rng.normal(size=(4099, 3)) * 0.6
     on_cpu = evaluate_lanes(records, x, 0.21, precision=precision, device="cpu")
-    on_cuda = evaluate_lanes(records, x, 0.21, precision=precision, device=device)
+    on_cuda = evaluate_lanes(records, x, 0.21, precision=precision, device=device, shape=shape)
     # each within TOLERANCE of float64 (CUDA's float32 runs with fast math)
     np.testing.assert_allclose(on_cuda, on_cpu, rtol=0, atol=TOLERANCE[precision] * np.abs(on_cpu).max())

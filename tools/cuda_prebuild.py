@@ -27,6 +27,19 @@ def cuda_modules(wp):
     return [m.name[len(package.__name__) + 1:] for m in device_modules(_Cuda())]
 
 
+def define_mixed_variants(extra):
+    """Define the CUDA mixed kernels of each single family and of the family sets in ``extra``
+    (kernels/grab.py: a CUDA segment of some families only runs a kernel of those families)."""
+    from warp_kelvin.kernels import grab
+
+    for families in [(name,) for name in grab.MIXED_FAMILIES] + list(extra):
+        unknown = [f for f in families if f not in grab.MIXED_FAMILIES]
+        if unknown:
+            raise ValueError(f"no family {', '.join(unknown)} (allowed: {', '.join(grab.MIXED_FAMILIES)})")
+        ordered = tuple(f for f in grab.MIXED_FAMILIES if f in families)
+        grab.cuda_mixed_kernels(ordered)
+
+
 class _Cuda:
     """Stands for a CUDA device (NVRTC needs none, and Warp is not initialized yet)."""
 
@@ -39,10 +52,17 @@ def main(argv=None):
     parser.add_argument("--arch", type=int, default=90, help="SM architecture (90: H100/H200)")
     parser.add_argument("--ptx", action="store_true", help="also write PTX (used when the driver is older than NVRTC)")
     parser.add_argument("--modules", help="comma-separated module names (default: every one a CUDA run loads)")
+    parser.add_argument("--mixed", default="", help="more family sets of the mixed kernel to build, comma-separated, "
+                                                     "families joined by '+' (e.g. affines+compounds+classics; "
+                                                     "each single family is built by default)")
     args = parser.parse_args(argv)
 
     import warp as wp
 
+    try:
+        define_mixed_variants([tuple(v.split("+")) for v in args.mixed.split(",") if v])
+    except ValueError as e:
+        parser.error(f"--mixed: {e}")
     names = cuda_modules(wp)  # defines the modules (no kernel is built, nor the cache folder made)
     if args.modules:
         names = [n for n in args.modules.split(",") if n]
