@@ -65,7 +65,9 @@ FAMILIES: dict[str, tuple[dict[str, Any], int]] = {
 FAMILY_SIZE = {"full": (200_000, 16), "quick": (2_000, 2)}
 # on CUDA (the GPU size): 1M vertices × 16 brushes, timed over frames as a simulation runs
 CUDA_FAMILY_SIZE = {"full": (1_000_000, 16), "quick": (20_000, 4)}
-CUDA_FRAMES, CUDA_STEPS = 4, 10
+# 10 frames, as the field workload times them: with fewer, the host's preparation of the first frame
+# (before the GPU has work) weighs more than it does in a simulation of many frames
+CUDA_FRAMES, CUDA_STEPS = 10, 10
 CUDA_TIMING = (f"per RK4 step of {CUDA_FRAMES} frames of {CUDA_STEPS} steps launched back to back, each frame one "
                "CUDA graph, synchronized after the last")
 MIXED_VERTICES = {"full": 1_000_000, "quick": 20_000}

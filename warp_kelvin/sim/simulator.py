@@ -159,12 +159,11 @@ class Simulator:
         if self.schedule.segment_index(last) != k or segment.active is not None:
             return False
         self._write_clock([entry(segment, t, h) for t, h in plan])
-        launches = [self.stepper.launch(*self.segments.stages(t, h)[:2]) for t, h in plan]
 
-        def launch_all() -> None:
+        def launch_all() -> None:  # called only until the span is captured: a replay needs no launch
             a, b = state, scratch
-            for s, launch in enumerate(launches):
-                launch(a, b, s * self.clock.stride)
+            for s, (t, h) in enumerate(plan):
+                self.stepper.launch(*self.segments.stages(t, h)[:2])(a, b, s * self.clock.stride)
                 a, b = b, a
 
         self.graph_cache.run((self.segments.key(first), len(plan), state.ptr, scratch.ptr), launch_all)
