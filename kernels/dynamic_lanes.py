@@ -39,7 +39,8 @@ import warp as wp
 
 from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
 from .dynamic import _PI, gegenbauer_next, gegenbauer_start, series_weights
-from .grab import load_row, rsqrt
+from .grab import affine_lanes_of, load_row, rsqrt
+from .lanes import family_lanes
 from .modules import shape_module
 
 # LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
@@ -127,6 +128,10 @@ SWITCH_F64 = 0.15
 PRECISE_BELOW_PULSE = 0.15
 PRECISE_BELOW_PUSH = 0.4
 PRECISE_AFTER = 10.0
+
+# The static lane families a dynamic lane kernel can also take (kernels/grab.py's MIXED_FAMILIES
+# but the plain grabs, which it always takes), in their argument order
+STATIC_FAMILIES = ("affines", "compounds", "classics", "fields", "sharps")
 
 # The static row of a compact dynamic record (float64): centre, onset (seconds after the segment
 # start), ε, α, β, ρ, response, pressure, then f (grab) or F row-major (affine), then tr F.
@@ -710,9 +715,11 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
             _put_float32(coeffs, stage, j, H_F32, h + 4, coeffs[stage, j, base + W_K2])
 
 
-def _lane_parts(lanes, module):
+def _lane_parts(lanes, module, families=()):
     """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block), in the
-    Warp module ``module``."""
+    Warp module ``module``, with the static lane families ``families`` (of STATIC_FAMILIES)."""
+    affine_lanes = affine_lanes_of(lanes, module)
+    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
 
     @wp.func(module=module)
     def rsqrt_lanes(x: Any):
@@ -1061,11 +1068,34 @@ def _lane_parts(lanes, module):
         return u
 
     @wp.func(module=module)
+    def static_lanes(affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any), classics: wp.array(dtype=Any),
+                     fields: wp.array(dtype=Any), sharps: wp.array(dtype=Any), p: Any, tau: Any):
+        """Σ of the static lane families' compact records (kernels/grab.py's mixed layout) that this
+        kernel was compiled for."""
+        u = p * type(tau)(0.0)
+        if wp.static("affines" in families):
+            u = u + affine_lanes(affines, p, tau)
+        if wp.static("compounds" in families):
+            u = u + compound_lanes(compounds, p, tau)
+        if wp.static("classics" in families):
+            u = u + classic_lanes(classics, p, tau)
+        if wp.static("fields" in families):
+            u = u + vector_field_lanes(fields, p, tau)
+        if wp.static("sharps" in families):
+            u = u + sharp_lanes(sharps, p, tau)
+        return u
+
+    @wp.func(module=module)
     def field_lanes(grabs: wp.array(dtype=Any), dgrabs: wp.array2d(dtype=wp.float64),
                     dgrab_coeffs: wp.array3d(dtype=wp.float64), daffines: wp.array2d(dtype=wp.float64),
-                    daffine_coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, p: Any, zero64: Any, tau: Any):
-        return (grab_lanes(grabs, p, tau) + dynamic_lanes(dgrabs, dgrab_coeffs, stage, 0, p, zero64, tau)
-                + dynamic_lanes(daffines, daffine_coeffs, stage, 1, p, zero64, tau))
+                    daffine_coeffs: wp.array3d(dtype=wp.float64), affines: wp.array(dtype=Any),
+                    compounds: wp.array(dtype=Any), classics: wp.array(dtype=Any), fields: wp.array(dtype=Any),
+                    sharps: wp.array(dtype=Any), stage: wp.int32, p: Any, zero64: Any, tau: Any):
+        u = (grab_lanes(grabs, p, tau) + dynamic_lanes(dgrabs, dgrab_coeffs, stage, 0, p, zero64, tau)
+             + dynamic_lanes(daffines, daffine_coeffs, stage, 1, p, zero64, tau))
+        if wp.static(len(families) > 0):
+            u = u + static_lanes(affines, compounds, classics, fields, sharps, p, tau)
+        return u
 
     @wp.func(module=module)
     def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
@@ -1089,13 +1119,17 @@ def _lane_parts(lanes, module):
     return field_lanes, load_lanes, store_lanes
 
 
-def _lane_kernel(lanes, chunks=1):
-    """The RK4 step and the evaluation kernel over plain grabs and compact dynamic records, with
-    ``lanes`` vertices per block and ``chunks`` blocks per thread (the layout of kernels/grab.py's
-    lane kernels). The dynamic records' coefficient rows of the three stage times are written by
-    ``stage_coefficients`` before the step."""
-    module = shape_module(__name__, "rk4", lanes, chunks)
-    field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
+def _lane_kernel(lanes, chunks=1, families=()):
+    """The RK4 step and the evaluation kernel over plain grabs, compact dynamic records and the
+    compact records of the static lane families ``families`` (a tuple of STATIC_FAMILIES names, in
+    that order; the kernels take every family's array but compile only these families' loops),
+    with ``lanes`` vertices per block and ``chunks`` blocks per thread (the layout of
+    kernels/grab.py's lane kernels). The dynamic records' coefficient rows of the three stage times
+    are written by ``stage_coefficients`` before the step."""
+    families = tuple(families)
+    tag = "".join(f"_{STATIC_FAMILIES.index(f) + 1}" for f in families)
+    module = shape_module(__name__, "rk4" + tag, lanes, chunks)
+    field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module, families)
 
     @wp.kernel(module=module)
     def step(
@@ -1104,6 +1138,11 @@ def _lane_kernel(lanes, chunks=1):
         dgrab_coeffs: wp.array3d(dtype=wp.float64),
         daffines: wp.array2d(dtype=wp.float64),
         daffine_coeffs: wp.array3d(dtype=wp.float64),
+        affines: wp.array(dtype=Any),
+        compounds: wp.array(dtype=Any),
+        classics: wp.array(dtype=Any),
+        fields: wp.array(dtype=Any),
+        sharps: wp.array(dtype=Any),
         clock: wp.array(dtype=Any),
         slot: wp.int32,
         zero: Any,
@@ -1127,10 +1166,14 @@ def _lane_kernel(lanes, chunks=1):
             p = p_next
             if chunk + 1 < chunks:
                 p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
-            k1 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 0, p, zero64, tau_a)
-            k2 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 1, p + half * k1, zero64, tau_b)
-            k3 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 1, p + half * k2, zero64, tau_b)
-            k4 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 2, p + h * k3, zero64, tau_c)
+            k1 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                             fields, sharps, 0, p, zero64, tau_a)
+            k2 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                             fields, sharps, 1, p + half * k1, zero64, tau_b)
+            k3 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                             fields, sharps, 1, p + half * k2, zero64, tau_b)
+            k4 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                             fields, sharps, 2, p + h * k3, zero64, tau_c)
             store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
 
     @wp.kernel(module=module)
@@ -1140,6 +1183,11 @@ def _lane_kernel(lanes, chunks=1):
         dgrab_coeffs: wp.array3d(dtype=wp.float64),
         daffines: wp.array2d(dtype=wp.float64),
         daffine_coeffs: wp.array3d(dtype=wp.float64),
+        affines: wp.array(dtype=Any),
+        compounds: wp.array(dtype=Any),
+        classics: wp.array(dtype=Any),
+        fields: wp.array(dtype=Any),
+        sharps: wp.array(dtype=Any),
         tau: Any,
         zero: Any,
         zero64: Any,
@@ -1157,13 +1205,15 @@ def _lane_kernel(lanes, chunks=1):
             p = p_next
             if chunk + 1 < chunks:
                 p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
-            store_lanes(out, field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, 0, p, zero64, tau),
-                        block, block_step, lane_step)
+            u = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                            fields, sharps, 0, p, zero64, tau)
+            store_lanes(out, u, block, block_step, lane_step)
 
     zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
     for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
-        common = {"grabs": wp.array(dtype=row), "zero": zero, "zero64": zero64}
+        rows = wp.array(dtype=row)
+        common = {"grabs": rows, "zero": zero, "zero64": zero64, **{name: rows for name in STATIC_FAMILIES}}
         wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
                            "x_out": wp.array(dtype=vec)})
         wp.overload(evaluate, {**common, "tau": scalar, "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
@@ -1175,7 +1225,7 @@ for _scalar in (wp.float32, wp.float64):
 
 CPU_LANES, CPU_CHUNKS = 16, 1
 CUDA_LANES, CUDA_CHUNKS = 4, 4
-_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
+_KERNELS = {(*shape, ()): _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
 
 
 def _shape(device, lanes, chunks):
@@ -1183,8 +1233,25 @@ def _shape(device, lanes, chunks):
     return lanes, chunks or (CUDA_CHUNKS if device.is_cuda else CPU_CHUNKS)
 
 
-def _layout(n, lanes, chunks, scalar, device):
-    kernels = _KERNELS.get((lanes, chunks)) or _KERNELS.setdefault((lanes, chunks), _lane_kernel(lanes, chunks))
+def kernels_of(lanes, chunks, families=()):
+    """The (step, evaluate) kernels of one block shape and set of static families, made if not yet."""
+    key = (lanes, chunks, tuple(families))
+    return _KERNELS.get(key) or _KERNELS.setdefault(key, _lane_kernel(*key))
+
+
+def _statics(statics, scalar, device):
+    """(the five static families' arrays, the families the kernels take): every family with a record
+    on CUDA; on the CPU all five when any has a record (one more kernel to build, not one a set)."""
+    row = wp.vec4d if scalar == wp.float64 else wp.vec4f
+    arrays = [wp.zeros(0, dtype=row, device=device) if a is None else a for a in (statics or (None,) * 5)]
+    present = tuple(name for name, a in zip(STATIC_FAMILIES, arrays) if a.shape[0])
+    if present and not device.is_cuda:
+        present = STATIC_FAMILIES
+    return arrays, present
+
+
+def _layout(n, lanes, chunks, scalar, device, families=()):
+    kernels = kernels_of(lanes, chunks, families)
     blocks = (n + lanes - 1) // lanes
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
@@ -1211,24 +1278,30 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
 
 
 def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,
-                       lanes=None, chunks=None):
-    """One RK4 step over compact plain-grab rows (kernels/grab.py's layout) and compact dynamic grab
-    and affine records whose coefficient rows ``launch_stage_coefficients`` wrote for this step."""
+                       statics=None, lanes=None, chunks=None):
+    """One RK4 step over compact plain-grab rows (kernels/grab.py's layout), compact dynamic grab
+    and affine records whose coefficient rows ``launch_stage_coefficients`` wrote for this step, and
+    ``statics``: None, or the compact rows of the static lane families (STATIC_FAMILIES, in order,
+    in kernels/grab.py's mixed layout; any may be None or hold no record)."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
-    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device)
-    wp.launch(step, dim=threads, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *layout,
-                                         x_in], outputs=[x_out], device=device)
+    arrays, families = _statics(statics, clock.dtype, device)
+    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families)
+    wp.launch(step, dim=threads, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, *arrays, clock, slot,
+                                         *layout, x_in], outputs=[x_out], device=device)
 
 
-def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, device, lanes=None, chunks=None):
-    """out[i] = Σ of the compact records at points[i], tau seconds after the segment start."""
+def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, device, statics=None, lanes=None,
+                                  chunks=None):
+    """out[i] = Σ of the compact records (as for launch_rk4_dynamic) at points[i], tau seconds after
+    the segment start."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     scalar = wp.float64 if points.dtype == wp.vec3d else wp.float32
+    arrays, families = _statics(statics, scalar, device)
     clock = wp.array([tau, tau, tau, 0.0], dtype=scalar, device=device)
     coeffs = [wp.zeros((3, max(a.shape[0], 1), ROW), dtype=wp.float64, device=device) for a in (dgrabs, daffines)]
     launch_stage_coefficients(dgrabs, coeffs[0], daffines, coeffs[1], clock, 0, device=device)
-    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device)
-    wp.launch(evaluate, dim=threads, inputs=[grabs, dgrabs, coeffs[0], daffines, coeffs[1], scalar(tau), *layout,
-                                             points], outputs=[out], device=device)
+    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device, families)
+    wp.launch(evaluate, dim=threads, inputs=[grabs, dgrabs, coeffs[0], daffines, coeffs[1], *arrays, scalar(tau),
+                                             *layout, points], outputs=[out], device=device)

@@ -42,39 +42,9 @@ def plain_grab(center: Any, force: Any, k: Any, x: Any):
     return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
 
 
-def _lane_parts(lanes, module):
-    """The per-block functions of the lane kernels (``lanes`` vertices per block): the fields of
-    compact grab and affine records at a 3 × lanes block of points, and the block's load and store."""
-
-    @wp.func(module=module)
-    def field_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
-        u = p * type(tau)(0.0)
-        # A loop over records, not range(0, rows, GRAB_ROWS): LLVM does not vectorize the lanes
-        # inside a stepped range (measured 1.5× slower on the CPU).
-        for r in range(grabs.shape[0] // GRAB_ROWS):
-            # (centre, ε²), (centre velocity, a − b), (force, aε²/2), (b, 0, 0, 0)
-            j = r * GRAB_ROWS
-            g0 = load_row(grabs, j)
-            g1 = load_row(grabs, j + 1)
-            g2 = load_row(grabs, j + 2)
-            b_term = load_row(grabs, j + 3)[0]
-            cx = g0[0] + tau * g1[0]
-            cy = g0[1] + tau * g1[1]
-            cz = g0[2] + tau * g1[2]
-            f = g2
-            for lane in range(lanes):
-                # Ordered for multiply-adds: ε² + rx² + ry² + rz² is three, each sum's update two.
-                rx = p[0, lane] - cx
-                ry = p[1, lane] - cy
-                rz = p[2, lane] - cz
-                inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
-                inv3 = inv * inv * inv
-                a = g1[3] * inv + g2[3] * inv3
-                b = b_term * inv3 * (rx * f[0] + ry * f[1] + rz * f[2])
-                u[0, lane] = u[0, lane] + a * f[0] + b * rx
-                u[1, lane] = u[1, lane] + a * f[1] + b * ry
-                u[2, lane] = u[2, lane] + a * f[2] + b * rz
-        return u
+def affine_lanes_of(lanes, module):
+    """``affine_lanes(affines, p, tau)`` in ``module``, for blocks of ``lanes`` vertices (the mixed and
+    the dynamic lane kernels take it)."""
 
     @wp.func(module=module)
     def affine_lanes(affines: wp.array(dtype=Any), p: Any, tau: Any):
@@ -167,6 +137,43 @@ def _lane_parts(lanes, module):
                     u[2, lane] = u[2, lane] + apb * srz + gamma * rz + amb * (w[0] * ry - w[1] * rx)
         return u
 
+    return affine_lanes
+
+
+def _lane_parts(lanes, module):
+    """The per-block functions of the lane kernels (``lanes`` vertices per block): the field of
+    compact grab records at a 3 × lanes block of points, and the block's load and store."""
+
+    @wp.func(module=module)
+    def field_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
+        u = p * type(tau)(0.0)
+        # A loop over records, not range(0, rows, GRAB_ROWS): LLVM does not vectorize the lanes
+        # inside a stepped range (measured 1.5× slower on the CPU).
+        for r in range(grabs.shape[0] // GRAB_ROWS):
+            # (centre, ε²), (centre velocity, a − b), (force, aε²/2), (b, 0, 0, 0)
+            j = r * GRAB_ROWS
+            g0 = load_row(grabs, j)
+            g1 = load_row(grabs, j + 1)
+            g2 = load_row(grabs, j + 2)
+            b_term = load_row(grabs, j + 3)[0]
+            cx = g0[0] + tau * g1[0]
+            cy = g0[1] + tau * g1[1]
+            cz = g0[2] + tau * g1[2]
+            f = g2
+            for lane in range(lanes):
+                # Ordered for multiply-adds: ε² + rx² + ry² + rz² is three, each sum's update two.
+                rx = p[0, lane] - cx
+                ry = p[1, lane] - cy
+                rz = p[2, lane] - cz
+                inv = rsqrt(g0[3] + rx * rx + ry * ry + rz * rz)
+                inv3 = inv * inv * inv
+                a = g1[3] * inv + g2[3] * inv3
+                b = b_term * inv3 * (rx * f[0] + ry * f[1] + rz * f[2])
+                u[0, lane] = u[0, lane] + a * f[0] + b * rx
+                u[1, lane] = u[1, lane] + a * f[1] + b * ry
+                u[2, lane] = u[2, lane] + a * f[2] + b * rz
+        return u
+
     @wp.func(module=module)
     def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
         n = x_in.shape[0]
@@ -186,7 +193,7 @@ def _lane_parts(lanes, module):
                 if i < n:
                     out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
 
-    return field_lanes, affine_lanes, load_lanes, store_lanes
+    return field_lanes, load_lanes, store_lanes
 
 
 def _lane_kernel(lanes, chunks=1):
@@ -204,7 +211,7 @@ def _lane_kernel(lanes, chunks=1):
     overload's precision.
     """
     module = shape_module(__name__, "grab", lanes, chunks)
-    field_lanes, _, load_lanes, store_lanes = _lane_parts(lanes, module)
+    field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
 
     @wp.kernel(module=module)
     def step(
@@ -277,7 +284,8 @@ def _mixed_kernel(lanes, chunks=1, families=None):
     families = tuple(MIXED_FAMILIES if families is None else families)
     tag = "" if families == MIXED_FAMILIES else "_" + "".join(str(MIXED_FAMILIES.index(f)) for f in families)
     module = shape_module(__name__, "mixed" + tag, lanes, chunks)
-    field_lanes, affine_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
+    field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
+    affine_lanes = affine_lanes_of(lanes, module)
     classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
 
     @wp.func(module=module)

@@ -247,6 +247,39 @@ def test_rk4_step_matches_the_general_kernel(device, precision):
     assert np.abs(lanes - general).max() <= tolerance * moved
 
 
+STATIC_BRUSHES = [
+    {"type": "kelvinlet.twist", "center": [0.05, 0.1, -0.1], "radius": 0.25, "axis": [0, 0, 1], "angle": 0.4,
+     "duration": 0.4},
+    {"type": "kelvinlet.grab", "center": [-0.1, -0.1, 0.1], "radius": 0.2, "displacement": [0, 0.03, 0.01],
+     "scales": 3, "duration": 0.4},
+    {"type": "classic.grab", "center": [0.15, -0.05, 0.0], "radius": 0.35, "displacement": [0.02, 0, 0.02],
+     "duration": 0.4},
+    {"type": "field.rotate", "center": [0.0, 0.0, 0.0], "axis": [1, 0, 0], "angle": 0.3, "inner_radius": 0.1,
+     "outer_radius": 0.4, "duration": 0.4},
+    {"type": "kelvinlet.grab", "center": [0.1, 0.1, 0.1], "radius": 0.15, "displacement": [0.02, 0.02, 0],
+     "kernel": "cusp", "duration": 0.4},
+]
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_rk4_step_with_static_families_matches_the_general_kernel(device, precision):
+    """Dynamic terms with a twist, a tri-scale grab, a classic, a vector-field and a sharp brush:
+    one fused lane kernel (the static families' lanes summed with the dynamic ones)."""
+    rng = np.random.default_rng(12)
+    points = np.concatenate([rng.normal(size=(1001, 3)) * 0.4, [[0.1, 0.0, 0.0], [0.0, -0.1, 0.1]]])
+    brushes = [wk.brush_from_dict(b) for b in BRUSHES + STATIC_BRUSHES]
+    lanes, segment = simulate(brushes, points, precision=precision, device=device)
+    assert segment.dynamic is not None and segment.dynamic.statics is not None  # the fused lane kernel ran
+    assert all(a.shape[0] for a in segment.dynamic.statics)  # every static family
+    general, other = simulate([dataclasses.replace(b, targets=("mesh",)) for b in brushes], points,
+                              precision=precision, device=device)
+    assert other.dynamic is None
+    moved = np.abs(general - points).max()
+    assert moved > 0.01
+    tolerance = 1e-10 if precision == "float64" else 1e-5
+    assert np.abs(lanes - general).max() <= tolerance * moved
+
+
 # -- retirement of settled advected terms -------------------------------------------------------------------
 
 

@@ -59,7 +59,7 @@ def define_modules():
         grab._LANE_KERNELS.setdefault(shape, grab._lane_kernel(*shape))
         grab._MIXED_KERNELS.setdefault(shape, grab._mixed_kernel(*shape))
     for shape in DYNAMIC_SHAPES:
-        dynamic_lanes._KERNELS.setdefault(shape, dynamic_lanes._lane_kernel(*shape))
+        dynamic_lanes.kernels_of(*shape)
     for name in MIXED_FAMILIES:
         _kernel((name,), VARIANT_SHAPE)
     _kernel(MIXED_FAMILIES, VARIANT_SHAPE)

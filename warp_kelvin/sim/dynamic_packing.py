@@ -1,9 +1,11 @@
 """Compact records of advected dynamic Kelvinlets for the dynamic lane kernels (kernels/dynamic_lanes.py).
 
-A segment whose records are all plain grabs or untargeted dynamic grab/affine load terms (any
-response, with or without the pressure wave) is stepped by one fused lane kernel: the plain grabs
-in kernels/grab.py's compact rows, the dynamic terms as two homogeneous float64 arrays (grab,
-affine) of static rows, and for each a (3, records, ROW) array of coefficient rows that
+A segment whose records are all untargeted dynamic grab/affine load terms (any response, with or
+without the pressure wave), plain grabs or records of the mixed lane kernel's other families
+(single-scale affines, compounds, classic, vector-field and sharp brushes), with at least one
+dynamic term, is stepped by one fused lane kernel: the plain grabs and the static families in
+kernels/grab.py's compact rows, the dynamic terms as two homogeneous float64 arrays (grab, affine)
+of static rows, and for each a (3, records, ROW) array of coefficient rows that
 ``launch_stage_coefficients`` fills at the three RK4 stage times of every step.
 """
 
@@ -34,7 +36,7 @@ from warp_kelvin.kernels.dynamic_lanes import (
 
 from ..brushes.dynamic import wave_speeds
 from ..brushes.follow import SETTLE_RADII
-from .packing import Packed, grabs_to_device, is_plain_grab
+from .packing import LANE_FAMILIES, Packed, grabs_to_device, is_plain_grab, lane_sharps_fit
 
 DYNAMIC_KINDS = (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE)
 
@@ -74,6 +76,8 @@ class DynamicLanes:
         grabs: plain-grab rows (``packing.grabs_to_device``; may hold none).
         dgrabs, daffines: (records, STATIC) float64 static rows of the dynamic grab and affine terms.
         dgrab_coeffs, daffine_coeffs: (3, max(records, 1), ROW) float64 coefficient rows, per stage.
+        statics: the compact rows of the static lane families (dynamic_lanes.STATIC_FAMILIES, in
+            order; an empty array where a family has no record), or None when none has one.
     """
 
     grabs: wp.array
@@ -81,6 +85,7 @@ class DynamicLanes:
     daffines: wp.array
     dgrab_coeffs: wp.array
     daffine_coeffs: wp.array
+    statics: tuple[wp.array, ...] | None = None
 
     @property
     def count(self) -> int:
@@ -90,15 +95,23 @@ class DynamicLanes:
 
 def compact_dynamic(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device",
                     segment_start: float) -> DynamicLanes | None:
-    """The dynamic lane arrays when every record is a plain grab or a lane-capable dynamic term and
-    at least one is dynamic, else None."""
+    """The dynamic lane arrays when every record is a lane-capable dynamic term, a plain grab or a
+    record of another family of the mixed lane kernel (packing.LANE_FAMILIES), and at least one is
+    dynamic, else None."""
     dynamic = [p for p in packed_list if is_lane_dynamic(p)]
     grabs = [p for p in packed_list if is_plain_grab(p)]
-    if not dynamic or len(dynamic) + len(grabs) != len(packed_list):
+    statics = [[p for p in packed_list if takes(p)] for takes, _ in LANE_FAMILIES[1:]]
+    if not dynamic or len(dynamic) + len(grabs) + sum(map(len, statics)) != len(packed_list) or \
+            not lane_sharps_fit(statics[-1], precision=precision):
         return None
     vec4 = wp.vec4f if precision == "float32" else wp.vec4d
     grab_rows = grabs_to_device(grabs, precision=precision, device=device) if grabs else \
         wp.zeros(0, dtype=vec4, device=device)
+    static_rows = None
+    if any(statics):
+        static_rows = tuple(to_rows(records, precision=precision, device=device) if records else
+                            wp.zeros(0, dtype=vec4, device=device)
+                            for records, (_, to_rows) in zip(statics, LANE_FAMILIES[1:]))
 
     def arrays(kind: BrushKind) -> tuple[wp.array, wp.array]:
         members = [p for p in dynamic if p.kind == kind]
@@ -108,7 +121,7 @@ def compact_dynamic(packed_list: Sequence[Packed], *, precision: str, device: "s
 
     dgrabs, dgrab_coeffs = arrays(BrushKind.DYNAMIC_GRAB)
     daffines, daffine_coeffs = arrays(BrushKind.DYNAMIC_AFFINE)
-    return DynamicLanes(grab_rows, dgrabs, daffines, dgrab_coeffs, daffine_coeffs)
+    return DynamicLanes(grab_rows, dgrabs, daffines, dgrab_coeffs, daffine_coeffs, static_rows)
 
 
 class Settling:

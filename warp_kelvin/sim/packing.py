@@ -339,11 +339,16 @@ LANE_FAMILIES: tuple[tuple[Callable[[Packed], bool], Callable[..., wp.array]], .
 SHARP_FLOAT32_MIN_RADIUS = 1e-3
 
 
+def lane_sharps_fit(packed_list: Sequence[Packed], *, precision: str) -> bool:
+    """False when a sharp record among ``packed_list`` is too small for the float32 sharp lanes."""
+    return precision != "float32" or not any(is_lane_sharp(p) and float(p.eps[0]) < SHARP_FLOAT32_MIN_RADIUS
+                                             for p in packed_list)
+
+
 def compact_mixed(packed_list: Sequence[Packed], *, precision: str, device: "str | wp.Device") -> Mixed | None:
     """The rows of each family of LANE_FAMILIES when every record belongs to one of them and not all
     are plain grabs (the mixed lane kernels of kernels/grab.py take them), else None."""
-    if precision == "float32" and any(is_lane_sharp(p) and float(p.eps[0]) < SHARP_FLOAT32_MIN_RADIUS
-                                      for p in packed_list):
+    if not lane_sharps_fit(packed_list, precision=precision):
         return None
     families = [[p for p in packed_list if takes(p)] for takes, _ in LANE_FAMILIES]
     if len(families[0]) == len(packed_list) or sum(map(len, families)) != len(packed_list):

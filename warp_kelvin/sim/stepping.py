@@ -96,7 +96,8 @@ class Stepper:
                 launch_stage_coefficients(d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs, self.clock.array,
                                           slot, device=device)
                 run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs,
-                                                  self.clock.array, slot, a[sl], b[sl], device=device))
+                                                  self.clock.array, slot, a[sl], b[sl], device=device,
+                                                  statics=d.statics))
         else:
             kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
 
