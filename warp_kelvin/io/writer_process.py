@@ -331,7 +331,7 @@ class _HashingWriter(WriterUSD):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)  # the rest points are hashed here, first
-        self._pending: queue.Queue[tuple[Any, Any, bytes] | None] = queue.Queue(maxsize=16)
+        self._pending: queue.Queue[tuple[Any, Any, memoryview] | None] = queue.Queue(maxsize=16)
         self._hasher = threading.Thread(target=self._hash_all, name="samples_sha256", daemon=True)
         self._hasher.start()
 
@@ -347,7 +347,7 @@ class _HashingWriter(WriterUSD):
             if item is None:
                 return
 
-    def _hash(self, data: bytes) -> None:
+    def _hash(self, data: memoryview) -> None:
         self._pending.put((self._digest, self._clip_digest, data))
 
     def _end_clip(self) -> None:

@@ -354,7 +354,7 @@ class WriterUSD:
         self.clip_layers.append({"path": str(self._clips_into / name), "frames": [first, self._clip_last],
                                  "samples_sha256": record["samples_sha256"]})
 
-    def _hash(self, data: bytes) -> None:
+    def _hash(self, data: memoryview) -> None:
         """Add sampled bytes to the bake's digest and to the current clip layer's."""
         self._digest.update(data)
         if self._clip_digest is not None:
@@ -406,40 +406,41 @@ class WriterUSD:
         usd_mesh, to_local = self._meshes[mesh.name]
         if self.volume and volume is None:
             raise ValueError("a writer made with volume=True needs the volume ratio of every mesh")
-        pts = np.asarray(points, dtype=np.float64)
+        points = np.asarray(points)
+        pts: np.ndarray | None = None  # float64, in the output's space: made where it is needed
         if to_local is not None:
-            pts = apply(to_local, pts)
+            pts = apply(to_local, np.asarray(points, dtype=np.float64))
             if velocities is not None:
                 velocities = np.asarray(velocities, np.float64) @ to_local[:3, :3]
-        points32 = np.ascontiguousarray(pts, dtype=np.float32)
+        elif points.dtype not in (np.float32, np.float64):
+            pts = np.asarray(points, dtype=np.float64)
+        # float32 or float64 input straight to float32: the values a float64 round trip gives, without its copies
+        points32 = np.ascontiguousarray(points if pts is None else pts, dtype=np.float32)
         vt_points = Vt.Vec3fArray.FromNumpy(points32)
-        extent = self._UsdGeom.PointBased.ComputeExtent(vt_points)
-        values: dict[str, tuple[Any, bytes]] = {  # attribute -> (its value, the bytes hashed)
-            "points": (vt_points, points32.tobytes()),
-            "extent": (extent, np.asarray(extent, dtype=np.float32).tobytes())}
+        values: dict[str, Any] = {"points": vt_points,  # attribute -> its value (hashed as its buffer)
+                                  "extent": self._UsdGeom.PointBased.ComputeExtent(vt_points)}
         names = self._declare(mesh, usd_mesh, velocities=velocities is not None)
+        if "normals" in names or self.displacement:
+            pts = np.asarray(points, dtype=np.float64) if pts is None else pts
         if "normals" in names:
-            normals = vertex_normals(pts, mesh.triangles)
-            values["normals"] = (Vt.Vec3fArray.FromNumpy(normals), normals.tobytes())
+            values["normals"] = Vt.Vec3fArray.FromNumpy(vertex_normals(pts, mesh.triangles))
         if velocities is not None:
-            velocities32 = np.ascontiguousarray(velocities, dtype=np.float32)
-            values["velocities"] = (Vt.Vec3fArray.FromNumpy(velocities32), velocities32.tobytes())
+            values["velocities"] = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(velocities, dtype=np.float32))
         if self.displacement:
             base = self._rest[mesh.name]
             if reference is not None:
                 base = np.asarray(reference, np.float64) if to_local is None else apply(to_local, reference)
             magnitude = np.ascontiguousarray(np.linalg.norm(pts - base, axis=1), dtype=np.float32)
-            values["primvars:displacement"] = (Vt.FloatArray.FromNumpy(magnitude), magnitude.tobytes())
+            values["primvars:displacement"] = Vt.FloatArray.FromNumpy(magnitude)
         if self.volume:
-            ratio = np.ascontiguousarray(volume, dtype=np.float32)
-            values["primvars:volumeRatio"] = (Vt.FloatArray.FromNumpy(ratio), ratio.tobytes())
+            values["primvars:volumeRatio"] = Vt.FloatArray.FromNumpy(np.ascontiguousarray(volume, dtype=np.float32))
         for name in names:  # the writer's order, which samples_sha256 follows
-            value, data = values[name]
+            value = values[name]
             self._sample_attr(usd_mesh, name).Set(value, self._time)
-            self._hash(data)
+            self._hash(memoryview(value))  # the float32 bytes as written, without a copy (Vt arrays are buffers)
         self._samples += len(names)
         self._unsaved_bytes += (12 + 12 * ("normals" in names) + 12 * (velocities is not None)
-                                + 4 * self.displacement + 4 * self.volume) * len(pts) + 24
+                                + 4 * self.displacement + 4 * self.volume) * len(points32) + 24
 
     def end_frame(self) -> None:
         self._frames_since_save += 1
