@@ -17,7 +17,10 @@ Timed, median of R rounds, the variants in turns within a round:
   normals and velocities where asked, also precomputed) into a new .usdc, saved every 32 frames;
 - ``writer``: ``WriterUSD`` alone given the precomputed points (the serial writer's own work: the
   extents, normals, hashes and saves);
-- ``child_writer``: the same with the child's writer, which hashes on a thread of its own.
+- ``child_writer``: the same with the child's writer, which hashes on a thread of its own;
+- ``process_writer``: a ``WriterProcess`` fed the precomputed points (the process bake without the
+  simulation: the child's start, the hand-off through shared memory and the child's writer; on
+  the CPU, where the simulation takes the cores, the nearest to what ``process`` is on CUDA).
 
 Also timed: ``startup``, a writer process made and closed with no frames (a Python, NumPy, pxr
 and the writer's modules started). The precomputed frames are held in memory (F × N × 12 bytes,
@@ -129,12 +132,13 @@ def pxr_alone(path: str, scene, frames, normals) -> None:
     stage.Save()
 
 
-def writer_alone(path: str, scene, frames, provenance, *, child: bool = False) -> None:
-    from warp_kelvin.io.writer_process import _HashingWriter
+def writer_alone(path: str, scene, frames, provenance, *, child: bool = False, process: bool = False) -> None:
+    from warp_kelvin.io.writer_process import WriterProcess, _HashingWriter
     from warp_kelvin.io.writers import WriterUSD
 
     (mesh,) = scene.meshes
-    writer = (_HashingWriter if child else WriterUSD)(path, scene, frames=scene.frames, provenance=provenance)
+    make = WriterProcess if process else _HashingWriter if child else WriterUSD
+    writer = make(path, scene, frames=scene.frames, provenance=provenance)
     for frame, points, velocities in frames:
         writer.begin_frame(frame, 0.0)
         writer.log_mesh(mesh, points, velocities=velocities)
@@ -185,6 +189,7 @@ def main() -> None:
         "pxr": lambda: pxr_alone(out, scene, recorder.frames, normals),
         "writer": lambda: writer_alone(out, scene, recorder.frames, provenance),
         "child_writer": lambda: writer_alone(out, scene, recorder.frames, provenance, child=True),
+        "process_writer": lambda: writer_alone(out, scene, recorder.frames, provenance, process=True),
     }
 
     def startup() -> None:
@@ -214,6 +219,10 @@ def main() -> None:
         "serial_over_process": medians["serial"] / medians["process"],
         "serial_over_pxr": medians["serial"] / medians["pxr"],
         "process_over_pxr": medians["process"] / medians["pxr"],
+        "child_writer_over_pxr": medians["child_writer"] / medians["pxr"],
+        "process_writer_over_pxr": medians["process_writer"] / medians["pxr"],
+        "over_pxr_by_round": {name: [a / b for a, b in zip(t, times["pxr"])] for name, t in times.items()
+                              if name != "pxr"},
         "ideal_s": max(medians["simulate"], medians["child_writer"]),
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version(),
