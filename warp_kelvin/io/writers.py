@@ -420,18 +420,18 @@ class WriterUSD:
         values: dict[str, Any] = {"points": vt_points,  # attribute -> its value (hashed as its buffer)
                                   "extent": self._UsdGeom.PointBased.ComputeExtent(vt_points)}
         names = self._declare(mesh, usd_mesh, velocities=velocities is not None)
-        if "normals" in names or self.displacement:
-            pts = np.asarray(points, dtype=np.float64) if pts is None else pts
-        if "normals" in names:
-            values["normals"] = Vt.Vec3fArray.FromNumpy(vertex_normals(pts, mesh.triangles))
+        if "normals" in names or self.displacement:  # from the float64 points
+            full = np.asarray(points, dtype=np.float64) if pts is None else pts
+            if "normals" in names:
+                values["normals"] = Vt.Vec3fArray.FromNumpy(vertex_normals(full, mesh.triangles))
+            if self.displacement:
+                base = self._rest[mesh.name]
+                if reference is not None:
+                    base = np.asarray(reference, np.float64) if to_local is None else apply(to_local, reference)
+                magnitude = np.ascontiguousarray(np.linalg.norm(full - base, axis=1), dtype=np.float32)
+                values["primvars:displacement"] = Vt.FloatArray.FromNumpy(magnitude)
         if velocities is not None:
             values["velocities"] = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(velocities, dtype=np.float32))
-        if self.displacement:
-            base = self._rest[mesh.name]
-            if reference is not None:
-                base = np.asarray(reference, np.float64) if to_local is None else apply(to_local, reference)
-            magnitude = np.ascontiguousarray(np.linalg.norm(pts - base, axis=1), dtype=np.float32)
-            values["primvars:displacement"] = Vt.FloatArray.FromNumpy(magnitude)
         if self.volume:
             values["primvars:volumeRatio"] = Vt.FloatArray.FromNumpy(np.ascontiguousarray(volume, dtype=np.float32))
         for name in names:  # the writer's order, which samples_sha256 follows
