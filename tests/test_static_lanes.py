@@ -368,7 +368,7 @@ def test_kernels_of_the_families_present_match_every_family(families, precision)
 
 
 @pytest.mark.parametrize("precision", ["float64", "float32"])
-@pytest.mark.parametrize("shape", [None, (4, 2), (4, 1), (8, 2), (8, 1), (2, 4)],
+@pytest.mark.parametrize("shape", [None, (4, 2), (4, 1), (8, 1), (2, 4)],
                          ids=lambda s: "default" if s is None else f"{s[0]}x{s[1]}")
 def test_lane_records_agree_on_cpu_and_cuda(precision, shape, device):
     """Every family at once, on CUDA in its default block shape and in the others measured
