@@ -150,7 +150,7 @@ def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
 @pytest.mark.parametrize("response", RESPONSES)
-def test_cuda_block_shape_matches_the_mpmath_reference_on_the_cpu(precision, kind, response):
+def test_block_shape_of_the_gpu_matches_the_mpmath_reference_on_the_cpu(precision, kind, response):
     """CUDA's block shape (CUDA_LANES × CUDA_CHUNKS) runs the Warp lane code, not the CPU's native
     16-lane blocks, and float32 blocks read the float32 copies of the coefficient rows: the same
     code on the CPU, on the dense sweep, within the same bounds."""
