@@ -1240,14 +1240,10 @@ def kernels_of(lanes, chunks, families=()):
 
 
 def _statics(statics, scalar, device):
-    """(the five static families' arrays, the families the kernels take): every family with a record
-    on CUDA; on the CPU all five when any has a record (one more kernel to build, not one a set)."""
+    """(the five static families' arrays, the families with a record: the kernels take those)."""
     row = wp.vec4d if scalar == wp.float64 else wp.vec4f
     arrays = [wp.zeros(0, dtype=row, device=device) if a is None else a for a in (statics or (None,) * 5)]
-    present = tuple(name for name, a in zip(STATIC_FAMILIES, arrays) if a.shape[0])
-    if present and not device.is_cuda:
-        present = STATIC_FAMILIES
-    return arrays, present
+    return arrays, tuple(name for name, a in zip(STATIC_FAMILIES, arrays) if a.shape[0])
 
 
 def _layout(n, lanes, chunks, scalar, device, families=()):

@@ -468,11 +468,13 @@ def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks
     wp.launch(evaluate, dim=threads, inputs=[grabs, scalar(tau), *layout, points], outputs=[out], device=device)
 
 
-def _present(stages, device, specialized):
-    """The families with a record in any stage (a tuple of MIXED_FAMILIES names), when not all of
-    them and ``specialized`` (None: on CUDA): their own mixed kernels compile only those families'
-    loops. Else None: the kernels of every family."""
-    if not (device.is_cuda if specialized is None else specialized):
+def _present(stages, specialized):
+    """The families with a record in any stage (a tuple of MIXED_FAMILIES names), unless all of them
+    or ``specialized`` is False: their own mixed kernels compile only those families' loops, which
+    runs faster on both devices (on the 2-core AMD EPYC CPU, 200k × 16 float32: a general affine
+    segment 0.72 → 0.83 G evaluations/s, pinch 0.95 → 1.17, field.rotate 0.86 → 1.15, twist
+    1.11 → 1.39). Else None: the kernels of every family."""
+    if specialized is False:
         return None
     present = tuple(name for name, arrays in zip(MIXED_FAMILIES, stages)
                     if arrays is not None and any(a.shape[0] for a in arrays))
@@ -493,22 +495,22 @@ def _mixed_rows(stages, scalar, device):
 
 
 def launch_rk4_mixed(grabs, affines, compounds, clock, slot, x_in, x_out, *, device, classics=None, fields=None,
-                     sharps=None, lanes=None, chunks=None, specialized=None):
+                     sharps=None, lanes=None, chunks=None, specialized=True):
     """One RK4 step over compact grab, affine, compound, classic, vector-field and sharp records
     (each a tuple of the three stage arrays, as for launch_rk4_grabs; any may hold no record, and
-    classics, fields and sharps may be None). ``specialized``: run kernels compiled for the
-    families with records only (default: on CUDA)."""
+    classics, fields and sharps may be None). ``specialized`` (default True): run kernels compiled
+    for the families with records only; False: the kernels of every family."""
     device = wp.get_device(device)
     stages = (grabs, affines, compounds, classics, fields, sharps)
     rows = _mixed_rows(stages, clock.dtype, device)
     lanes, chunks = _shape(device, lanes, chunks)
     (step, _), threads, layout = _lane_launch(x_in.shape[0], lanes, chunks, clock.dtype, device, mixed=True,
-                                              families=_present(stages, device, specialized))
+                                              families=_present(stages, specialized))
     wp.launch(step, dim=threads, inputs=[*rows, clock, slot, *layout, x_in], outputs=[x_out], device=device)
 
 
 def launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, *, device, classics=None, fields=None,
-                          sharps=None, lanes=None, chunks=None, specialized=None):
+                          sharps=None, lanes=None, chunks=None, specialized=True):
     """out[i] = Σ of the compact records (as for launch_rk4_mixed, one array each) at points[i], tau
     seconds into the segment."""
     device = wp.get_device(device)
@@ -517,5 +519,5 @@ def launch_evaluate_mixed(grabs, affines, compounds, tau, points, out, *, device
     rows = _mixed_rows(families, scalar, device)
     lanes, chunks = _shape(device, lanes, chunks)
     (_, evaluate), threads, layout = _lane_launch(points.shape[0], lanes, chunks, scalar, device, mixed=True,
-                                                  families=_present(families, device, specialized))
+                                                  families=_present(families, specialized))
     wp.launch(evaluate, dim=threads, inputs=[*rows, scalar(tau), *layout, points], outputs=[out], device=device)

@@ -218,7 +218,7 @@ def lane_records(table, rng):
     return records
 
 
-def evaluate_lanes(records, x, tau, *, precision, device, specialized=None, shape=None):
+def evaluate_lanes(records, x, tau, *, precision, device, specialized=True, shape=None):
     """Σ of the records' fields from the mixed lane kernel's evaluate (every record lane-capable)."""
     families = []
     for takes, to_rows in LANE_FAMILIES:
@@ -342,8 +342,8 @@ def test_rk4_steps_of_every_lane_family_match_numpy(precision, device):
 @pytest.mark.parametrize("families", [("classic",), ("field",), ("sharp",), ("compound",), ("sharp", "classic")],
                          ids="+".join)
 def test_kernels_of_the_families_present_match_every_family(families, precision):
-    """A segment of some families only runs, on CUDA, kernels compiled for those families: on the
-    CPU (16 lanes), those kernels against the kernels of every family, and against NumPy."""
+    """A segment of some families only runs kernels compiled for those families: on the CPU (16
+    lanes), those kernels against the kernels of every family, and against NumPy."""
     rng = np.random.default_rng(seed("static-lanes", "specialized", *families))
     records = []
     x = rng.normal(size=(515, 3)) * 0.5
