@@ -95,7 +95,7 @@ def _shapes(backend_module, shape):
     backend_module.CUDA_LANES, backend_module.CUDA_CHUNKS = shape
 
 
-def run_shapes(n, b, rounds, repeats, parts):
+def run_shapes(n, b, rounds, repeats, parts, shapes_of=None):
     from warp_kelvin.apps.bench_families import run_family
     from warp_kelvin.kernels import dynamic_lanes, grab
 
@@ -105,6 +105,7 @@ def run_shapes(n, b, rounds, repeats, parts):
                                            ("dynamic", dynamic_lanes, DYNAMIC_SHAPES, DYNAMIC)):
         if part not in parts:
             continue
+        shapes = (shapes_of or {}).get(part) or shapes
         for shape in shapes:
             _shapes(module, shape)
             t0 = time.perf_counter()
@@ -224,6 +225,8 @@ def main(argv=None):
     parser.add_argument("--parts", default="variant,shape,dynamic")
     parser.add_argument("--device", default="cuda:0", help="cpu: the variant part only, to try the tool")
     parser.add_argument("--families", default=",".join(STATIC), help="the variant part's families")
+    parser.add_argument("--shapes", help="the shape part's shapes (e.g. 4x4,4x2; default: SHAPES)")
+    parser.add_argument("--dynamic-shapes", help="the dynamic part's shapes (default: DYNAMIC_SHAPES)")
     args = parser.parse_args(argv)
     if args.prebuild:
         prebuild(args.prebuild, args.only.split(",") if args.only else None)
@@ -249,9 +252,11 @@ def main(argv=None):
     if "variant" in parts:
         rows += run_variants(n, b, rounds, repeats, args.device, args.families.split(","))
         save()
+    chosen = {part: tuple(tuple(int(v) for v in shape.split("x")) for shape in text.split(","))
+              for part, text in (("shape", args.shapes), ("dynamic", args.dynamic_shapes)) if text}
     for part in ("shape", "dynamic"):
         if args.device != "cpu" and part in parts:
-            rows += run_shapes(n, b, rounds, repeats, (part,))
+            rows += run_shapes(n, b, rounds, repeats, (part,), chosen)
             save()
     return 0
 
