@@ -1246,6 +1246,15 @@ def _statics(statics, scalar, device):
     return arrays, tuple(name for name, a in zip(STATIC_FAMILIES, arrays) if a.shape[0])
 
 
+def prepare(statics, scalar, device, *, lanes=None, chunks=None):
+    """Make and load the kernels that launch_rk4_dynamic with ``statics`` takes on ``device`` (see
+    kernels/grab.py's prepare_mixed: before launching from several threads)."""
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, lanes, chunks)
+    step, _ = kernels_of(lanes, chunks, _statics(statics, scalar, device)[1])
+    wp.load_module(step.module, device=device)
+
+
 def _layout(n, lanes, chunks, scalar, device, families=()):
     kernels = kernels_of(lanes, chunks, families)
     blocks = (n + lanes - 1) // lanes

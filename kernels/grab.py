@@ -408,14 +408,30 @@ _LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNK
 _MIXED_KERNELS = {shape: _mixed_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
 
 
+def _kernels(lanes, chunks, *, mixed=False, families=None):
+    """The (step, evaluate) kernels of one lane shape (the mixed kernels of ``families`` only, when
+    given), made if not yet."""
+    if mixed and families is not None:
+        return _mixed_kernels(lanes, chunks, families)
+    table, make = (_MIXED_KERNELS, _mixed_kernel) if mixed else (_LANE_KERNELS, _lane_kernel)
+    return table.get((lanes, chunks)) or table.setdefault((lanes, chunks), make(lanes, chunks))
+
+
+def prepare_mixed(stages, device, *, lanes=None, chunks=None, specialized=True):
+    """Make and load the mixed kernels that launch_rk4_mixed over ``stages`` (its six family
+    arguments) takes on ``device``. Call it before launching from several threads: the kernels of
+    a family set are made on first use, and two threads that make them, or load their module, at
+    once race."""
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, lanes, chunks)
+    step, _ = _kernels(lanes, chunks, mixed=True, families=_present(stages, specialized))
+    wp.load_module(step.module, device=device)
+
+
 def _lane_launch(n, lanes, chunks, scalar, device, *, mixed=False, families=None):
     """(step and evaluate kernels, thread count, their layout arguments) of one lane shape (the
     mixed kernels of ``families`` only, when given)."""
-    if mixed and families is not None:
-        kernels = _mixed_kernels(lanes, chunks, families)
-    else:
-        table, make = (_MIXED_KERNELS, _mixed_kernel) if mixed else (_LANE_KERNELS, _lane_kernel)
-        kernels = table.get((lanes, chunks)) or table.setdefault((lanes, chunks), make(lanes, chunks))
+    kernels = _kernels(lanes, chunks, mixed=mixed, families=families)
     blocks = (n + lanes - 1) // lanes
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
@@ -426,7 +442,8 @@ def _lane_launch(n, lanes, chunks, scalar, device, *, mixed=False, families=None
 def cuda_mixed_kernels(families):
     """The CUDA shape's mixed kernels of ``families`` (MIXED_FAMILIES names, in that order), made
     if not yet (tools/cuda_prebuild.py builds them ahead of time)."""
-    return _mixed_kernels(CUDA_LANES, CUDA_CHUNKS, tuple(families))
+    families = tuple(families)
+    return _kernels(CUDA_LANES, CUDA_CHUNKS, mixed=True, families=None if families == MIXED_FAMILIES else families)
 
 
 def _mixed_kernels(lanes, chunks, families):
@@ -471,10 +488,11 @@ def launch_evaluate_grabs(grabs, tau, points, out, *, device, lanes=None, chunks
 def _present(stages, specialized):
     """The families with a record in any stage (a tuple of MIXED_FAMILIES names), unless all of them
     or ``specialized`` is False: their own mixed kernels compile only those families' loops, which
-    runs faster on both devices (on the 2-core AMD EPYC CPU, 200k × 16 float32: a general affine
-    segment 0.72 → 0.83 G evaluations/s, pinch 0.95 → 1.17, field.rotate 0.86 → 1.15, twist
-    1.11 → 1.39). Else None: the kernels of every family."""
-    if specialized is False:
+    runs faster (on the 2-core AMD EPYC CPU, 200k × 16 float32, one kernel launch: a general affine
+    segment 0.71–0.72 → 0.82–0.83 G evaluations/s, pinch 0.94–0.95 → 1.16–1.17, field.rotate 0.86 →
+    1.14–1.17, twist 1.10–1.13 → 1.39–1.41; benchmarks/cpu_2core_family_variants_amd.json). Else
+    None: the kernels of every family."""
+    if not specialized:
         return None
     present = tuple(name for name, arrays in zip(MIXED_FAMILIES, stages)
                     if arrays is not None and any(a.shape[0] for a in arrays))

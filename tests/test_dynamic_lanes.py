@@ -262,15 +262,17 @@ STATIC_BRUSHES = [
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
-def test_rk4_step_with_static_families_matches_the_general_kernel(device, precision):
-    """Dynamic terms with a twist, a tri-scale grab, a classic, a vector-field and a sharp brush:
-    one fused lane kernel (the static families' lanes summed with the dynamic ones)."""
+@pytest.mark.parametrize("statics", [(0, 1, 2, 3, 4), (2, 4)], ids=["every", "classic+sharp"])
+def test_rk4_step_with_static_families_matches_the_general_kernel(device, precision, statics):
+    """Dynamic terms with a twist, a tri-scale grab, a classic, a vector-field and a sharp brush (or
+    the classic and the sharp one only): one fused lane kernel, compiled for those static families
+    (their lanes summed with the dynamic ones)."""
     rng = np.random.default_rng(12)
     points = np.concatenate([rng.normal(size=(1001, 3)) * 0.4, [[0.1, 0.0, 0.0], [0.0, -0.1, 0.1]]])
-    brushes = [wk.brush_from_dict(b) for b in BRUSHES + STATIC_BRUSHES]
+    brushes = [wk.brush_from_dict(b) for b in BRUSHES + [STATIC_BRUSHES[k] for k in statics]]
     lanes, segment = simulate(brushes, points, precision=precision, device=device)
     assert segment.dynamic is not None and segment.dynamic.statics is not None  # the fused lane kernel ran
-    assert all(a.shape[0] for a in segment.dynamic.statics)  # every static family
+    assert [k for k, a in enumerate(segment.dynamic.statics) if a.shape[0]] == list(statics)
     general, other = simulate([dataclasses.replace(b, targets=("mesh",)) for b in brushes], points,
                               precision=precision, device=device)
     assert other.dynamic is None

@@ -227,6 +227,54 @@ def test_small_steps_are_not_split():
     assert seen[1].stop == 2 * MIN_SLICE_VERTICES
 
 
+@pytest.mark.parametrize("dynamic", [False, True], ids=["mixed", "dynamic"])
+def test_threaded_steps_make_the_family_kernels_on_the_calling_thread(monkeypatch, dynamic):
+    """The lane kernels of a family set are made on first use; with threads, the stepper makes and
+    loads them before the slices launch (two threads making them at once raced in Warp's module
+    hashing). Each kernel factory call is recorded with its thread; the result matches 1 thread."""
+    import threading
+
+    import warp as wp
+
+    from warp_kelvin.kernels import dynamic_lanes, grab
+    from warp_kelvin.sim.threads import MIN_SLICE_VERTICES
+
+    tables = [{"type": "classic.grab", "center": [0.1, 0, 0], "radius": 0.4, "displacement": [0, 0.05, 0],
+               "duration": 0.5, "falloff": "linear"},
+              {"type": "field.rotate", "center": [0, 0, 0], "axis": [0, 1, 0], "angle": 0.3, "inner_radius": 0.1,
+               "outer_radius": 0.35, "duration": 0.5}]
+    if dynamic:
+        tables.append({"type": "dynamic.grab", "center": [0, 0.1, 0], "radius": 0.2, "displacement": [0.02, 0, 0],
+                       "profile": "step", "evaluation": "advected"})
+    brushes = [wk.brush_from_dict(t) for t in tables]
+    pts = np.random.default_rng(4).normal(scale=0.4, size=(2 * MIN_SLICE_VERTICES + 17, 3))
+    made = []
+    for module, name in ((grab, "_mixed_kernel"), (dynamic_lanes, "_lane_kernel")):
+        real = getattr(module, name)
+
+        def recording(*args, real=real, **kwargs):
+            made.append(threading.current_thread() is threading.main_thread())
+            return real(*args, **kwargs)
+        monkeypatch.setattr(module, name, recording)
+    # forget the family sets made so far (the tables keep the kernels of every family)
+    monkeypatch.setattr(grab, "_MIXED_KERNELS", {k: v for k, v in grab._MIXED_KERNELS.items() if len(k) == 2})
+    monkeypatch.setattr(dynamic_lanes, "_KERNELS", {k: v for k, v in dynamic_lanes._KERNELS.items() if not k[2]})
+    out = {}
+    for threads in (2, 1):
+        sim = wk.Simulator(wk.BrushModel(brushes, material=wk.Material(), vertex_count=len(pts)), precision="float32",
+                           device="cpu",
+                           threads=threads)
+        a, b = sim.state(pts), sim.state(pts)
+        a, _ = sim.advance(a, b, 0.0, 0.1, steps=2)
+        segment = sim.segments.at(0.05)
+        assert (segment.dynamic if dynamic else segment.mixed) is not None
+        out[threads] = a.numpy()
+        sim.close()
+    assert made and all(made), made  # at least one family set made, none by a pool thread
+    assert np.array_equal(out[1], out[2])
+    wp.synchronize()
+
+
 def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
     """advance() over many frames (a moving stroke, a static grab, a twist, breakpoints inside
     frames) gives bit for bit the result of launching every substep by hand. On CUDA the frames

@@ -11,7 +11,7 @@ import pytest
 import warp as wp
 
 import warp_kelvin as wk
-from warp_kelvin.kernels import launch_evaluate_mixed
+from warp_kelvin.kernels import grab, launch_evaluate_mixed
 from warp_kelvin.kernels.constants import BrushKind, Falloff, SharpKernel
 from warp_kelvin.sim.packing import LANE_FAMILIES, Packed, pack
 
@@ -359,6 +359,8 @@ def test_kernels_of_the_families_present_match_every_family(families, precision)
                                            for v in (p.center, p.center_velocity))
     expected = sum(reference(p, x, tau) for p in records)
     specialized = evaluate_lanes(records, x, tau, precision=precision, device="cpu", specialized=True)
+    names = tuple(f for f in grab.MIXED_FAMILIES if f.rstrip("s") in families)
+    assert (grab.CPU_LANES, grab.CPU_CHUNKS, names) in grab._MIXED_KERNELS  # that set's own kernels ran
     every = evaluate_lanes(records, x, tau, precision=precision, device="cpu", specialized=False)
     scale = np.abs(expected).max()
     assert scale > 0

@@ -41,28 +41,23 @@ def _families_of(mixed):
 
 
 def _kernel(families, shape):
+    """The step kernel of the mixed lane kernels of ``families`` (all: the default kernels)."""
     from warp_kelvin.kernels import grab
 
-    key = (shape, families)
-    cache = _kernel.__dict__.setdefault("cache", {})
-    if key not in cache:
-        cache[key] = grab._mixed_kernel(*shape, families=families)[0]
-    return cache[key]
+    return grab._kernels(*shape, mixed=True, families=None if families == grab.MIXED_FAMILIES else families)[0]
 
 
 def define_modules():
-    """Make every Warp module the runs load (the shape and family-variant modules)."""
+    """Make every Warp module the runs load: the lane kernels of each shape, with the mixed kernels of
+    each single family (what a segment of one family runs), and the dynamic lane kernels."""
     from warp_kelvin.kernels import dynamic_lanes, grab
-    from warp_kelvin.kernels.grab import MIXED_FAMILIES
 
     for shape in SHAPES:
-        grab._LANE_KERNELS.setdefault(shape, grab._lane_kernel(*shape))
-        grab._MIXED_KERNELS.setdefault(shape, grab._mixed_kernel(*shape))
+        grab._kernels(*shape)
+        for name in (None,) + tuple((f,) for f in grab.MIXED_FAMILIES):
+            grab._kernels(*shape, mixed=True, families=name)
     for shape in DYNAMIC_SHAPES:
         dynamic_lanes.kernels_of(*shape)
-    for name in MIXED_FAMILIES:
-        _kernel((name,), VARIANT_SHAPE)
-    _kernel(MIXED_FAMILIES, VARIANT_SHAPE)
 
 
 def prebuild(cache_dir, only=None):
@@ -172,7 +167,8 @@ def _family_variants(family, n, b, device):
                     device=device, threads=1)
     segment = sim.segments.at(STEP_TIME)
     a, bb = sim.state(x), sim.state(x)
-    clock = wp.array([STEP_TIME, STEP_TIME + 0.5 / 96, STEP_TIME + 1 / 96, 1 / 96], dtype=wp.float32, device=device)
+    tau = STEP_TIME - segment.start  # the kernels' clock counts from the segment start
+    clock = wp.array([tau, tau + 0.5 / 96, tau + 1 / 96, 1 / 96], dtype=wp.float32, device=device)
     row0 = wp.zeros(0, dtype=wp.vec4f, device=device)
     if segment.grabs is not None:
         mixed = (segment.grabs, row0, row0, row0, row0, row0)

@@ -36,8 +36,9 @@ class Segment:
         mixed: the compact rows of each family of ``packing.LANE_FAMILIES`` when every record belongs
             to one (plain grabs and affine Kelvinlets, bi-/tri-scale compounds, classic, vector-field
             and sharp brushes, none targeted), not all plain grabs.
-        dynamic: the dynamic lane arrays (``dynamic_packing.DynamicLanes``) when every record is a
-            plain grab or an untargeted dynamic grab or affine term, at least one dynamic.
+        dynamic: the dynamic lane arrays (``dynamic_packing.DynamicLanes``) when every record is an
+            untargeted dynamic grab or affine term or a record of a mixed lane family, at least one
+            dynamic.
     """
 
     def __init__(self, start: float, records: wp.array, targets: wp.array, active: list[Any] | None = None,

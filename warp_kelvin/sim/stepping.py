@@ -8,6 +8,8 @@ import warp as wp
 
 from warp_kelvin.kernels import launch_euler, launch_implicit_euler, launch_rk4, launch_rk4_grabs, launch_rk4_mixed
 from warp_kelvin.kernels.dynamic_lanes import launch_rk4_dynamic, launch_stage_coefficients
+from warp_kelvin.kernels.dynamic_lanes import prepare as prepare_dynamic
+from warp_kelvin.kernels.grab import prepare_mixed
 
 from ..errors import ConvergenceError
 
@@ -38,7 +40,7 @@ class Stepper:
     """Launches of one step: the plain-grab lane kernel for RK4 over segments of plain grabs, the
     mixed lane kernel over segments of lane-capable records (plain grabs and affine Kelvinlets,
     compounds, classic, vector-field and sharp brushes on every mesh), the dynamic lane kernel over
-    segments of plain grabs and advected dynamic terms, the general RK4,
+    segments of advected dynamic terms with any of those, the general RK4,
     Euler or implicit Euler kernel otherwise, run over vertex slices by ``runner``.
 
     Args:
@@ -84,6 +86,8 @@ class Stepper:
         elif self.integrator is Integrator.RK4 and segment.mixed is not None and segment.active is None:
             grab_rows, affine_rows, compound_rows, classic_rows, field_rows, sharp_rows = (
                 (rows,) * 3 for rows in segment.mixed)
+            if run.threads > 1:  # the family set's kernels made and loaded here, not by two threads at once
+                prepare_mixed((grab_rows, affine_rows, compound_rows, classic_rows, field_rows, sharp_rows), device)
 
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 run(lambda sl: launch_rk4_mixed(grab_rows, affine_rows, compound_rows, self.clock.array, slot, a[sl],
@@ -91,6 +95,8 @@ class Stepper:
                                                 sharps=sharp_rows))
         elif self.integrator is Integrator.RK4 and segment.dynamic is not None and segment.active is None:
             d = segment.dynamic
+            if run.threads > 1:
+                prepare_dynamic(d.statics, self.clock.scalar, device)
 
             def launch(a: wp.array, b: wp.array, slot: int) -> None:
                 launch_stage_coefficients(d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs, self.clock.array,
