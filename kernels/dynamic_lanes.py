@@ -39,8 +39,7 @@ import warp as wp
 
 from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
 from .dynamic import _PI, gegenbauer_next, gegenbauer_start, series_weights
-from .grab import affine_lanes_of, load_row, rsqrt
-from .lanes import family_lanes
+from .grab import load_row, rsqrt, static_lanes_of
 from .modules import shape_module
 
 # LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
@@ -718,8 +717,7 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
 def _lane_parts(lanes, module, families=()):
     """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block), in the
     Warp module ``module``, with the static lane families ``families`` (of STATIC_FAMILIES)."""
-    affine_lanes = affine_lanes_of(lanes, module)
-    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
+    static_lanes = static_lanes_of(lanes, module, families)
 
     @wp.func(module=module)
     def rsqrt_lanes(x: Any):
@@ -1065,24 +1063,6 @@ def _lane_parts(lanes, module, families=()):
                 u[0, lane] = u[0, lane] + a * g2[0] + b * rx
                 u[1, lane] = u[1, lane] + a * g2[1] + b * ry
                 u[2, lane] = u[2, lane] + a * g2[2] + b * rz
-        return u
-
-    @wp.func(module=module)
-    def static_lanes(affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any), classics: wp.array(dtype=Any),
-                     fields: wp.array(dtype=Any), sharps: wp.array(dtype=Any), p: Any, tau: Any):
-        """Σ of the static lane families' compact records (kernels/grab.py's mixed layout) that this
-        kernel was compiled for."""
-        u = p * type(tau)(0.0)
-        if wp.static("affines" in families):
-            u = u + affine_lanes(affines, p, tau)
-        if wp.static("compounds" in families):
-            u = u + compound_lanes(compounds, p, tau)
-        if wp.static("classics" in families):
-            u = u + classic_lanes(classics, p, tau)
-        if wp.static("fields" in families):
-            u = u + vector_field_lanes(fields, p, tau)
-        if wp.static("sharps" in families):
-            u = u + sharp_lanes(sharps, p, tau)
         return u
 
     @wp.func(module=module)

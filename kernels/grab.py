@@ -42,9 +42,8 @@ def plain_grab(center: Any, force: Any, k: Any, x: Any):
     return (k[1] * inv + k[2] * inv3) * force + (k[3] * inv3 * wp.dot(r, force)) * r
 
 
-def affine_lanes_of(lanes, module):
-    """``affine_lanes(affines, p, tau)`` in ``module``, for blocks of ``lanes`` vertices (the mixed and
-    the dynamic lane kernels take it)."""
+def _affine_lanes_of(lanes, module):
+    """``affine_lanes(affines, p, tau)`` in ``module``, for blocks of ``lanes`` vertices."""
 
     @wp.func(module=module)
     def affine_lanes(affines: wp.array(dtype=Any), p: Any, tau: Any):
@@ -138,6 +137,33 @@ def affine_lanes_of(lanes, module):
         return u
 
     return affine_lanes
+
+
+def static_lanes_of(lanes, module, families):
+    """``static_lanes(affines, compounds, classics, fields, sharps, p, tau)`` in ``module``: Σ of the
+    compact records of the lane families but the plain grabs (MIXED_FAMILIES[1:], kernels/lanes.py's
+    layouts) at a block of ``lanes`` vertices, compiled with the loops of those in ``families`` only
+    (wp.static); the mixed and the dynamic lane kernels take it."""
+    affine_lanes = _affine_lanes_of(lanes, module)
+    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
+
+    @wp.func(module=module)
+    def static_lanes(affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any), classics: wp.array(dtype=Any),
+                     fields: wp.array(dtype=Any), sharps: wp.array(dtype=Any), p: Any, tau: Any):
+        u = p * type(tau)(0.0)
+        if wp.static("affines" in families):
+            u = u + affine_lanes(affines, p, tau)
+        if wp.static("compounds" in families):
+            u = u + compound_lanes(compounds, p, tau)
+        if wp.static("classics" in families):
+            u = u + classic_lanes(classics, p, tau)
+        if wp.static("fields" in families):
+            u = u + vector_field_lanes(fields, p, tau)
+        if wp.static("sharps" in families):
+            u = u + sharp_lanes(sharps, p, tau)
+        return u
+
+    return static_lanes
 
 
 def _lane_parts(lanes, module):
@@ -285,8 +311,8 @@ def _mixed_kernel(lanes, chunks=1, families=None):
     tag = "" if families == MIXED_FAMILIES else "_" + "".join(str(MIXED_FAMILIES.index(f)) for f in families)
     module = shape_module(__name__, "mixed" + tag, lanes, chunks)
     field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module)
-    affine_lanes = affine_lanes_of(lanes, module)
-    classic_lanes, vector_field_lanes, sharp_lanes, compound_lanes = family_lanes(lanes, module)
+    static_lanes = static_lanes_of(lanes, module, families)
+    has_static = any(f != "grabs" for f in families)
 
     @wp.func(module=module)
     def every(grabs: wp.array(dtype=Any), affines: wp.array(dtype=Any), compounds: wp.array(dtype=Any),
@@ -295,16 +321,8 @@ def _mixed_kernel(lanes, chunks=1, families=None):
         u = p * type(tau)(0.0)
         if wp.static("grabs" in families):
             u = u + field_lanes(grabs, p, tau)
-        if wp.static("affines" in families):
-            u = u + affine_lanes(affines, p, tau)
-        if wp.static("compounds" in families):
-            u = u + compound_lanes(compounds, p, tau)
-        if wp.static("classics" in families):
-            u = u + classic_lanes(classics, p, tau)
-        if wp.static("fields" in families):
-            u = u + vector_field_lanes(fields, p, tau)
-        if wp.static("sharps" in families):
-            u = u + sharp_lanes(sharps, p, tau)
+        if wp.static(has_static):
+            u = u + static_lanes(affines, compounds, classics, fields, sharps, p, tau)
         return u
 
     @wp.kernel(module=module)

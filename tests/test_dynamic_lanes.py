@@ -121,6 +121,26 @@ def _dense_points(t, alpha, beta, rng):
     return CENTER + dirs * np.maximum(np.array(radii), 0.0)[:, None]
 
 
+def _dense_sweep_failures(rng, kind, response, nu, precision, device, shape):
+    """(βt, error) of each time of the dense radial sweep where the lanes (block ``shape``) leave
+    their bound of the mpmath reference, relative to the largest displacement."""
+    records, material, alpha, beta = _records(kind, response, nu, rng)
+    loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
+    failures = []
+    for bt in (1e-4, 0.06, 1.0, 9.0):
+        t = bt * EPS / beta
+        points = _dense_points(t, alpha, beta, rng)
+        if precision == "float32":
+            points = points.astype(np.float32).astype(np.float64)
+        u = _evaluate(records, kind, points, t, precision, device, shape=shape)
+        expected = _reference(kind, response, points, loads, t, material)
+        error = np.abs(u - expected).max() / np.abs(expected).max()
+        tolerance = 1e-5 if precision == "float32" else (1e-6 if response == "push" and bt < 1e-3 else 1e-7)
+        if error > tolerance:
+            failures.append((bt, float(error)))
+    return failures
+
+
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
 @pytest.mark.parametrize("response", ["pulse", "push"])
@@ -130,21 +150,7 @@ def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind
     float64 switch, 0.15 S), 0.06 ε (the direct pulse and push cancel just outside the series: the
     push lost 8e-5 in float32 there), ordinary and late times (the wavefronts)."""
     rng = np.random.default_rng(zlib.crc32(f"dense {int(kind)} {response} {nu}".encode()))
-    records, material, alpha, beta = _records(kind, response, nu, rng)
-    loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
-    failures = []
-    for bt in (1e-4, 0.06, 1.0, 9.0):
-        t = bt * EPS / beta
-        points = _dense_points(t, alpha, beta, rng)
-        if precision == "float32":
-            points = points.astype(np.float32).astype(np.float64)
-        u = _evaluate(records, kind, points, t, precision, device)
-        expected = _reference(kind, response, points, loads, t, material)
-        error = np.abs(u - expected).max() / np.abs(expected).max()
-        tolerance = 1e-5 if precision == "float32" else (1e-6 if response == "push" and bt < 1e-3 else 1e-7)
-        if error > tolerance:
-            failures.append((bt, float(error)))
-    assert not failures, failures
+    assert not _dense_sweep_failures(rng, kind, response, nu, precision, device, (None, None))
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
@@ -155,21 +161,7 @@ def test_block_shape_of_the_gpu_matches_the_mpmath_reference_on_the_cpu(precisio
     16-lane blocks, and float32 blocks read the float32 copies of the coefficient rows: the same
     code on the CPU, on the dense sweep, within the same bounds."""
     rng = np.random.default_rng(zlib.crc32(f"shape {int(kind)} {response}".encode()))
-    records, material, alpha, beta = _records(kind, response, 0.3, rng)
-    loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
-    failures = []
-    for bt in (1e-4, 0.06, 1.0, 9.0):
-        t = bt * EPS / beta
-        points = _dense_points(t, alpha, beta, rng)
-        if precision == "float32":
-            points = points.astype(np.float32).astype(np.float64)
-        u = _evaluate(records, kind, points, t, precision, "cpu", shape=(CUDA_LANES, CUDA_CHUNKS))
-        expected = _reference(kind, response, points, loads, t, material)
-        error = np.abs(u - expected).max() / np.abs(expected).max()
-        tolerance = 1e-5 if precision == "float32" else (1e-6 if response == "push" and bt < 1e-3 else 1e-7)
-        if error > tolerance:
-            failures.append((bt, float(error)))
-    assert not failures, failures
+    assert not _dense_sweep_failures(rng, kind, response, 0.3, precision, "cpu", (CUDA_LANES, CUDA_CHUNKS))
 
 
 @pytest.mark.parametrize("shape", [None, (8, 1), (4, 2), (2, 4)],
