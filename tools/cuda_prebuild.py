@@ -68,7 +68,7 @@ def main(argv=None):
     try:
         define_mixed_variants([tuple(v.split("+")) for v in args.mixed.split(",") if v])
     except ValueError as e:
-        parser.error(f"--mixed: {e}")
+        parser.error(f"key '--mixed' = {args.mixed!r}: {e}")
     names = cuda_modules(wp)  # defines the modules (no kernel is built, nor the cache folder made)
     if args.modules:
         names = [n for n in args.modules.split(",") if n]

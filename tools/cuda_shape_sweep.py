@@ -224,6 +224,17 @@ def main(argv=None):
     parser.add_argument("--shapes", help="the shape part's shapes (e.g. 4x4,4x2; default: SHAPES)")
     parser.add_argument("--dynamic-shapes", help="the dynamic part's shapes (default: DYNAMIC_SHAPES)")
     args = parser.parse_args(argv)
+    bad = [part for part in args.parts.split(",") if part not in ("variant", "shape", "dynamic")]
+    if bad:
+        parser.error(f"key '--parts' = {','.join(bad)!r}: unknown part (allowed: variant, shape, dynamic)")
+    bad = [f for f in args.families.split(",") if f not in STATIC]
+    if bad:
+        parser.error(f"key '--families' = {','.join(bad)!r}: unknown family (allowed: {', '.join(STATIC)})")
+    for key, text in (("--shapes", args.shapes), ("--dynamic-shapes", args.dynamic_shapes)):
+        for shape in (text or "").split(",") if text else ():
+            lanes, _, chunks = shape.partition("x")
+            if not (lanes.isdigit() and chunks.isdigit() and int(lanes) > 0 and int(chunks) > 0):
+                parser.error(f"key '{key}' = {shape!r}: a shape is LANESxCHUNKS, two positive integers (e.g. 4x4)")
     if args.prebuild:
         prebuild(args.prebuild, args.only.split(",") if args.only else None)
         return 0
