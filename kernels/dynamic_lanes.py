@@ -304,18 +304,23 @@ _RECORD_16 = """
     typedef int M __attribute__((vector_size(32)));
     const int W = 8;
     auto rs = [](V x) -> V {
-        V y;
-        for (int i = 0; i < 8; ++i) {
-            union { float f; unsigned int i; } v;
-            v.f = x[i];
-            v.i = 0x5f375a86u - (v.i >> 1);
-            float e = v.f;
-            const float h = 0.5f * x[i];
-            e = e * (1.5f - h * e * e);
-            e = e * (1.5f - h * e * e);
-            y[i] = e * (1.5f - h * e * e);
-        }
-        return y;
+        const V h = 0.5f * x;
+#if defined(__AVX__)
+        // the hardware estimate (relative error ≤ 1.5·2⁻¹²) and two Newton steps, 8 lanes at once
+        V e = __builtin_ia32_rsqrtps256(x);
+        e = e * (1.5f - h * (e * e));
+        return e * (1.5f - h * (e * e));
+#else
+        // the bit-level first guess and three Newton steps, on the whole vector
+        M i;
+        __builtin_memcpy(&i, &x, sizeof(i));
+        i = 0x5f375a86 - (i >> 1);
+        V e;
+        __builtin_memcpy(&e, &i, sizeof(e));
+        e = e * (1.5f - h * (e * e));
+        e = e * (1.5f - h * (e * e));
+        return e * (1.5f - h * (e * e));
+#endif
     };
     auto bits = [](M m) -> int {
 #if defined(__AVX__)
