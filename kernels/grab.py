@@ -7,8 +7,13 @@ compiler flags.
 
 Each thread of the lane kernels integrates ``lanes`` vertices held as the columns of a 3 × lanes
 matrix, and loads each brush record (and moves its centre) once for all of them:
-- on the CPU, 16 consecutive vertices per thread; the per-lane maths is unrolled, and LLVM's SLP
-  vectorizer turns it into full-width SIMD (one AVX-512 register of float32 lanes);
+- on the CPU, 32 consecutive vertices per thread; the per-lane maths is unrolled, and LLVM's SLP
+  vectorizer turns it into full-width SIMD (two AVX-512 registers of float32 lanes, four AVX2
+  ones): each record's loads and broadcasts serve twice as many vertices as at 16, and the two
+  registers' chains of square root, division and multiplies overlap (measured on a 2-core AMD
+  EPYC with AVX-512, 200k × 16 float32, one thread, 16/32/48/64 lanes timed in turns: 32 was
+  1.3–1.5× faster than 16 for the plain grab and 1.4–2.6× for every other static family; 48 and
+  64 gained on some families and lost on others);
 - on CUDA, blocks of 4 vertices, a coalesced load per lane, and 4 blocks per thread, each
   block's points loaded while the previous block computes; amortizing the record loads over
   four vertices is what lifts the kernel from load-bound to arithmetic-bound (measured on an
@@ -420,7 +425,7 @@ AFFINE_ROWS = 6  # vec4 rows per compact affine record (packing.affines_to_devic
 # the mixed kernel's record families, in argument order, and each one's rows per record
 MIXED_FAMILIES = ("grabs", "affines", "compounds", "classics", "fields", "sharps")
 MIXED_ROWS = (GRAB_ROWS, AFFINE_ROWS, COMPOUND_ROWS, CLASSIC_ROWS, FIELD_ROWS, SHARP_ROWS)
-CPU_LANES, CPU_CHUNKS = 16, 1
+CPU_LANES, CPU_CHUNKS = 32, 1
 CUDA_LANES, CUDA_CHUNKS = 4, 4
 _LANE_KERNELS = {shape: _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
 _MIXED_KERNELS = {shape: _mixed_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}

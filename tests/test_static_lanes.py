@@ -342,7 +342,7 @@ def test_rk4_steps_of_every_lane_family_match_numpy(precision, device):
 @pytest.mark.parametrize("families", [("classic",), ("field",), ("sharp",), ("compound",), ("sharp", "classic")],
                          ids="+".join)
 def test_kernels_of_the_families_present_match_every_family(families, precision):
-    """A segment of some families only runs kernels compiled for those families: on the CPU (16
+    """A segment of some families only runs kernels compiled for those families: on the CPU (32
     lanes), those kernels against the kernels of every family, and against NumPy."""
     rng = np.random.default_rng(seed("static-lanes", "specialized", *families))
     records = []

@@ -2,7 +2,8 @@
 
 Warp releases the GIL during CPU launches and every vertex is independent, so slices launched
 from threads run in parallel and give bitwise the result of one launch. Slice edges fall on
-multiples of the CPU lane kernels' block (16 vertices): every vertex keeps its SIMD lane.
+multiples of the CPU lane kernels' block (32 vertices for static segments, a multiple of the
+dynamic kernels' 16): every vertex keeps its SIMD lane.
 
 One slice a thread. Slices taken in turn (4 a thread, the faster thread taking more) were tried
 against fixed halves on this shared 2-core machine, in turns, 30 runs of 1M × 16 grabs: runs
