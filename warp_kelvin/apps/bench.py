@@ -31,6 +31,7 @@ from ..sim.model import BrushModel
 from ..sim.packing import PRECISIONS, grabs_to_device, pack, to_device
 from ..sim.simulator import Simulator
 from . import bench_families
+from .machine import cpu_name
 
 if TYPE_CHECKING:
     from ..scene.scene import Scene
@@ -220,7 +221,7 @@ def run_displacement(backend: str, n: int, b: int, *, precision: str = "float32"
         median = _median_time(run, repeats)
     vec_bytes = 12 if precision == "float32" else 24
     return {"workload": "displacement", "backend": backend, "vertices": n, "brushes": b, "precision": precision,
-            "threads": 1, "device": device.name if device.is_cuda else platform.processor(), "median_s": median,
+            "threads": 1, "device": device.name if device.is_cuda else cpu_name(), "median_s": median,
             "evals_per_s": n * b / median, "bytes_per_s": 2 * vec_bytes * n / median}
 
 
@@ -287,7 +288,7 @@ def run_closed_form(backend: str, n: int, b: int, *, precision: str = "float32",
         median = statistics.median(ts)
         r: dict[str, Any] = {"workload": "closed-form", "backend": backend, "kernel": name, "vertices": n,
                              "brushes": b, "precision": precision, "threads": 1,
-                             "device": device.name if device.is_cuda else platform.processor(),
+                             "device": device.name if device.is_cuda else cpu_name(),
                              "median_s": median, "min_s": min(ts), "max_s": max(ts), "evals_per_s": n * b / median}
         if name == "dynamic-records":
             r.update(speedup=statistics.median(times[0]) / median, speedup_min=min(ratios),
@@ -356,7 +357,7 @@ def run_workload(workload: str, backend: str, n: int, b: int, *, precision: str 
                 results.append(read_check())
             result["graph_bitwise_identical"] = bool(np.array_equal(results[0], results[1]))
         result["threads"] = threads
-        result["device"] = str(wp.get_device(device).name) if backend == "warp-cuda" else platform.processor()
+        result["device"] = str(wp.get_device(device).name) if backend == "warp-cuda" else cpu_name()
         if backend == "warp-cpu-threads":
             single, read_single = _warp_step(brushes, x, device="cpu", precision=precision, threads=1, t=t)
             single()
@@ -457,7 +458,7 @@ def run_bake(vertex_target: int, frames: int) -> dict[str, Any]:
 
 
 def machine_info() -> dict[str, Any]:
-    info: dict[str, Any] = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+    info: dict[str, Any] = {"platform": platform.platform(), "processor": cpu_name(),
             "cpu_count": os.cpu_count(), "python": platform.python_version()}
     if wp.is_cuda_available():
         info["gpu"] = wp.get_device("cuda:0").name

@@ -10,7 +10,6 @@ Every backend goes through the public ``Simulator``/``BrushModel``/``brush_from_
 import json
 import math
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -26,6 +25,7 @@ from ..material import Material
 from ..sim.model import BrushModel
 from ..sim.simulator import Simulator
 from . import bench_numpy
+from .machine import cpu_name
 
 MATERIAL = Material(shear_modulus=1.0, poisson_ratio=0.45)
 H = 1.0 / 96.0  # one substep of a 24 fps frame in 4
@@ -77,10 +77,6 @@ LONG_SHOT = {"full": {"warp-cpu": (10_000, 500, 2_400), "warp-cuda": (1_000_000,
              "quick": {"warp-cpu": (600, 16, 240), "warp-cuda": (20_000, 16, 240)}}
 LONG_SHOT_BUDGET_S = 5.0  # timed repeats after the first call: as many as fit (at least one)
 FPS = 24.0
-
-
-def _cpu_name() -> str:
-    return platform.processor() or platform.machine()
 
 
 def _device_of(backend: str) -> str:
@@ -159,7 +155,7 @@ def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
         timing = CUDA_TIMING
     return {"workload": workload, "backend": backend, "precision": "float64" if numpy else precision,
             "threads": _threads(backend),
-            "device": wp.get_device("cuda:0").name if backend == "warp-cuda" else _cpu_name(),
+            "device": wp.get_device("cuda:0").name if backend == "warp-cuda" else cpu_name(),
             "timing": timing}
 
 
