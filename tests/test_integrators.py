@@ -172,16 +172,16 @@ def expected_grab_step(x, centers, forces):
 
 
 @pytest.mark.parametrize("precision, atol", [("float32", 2e-6), ("float64", 1e-13)])
-@pytest.mark.parametrize("n", [1, 15, 16, 17, 250, 1003])
+@pytest.mark.parametrize("n", [1, 15, 16, 17, 31, 32, 33, 250, 1003])
 def test_lane_blocked_grab_step_on_every_vertex_count(n, precision, atol, device):
-    """The CPU plain-grab kernel works 16 vertices per thread: full blocks, a partial last block and
-    fewer vertices than one block all match an independent float64 NumPy RK4 step."""
+    """The CPU plain-grab kernel works CPU_LANES (32) vertices per thread: full blocks, a partial last
+    block and fewer vertices than one block all match an independent float64 NumPy RK4 step."""
     x, centers, forces, brushes = grab_problem(n, 7, seed=n)
     np.testing.assert_allclose(grab_step(brushes, x, device=device, precision=precision),
                                expected_grab_step(x, centers, forces), rtol=0, atol=atol)
 
 
-@pytest.mark.parametrize("n", [40, 1003, 4099, 70_000])
+@pytest.mark.parametrize("n", [72, 1003, 4099, 70_000])
 def test_threaded_grab_steps_are_bitwise_identical(n, monkeypatch):
     """Python-thread slices (edges on lane-block multiples) give bit for bit the one-thread result.
     Below 70,000 vertices the minimum slice is lowered to one lane block so that they split."""

@@ -2,8 +2,8 @@
 
 Warp releases the GIL during CPU launches and every vertex is independent, so slices launched
 from threads run in parallel and give bitwise the result of one launch. Slice edges fall on
-multiples of the CPU lane kernels' block (32 vertices for static segments, a multiple of the
-dynamic kernels' 16): every vertex keeps its SIMD lane.
+multiples of both CPU lane kernels' blocks (32 vertices for static segments, 16 for dynamic ones):
+every vertex keeps its SIMD lane.
 
 One slice a thread. Slices taken in turn (4 a thread, the faster thread taking more) were tried
 against fixed halves on this shared 2-core machine, in turns, 30 runs of 1M × 16 grabs: runs
@@ -12,18 +12,22 @@ under 1.7× one thread, 8 of 30 against 9 of 30, medians 1.82–1.85× against 1
 launches), so the halves stayed.
 """
 
+import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import warp as wp
 
-from warp_kelvin.kernels.grab import CPU_LANES
+from warp_kelvin.kernels.dynamic_lanes import CPU_LANES as DYNAMIC_CPU_LANES
+from warp_kelvin.kernels.grab import CPU_LANES as STATIC_CPU_LANES
 from warp_kelvin.kernels.modules import device_modules
 
 # Fewer vertices than this per thread are not split: at 20k vertices × 4 grabs a step takes about
 # 0.3 ms and two threads ran it 0.69–0.97× as fast as one (measured on 2 cores); at 100k, 1.3–1.4×.
 MIN_SLICE_VERTICES = 32_768
+# slice edges fall on multiples of this: a whole block of the static and of the dynamic lane kernels
+CPU_LANES = math.lcm(STATIC_CPU_LANES, DYNAMIC_CPU_LANES)
 
 
 class SliceRunner:
