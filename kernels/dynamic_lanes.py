@@ -9,7 +9,7 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
    of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), then float32 copies of
    the polynomials and of what a float32 block reads of the record (the header at H_F32);
-2. the lane kernels (16 vertices a thread on the CPU, blocks of 4 on CUDA, as kernels/grab.py)
+2. the lane kernels (16 vertices a thread on the CPU, blocks of 4 on CUDA as in kernels/grab.py)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
    direct closed forms elsewhere, chosen with selects; a block computes the series only when one
    of its lanes needs it, and the direct forms only when one lane is outside it. The push's exact

@@ -7,13 +7,14 @@ compiler flags.
 
 Each thread of the lane kernels integrates ``lanes`` vertices held as the columns of a 3 × lanes
 matrix, and loads each brush record (and moves its centre) once for all of them:
-- on the CPU, 32 consecutive vertices per thread; the per-lane maths is unrolled, and LLVM's SLP
-  vectorizer turns it into full-width SIMD (two AVX-512 registers of float32 lanes, four AVX2
-  ones): each record's loads and broadcasts serve twice as many vertices as at 16, and the two
-  registers' chains of square root, division and multiplies overlap (measured on a 2-core AMD
+- on the CPU, 32 consecutive vertices per thread, written as loops over the lanes, which LLVM
+  vectorizes into full-width SIMD (two AVX-512 registers of float32 lanes, four AVX2 ones). Warp
+  unrolls loops of up to 16 iterations, where LLVM's SLP vectorizer takes the unrolled code (it
+  did at 16 lanes); at 32 the loops stay loops and LLVM's loop vectorizer takes them. Each
+  record's loads and broadcasts serve twice as many vertices as at 16 (measured on a 2-core AMD
   EPYC with AVX-512, 200k × 16 float32, one thread, 16/32/48/64 lanes timed in turns: 32 was
-  1.3–1.5× faster than 16 for the plain grab and 1.4–2.6× for every other static family; 48 and
-  64 gained on some families and lost on others);
+  1.3–1.5× faster than 16 for the plain grab and 1.2–2.6× for every other static family; 48 and
+  64 gained on some families and lost on others; unrolling the 32-lane loops was slower);
 - on CUDA, blocks of 4 vertices, a coalesced load per lane, and 4 blocks per thread, each
   block's points loaded while the previous block computes; amortizing the record loads over
   four vertices is what lifts the kernel from load-bound to arithmetic-bound (measured on an
