@@ -5,6 +5,7 @@ load terms (warp_kelvin/sim/dynamic_packing.py ``Settling``)."""
 
 import dataclasses
 import math
+import platform
 import zlib
 
 import numpy as np
@@ -162,6 +163,47 @@ def test_block_shape_of_the_gpu_matches_the_mpmath_reference_on_the_cpu(precisio
     code on the CPU, on the dense sweep, within the same bounds."""
     rng = np.random.default_rng(zlib.crc32(f"shape {int(kind)} {response}".encode()))
     assert not _dense_sweep_failures(rng, kind, response, 0.3, precision, "cpu", (CUDA_LANES, CUDA_CHUNKS))
+
+
+def _has_avx2_and_fma():
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f if line.startswith("flags")), [])
+    except OSError:
+        return False
+    return "avx2" in flags and "fma" in flags
+
+
+@pytest.fixture
+def avx2_kernels(monkeypatch):
+    """The dynamic lane kernels built for an AVX2 CPU without AVX-512 (Haswell's instruction set), so
+    that the native block's 8-lane branch runs on a host that would take the AVX-512 one: a block
+    shape of their own (16 lanes, 2 blocks a thread), whose module takes the owner's options when it
+    is made, made while those options name that CPU, and dropped from the kernel table after."""
+    from warp_kelvin.kernels import dynamic_lanes
+
+    if platform.machine() not in ("x86_64", "AMD64") or not _has_avx2_and_fma():
+        pytest.skip("needs an x86-64 CPU with AVX2 and FMA")
+    options = wp.get_module(dynamic_lanes.__name__).options
+    flags = options["cpu_compiler_flags"]
+    assert "-march=native" in flags
+    monkeypatch.setitem(options, "cpu_compiler_flags", flags.replace("-march=native", "-target-cpu haswell"))
+    shape = (16, 2)
+    key = (*shape, ())
+    assert key not in dynamic_lanes._KERNELS
+    dynamic_lanes.kernels_of(*shape)
+    monkeypatch.setitem(options, "cpu_compiler_flags", flags)
+    yield shape
+    dynamic_lanes._KERNELS.pop(key, None)
+
+
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("response", ["pulse", "push"])
+def test_the_avx2_build_of_the_native_blocks_matches_the_mpmath_reference(avx2_kernels, kind, response):
+    """Without AVX-512 the float32 native block runs two vectors of 8 lanes and takes 1/√x from the
+    AVX estimate and two Newton steps: on the dense sweep, within the float32 bound."""
+    rng = np.random.default_rng(zlib.crc32(f"avx2 {int(kind)} {response}".encode()))
+    assert not _dense_sweep_failures(rng, kind, response, 0.3, "float32", "cpu", avx2_kernels)
 
 
 @pytest.mark.parametrize("shape", [None, (8, 1), (4, 2), (2, 4)],
