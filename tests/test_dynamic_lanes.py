@@ -14,6 +14,7 @@ import warp as wp
 
 import warp_kelvin as wk
 from tests import dynamic_reference as ref
+from warp_kelvin.apps.machine import cpu_fields
 from warp_kelvin.brushes.dynamic import wave_speeds
 from warp_kelvin.kernels.constants import BrushKind, Response
 from warp_kelvin.kernels.dynamic_lanes import CUDA_CHUNKS, CUDA_LANES, STATIC, launch_evaluate_dynamic_lanes
@@ -165,15 +166,6 @@ def test_block_shape_of_the_gpu_matches_the_mpmath_reference_on_the_cpu(precisio
     assert not _dense_sweep_failures(rng, kind, response, 0.3, precision, "cpu", (CUDA_LANES, CUDA_CHUNKS))
 
 
-def _has_avx2_and_fma():
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next((line.split(":", 1)[1].split() for line in f if line.startswith("flags")), [])
-    except OSError:
-        return False
-    return "avx2" in flags and "fma" in flags
-
-
 @pytest.fixture
 def avx2_kernels(monkeypatch):
     """The dynamic lane kernels built for an AVX2 CPU without AVX-512 (Haswell's instruction set), so
@@ -182,17 +174,18 @@ def avx2_kernels(monkeypatch):
     is made, made while those options name that CPU, and dropped from the kernel table after."""
     from warp_kelvin.kernels import dynamic_lanes
 
-    if platform.machine() not in ("x86_64", "AMD64") or not _has_avx2_and_fma():
+    flags = cpu_fields().get("flags", "").split()
+    if platform.machine() not in ("x86_64", "AMD64") or "avx2" not in flags or "fma" not in flags:
         pytest.skip("needs an x86-64 CPU with AVX2 and FMA")
     options = wp.get_module(dynamic_lanes.__name__).options
-    flags = options["cpu_compiler_flags"]
-    assert "-march=native" in flags
-    monkeypatch.setitem(options, "cpu_compiler_flags", flags.replace("-march=native", "-target-cpu haswell"))
+    native = options["cpu_compiler_flags"]
+    assert "-march=native" in native
+    monkeypatch.setitem(options, "cpu_compiler_flags", native.replace("-march=native", "-target-cpu haswell"))
     shape = (16, 2)
     key = (*shape, ())
     assert key not in dynamic_lanes._KERNELS
     dynamic_lanes.kernels_of(*shape)
-    monkeypatch.setitem(options, "cpu_compiler_flags", flags)
+    monkeypatch.setitem(options, "cpu_compiler_flags", native)
     yield shape
     dynamic_lanes._KERNELS.pop(key, None)
 

@@ -4,11 +4,9 @@ import platform
 from pathlib import Path
 
 
-def cpu_name(cpuinfo: str | None = None) -> str:
-    """The CPU's model name, family and model numbers and widest SIMD extension, from /proc/cpuinfo
-    (or the text ``cpuinfo``), e.g. "AMD EPYC, family 26 model 2, AVX-512"; where there is no such
-    file, the platform's processor or machine name ("x86_64" said nothing of a host whose kernels
-    run 8 or 16 lanes an instruction)."""
+def cpu_fields(cpuinfo: str | None = None) -> dict[str, str]:
+    """The first processor's fields of /proc/cpuinfo (or of the text ``cpuinfo``); empty where there
+    is no such file."""
     if cpuinfo is None:
         try:
             cpuinfo = Path("/proc/cpuinfo").read_text(errors="replace")
@@ -22,6 +20,14 @@ def cpu_name(cpuinfo: str | None = None) -> str:
                 break  # the first processor's block is enough
             continue
         fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+def cpu_name(cpuinfo: str | None = None) -> str:
+    """The CPU's model name, family and model numbers and widest SIMD extension (``cpu_fields``),
+    e.g. "AMD EPYC, family 26 model 2, AVX-512"; without /proc/cpuinfo, the platform's processor or
+    machine name ("x86_64" said nothing of a host whose kernels run 8 or 16 lanes an instruction)."""
+    fields = cpu_fields(cpuinfo)
     name = fields.get("model name") or platform.processor() or platform.machine()
     parts = [name]
     if "cpu family" in fields and "model" in fields:
