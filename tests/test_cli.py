@@ -220,3 +220,16 @@ def test_toml_helper_round_trips():
     import tomllib
 
     assert tomllib.loads(to_toml(base_scene()))["brush"][0]["axis"] == [1.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("command", [["bench", "--quick", "--workload", "family"], ["farm", "no-such.toml"]])
+def test_a_json_report_into_a_missing_folder_or_onto_a_folder_is_refused_before_the_work(command, tmp_path, capsys):
+    """`--json` names its key and value and exits 2 before any work (the bench used to run first and
+    then fail to write, exit 1); nothing is written."""
+    for target, reason in ((tmp_path / "missing" / "r.json", "folder does not exist"), (tmp_path, "is a folder")):
+        before = sorted(tmp_path.rglob("*"))
+        assert main([*command, "--json", str(target)]) == 2
+        captured = capsys.readouterr()
+        assert "--json" in captured.err and str(target) in captured.err and reason in captured.err
+        assert "G evals/s" not in captured.out  # no bench ran
+        assert sorted(tmp_path.rglob("*")) == before

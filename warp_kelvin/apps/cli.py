@@ -177,6 +177,17 @@ def _schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_json(path: str | None) -> None:
+    """A --json report's path, checked before the work it reports: its folder exists, and it is not
+    a folder itself."""
+    if path is None:
+        return
+    if not Path(path).absolute().parent.is_dir():
+        raise SceneError("the report's folder does not exist", key="--json", value=path)
+    if Path(path).is_dir():
+        raise SceneError("the report's path is a folder", key="--json", value=path)
+
+
 def _bench(args: argparse.Namespace) -> int:
     from . import bench
 
@@ -191,6 +202,7 @@ def _bench(args: argparse.Namespace) -> int:
     for b in backends or ():
         if b not in bench.BACKENDS:
             raise SceneError("unknown backend", key="--backend", value=b, allowed=", ".join(bench.BACKENDS))
+    _check_json(args.json)
     report = bench.run(quick=args.quick, workloads=workloads, backends=backends)
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
@@ -265,6 +277,7 @@ def _farm(args: argparse.Namespace) -> int:
 
     check_options(args.out_dir, args.workers, keys=("--out-dir", "--workers"))
     check_clips(args.clips)
+    _check_json(args.json)
     try:
         import distributed
     except ImportError:
