@@ -96,7 +96,8 @@ def test_interactive_bindings_and_slider_exist_without_a_display():
     player = Player(SceneFrames(wk.Scene.from_dict(SCENE)), off_screen=True, window_size=(200, 160)).bind()
     pl = player.view.plotter
     assert {"space", "Right", "Left"} <= set(pl.iren._key_press_event_callbacks)
-    assert player.slider is not None and len(pl.slider_widgets) == 1
+    sliders = pl.widgets.slider_widgets if hasattr(pl, "widgets") else pl.slider_widgets  # pyvista ≥ 0.47 : older
+    assert player.slider is not None and len(sliders) == 1
     keys = pl.iren._key_press_event_callbacks
 
     def press(key):
