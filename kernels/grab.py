@@ -15,8 +15,9 @@ matrix, and loads each brush record (and moves its centre) once for all of them:
   EPYC with AVX-512, 200k × 16 float32, one thread, 16/32/48/64 lanes timed in turns: 32 was
   1.3–1.5× faster than 16 for the plain grab and 1.2–2.6× for every other static family; 48 and
   64 gained on some families and lost on others; unrolling the 32-lane loops was slower);
-- on CUDA, blocks of 4 vertices, a coalesced load per lane, and 4 blocks per thread, each
-  block's points loaded while the previous block computes; amortizing the record loads over
+- on CUDA, blocks of 4 vertices, a coalesced load per lane, and 4 blocks per thread (the plain
+  grabs' step loads each block's points while the previous block computes; the mixed step, whose
+  families cost more arithmetic, loads them when the block starts); amortizing the record loads over
   four vertices is what lifts the kernel from load-bound to arithmetic-bound (measured on an
   H100 over 2, 4 and 8 lanes and 1, 2 and 4 blocks per thread: 4 × 4 and 4 × 2 were fastest,
   within 1 %, at 1M and 16M vertices, 1 and 16 brushes).
@@ -367,17 +368,22 @@ def _mixed_kernel(lanes, chunks=1, families=None):
         h = clock[slot + 3]
         half = h * type(h)(0.5)
         sixth = h / type(h)(6.0)
-        p_next = load_lanes(x_in, first, block_step, lane_step, zero)
         for chunk in range(chunks):
+            # Each block's points loaded when it starts (not while the previous block computes, as
+            # the plain grabs' step does) and k2 + k3 summed as soon as k3 is known: on CUDA the
+            # float32 step of the affine, sharp and vector-field families then takes 128 registers
+            # instead of 149–168 (16 warps a multiprocessor instead of 12–13), and measured on an
+            # H100 at 1M × 16 their rates rose 1.12–1.27× (affine 363 → 409 G evaluations/s, sharp
+            # cusp bi-Laplacian 358 → 402; README: GPU). The same operations in the same order.
             block = first + chunk * thread_step
-            p = p_next
-            if chunk + 1 < chunks:
-                p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
+            p = load_lanes(x_in, block, block_step, lane_step, zero)
             k1 = every(grabs_a, affines_a, compounds_a, classics_a, fields_a, sharps_a, p, tau_a)
-            k2 = every(grabs_b, affines_b, compounds_b, classics_b, fields_b, sharps_b, p + half * k1, tau_b)
-            k3 = every(grabs_b, affines_b, compounds_b, classics_b, fields_b, sharps_b, p + half * k2, tau_b)
-            k4 = every(grabs_c, affines_c, compounds_c, classics_c, fields_c, sharps_c, p + h * k3, tau_c)
-            store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
+            k = every(grabs_b, affines_b, compounds_b, classics_b, fields_b, sharps_b, p + half * k1, tau_b)
+            k23 = k
+            k = every(grabs_b, affines_b, compounds_b, classics_b, fields_b, sharps_b, p + half * k, tau_b)
+            k23 = k23 + k
+            k = every(grabs_c, affines_c, compounds_c, classics_c, fields_c, sharps_c, p + h * k, tau_c)
+            store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * k23 + k), block, block_step, lane_step)
 
     @wp.kernel(module=module)
     def evaluate(
