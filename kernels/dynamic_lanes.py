@@ -1145,21 +1145,29 @@ def _lane_kernel(lanes, chunks=1, families=()):
         h = clock[slot + 3]
         half = h * type(h)(0.5)
         sixth = h / type(h)(6.0)
-        p_next = load_lanes(x_in, first, block_step, lane_step, zero)
+        two = type(h)(2.0)
+        zero_h = type(h)(0.0)
+        one = type(h)(1.0)
+        # The four stages as a loop whose bound the compiler does not know (the clock holds slot + 4
+        # values, so it is 4), summed as they come (k1 + 2k2 + 2k3 + k4, left to right), and each
+        # block's points loaded when it starts: the field is compiled once, not at four call sites,
+        # and fewer values stay live across it. Measured on an H100 at 1M × 16 float32 against the
+        # four stages written out with the next block's points loaded ahead: dynamic grab 34.7 →
+        # 44.0 G evaluations/s, dynamic affine 19.5 → 27.8 (4 × 4 blocks); on the CPU within noise.
+        stages = wp.min(clock.shape[0] - slot, 4)
         for chunk in range(chunks):
             block = first + chunk * thread_step
-            p = p_next
-            if chunk + 1 < chunks:
-                p_next = load_lanes(x_in, block + thread_step, block_step, lane_step, zero)
-            k1 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
-                             fields, sharps, 0, p, zero64, tau_a)
-            k2 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
-                             fields, sharps, 1, p + half * k1, zero64, tau_b)
-            k3 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
-                             fields, sharps, 1, p + half * k2, zero64, tau_b)
-            k4 = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
-                             fields, sharps, 2, p + h * k3, zero64, tau_c)
-            store_lanes(x_out, p + sixth * (k1 + type(h)(2.0) * (k2 + k3) + k4), block, block_step, lane_step)
+            p = load_lanes(x_in, block, block_step, lane_step, zero)
+            k = zero
+            total = zero
+            for i in range(stages):
+                step_of_k = wp.where(i == 0, zero_h, wp.where(i == 3, h, half))
+                tau = wp.where(i == 0, tau_a, wp.where(i == 3, tau_c, tau_b))
+                row = wp.where(i == 0, 0, wp.where(i == 3, 2, 1))
+                k = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                                fields, sharps, row, p + step_of_k * k, zero64, tau)
+                total = total + wp.where(i == 0 or i == 3, one, two) * k
+            store_lanes(x_out, p + sixth * total, block, block_step, lane_step)
 
     @wp.kernel(module=module)
     def evaluate(
