@@ -43,3 +43,5 @@ def test_registers_and_stack_frames_of_a_cubin(tmp_path):
     assert 0 < local["registers"] <= 255 and local["frame"] >= 64 * 4, found
     with pytest.raises(ValueError, match="ELF64"):
         prebuild.kernel_resources(b"not a cubin")
+    with pytest.raises(ValueError, match="truncated"):
+        prebuild.kernel_resources(cubin.read_bytes()[: len(cubin.read_bytes()) // 2])

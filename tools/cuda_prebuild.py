@@ -31,37 +31,54 @@ _EIATTR = {0x2F: "registers", 0x11: "frame"}  # EIATTR_REGCOUNT, EIATTR_FRAME_SI
 
 def kernel_resources(cubin: bytes) -> dict[str, dict[str, int]]:
     """{function: {"registers": per thread (kernels only), "frame": stack bytes per thread}} of the
-    functions of a cubin (a CUDA ELF64 object), from the attributes of its .nv.info sections. The
-    functions without a register count are device functions a kernel calls out of line."""
-    if cubin[:4] != b"\x7fELF" or cubin[4] != 2:
-        raise ValueError("not an ELF64 cubin")
+    functions of a cubin (a little-endian CUDA ELF64 object), from the attributes of its .nv.info
+    sections. The functions without a register count are device functions called out of line
+    (named ``$kernel$…`` after the kernel that calls them, or ``$__internal_…`` for NVRTC's own
+    helpers). A file that is not such a cubin, or is cut short, is a ValueError."""
+    if cubin[:4] != b"\x7fELF" or cubin[4:6] != b"\x02\x01":
+        raise ValueError("not a little-endian ELF64 cubin")
+    try:
+        return _resources(cubin)
+    except (struct.error, IndexError) as e:
+        raise ValueError(f"a damaged or truncated cubin ({e})") from None
+
+
+def _resources(cubin: bytes) -> dict[str, dict[str, int]]:
     shoff, = struct.unpack_from("<Q", cubin, 0x28)
     shentsize, shnum, shstrndx = struct.unpack_from("<HHH", cubin, 0x3A)
     # (name, type, flags, addr, offset, size, link, info, align, entsize)
     headers = [struct.unpack_from("<IIQQQQIIQQ", cubin, shoff + i * shentsize) for i in range(shnum)]
+    for h in headers:
+        if h[1] != 8 and h[4] + h[5] > len(cubin):  # SHT_NOBITS takes no room in the file
+            raise IndexError("a section past the end of the file")
 
     def string(table: int, at: int) -> str:
         start = headers[table][4] + at
         return cubin[start:cubin.index(b"\0", start)].decode()
 
     names = [string(shstrndx, h[0]) for h in headers]
+    if ".symtab" not in names:
+        raise IndexError("no symbol table")
     symtab = headers[names.index(".symtab")]
-    symbols = [string(symtab[6], struct.unpack_from("<I", cubin, symtab[4] + 24 * i)[0])
-               for i in range(symtab[5] // 24)]
+    size = symtab[9] or 24  # sh_entsize: 24 bytes an Elf64_Sym
+    symbols = [string(symtab[6], struct.unpack_from("<I", cubin, symtab[4] + size * i)[0])
+               for i in range(symtab[5] // size)]
     out: dict[str, dict[str, int]] = {}
     for name, h in zip(names, headers):
         if not name.startswith(".nv.info"):
             continue
         at, end = h[4], h[4] + h[5]
         while at + 4 <= end:
-            fmt, attr, size = cubin[at], cubin[at + 1], struct.unpack_from("<H", cubin, at + 2)[0]
-            if fmt != 4:  # EIFMT_NVAL, _BVAL, _HVAL: no payload past these 4 bytes
+            fmt, attr, length = cubin[at], cubin[at + 1], struct.unpack_from("<H", cubin, at + 2)[0]
+            if fmt in (1, 2, 3):  # EIFMT_NVAL, _BVAL, _HVAL: the value, if any, within these 4 bytes
                 at += 4
                 continue
-            if attr in _EIATTR and size == 8:
+            if fmt != 4 or at + 4 + length > end:  # EIFMT_SVAL: a payload of ``length`` bytes
+                raise IndexError(f"attribute format {fmt} of length {length} at byte {at}")
+            if attr in _EIATTR and length == 8:
                 index, value = struct.unpack_from("<II", cubin, at + 4)
                 out.setdefault(symbols[index], {})[_EIATTR[attr]] = value
-            at += 4 + size
+            at += 4 + length
     return out
 
 
