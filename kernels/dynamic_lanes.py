@@ -1148,12 +1148,13 @@ def _lane_kernel(lanes, chunks=1, families=()):
         two = type(h)(2.0)
         zero_h = type(h)(0.0)
         one = type(h)(1.0)
-        # The four stages as a loop whose bound the compiler does not know (the clock holds slot + 4
-        # values, so it is 4), summed as they come (k1 + 2k2 + 2k3 + k4, left to right), and each
-        # block's points loaded when it starts: the field is compiled once, not at four call sites,
-        # and fewer values stay live across it. Measured on an H100 at 1M × 16 float32 against the
-        # four stages written out with the next block's points loaded ahead: dynamic grab 34.7 →
-        # 44.0 G evaluations/s, dynamic affine 19.5 → 27.8 (4 × 4 blocks); on the CPU within noise.
+        # The four stages as a loop whose bound the compiler does not know (the clock holds at least
+        # slot + 4 values, three stage times and the step, so it is 4), summed as they come (k1 +
+        # 2k2 + 2k3 + k4, left to right), and each block's points loaded when it starts: the field
+        # is compiled once, not at four call sites, and fewer values stay live across it. Measured
+        # on an H100 at 1M × 16 float32 against the four stages written out with the next block's
+        # points loaded ahead: dynamic grab 34.7 → 44.0 G evaluations/s, dynamic affine 19.5 → 27.8
+        # (4 × 4 blocks); on the CPU within noise.
         stages = wp.min(clock.shape[0] - slot, 4)
         for chunk in range(chunks):
             block = first + chunk * thread_step

@@ -372,7 +372,7 @@ def _mixed_kernel(lanes, chunks=1, families=None):
             # Each block's points loaded when it starts (not while the previous block computes, as
             # the plain grabs' step does) and k2 + k3 summed as soon as k3 is known: on CUDA the
             # float32 step of the affine, sharp and vector-field families then takes 128 registers
-            # instead of 149–168 (16 warps a multiprocessor instead of 12–13), and measured on an
+            # instead of 149–168 (two 256-thread blocks a multiprocessor instead of one), and measured on an
             # H100 at 1M × 16 their rates rose 1.12–1.27× (affine 363 → 409 G evaluations/s, sharp
             # cusp bi-Laplacian 358 → 402; README: GPU). The same operations in the same order.
             block = first + chunk * thread_step
