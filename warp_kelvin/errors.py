@@ -112,3 +112,14 @@ class NonFiniteError(ConvergenceError):
         self.frame = frame
         self.brushes = brushes
         super().__init__(message)
+
+
+def check_file_target(path: str | Path, *, key: str, what: str) -> Path:
+    """A file about to be written at ``path`` (the ``what``, e.g. "output"): its folder exists and
+    it is not a folder itself, or a SceneError naming ``key`` and the path."""
+    target = Path(path)
+    if not target.absolute().parent.is_dir():
+        raise SceneError(f"the {what}'s folder does not exist", key=key, value=str(path))
+    if target.is_dir():
+        raise SceneError(f"the {what} is a folder", key=key, value=str(path))
+    return target

@@ -14,7 +14,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from ..errors import ConvergenceError, SceneError, did_you_mean
+from ..errors import ConvergenceError, SceneError, check_file_target, did_you_mean
 from .progress import Progress
 
 if TYPE_CHECKING:
@@ -178,14 +178,9 @@ def _schema(args: argparse.Namespace) -> int:
 
 
 def _check_json(path: str | None) -> None:
-    """A --json report's path, checked before the work it reports: its folder exists, and it is not
-    a folder itself."""
-    if path is None:
-        return
-    if not Path(path).absolute().parent.is_dir():
-        raise SceneError("the report's folder does not exist", key="--json", value=path)
-    if Path(path).is_dir():
-        raise SceneError("the report's path is a folder", key="--json", value=path)
+    """A --json report's path, checked before the work it reports."""
+    if path is not None:
+        check_file_target(path, key="--json", what="report")
 
 
 def _bench(args: argparse.Namespace) -> int:

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import warp as wp
 
-from ..errors import SceneError
+from ..errors import SceneError, check_file_target
 from ..scene.limits import check_bake, check_finite_frame, estimate
 from ..scene.meshes import PACKAGE_PATH, package_folder
 from ..scene.timeline import Run
@@ -86,10 +86,7 @@ def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
     if output.suffix.lower() not in USD_OUTPUT_SUFFIXES:
         raise SceneError("the output must be a USD file", key="output", value=str(output),
                          allowed=", ".join(USD_OUTPUT_SUFFIXES))
-    if not output.parent.is_dir():
-        raise SceneError("the output's folder does not exist", key="output", value=str(output))
-    if output.is_dir():
-        raise SceneError("the output is a folder", key="output", value=str(output))
+    check_file_target(output, key="output", what="output")
     if overlay:
         transformed = [m for m in scene.resolved["mesh"]
                        if m.get("translate", (0, 0, 0)) != [0, 0, 0] or m.get("rotate", (0, 0, 0)) != [0, 0, 0]
