@@ -9,7 +9,8 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
    of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), then float32 copies of
    the polynomials and of what a float32 block reads of the record (the header at H_F32);
-2. the lane kernels (16 vertices a thread on the CPU, blocks of 4 on CUDA as in kernels/grab.py)
+2. the lane kernels (16 vertices a thread on the CPU; on CUDA blocks of 2 vertices, one a thread:
+   CUDA_LANES × CUDA_CHUNKS, the layout of kernels/grab.py's lane kernels)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
    direct closed forms elsewhere, chosen with selects; a block computes the series only when one
    of its lanes needs it, and the direct forms only when one lane is outside it. The push's exact
@@ -31,6 +32,16 @@ outside the series at 0.6–1.0 S) or βt > PRECISE_AFTER·ε. Measured against 
 a dense radial sweep (tests/test_dynamic_lanes.py; bound 1e-5), float32 stays within 2.6e-6 of the
 largest displacement for βt ≤ 5ε and 5.2e-6 up to 10ε (at the wavefronts r ≈ γt, from float32 r − γt),
 the float64-evaluated records within 2e-7.
+
+A float32 step is two kernels, launched one after the other: one without that float64 path and
+one with it. Each first reads the records' precise flags of the three stage times and returns at
+once unless it is the one to run (the first when no record is flagged), so the registers of the
+float64 evaluation are not reserved in the kernel that runs when none is (for sm_90, read from
+the cubins: at 4 × 4 blocks the float32 step keeps 255 registers and its stack frame falls from
+528 bytes a thread to 0; at 2 × 2 it takes 128 registers instead of 254). Measured on an H100 at
+1M × 16 float32: at 4 × 4 the dynamic grab 43.6 → 52.1 G evaluations/s and the affine 27.6 → 33.0;
+with the smaller blocks this allows, 2 × 1, 73.9 and 48.7 (benchmarks/gpu_h100_dynamic_two_kernels.json).
+A step in which some record is flagged runs the kernel with the float64 path, as fast as before.
 """
 
 from typing import Any
@@ -719,6 +730,16 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
             _put_float32(coeffs, stage, j, H_F32, h + 4, coeffs[stage, j, base + W_K2])
 
 
+@wp.func
+def any_precise(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64)) -> wp.bool:
+    """Whether a record is flagged to be evaluated in float64 at one of the three stage times."""
+    for i in range(3):
+        for j in range(rows.shape[0]):
+            if coeffs[i, j, C_PRECISE] != wp.float64(0.0):
+                return True
+    return False
+
+
 def _lane_parts(lanes, module, families=()):
     """The per-block functions of the dynamic lane kernels (``lanes`` vertices per block), in the
     Warp module ``module``, with the static lane families ``families`` (of STATIC_FAMILIES)."""
@@ -1021,28 +1042,36 @@ def _lane_parts(lanes, module, families=()):
     else:
         record_block = record_lanes
 
-    @wp.func(module=module)
-    def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
-                      second: wp.int32, p: Any, zero64: Any, tau: Any):
-        """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block; a
-        record flagged precise at this stage is evaluated in float64 (positions converted exactly)."""
-        u = p * type(tau)(0.0)
-        for j in range(rows.shape[0]):
-            if coeffs[stage, j, C_LIVE] != wp.float64(0.0):
-                if coeffs[stage, j, C_PRECISE] != wp.float64(0.0):
-                    p64 = zero64
-                    for lane in range(lanes):
-                        p64[0, lane] = wp.float64(p[0, lane])
-                        p64[1, lane] = wp.float64(p[1, lane])
-                        p64[2, lane] = wp.float64(p[2, lane])
-                    w = record_lanes(rows, coeffs, stage, j, second, p64)
-                    for lane in range(lanes):
-                        u[0, lane] = u[0, lane] + type(tau)(w[0, lane])
-                        u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
-                        u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
-                else:
-                    u = u + record_block(rows, coeffs, stage, j, second, p)
-        return u
+    def dynamic_of(precise):
+        @wp.func(module=module, name=f"dynamic_lanes_{int(precise)}")
+        def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),
+                          stage: wp.int32, second: wp.int32, p: Any, zero64: Any, tau: Any):
+            """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block.
+            With ``precise``, a record flagged precise at this stage is evaluated in float64 (positions
+            converted exactly); without, every record in the precision of p (for kernels that run
+            only when no record is flagged)."""
+            u = p * type(tau)(0.0)
+            for j in range(rows.shape[0]):
+                if coeffs[stage, j, C_LIVE] != wp.float64(0.0):
+                    if wp.static(precise):
+                        if coeffs[stage, j, C_PRECISE] != wp.float64(0.0):
+                            p64 = zero64
+                            for lane in range(lanes):
+                                p64[0, lane] = wp.float64(p[0, lane])
+                                p64[1, lane] = wp.float64(p[1, lane])
+                                p64[2, lane] = wp.float64(p[2, lane])
+                            w = record_lanes(rows, coeffs, stage, j, second, p64)
+                            for lane in range(lanes):
+                                u[0, lane] = u[0, lane] + type(tau)(w[0, lane])
+                                u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
+                                u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
+                        else:
+                            u = u + record_block(rows, coeffs, stage, j, second, p)
+                    else:
+                        u = u + record_block(rows, coeffs, stage, j, second, p)
+            return u
+
+        return dynamic_lanes
 
     @wp.func(module=module)
     def grab_lanes(grabs: wp.array(dtype=Any), p: Any, tau: Any):
@@ -1070,17 +1099,22 @@ def _lane_parts(lanes, module, families=()):
                 u[2, lane] = u[2, lane] + a * g2[2] + b * rz
         return u
 
-    @wp.func(module=module)
-    def field_lanes(grabs: wp.array(dtype=Any), dgrabs: wp.array2d(dtype=wp.float64),
-                    dgrab_coeffs: wp.array3d(dtype=wp.float64), daffines: wp.array2d(dtype=wp.float64),
-                    daffine_coeffs: wp.array3d(dtype=wp.float64), affines: wp.array(dtype=Any),
-                    compounds: wp.array(dtype=Any), classics: wp.array(dtype=Any), fields: wp.array(dtype=Any),
-                    sharps: wp.array(dtype=Any), stage: wp.int32, p: Any, zero64: Any, tau: Any):
-        u = (grab_lanes(grabs, p, tau) + dynamic_lanes(dgrabs, dgrab_coeffs, stage, 0, p, zero64, tau)
-             + dynamic_lanes(daffines, daffine_coeffs, stage, 1, p, zero64, tau))
-        if wp.static(len(families) > 0):
-            u = u + static_lanes(affines, compounds, classics, fields, sharps, p, tau)
-        return u
+    def field_of(precise):
+        dynamic_lanes = dynamic_of(precise=precise)
+
+        @wp.func(module=module, name=f"field_lanes_{int(precise)}")
+        def field_lanes(grabs: wp.array(dtype=Any), dgrabs: wp.array2d(dtype=wp.float64),
+                        dgrab_coeffs: wp.array3d(dtype=wp.float64), daffines: wp.array2d(dtype=wp.float64),
+                        daffine_coeffs: wp.array3d(dtype=wp.float64), affines: wp.array(dtype=Any),
+                        compounds: wp.array(dtype=Any), classics: wp.array(dtype=Any), fields: wp.array(dtype=Any),
+                        sharps: wp.array(dtype=Any), stage: wp.int32, p: Any, zero64: Any, tau: Any):
+            u = (grab_lanes(grabs, p, tau) + dynamic_lanes(dgrabs, dgrab_coeffs, stage, 0, p, zero64, tau)
+                 + dynamic_lanes(daffines, daffine_coeffs, stage, 1, p, zero64, tau))
+            if wp.static(len(families) > 0):
+                u = u + static_lanes(affines, compounds, classics, fields, sharps, p, tau)
+            return u
+
+        return field_lanes
 
     @wp.func(module=module)
     def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
@@ -1101,7 +1135,7 @@ def _lane_parts(lanes, module, families=()):
                 if i < n:
                     out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
 
-    return field_lanes, load_lanes, store_lanes
+    return field_of, load_lanes, store_lanes
 
 
 def _lane_kernel(lanes, chunks=1, families=()):
@@ -1114,61 +1148,76 @@ def _lane_kernel(lanes, chunks=1, families=()):
     families = tuple(families)
     tag = "".join(f"_{STATIC_FAMILIES.index(f) + 1}" for f in families)
     module = shape_module(__name__, "rk4" + tag, lanes, chunks)
-    field_lanes, load_lanes, store_lanes = _lane_parts(lanes, module, families)
+    field_of, load_lanes, store_lanes = _lane_parts(lanes, module, families)
+    field_lanes = field_of(precise=True)
 
-    @wp.kernel(module=module)
-    def step(
-        grabs: wp.array(dtype=Any),
-        dgrabs: wp.array2d(dtype=wp.float64),
-        dgrab_coeffs: wp.array3d(dtype=wp.float64),
-        daffines: wp.array2d(dtype=wp.float64),
-        daffine_coeffs: wp.array3d(dtype=wp.float64),
-        affines: wp.array(dtype=Any),
-        compounds: wp.array(dtype=Any),
-        classics: wp.array(dtype=Any),
-        fields: wp.array(dtype=Any),
-        sharps: wp.array(dtype=Any),
-        clock: wp.array(dtype=Any),
-        slot: wp.int32,
-        zero: Any,
-        zero64: Any,
-        block_step: wp.int32,
-        lane_step: wp.int32,
-        thread_step: wp.int32,
-        x_in: wp.array(dtype=Any),
-        x_out: wp.array(dtype=Any),
-    ):
-        first = wp.tid()
-        tau_a = clock[slot]
-        tau_b = clock[slot + 1]
-        tau_c = clock[slot + 2]
-        h = clock[slot + 3]
-        half = h * type(h)(0.5)
-        sixth = h / type(h)(6.0)
-        two = type(h)(2.0)
-        zero_h = type(h)(0.0)
-        one = type(h)(1.0)
-        # The four stages as a loop whose bound the compiler does not know (the clock holds at least
-        # slot + 4 values, three stage times and the step, so it is 4), summed as they come (k1 +
-        # 2k2 + 2k3 + k4, left to right), and each block's points loaded when it starts: the field
-        # is compiled once, not at four call sites, and fewer values stay live across it. Measured
-        # on an H100 at 1M × 16 float32 against the four stages written out with the next block's
-        # points loaded ahead: dynamic grab 34.7 → 44.0 G evaluations/s, dynamic affine 19.5 → 27.8
-        # (4 × 4 blocks); on the CPU within noise.
-        stages = wp.min(clock.shape[0] - slot, 4)
-        for chunk in range(chunks):
-            block = first + chunk * thread_step
-            p = load_lanes(x_in, block, block_step, lane_step, zero)
-            k = zero
-            total = zero
-            for i in range(stages):
-                step_of_k = wp.where(i == 0, zero_h, wp.where(i == 3, h, half))
-                tau = wp.where(i == 0, tau_a, wp.where(i == 3, tau_c, tau_b))
-                row = wp.where(i == 0, 0, wp.where(i == 3, 2, 1))
-                k = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
-                                fields, sharps, row, p + step_of_k * k, zero64, tau)
-                total = total + wp.where(i == 0 or i == 3, one, two) * k
-            store_lanes(x_out, p + sixth * total, block, block_step, lane_step)
+    def step_of(precise):
+        field = field_lanes if precise else field_of(precise=False)
+
+        @wp.kernel(module=module, name=f"rk4_step_{'precise' if precise else 'working'}")
+        def step(
+            grabs: wp.array(dtype=Any),
+            dgrabs: wp.array2d(dtype=wp.float64),
+            dgrab_coeffs: wp.array3d(dtype=wp.float64),
+            daffines: wp.array2d(dtype=wp.float64),
+            daffine_coeffs: wp.array3d(dtype=wp.float64),
+            affines: wp.array(dtype=Any),
+            compounds: wp.array(dtype=Any),
+            classics: wp.array(dtype=Any),
+            fields: wp.array(dtype=Any),
+            sharps: wp.array(dtype=Any),
+            clock: wp.array(dtype=Any),
+            slot: wp.int32,
+            zero: Any,
+            zero64: Any,
+            block_step: wp.int32,
+            lane_step: wp.int32,
+            thread_step: wp.int32,
+            x_in: wp.array(dtype=Any),
+            x_out: wp.array(dtype=Any),
+        ):
+            first = wp.tid()
+            # this kernel or its twin: the one without the float64 path unless a record is flagged
+            flagged = any_precise(dgrabs, dgrab_coeffs) or any_precise(daffines, daffine_coeffs)
+            if wp.static(precise):
+                if not flagged:
+                    return
+            elif flagged:
+                return
+            tau_a = clock[slot]
+            tau_b = clock[slot + 1]
+            tau_c = clock[slot + 2]
+            h = clock[slot + 3]
+            half = h * type(h)(0.5)
+            sixth = h / type(h)(6.0)
+            two = type(h)(2.0)
+            zero_h = type(h)(0.0)
+            one = type(h)(1.0)
+            # The four stages as a loop whose bound the compiler does not know (the clock holds at least
+            # slot + 4 values, three stage times and the step, so it is 4), summed as they come (k1 +
+            # 2k2 + 2k3 + k4, left to right), and each block's points loaded when it starts: the field
+            # is compiled once, not at four call sites, and fewer values stay live across it. Measured
+            # on an H100 at 1M × 16 float32 against the four stages written out with the next block's
+            # points loaded ahead: dynamic grab 34.7 → 44.0 G evaluations/s, dynamic affine 19.5 → 27.8
+            # (4 × 4 blocks); on the CPU within noise.
+            stages = wp.min(clock.shape[0] - slot, 4)
+            for chunk in range(chunks):
+                block = first + chunk * thread_step
+                p = load_lanes(x_in, block, block_step, lane_step, zero)
+                k = zero
+                total = zero
+                for i in range(stages):
+                    step_of_k = wp.where(i == 0, zero_h, wp.where(i == 3, h, half))
+                    tau = wp.where(i == 0, tau_a, wp.where(i == 3, tau_c, tau_b))
+                    row = wp.where(i == 0, 0, wp.where(i == 3, 2, 1))
+                    k = field(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                              fields, sharps, row, p + step_of_k * k, zero64, tau)
+                    total = total + wp.where(i == 0 or i == 3, one, two) * k
+                store_lanes(x_out, p + sixth * total, block, block_step, lane_step)
+
+        return step
+
+    steps = (step_of(precise=False), step_of(precise=True))
 
     @wp.kernel(module=module)
     def evaluate(
@@ -1208,17 +1257,22 @@ def _lane_kernel(lanes, chunks=1, families=()):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
         rows = wp.array(dtype=row)
         common = {"grabs": rows, "zero": zero, "zero64": zero64, **{name: rows for name in STATIC_FAMILIES}}
-        wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
-                           "x_out": wp.array(dtype=vec)})
+        # float64 records are never flagged precise: a float64 step has only the working kernel
+        for step in steps[:2 if scalar == wp.float32 else 1]:
+            wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
+                               "x_out": wp.array(dtype=vec)})
         wp.overload(evaluate, {**common, "tau": scalar, "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
-    return step, evaluate
+    return steps, evaluate
 
 
 for _scalar in (wp.float32, wp.float64):
     wp.overload(stage_coefficients, {"clock": wp.array(dtype=_scalar)})
 
 CPU_LANES, CPU_CHUNKS = 16, 1
-CUDA_LANES, CUDA_CHUNKS = 4, 4
+# CUDA: blocks of 2 vertices, one a thread (the float32 step without the float64 path takes 128
+# registers; on an H100, 1M × 16, the fastest shape of 1 × 1 … 8 × 1 and 4 × 4 measured: dynamic
+# grab / affine 73.9 / 48.7 G evaluations/s, against 69.6 / 46.6 at 4 × 1 and 52.1 / 33.0 at 4 × 4)
+CUDA_LANES, CUDA_CHUNKS = 2, 1
 _KERNELS = {(*shape, ()): _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
 
 
@@ -1245,7 +1299,7 @@ def prepare(statics, scalar, device, *, lanes=None, chunks=None):
     kernels/grab.py's prepare_mixed: before launching from several threads)."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
-    step, _ = kernels_of(lanes, chunks, _statics(statics, scalar, device)[1])
+    (step, _), _ = kernels_of(lanes, chunks, _statics(statics, scalar, device)[1])
     wp.load_module(step.module, device=device)
 
 
@@ -1285,9 +1339,20 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     arrays, families = _statics(statics, clock.dtype, device)
-    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families)
-    wp.launch(step, dim=threads, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, *arrays, clock, slot,
-                                         *layout, x_in], outputs=[x_out], device=device)
+    (steps, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families)
+    # The kernel without the float64 path unless a record is flagged. On CUDA both are launched (one
+    # returns at once: each reads the records' precise flags of the three stage times), so that the
+    # choice is made on the device and a captured graph stays valid; on the CPU, whose arrays the
+    # host reads without a copy, only the one to run (it checks the flags too).
+    if clock.dtype != wp.float32:
+        steps = steps[:1]
+    elif not device.is_cuda:
+        flagged = any(bool((c.numpy()[:, :r.shape[0], C_PRECISE] != 0.0).any())
+                      for r, c in ((dgrabs, dgrab_coeffs), (daffines, daffine_coeffs)))
+        steps = steps[1:] if flagged else steps[:1]
+    for step in steps:
+        wp.launch(step, dim=threads, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, *arrays, clock,
+                                             slot, *layout, x_in], outputs=[x_out], device=device)
 
 
 def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, device, statics=None, lanes=None,

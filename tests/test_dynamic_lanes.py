@@ -17,7 +17,19 @@ from tests import dynamic_reference as ref
 from warp_kelvin.apps.machine import cpu_fields
 from warp_kelvin.brushes.dynamic import wave_speeds
 from warp_kelvin.kernels.constants import BrushKind, Response
-from warp_kelvin.kernels.dynamic_lanes import CUDA_CHUNKS, CUDA_LANES, STATIC, launch_evaluate_dynamic_lanes
+from warp_kelvin.kernels.dynamic_lanes import (
+    C_PRECISE,
+    CUDA_CHUNKS,
+    CUDA_LANES,
+    ROW,
+    STATIC,
+    _layout,
+    _shape,
+    _statics,
+    launch_evaluate_dynamic_lanes,
+    launch_rk4_dynamic,
+    launch_stage_coefficients,
+)
 from warp_kelvin.sim.dynamic_packing import dynamic_static_rows
 from warp_kelvin.sim.packing import Packed
 
@@ -199,7 +211,7 @@ def test_the_avx2_build_of_the_native_blocks_matches_the_mpmath_reference(avx2_k
     assert not _dense_sweep_failures(rng, kind, response, 0.3, "float32", "cpu", avx2_kernels)
 
 
-@pytest.mark.parametrize("shape", [None, (8, 1), (4, 2), (2, 4)],
+@pytest.mark.parametrize("shape", [None, (4, 4), (8, 1), (4, 2), (2, 4)],
                          ids=lambda s: "default" if s is None else f"{s[0]}x{s[1]}")
 def test_lanes_on_cuda_match_the_cpu_cuda(shape):
     """On CUDA in its default block shape and in the others measured (tools/cuda_shape_sweep.py)."""
@@ -229,6 +241,44 @@ def test_lanes_on_cuda_match_the_cpu_cuda(shape):
                         failures.append((kind.name, response, t, precision, error))
     print("worst CPU-vs-CUDA difference (of the largest displacement):", worst)
     assert not failures, failures
+
+
+# -- the step's two kernels -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("flagged", [True, False], ids=["a-record-flagged-precise", "none-flagged"])
+def test_exactly_one_of_the_two_step_kernels_writes_the_step(device, flagged):
+    """A float32 step launches a kernel without the float64 path and one with it; each reads the
+    records' precise flags of the three stage times and returns at once unless it is the one to run:
+    the first when no record is flagged, the second when one is (a pulse at βt < 0.15ε)."""
+    rng = np.random.default_rng(5)
+    records, _, alpha, beta = _records(BrushKind.DYNAMIC_GRAB, "pulse", 0.3, rng)
+    t = (0.01 if flagged else 1.0) * EPS / beta
+    h = 0.1 * t
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
+    coeffs = [wp.zeros((3, max(a.shape[0], 1), ROW), dtype=wp.float64, device=device) for a in (rows, empty)]
+    clock = wp.array([t, t + 0.5 * h, t + h, h], dtype=wp.float32, device=device)
+    launch_stage_coefficients(rows, coeffs[0], empty, coeffs[1], clock, 0, device=device)
+    assert bool((coeffs[0].numpy()[:, :2, C_PRECISE] != 0).any()) is flagged
+    x = wp.array(_points(t, alpha, beta, rng), dtype=wp.vec3f, device=device)
+    grabs = wp.zeros(0, dtype=wp.vec4f, device=device)
+    arrays, families = _statics(None, wp.float32, device)
+    device = wp.get_device(device)
+    lanes, chunks = _shape(device, None, None)
+    (steps, _), threads, layout = _layout(x.shape[0], lanes, chunks, wp.float32, device, families)
+    written = []
+    for step in steps:
+        out = wp.array(np.full((x.shape[0], 3), np.nan), dtype=wp.vec3f, device=device)
+        wp.launch(step, dim=threads, inputs=[grabs, rows, coeffs[0], empty, coeffs[1], *arrays, clock, 0, *layout, x],
+                  outputs=[out], device=device)
+        written.append(out.numpy())
+    assert [bool(np.isfinite(w).all()) for w in written] == [not flagged, flagged]
+    assert np.isnan(written[0 if flagged else 1]).all()
+    out = wp.zeros_like(x)
+    launch_rk4_dynamic(grabs, rows, coeffs[0], empty, coeffs[1], clock, 0, x, out, device=device)
+    np.testing.assert_array_equal(out.numpy(), written[1 if flagged else 0])
+    assert np.abs(out.numpy() - x.numpy()).max() > 0  # the step moved the points
 
 
 # -- RK4 through the Simulator -----------------------------------------------------------------------------

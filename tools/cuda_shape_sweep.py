@@ -25,7 +25,7 @@ import sys
 import time
 
 SHAPES = ((4, 4), (4, 2), (4, 1), (8, 1), (2, 4))
-DYNAMIC_SHAPES = ((4, 4), (8, 1), (4, 2), (2, 4))
+DYNAMIC_SHAPES = ((2, 1), (4, 1), (4, 4), (8, 1), (4, 2), (2, 4))
 STATIC = ("grab", "grab-bi", "grab-tri", "twist", "twist-tri", "scale", "pinch", "affine", "sharp-laplacian",
           "sharp-bilaplacian", "sharp-cusp", "sharp-cusp-bilaplacian", "classic-grab", "classic-twist",
           "field-translate", "field-rotate")
