@@ -33,15 +33,19 @@ a dense radial sweep (tests/test_dynamic_lanes.py; bound 1e-5), float32 stays wi
 largest displacement for βt ≤ 5ε and 5.2e-6 up to 10ε (at the wavefronts r ≈ γt, from float32 r − γt),
 the float64-evaluated records within 2e-7.
 
-A float32 step is two kernels, launched one after the other: one without that float64 path and
-one with it. Each first reads the records' precise flags of the three stage times and returns at
-once unless it is the one to run (the first when no record is flagged), so the registers of the
-float64 evaluation are not reserved in the kernel that runs when none is (for sm_90, read from
-the cubins: at 4 × 4 blocks the float32 step keeps 255 registers and its stack frame falls from
-528 bytes a thread to 0; at 2 × 2 it takes 128 registers instead of 254). Measured on an H100 at
-1M × 16 float32: at 4 × 4 the dynamic grab 43.6 → 52.1 G evaluations/s and the affine 27.6 → 33.0;
-with the smaller blocks this allows, 2 × 1, 73.9 and 48.7 (benchmarks/gpu_h100_dynamic_two_kernels.json).
-A step in which some record is flagged runs the kernel with the float64 path, as fast as before.
+A float32 step is two kernels, each in a module and block shape of its own: one without that
+float64 path (the working step) and one with it (the precise step). Each first reads the
+records' precise flags of the three stage times and returns at once unless it is the one to run
+(the working step when no record is flagged); CUDA launches both, one after the other (the
+device chooses, and a captured graph stays valid), the CPU only the one to run. So the registers
+of the float64 evaluation are not reserved in the kernel that runs when no record is flagged (for
+sm_90, read from the cubins: at 4 × 4 blocks the float32 step keeps 255 registers and its stack
+frame falls from 528 bytes a thread to 0; at 2 × 2 it takes 128 registers instead of 254, and
+128 at 2 × 1). Measured on an H100 at 1M × 16 float32: at 4 × 4 the dynamic grab 43.6 → 52.1 G
+evaluations/s and the affine 27.6 → 33.0; with the smaller blocks this allows, 2 × 1, 73.4–76.7
+and 48.5–50.0 (benchmarks/gpu_h100_dynamic_two_kernels.json, gpu_h100_dynamic_flagged.json). The
+precise step keeps the 4 × 4 blocks of the single step it replaces; with every record flagged
+(βt = 15ε) it ran 15.3 / 15.0 G.
 """
 
 from typing import Any
@@ -699,6 +703,7 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
     t = wp.float64(clock[slot + stage]) - records[j, S_ONSET]
     live = t > wp.float64(0.0)
     coeffs[stage, j, C_LIVE] = wp.where(live, wp.float64(1.0), wp.float64(0.0))
+    coeffs[stage, j, C_PRECISE] = wp.float64(0.0)  # a flag of an earlier time would pick the other step
     if live:
         eps = records[j, S_EPS]
         beta = records[j, S_BETA]
@@ -1138,21 +1143,23 @@ def _lane_parts(lanes, module, families=()):
     return field_of, load_lanes, store_lanes
 
 
-def _lane_kernel(lanes, chunks=1, families=()):
-    """The RK4 step and the evaluation kernel over plain grabs, compact dynamic records and the
+def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
+    """(the RK4 step, the evaluation kernel) over plain grabs, compact dynamic records and the
     compact records of the static lane families ``families`` (a tuple of STATIC_FAMILIES names, in
     that order; the kernels take every family's array but compile only these families' loops),
     with ``lanes`` vertices per block and ``chunks`` blocks per thread (the layout of
     kernels/grab.py's lane kernels). The dynamic records' coefficient rows of the three stage times
-    are written by ``stage_coefficients`` before the step."""
+    are written by ``stage_coefficients`` before the step. The step is the one without the float64
+    path (the working step, float32 and float64), or with ``precise`` the one with it (float32; its
+    module has no evaluation kernel: None); each runs only when it is the one to (see the top)."""
     families = tuple(families)
     tag = "".join(f"_{STATIC_FAMILIES.index(f) + 1}" for f in families)
-    module = shape_module(__name__, "rk4" + tag, lanes, chunks)
+    module = shape_module(__name__, ("rk4p" if precise else "rk4") + tag, lanes, chunks,
+                          role="_PRECISE" if precise else "")
     field_of, load_lanes, store_lanes = _lane_parts(lanes, module, families)
-    field_lanes = field_of(precise=True)
 
     def step_of(precise):
-        field = field_lanes if precise else field_of(precise=False)
+        field = field_of(precise=precise)
 
         @wp.kernel(module=module, name=f"rk4_step_{'precise' if precise else 'working'}")
         def step(
@@ -1217,7 +1224,16 @@ def _lane_kernel(lanes, chunks=1, families=()):
 
         return step
 
-    steps = (step_of(precise=False), step_of(precise=True))
+    step = step_of(precise=precise)
+    zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
+    if precise:
+        zero = wp.types.matrix(shape=(3, lanes), dtype=wp.float32)
+        rows = wp.array(dtype=wp.vec4f)
+        wp.overload(step, {"grabs": rows, "zero": zero, "zero64": zero64, **{name: rows for name in STATIC_FAMILIES},
+                           "clock": wp.array(dtype=wp.float32), "x_in": wp.array(dtype=wp.vec3f),
+                           "x_out": wp.array(dtype=wp.vec3f)})
+        return step, None
+    field_lanes = field_of(precise=True)
 
     @wp.kernel(module=module)
     def evaluate(
@@ -1252,39 +1268,47 @@ def _lane_kernel(lanes, chunks=1, families=()):
                             fields, sharps, 0, p, zero64, tau)
             store_lanes(out, u, block, block_step, lane_step)
 
-    zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
     for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
         rows = wp.array(dtype=row)
         common = {"grabs": rows, "zero": zero, "zero64": zero64, **{name: rows for name in STATIC_FAMILIES}}
-        # float64 records are never flagged precise: a float64 step has only the working kernel
-        for step in steps[:2 if scalar == wp.float32 else 1]:
-            wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
-                               "x_out": wp.array(dtype=vec)})
+        wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
+                           "x_out": wp.array(dtype=vec)})
         wp.overload(evaluate, {**common, "tau": scalar, "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
-    return steps, evaluate
+    return step, evaluate
 
 
 for _scalar in (wp.float32, wp.float64):
     wp.overload(stage_coefficients, {"clock": wp.array(dtype=_scalar)})
 
 CPU_LANES, CPU_CHUNKS = 16, 1
+CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS = CPU_LANES, CPU_CHUNKS
 # CUDA: blocks of 2 vertices, one a thread (the float32 step without the float64 path takes 128
 # registers; on an H100, 1M × 16, the fastest shape of 1 × 1 … 8 × 1 and 4 × 4 measured: dynamic
 # grab / affine 73.9 / 48.7 G evaluations/s, against 69.6 / 46.6 at 4 × 1 and 52.1 / 33.0 at 4 × 4)
 CUDA_LANES, CUDA_CHUNKS = 2, 1
-_KERNELS = {(*shape, ()): _lane_kernel(*shape) for shape in ((CPU_LANES, CPU_CHUNKS), (CUDA_LANES, CUDA_CHUNKS))}
+# The step with the float64 path keeps the 4 × 4 blocks of the single step it replaces (255
+# registers whatever the shape; on an H100 at 1M × 16 that kernel ran 44.0 / 27.8 G evaluations/s
+# at 4 × 4 against 37.8 / 26.9 at 1 × 4), so a step with a record flagged runs as before.
+CUDA_PRECISE_LANES, CUDA_PRECISE_CHUNKS = 4, 4
+_DEFAULT_SHAPES = (((CPU_LANES, CPU_CHUNKS), False), ((CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS), True),
+                   ((CUDA_LANES, CUDA_CHUNKS), False), ((CUDA_PRECISE_LANES, CUDA_PRECISE_CHUNKS), True))
+_KERNELS = {(*shape, (), precise): _lane_kernel(*shape, (), precise=precise) for shape, precise in _DEFAULT_SHAPES}
 
 
-def _shape(device, lanes, chunks):
+def _shape(device, lanes, chunks, *, precise=False):
+    if precise:
+        lanes = lanes or (CUDA_PRECISE_LANES if device.is_cuda else CPU_PRECISE_LANES)
+        return lanes, chunks or (CUDA_PRECISE_CHUNKS if device.is_cuda else CPU_PRECISE_CHUNKS)
     lanes = lanes or (CUDA_LANES if device.is_cuda else CPU_LANES)
     return lanes, chunks or (CUDA_CHUNKS if device.is_cuda else CPU_CHUNKS)
 
 
-def kernels_of(lanes, chunks, families=()):
-    """The (step, evaluate) kernels of one block shape and set of static families, made if not yet."""
-    key = (lanes, chunks, tuple(families))
-    return _KERNELS.get(key) or _KERNELS.setdefault(key, _lane_kernel(*key))
+def kernels_of(lanes, chunks, families=(), *, precise=False):
+    """(step, evaluate) of one block shape and set of static families, made if not yet: the working
+    step and the evaluation kernel, or with ``precise`` the step with the float64 path (and None)."""
+    key = (lanes, chunks, tuple(families), bool(precise))
+    return _KERNELS.get(key) or _KERNELS.setdefault(key, _lane_kernel(lanes, chunks, families, precise=precise))
 
 
 def _statics(statics, scalar, device):
@@ -1299,12 +1323,16 @@ def prepare(statics, scalar, device, *, lanes=None, chunks=None):
     kernels/grab.py's prepare_mixed: before launching from several threads)."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
-    (step, _), _ = kernels_of(lanes, chunks, _statics(statics, scalar, device)[1])
+    families = _statics(statics, scalar, device)[1]
+    step, _ = kernels_of(lanes, chunks, families)
     wp.load_module(step.module, device=device)
+    if scalar == wp.float32:
+        step, _ = kernels_of(*_shape(device, None, None, precise=True), families, precise=True)
+        wp.load_module(step.module, device=device)
 
 
-def _layout(n, lanes, chunks, scalar, device, families=()):
-    kernels = kernels_of(lanes, chunks, families)
+def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
+    kernels = kernels_of(lanes, chunks, families, precise=precise)
     blocks = (n + lanes - 1) // lanes
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
@@ -1339,20 +1367,25 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     arrays, families = _statics(statics, clock.dtype, device)
-    (steps, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families)
-    # The kernel without the float64 path unless a record is flagged. On CUDA both are launched (one
-    # returns at once: each reads the records' precise flags of the three stage times), so that the
-    # choice is made on the device and a captured graph stays valid; on the CPU, whose arrays the
-    # host reads without a copy, only the one to run (it checks the flags too).
-    if clock.dtype != wp.float32:
-        steps = steps[:1]
-    elif not device.is_cuda:
-        flagged = any(bool((c.numpy()[:, :r.shape[0], C_PRECISE] != 0.0).any())
-                      for r, c in ((dgrabs, dgrab_coeffs), (daffines, daffine_coeffs)))
-        steps = steps[1:] if flagged else steps[:1]
-    for step in steps:
-        wp.launch(step, dim=threads, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, *arrays, clock,
-                                             slot, *layout, x_in], outputs=[x_out], device=device)
+    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families)
+    launches = [(step, threads, layout)]
+    if clock.dtype == wp.float32:
+        # and the step with the float64 path, in its own block shape: the one without it runs unless
+        # a record is flagged. On CUDA both are launched (one returns at once: each reads the
+        # records' precise flags of the three stage times), so that the device chooses and a
+        # captured graph stays valid; on the CPU, whose arrays the host reads without a copy, only
+        # the one to run (it checks the flags too).
+        p_lanes, p_chunks = _shape(device, None, None, precise=True)
+        (precise, _), p_threads, p_layout = _layout(x_in.shape[0], p_lanes, p_chunks, clock.dtype, device, families,
+                                                    precise=True)
+        launches.append((precise, p_threads, p_layout))
+        if not device.is_cuda:
+            flagged = any(bool((c.numpy()[:, :r.shape[0], C_PRECISE] != 0.0).any())
+                          for r, c in ((dgrabs, dgrab_coeffs), (daffines, daffine_coeffs)))
+            launches = launches[1:] if flagged else launches[:1]
+    for kernel, dim, args in launches:
+        wp.launch(kernel, dim=dim, inputs=[grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, *arrays, clock,
+                                           slot, *args, x_in], outputs=[x_out], device=device)
 
 
 def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, device, statics=None, lanes=None,

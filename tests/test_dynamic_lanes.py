@@ -246,39 +246,56 @@ def test_lanes_on_cuda_match_the_cpu_cuda(shape):
 # -- the step's two kernels -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("flagged", [True, False], ids=["a-record-flagged-precise", "none-flagged"])
+@pytest.mark.parametrize("flagged", ["none", "grab", "affine"])
 def test_exactly_one_of_the_two_step_kernels_writes_the_step(device, flagged):
-    """A float32 step launches a kernel without the float64 path and one with it; each reads the
-    records' precise flags of the three stage times and returns at once unless it is the one to run:
-    the first when no record is flagged, the second when one is (a pulse at βt < 0.15ε)."""
+    """A float32 step has a kernel without the float64 path and one with it (in its own block
+    shape); each reads the precise flags of both record arrays at the three stage times and returns
+    at once unless it is the one to run: the first when no record is flagged, the second when one
+    is (here a pulse at βt < 0.15ε, among the grab or the affine records; the others at βt = ε).
+    The step that ran agrees with the float64 step (records in float64 are never flagged)."""
     rng = np.random.default_rng(5)
-    records, _, alpha, beta = _records(BrushKind.DYNAMIC_GRAB, "pulse", 0.3, rng)
-    t = (0.01 if flagged else 1.0) * EPS / beta
+    grabs_, _, alpha, beta = _records(BrushKind.DYNAMIC_GRAB, "pulse", 0.3, rng)
+    affines_, _, _, _ = _records(BrushKind.DYNAMIC_AFFINE, "pulse", 0.3, rng)
+    t = 1.0 * EPS / beta
+    for p in grabs_ if flagged == "grab" else affines_ if flagged == "affine" else []:
+        p.onset = t - 0.01 * EPS / beta
     h = 0.1 * t
-    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
-    empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
-    coeffs = [wp.zeros((3, max(a.shape[0], 1), ROW), dtype=wp.float64, device=device) for a in (rows, empty)]
-    clock = wp.array([t, t + 0.5 * h, t + h, h], dtype=wp.float32, device=device)
-    launch_stage_coefficients(rows, coeffs[0], empty, coeffs[1], clock, 0, device=device)
-    assert bool((coeffs[0].numpy()[:, :2, C_PRECISE] != 0).any()) is flagged
-    x = wp.array(_points(t, alpha, beta, rng), dtype=wp.vec3f, device=device)
-    grabs = wp.zeros(0, dtype=wp.vec4f, device=device)
-    arrays, families = _statics(None, wp.float32, device)
     device = wp.get_device(device)
-    lanes, chunks = _shape(device, None, None)
-    (steps, _), threads, layout = _layout(x.shape[0], lanes, chunks, wp.float32, device, families)
-    written = []
-    for step in steps:
-        out = wp.array(np.full((x.shape[0], 3), np.nan), dtype=wp.vec3f, device=device)
-        wp.launch(step, dim=threads, inputs=[grabs, rows, coeffs[0], empty, coeffs[1], *arrays, clock, 0, *layout, x],
-                  outputs=[out], device=device)
-        written.append(out.numpy())
-    assert [bool(np.isfinite(w).all()) for w in written] == [not flagged, flagged]
-    assert np.isnan(written[0 if flagged else 1]).all()
-    out = wp.zeros_like(x)
-    launch_rk4_dynamic(grabs, rows, coeffs[0], empty, coeffs[1], clock, 0, x, out, device=device)
-    np.testing.assert_array_equal(out.numpy(), written[1 if flagged else 0])
-    assert np.abs(out.numpy() - x.numpy()).max() > 0  # the step moved the points
+    points = np.concatenate([_points(t, alpha, beta, rng), rng.normal(size=(40, 3)) * 0.4 + CENTER])
+
+    def step(scalar, kernel=None):
+        vec, vec4 = (wp.vec3f, wp.vec4f) if scalar == wp.float32 else (wp.vec3d, wp.vec4d)
+        rows = [wp.array(dynamic_static_rows(r, segment_start=0.0), dtype=wp.float64, device=device)
+                for r in (grabs_, affines_)]
+        coeffs = [wp.zeros((3, a.shape[0], ROW), dtype=wp.float64, device=device) for a in rows]
+        clock = wp.array([t, t + 0.5 * h, t + h, h], dtype=scalar, device=device)
+        launch_stage_coefficients(rows[0], coeffs[0], rows[1], coeffs[1], clock, 0, device=device)
+        flags = [bool((c.numpy()[:, :, C_PRECISE] != 0).any()) for c in coeffs]
+        x = wp.array(points, dtype=vec, device=device)
+        out = wp.array(np.full((len(points), 3), np.nan), dtype=vec, device=device)
+        grabs = wp.zeros(0, dtype=vec4, device=device)
+        arrays, families = _statics(None, scalar, device)
+        inputs = [grabs, rows[0], coeffs[0], rows[1], coeffs[1], *arrays, clock, 0]
+        if kernel is None:
+            launch_rk4_dynamic(*inputs[:5], clock, 0, x, out, device=device)
+        else:
+            lanes, chunks = _shape(device, None, None, precise=kernel)
+            (k, _), threads, layout = _layout(len(points), lanes, chunks, scalar, device, families, precise=kernel)
+            wp.launch(k, dim=threads, inputs=[*inputs, *layout, x], outputs=[out], device=device)
+        return out.numpy().astype(np.float64), flags
+
+    reference, flags64 = step(wp.float64)
+    assert flags64 == [False, False]
+    working, flags = step(wp.float32, kernel=False)
+    precise, _ = step(wp.float32, kernel=True)
+    assert flags == [flagged == "grab", flagged == "affine"]
+    assert [bool(np.isfinite(w).all()) for w in (working, precise)] == [flagged == "none", flagged != "none"]
+    assert np.isnan(precise if flagged == "none" else working).all()
+    out, _ = step(wp.float32)
+    np.testing.assert_array_equal(out, working if flagged == "none" else precise)
+    moved = np.abs(reference - points).max()
+    assert moved > 1e-4
+    assert np.abs(out - reference).max() <= 1e-5 * moved
 
 
 # -- RK4 through the Simulator -----------------------------------------------------------------------------

@@ -109,6 +109,8 @@ def define_mixed_variants(extra):
     from warp_kelvin.kernels import dynamic_lanes, grab
 
     dynamic_lanes.kernels_of(dynamic_lanes.CUDA_LANES, dynamic_lanes.CUDA_CHUNKS, dynamic_lanes.STATIC_FAMILIES)
+    dynamic_lanes.kernels_of(dynamic_lanes.CUDA_PRECISE_LANES, dynamic_lanes.CUDA_PRECISE_CHUNKS,
+                             dynamic_lanes.STATIC_FAMILIES, precise=True)
 
     for families in [(name,) for name in grab.MIXED_FAMILIES] + list(extra):
         unknown = [f for f in families if f not in grab.MIXED_FAMILIES]
