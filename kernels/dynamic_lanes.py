@@ -42,10 +42,10 @@ of the float64 evaluation are not reserved in the kernel that runs when no recor
 sm_90, read from the cubins: at 4 × 4 blocks the float32 step keeps 255 registers and its stack
 frame falls from 528 bytes a thread to 0; at 2 × 2 it takes 128 registers instead of 254, and
 128 at 2 × 1). Measured on an H100 at 1M × 16 float32: at 4 × 4 the dynamic grab 43.6 → 52.1 G
-evaluations/s and the affine 27.6 → 33.0; with the smaller blocks this allows, 2 × 1, 73.4–76.7
-and 48.5–50.0 (benchmarks/gpu_h100_dynamic_two_kernels.json, gpu_h100_dynamic_flagged.json). The
-precise step keeps the 4 × 4 blocks of the single step it replaces; with every record flagged
-(βt = 15ε) it ran 15.3 / 15.0 G.
+evaluations/s and the affine 27.6 → 33.0; with the smaller blocks this allows, 2 × 1, 73.4 and 48.5
+while the precise step still shared its module and shape (benchmarks/gpu_h100_family_dynamic_2x1.json),
+76.7 and 50.0 with the precise step in its own 4 × 4 module (another lease of the card;
+gpu_h100_dynamic_flagged.json). With every record flagged (βt = 15ε) the precise step ran 15.3 / 15.0 G.
 """
 
 from typing import Any
@@ -1288,8 +1288,8 @@ CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS = CPU_LANES, CPU_CHUNKS
 # grab / affine 73.9 / 48.7 G evaluations/s, against 69.6 / 46.6 at 4 × 1 and 52.1 / 33.0 at 4 × 4)
 CUDA_LANES, CUDA_CHUNKS = 2, 1
 # The step with the float64 path keeps the 4 × 4 blocks of the single step it replaces (255
-# registers whatever the shape; on an H100 at 1M × 16 that kernel ran 44.0 / 27.8 G evaluations/s
-# at 4 × 4 against 37.8 / 26.9 at 1 × 4), so a step with a record flagged runs as before.
+# registers there; that kernel, timed on an H100 at 1M × 16 in unflagged steps, ran 44.0 / 27.8 G
+# evaluations/s at 4 × 4 against 37.8 / 26.9 at 1 × 4; its flagged steps were not timed by shape).
 CUDA_PRECISE_LANES, CUDA_PRECISE_CHUNKS = 4, 4
 _DEFAULT_SHAPES = (((CPU_LANES, CPU_CHUNKS), False), ((CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS), True),
                    ((CUDA_LANES, CUDA_CHUNKS), False), ((CUDA_PRECISE_LANES, CUDA_PRECISE_CHUNKS), True))
@@ -1363,7 +1363,8 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     """One RK4 step over compact plain-grab rows (kernels/grab.py's layout), compact dynamic grab
     and affine records whose coefficient rows ``launch_stage_coefficients`` wrote for this step, and
     ``statics``: None, or the compact rows of the static lane families (STATIC_FAMILIES, in order,
-    in kernels/grab.py's mixed layout; any may be None or hold no record)."""
+    in kernels/grab.py's mixed layout; any may be None or hold no record). ``lanes`` and ``chunks``
+    set the working step's block shape; the precise step takes its device's."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     arrays, families = _statics(statics, clock.dtype, device)

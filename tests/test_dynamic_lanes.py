@@ -194,7 +194,7 @@ def avx2_kernels(monkeypatch):
     assert "-march=native" in native
     monkeypatch.setitem(options, "cpu_compiler_flags", native.replace("-march=native", "-target-cpu haswell"))
     shape = (16, 2)
-    key = (*shape, ())
+    key = (*shape, (), False)
     assert key not in dynamic_lanes._KERNELS
     dynamic_lanes.kernels_of(*shape)
     monkeypatch.setitem(options, "cpu_compiler_flags", native)
@@ -296,6 +296,24 @@ def test_exactly_one_of_the_two_step_kernels_writes_the_step(device, flagged):
     moved = np.abs(reference - points).max()
     assert moved > 1e-4
     assert np.abs(out - reference).max() <= 1e-5 * moved
+
+
+def test_a_record_not_yet_live_keeps_no_precise_flag():
+    """The coefficient rows are reused from step to step: a record flagged at one time (βt > 10ε)
+    and not yet live at the next (time run backwards, as when a preview scrubs) is not flagged
+    there, so that a stale flag does not send the step to the kernel with the float64 path."""
+    records, _, _, beta = _records(BrushKind.DYNAMIC_GRAB, "pulse", 0.3, np.random.default_rng(6))
+    records[1].onset = 1.0
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device="cpu")
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device="cpu")
+    coeffs = wp.zeros((3, 2, ROW), dtype=wp.float64, device="cpu")
+    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device="cpu")
+    flags = []
+    for t in (1.0 + 12 * EPS / beta, 0.5):
+        clock = wp.array([t, t, t, 0.0], dtype=wp.float32, device="cpu")
+        launch_stage_coefficients(rows, coeffs, empty, other, clock, 0, device="cpu")
+        flags.append((coeffs.numpy()[:, :, C_PRECISE] != 0).any(axis=0).tolist())
+    assert flags == [[True, True], [False, False]]  # at t = 0.5 record 0 is live at βt = 1.25ε, record 1 not yet
 
 
 # -- RK4 through the Simulator -----------------------------------------------------------------------------

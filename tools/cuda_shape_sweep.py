@@ -74,7 +74,7 @@ def prebuild(cache_dir, only=None):
     shapes = {f"{a}x{b}" for a, b in SHAPES + DYNAMIC_SHAPES}
     for name, module in sorted(user_modules.items()):
         if name.startswith("warp_kelvin.kernels.") and module.kernels and name.rsplit("_", 1)[-1] in shapes and (
-                "_mixed" in name or "_grab_" in name or "_rk4_" in name):
+                "_mixed" in name or "_grab_" in name or "_rk4_" in name or "_rk4p_" in name):
             if only and not any(o in name for o in only):
                 continue
             if any(d.startswith(f"wp_{name}_") for d in os.listdir(os.path.join(cache_dir, wp.__version__))
