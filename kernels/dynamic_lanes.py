@@ -1158,73 +1158,69 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
                           role="_PRECISE" if precise else "")
     field_of, load_lanes, store_lanes = _lane_parts(lanes, module, families)
 
-    def step_of(precise):
-        field = field_of(precise=precise)
+    field = field_of(precise=precise)
 
-        @wp.kernel(module=module, name=f"rk4_step_{'precise' if precise else 'working'}")
-        def step(
-            grabs: wp.array(dtype=Any),
-            dgrabs: wp.array2d(dtype=wp.float64),
-            dgrab_coeffs: wp.array3d(dtype=wp.float64),
-            daffines: wp.array2d(dtype=wp.float64),
-            daffine_coeffs: wp.array3d(dtype=wp.float64),
-            affines: wp.array(dtype=Any),
-            compounds: wp.array(dtype=Any),
-            classics: wp.array(dtype=Any),
-            fields: wp.array(dtype=Any),
-            sharps: wp.array(dtype=Any),
-            clock: wp.array(dtype=Any),
-            slot: wp.int32,
-            zero: Any,
-            zero64: Any,
-            block_step: wp.int32,
-            lane_step: wp.int32,
-            thread_step: wp.int32,
-            x_in: wp.array(dtype=Any),
-            x_out: wp.array(dtype=Any),
-        ):
-            first = wp.tid()
-            # this kernel or its twin: the one without the float64 path unless a record is flagged
-            flagged = any_precise(dgrabs, dgrab_coeffs) or any_precise(daffines, daffine_coeffs)
-            if wp.static(precise):
-                if not flagged:
-                    return
-            elif flagged:
+    @wp.kernel(module=module, name=f"rk4_step_{'precise' if precise else 'working'}")
+    def step(
+        grabs: wp.array(dtype=Any),
+        dgrabs: wp.array2d(dtype=wp.float64),
+        dgrab_coeffs: wp.array3d(dtype=wp.float64),
+        daffines: wp.array2d(dtype=wp.float64),
+        daffine_coeffs: wp.array3d(dtype=wp.float64),
+        affines: wp.array(dtype=Any),
+        compounds: wp.array(dtype=Any),
+        classics: wp.array(dtype=Any),
+        fields: wp.array(dtype=Any),
+        sharps: wp.array(dtype=Any),
+        clock: wp.array(dtype=Any),
+        slot: wp.int32,
+        zero: Any,
+        zero64: Any,
+        block_step: wp.int32,
+        lane_step: wp.int32,
+        thread_step: wp.int32,
+        x_in: wp.array(dtype=Any),
+        x_out: wp.array(dtype=Any),
+    ):
+        first = wp.tid()
+        # this kernel or its twin: the one without the float64 path unless a record is flagged
+        flagged = any_precise(dgrabs, dgrab_coeffs) or any_precise(daffines, daffine_coeffs)
+        if wp.static(precise):
+            if not flagged:
                 return
-            tau_a = clock[slot]
-            tau_b = clock[slot + 1]
-            tau_c = clock[slot + 2]
-            h = clock[slot + 3]
-            half = h * type(h)(0.5)
-            sixth = h / type(h)(6.0)
-            two = type(h)(2.0)
-            zero_h = type(h)(0.0)
-            one = type(h)(1.0)
-            # The four stages as a loop whose bound the compiler does not know (the clock holds at least
-            # slot + 4 values, three stage times and the step, so it is 4), summed as they come (k1 +
-            # 2k2 + 2k3 + k4, left to right), and each block's points loaded when it starts: the field
-            # is compiled once, not at four call sites, and fewer values stay live across it. Measured
-            # on an H100 at 1M × 16 float32 against the four stages written out with the next block's
-            # points loaded ahead: dynamic grab 34.7 → 44.0 G evaluations/s, dynamic affine 19.5 → 27.8
-            # (4 × 4 blocks); on the CPU within noise.
-            stages = wp.min(clock.shape[0] - slot, 4)
-            for chunk in range(chunks):
-                block = first + chunk * thread_step
-                p = load_lanes(x_in, block, block_step, lane_step, zero)
-                k = zero
-                total = zero
-                for i in range(stages):
-                    step_of_k = wp.where(i == 0, zero_h, wp.where(i == 3, h, half))
-                    tau = wp.where(i == 0, tau_a, wp.where(i == 3, tau_c, tau_b))
-                    row = wp.where(i == 0, 0, wp.where(i == 3, 2, 1))
-                    k = field(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
-                              fields, sharps, row, p + step_of_k * k, zero64, tau)
-                    total = total + wp.where(i == 0 or i == 3, one, two) * k
-                store_lanes(x_out, p + sixth * total, block, block_step, lane_step)
+        elif flagged:
+            return
+        tau_a = clock[slot]
+        tau_b = clock[slot + 1]
+        tau_c = clock[slot + 2]
+        h = clock[slot + 3]
+        half = h * type(h)(0.5)
+        sixth = h / type(h)(6.0)
+        two = type(h)(2.0)
+        zero_h = type(h)(0.0)
+        one = type(h)(1.0)
+        # The four stages as a loop whose bound the compiler does not know (the clock holds at least
+        # slot + 4 values, three stage times and the step, so it is 4), summed as they come (k1 +
+        # 2k2 + 2k3 + k4, left to right), and each block's points loaded when it starts: the field
+        # is compiled once, not at four call sites, and fewer values stay live across it. Measured
+        # on an H100 at 1M × 16 float32 against the four stages written out with the next block's
+        # points loaded ahead: dynamic grab 34.7 → 44.0 G evaluations/s, dynamic affine 19.5 → 27.8
+        # (4 × 4 blocks); on the CPU within noise.
+        stages = wp.min(clock.shape[0] - slot, 4)
+        for chunk in range(chunks):
+            block = first + chunk * thread_step
+            p = load_lanes(x_in, block, block_step, lane_step, zero)
+            k = zero
+            total = zero
+            for i in range(stages):
+                step_of_k = wp.where(i == 0, zero_h, wp.where(i == 3, h, half))
+                tau = wp.where(i == 0, tau_a, wp.where(i == 3, tau_c, tau_b))
+                row = wp.where(i == 0, 0, wp.where(i == 3, 2, 1))
+                k = field(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
+                          fields, sharps, row, p + step_of_k * k, zero64, tau)
+                total = total + wp.where(i == 0 or i == 3, one, two) * k
+            store_lanes(x_out, p + sixth * total, block, block_step, lane_step)
 
-        return step
-
-    step = step_of(precise=precise)
     zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
     if precise:
         zero = wp.types.matrix(shape=(3, lanes), dtype=wp.float32)
