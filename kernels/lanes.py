@@ -184,6 +184,9 @@ def _field_blend(s2: Any, inner_w: Any, w: Any):
 # float64 records cut at R = 1000. The lanes' largest product, (R + R₁) R R₁⁹ ≈ 2R¹¹, stays in
 # float32 range to R ≈ 3000.
 CUSP_BILAPLACIAN_CUTOFF = {"float32": 8.0, "float64": 1000.0}
+# Blocks of this many lanes or more (the CPU's: kernels/grab.py's CPU_LANES, the dynamic lanes'
+# 16) take the cusp bi-Laplacian's shorter-chain form, narrower ones (CUDA's) its fewer-operations form.
+WIDE_LANES = 16
 
 
 def family_lanes(lanes, module):
@@ -350,16 +353,30 @@ def family_lanes(lanes, module):
                 #   A = 9(a − b/2)[G(w) − κ]/(ε⁵ R₁⁹),  G = w(w⁴ + 8w³ + 27w² + 48w + 42),  κ = (21a + 7b)/(a − b/2),
                 #   B = 9b q H(w)/(ε⁷ R R₁⁹),  H = w⁴ + 9w³ + 36w² + 84w + 126:
                 # polynomials with positive coefficients, so nothing cancels but A's own zero; k = (9(a − b/2)/ε⁵,
-                # κ, 9b/ε⁷, 1/ε), and X = R₁² = |r|²/ε² + 1 is formed beside R (f[3] = 1/ε²: the two square
-                # roots at once). One division gives every factor: inv = 1/((R + R₁) R R₁⁹) is q/(R R₁⁹), then
-                # q = inv R R₁⁹ and 1/R₁⁹ = inv (R + R₁) R, with R floored at 1e-10 (B diverges like 1/R; its
-                # product with (r·f) r → 0 at the centre; in float32 9b/ε⁷ times 1e10 stays finite for
-                # ε ≥ 2e-4, and float32 sharp records are taken only for ε ≥ 1e-3, SHARP_FLOAT32_MIN_RADIUS).
-                # Two square roots and one division a lane.
+                # κ, 9b/ε⁷, 1/ε), and f[3] = 1/ε², R₁ = √(|r|²/ε² + 1). One division gives every factor:
+                # inv = 1/((R + R₁) R R₁⁹) is q/(R R₁⁹), then q = inv R R₁⁹ and 1/R₁⁹ = inv (R + R₁) R, with R
+                # floored at 1e-10 (B diverges like 1/R; its product with (r·f) r → 0 at the centre; in float32
+                # 9b/ε⁷ times 1e10 stays finite for ε ≥ 2e-4, and float32 sharp records are taken only for
+                # ε ≥ 1e-3, SHARP_FLOAT32_MIN_RADIUS). Two square roots and one division a lane. Two forms of
+                # the same quantities: in narrow blocks (CUDA's) R = √Y and R₁ = √(Y + 1) from one clamped
+                # Y = min(|r|²/ε², cutoff²), the cutoff tested on Y, and G − κ and H by Horner's rule: four
+                # operations fewer a lane, and on an H100 at 1M × 16 float32 396–400 → 428–431 G evaluations/s
+                # (benchmarks/gpu_h100_cusp_bilaplacian_ab.json); in wide blocks (the CPU's vectorized loops,
+                # WIDE_LANES or more) R = min(√|r|²/ε, cutoff) beside X = min(|r|²/ε², cutoff²) + 1 and Estrin's
+                # scheme, shorter dependency chains: the narrow form ran 0.97× as fast there (the clamped Y
+                # alone 0.91×; 200k × 16, 1 thread, in turns, eight times each;
+                # benchmarks/cpu_2core_cusp_bilaplacian_forms_ab.json).
                 cut2 = g0[3] * g0[3]
                 for lane in range(lanes):
-                    R = wp.min(wp.sqrt(c[2, lane]) * kk[3], g0[3])
-                    X = wp.min(c[2, lane] * f[3], cut2) + one
+                    if wp.static(lanes >= WIDE_LANES):  # √|r|² beside X: the shorter chain
+                        R = wp.min(wp.sqrt(c[2, lane]) * kk[3], g0[3])
+                        X = wp.min(c[2, lane] * f[3], cut2) + one
+                        inside = R < g0[3]
+                    else:  # fewer operations
+                        Y = wp.min(c[2, lane] * f[3], cut2)
+                        R = wp.sqrt(Y)
+                        X = Y + one
+                        inside = Y < cut2
                     R1 = wp.sqrt(X)
                     X2 = X * X
                     Rm = wp.max(R, _c(tau, 1.0e-10))
@@ -368,14 +385,18 @@ def family_lanes(lanes, module):
                     inv = one / (Rs * T)
                     q = inv * T
                     w = q * q
-                    w2 = w * w
-                    h = wp.where(R < g0[3], inv, zero)
-                    # G − κ and H by Estrin's scheme (a shallow tree: the chain from the division is short,
-                    # and the SLP vectorizer takes it whole); their factors formed beside them
-                    c[0, lane] = ((w * (_c(tau, 42.0) + _c(tau, 48.0) * w) - kk[1])
-                                  + w * w2 * ((_c(tau, 27.0) + _c(tau, 8.0) * w) + w2)) * (kk[0] * h * (Rs * Rm))
-                    c[1, lane] = ((_c(tau, 126.0) + _c(tau, 84.0) * w)
-                                  + w2 * ((_c(tau, 36.0) + _c(tau, 9.0) * w) + w2)) * (kk[2] * h)
+                    h = wp.where(inside, inv, zero)
+                    if wp.static(lanes >= WIDE_LANES):  # Estrin's scheme: a shallow tree
+                        w2 = w * w
+                        G = ((w * (_c(tau, 42.0) + _c(tau, 48.0) * w) - kk[1])
+                             + w * w2 * ((_c(tau, 27.0) + _c(tau, 8.0) * w) + w2))
+                        H = (_c(tau, 126.0) + _c(tau, 84.0) * w) + w2 * ((_c(tau, 36.0) + _c(tau, 9.0) * w) + w2)
+                    else:  # Horner's rule: fewer operations
+                        G = (((((w + _c(tau, 8.0)) * w + _c(tau, 27.0)) * w + _c(tau, 48.0)) * w + _c(tau, 42.0)) * w
+                             - kk[1])
+                        H = (((w + _c(tau, 9.0)) * w + _c(tau, 36.0)) * w + _c(tau, 84.0)) * w + _c(tau, 126.0)
+                    c[0, lane] = G * (kk[0] * h * (Rs * Rm))
+                    c[1, lane] = H * (kk[2] * h)
             for lane in range(lanes):
                 rx = p[0, lane] - cx
                 ry = p[1, lane] - cy

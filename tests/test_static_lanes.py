@@ -11,7 +11,7 @@ import pytest
 import warp as wp
 
 import warp_kelvin as wk
-from warp_kelvin.kernels import grab, launch_evaluate_mixed
+from warp_kelvin.kernels import grab, lanes, launch_evaluate_mixed
 from warp_kelvin.kernels.constants import BrushKind, Falloff, SharpKernel
 from warp_kelvin.sim.packing import LANE_FAMILIES, Packed, pack
 
@@ -262,6 +262,29 @@ def test_lane_records_match_numpy(family, variant, precision, device):
         u0 = evaluate_lanes(records, at_centre, 0.0, precision=precision, device=device)
         np.testing.assert_allclose(u0, sum(reference(p, at_centre, 0.0) for p in records), rtol=0,
                                    atol=TOLERANCE[precision] * scale)
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("kernel", [k.label for k in SharpKernel if k is not SharpKernel.REGULARIZED])
+def test_sharp_records_in_cuda_block_shape_match_numpy(kernel, precision, device):
+    """CUDA's default block shape (its narrow blocks take the cusp bi-Laplacian's other form, see
+    lanes.WIDE_LANES) against the reference, on either device."""
+    shape = (grab.CUDA_LANES, grab.CUDA_CHUNKS)
+    assert shape[0] < lanes.WIDE_LANES <= grab.CPU_LANES
+    rng = np.random.default_rng(seed("static-lanes", "narrow", kernel))
+    tau = 0.375
+    table = MAKERS["sharp"](rng, kernel)
+    records = lane_records(table, rng)
+    x = sample_points(rng, records[0].center + tau * records[0].center_velocity, table)
+    x = np.concatenate([x, (records[0].center + tau * records[0].center_velocity)[None]])
+    if precision == "float32":
+        x = x.astype(np.float32).astype(np.float64)
+        for p in records:
+            p.center, p.center_velocity = (v.astype(np.float32).astype(np.float64)
+                                           for v in (p.center, p.center_velocity))
+    expected = sum(reference(p, x, tau) for p in records)
+    u = evaluate_lanes(records, x, tau, precision=precision, device=device, shape=shape)
+    np.testing.assert_allclose(u, expected, rtol=0, atol=TOLERANCE[precision] * np.abs(expected).max())
 
 
 STROKES = [
