@@ -21,6 +21,9 @@ from warp_kelvin.kernels.dynamic_lanes import (
     C_PRECISE,
     CUDA_CHUNKS,
     CUDA_LANES,
+    PRECISE_AFTER,
+    PRECISE_BELOW_PULSE,
+    PRECISE_BELOW_PUSH,
     ROW,
     STATIC,
     _layout,
@@ -315,6 +318,33 @@ def test_a_record_not_yet_live_keeps_no_precise_flag():
         flags.append((coeffs.numpy()[:, :, C_PRECISE] != 0).any(axis=0).tolist())
     assert flags == [[True, True], [False, False]]  # at t = 0.5 record 0 is live at βt = 1.25ε, record 1 not yet
 
+
+
+@pytest.mark.parametrize("response", ["pulse", "push", "rate"])
+def test_float64_records_are_never_flagged_precise(response):
+    """A float64 step is the working step alone, which returns at once when a record is flagged
+    (its twin with the float64 path runs only for float32): so no float64 record may ever be
+    flagged, from just after its onset to long after its wave has left (_switch's thresholds),
+    while float32 records are, where float32 does not hold (the top of kernels/dynamic_lanes.py)."""
+    rng = np.random.default_rng(9)
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device="cpu")
+    coeffs = wp.zeros((3, 2, ROW), dtype=wp.float64, device="cpu")
+    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device="cpu")
+    for kind in (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE):
+        records, _, _, beta = _records(kind, response, 0.3, rng)
+        rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device="cpu")
+        # βt/ε at each time -> whether a float32 record is flagged there
+        early = response != "rate"  # a pulse below PRECISE_BELOW_PULSE·ε, a push below PRECISE_BELOW_PUSH·ε
+        below = (PRECISE_BELOW_PULSE, PRECISE_BELOW_PUSH)
+        assert 0.05 < min(below) and max(below) < 0.5
+        cases = {1e-9: early, 0.05: early, 0.5: False, PRECISE_AFTER + 2: True, 1e9: True}
+        for c_over_eps, flagged32 in cases.items():
+            t = c_over_eps * EPS / beta
+            for precision, flagged in ((wp.float64, False), (wp.float32, flagged32)):
+                clock = wp.array([t, t, t, 0.0], dtype=precision, device="cpu")
+                launch_stage_coefficients(rows, coeffs, empty, other, clock, 0, device="cpu")
+                got = bool((coeffs.numpy()[:, :, C_PRECISE] != 0).any())
+                assert got == flagged, (kind, c_over_eps, precision)
 
 # -- RK4 through the Simulator -----------------------------------------------------------------------------
 
