@@ -20,7 +20,9 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
-shrinks), which takes LANE_TERMS terms. Two places where float32 does not hold 1e-5 of the
+shrinks), which takes LANE_TERMS terms; a grab record, which needs no V'', only SWITCH_F32_GRAB·S
+(fewer blocks then take its series: on an H100 at 1M × 16 the dynamic grab 76.7 → 91.7 G
+evaluations/s, benchmarks/gpu_h100_dynamic_grab_switch_ab.json). Two places where float32 does not hold 1e-5 of the
 largest displacement: right after the onset the direct pulse is a difference W(r, r + c) −
 W(r, r − c) that cancels like r/c (and the push's series against its exact 2/r_e part), and late,
 at the wavefronts r ≈ γt ≫ ε, the field varies over ε while float32 positions round at 6e-8·r.
@@ -31,7 +33,10 @@ costs 2e-5) while βt < PRECISE_BELOW_PULSE·ε (pulse; the direct pulse's error
 outside the series at 0.6–1.0 S) or βt > PRECISE_AFTER·ε. Measured against the mpmath reference on
 a dense radial sweep (tests/test_dynamic_lanes.py; bound 1e-5), float32 stays within 2.6e-6 of the
 largest displacement for βt ≤ 5ε and 5.2e-6 up to 10ε (at the wavefronts r ≈ γt, from float32 r − γt),
-the float64-evaluated records within 2e-7.
+the float64-evaluated records within 2e-7; a grab record's direct forms inside 0.6 S lose up to 4.9e-6
+(the pulse rate just after its onset, where nothing is flagged for it; a sweep of 0.15–0.6 S and the
+fronts over βt = 0.155–9.9ε, four Poisson ratios: 4.2e-6 with the series to 0.6 S, 7.2e-6 to 0.35 S,
+9.9e-6 to 0.3 S).
 
 A float32 step is two kernels, each in a module and block shape of its own: one without that
 float64 path (the working step) and one with it (the precise step). Each first reads the
@@ -136,6 +141,9 @@ def rsqrt_16(x: wp.types.vector(length=16, dtype=wp.float64)  # noqa: F811  (the
 TERMS = 31
 LANE_TERMS = wp.constant(TERMS)
 SWITCH_F32 = 0.6
+# A float32 grab record needs V and V' only, whose direct forms lose fewer ulps as r shrinks
+# ((S/r)⁵ in V'): its series stops at SWITCH_F32_GRAB·S, so that fewer blocks take it (see the top).
+SWITCH_F32_GRAB = 0.4
 SWITCH_F64 = 0.15
 # A float32 record is evaluated in float64 (and switches at SWITCH_F64·S, as float64 records do)
 # while βt < PRECISE_BELOW_PULSE·ε (pulse), βt < PRECISE_BELOW_PUSH·ε (push) or βt > PRECISE_AFTER·ε.
@@ -1337,19 +1345,21 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
     return kernels, threads, [zero, zero64, block_step, lane_step, threads]
 
 
-def _switch(scalar):
-    """(switch, precise switch, precise below: pulse, push, precise after) of records in ``scalar``."""
+def _switch(scalar, *, grab=False):
+    """(switch, precise switch, precise below: pulse, push, precise after) of grab or affine records
+    in ``scalar``."""
     if scalar == wp.float32:
-        return SWITCH_F32, SWITCH_F64, PRECISE_BELOW_PULSE, PRECISE_BELOW_PUSH, PRECISE_AFTER
+        return (SWITCH_F32_GRAB if grab else SWITCH_F32), SWITCH_F64, PRECISE_BELOW_PULSE, PRECISE_BELOW_PUSH, \
+            PRECISE_AFTER
     return SWITCH_F64, SWITCH_F64, 0.0, 0.0, 1e300
 
 
 def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device):
     """The coefficient rows of both record arrays at the stage times clock[slot : slot + 3]
     (each coefficient array is (3, records, ROW) float64)."""
-    switches = [wp.float64(v) for v in _switch(clock.dtype)]
-    for static, coeffs in ((dgrabs, dgrab_coeffs), (daffines, daffine_coeffs)):
+    for static, coeffs, grab in ((dgrabs, dgrab_coeffs, True), (daffines, daffine_coeffs, False)):
         if static.shape[0]:
+            switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
             wp.launch(stage_coefficients, dim=(3, static.shape[0]), inputs=[static, clock, slot, *switches],
                       outputs=[coeffs], device=device)
 

@@ -26,6 +26,8 @@ from warp_kelvin.kernels.dynamic_lanes import (
     PRECISE_BELOW_PUSH,
     ROW,
     STATIC,
+    SWITCH_F32,
+    SWITCH_F32_GRAB,
     _layout,
     _shape,
     _statics,
@@ -125,12 +127,13 @@ def test_lanes_match_the_mpmath_reference(device, precision, kind, response, nu)
 
 
 def _dense_points(t, alpha, beta, rng):
-    """Dense radii where the lane forms are weakest: both series/direct switches (0.15 S, 0.6 S) and
-    past them to 1.2 S, both wavefronts, r = 0, random (random directions)."""
+    """Dense radii where the lane forms are weakest: the series/direct switches (0.15 S, the grab's
+    0.4 S, 0.6 S) and past them to 1.2 S, both wavefronts, r = 0, random (random directions)."""
     c = beta * t
     S = math.hypot(EPS, c)
     front = alpha * t if math.isfinite(alpha) else 2 * EPS
-    radii = [0.0, 1e-3 * EPS, *np.linspace(0.1 * S, 0.25 * S, 8), *np.linspace(0.5 * S, 1.2 * S, 36),
+    radii = [0.0, 1e-3 * EPS, *np.linspace(0.1 * S, 0.25 * S, 8), *np.linspace(0.3 * S, 0.48 * S, 10),
+             *np.linspace(0.5 * S, 1.2 * S, 36),
              *(c + EPS * np.linspace(-0.3, 0.3, 5)), *(front + EPS * np.linspace(-0.3, 0.3, 5)),
              *rng.uniform(0.0, c + 4 * EPS, 10)]
     dirs = rng.normal(size=(len(radii), 3))
@@ -168,6 +171,32 @@ def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind
     push lost 8e-5 in float32 there), ordinary and late times (the wavefronts)."""
     rng = np.random.default_rng(zlib.crc32(f"dense {int(kind)} {response} {nu}".encode()))
     assert not _dense_sweep_failures(rng, kind, response, nu, precision, device, (None, None))
+
+
+@pytest.mark.parametrize("response", RESPONSES)
+@pytest.mark.parametrize("nu", [0.0, 0.45])
+def test_float32_grab_lanes_hold_inside_the_affine_series_radius(device, response, nu):
+    """A float32 grab record leaves its series at SWITCH_F32_GRAB·S, inside the affine's SWITCH_F32·S:
+    between the two its direct forms must hold 1e-5 of the largest displacement, densely, for every
+    response, at times no record is flagged for (βt from just past the push's flag to 2ε)."""
+    assert SWITCH_F32_GRAB < SWITCH_F32
+    rng = np.random.default_rng(zlib.crc32(f"grab switch {response} {nu}".encode()))
+    records, material, alpha, beta = _records(BrushKind.DYNAMIC_GRAB, response, nu, rng)
+    loads = [p.vector for p in records]
+    for bt in (PRECISE_BELOW_PUSH + 0.01, 1.0, 2.0):
+        t = bt * EPS / beta
+        c = beta * t
+        front = alpha * t if math.isfinite(alpha) else 2 * EPS
+        radii = np.concatenate([np.linspace(0.15, SWITCH_F32, 60) * math.hypot(EPS, gamma * t)
+                                for gamma in (beta, alpha if math.isfinite(alpha) else beta)]
+                               + [np.linspace(0.0, max(c, front) + 3 * EPS, 120)])
+        dirs = rng.normal(size=(len(radii), 3))
+        dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+        points = (CENTER + dirs * radii[:, None]).astype(np.float32).astype(np.float64)
+        u = _evaluate(records, BrushKind.DYNAMIC_GRAB, points, t, "float32", device)
+        expected = _reference(BrushKind.DYNAMIC_GRAB, response, points, loads, t, material)
+        error = np.abs(u - expected).max() / np.abs(expected).max()
+        assert error <= 1e-5, (bt, error)
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
