@@ -30,9 +30,10 @@ So a float32 record is evaluated in float64 (``precise``, chosen per stage time,
 switch SWITCH_F64: the float32 switch's 31-term truncation, amplified by the early cancellation,
 costs 2e-5) while βt < PRECISE_BELOW_PULSE·ε (pulse; the direct pulse's error grows like ε/βt,
 6e-6 at 0.06ε), βt < PRECISE_BELOW_PUSH·ε (push; like (ε/βt)², 8e-6 at 0.2ε, 8e-5 at 0.06ε, just
-outside the series at 0.6–1.0 S) or βt > PRECISE_AFTER·ε. Measured against the mpmath reference on
-a dense radial sweep (tests/test_dynamic_lanes.py; bound 1e-5), float32 stays within 2.6e-6 of the
-largest displacement for βt ≤ 5ε and 5.2e-6 up to 10ε (at the wavefronts r ≈ γt, from float32 r − γt),
+outside the series at 0.6–1.0 S; measured with the series to 0.6 S, and held by the tests for the
+grab's 0.4 S) or βt > PRECISE_AFTER·ε. Measured against the mpmath reference on a dense radial
+sweep (tests/test_dynamic_lanes.py; bound 1e-5), float32 with the series to 0.6 S stays within
+2.6e-6 of the largest displacement for βt ≤ 5ε and 5.2e-6 up to 10ε (at the wavefronts r ≈ γt, from float32 r − γt),
 the float64-evaluated records within 2e-7; a grab record's direct forms inside 0.6 S lose up to 4.9e-6
 (the pulse rate just after its onset, where nothing is flagged for it; a sweep of 0.15–0.6 S and the
 fronts over βt = 0.155–9.9ε, four Poisson ratios: 4.2e-6 with the series to 0.6 S, 7.2e-6 to 0.35 S,

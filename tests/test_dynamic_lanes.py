@@ -18,6 +18,8 @@ from warp_kelvin.apps.machine import cpu_fields
 from warp_kelvin.brushes.dynamic import wave_speeds
 from warp_kelvin.kernels.constants import BrushKind, Response
 from warp_kelvin.kernels.dynamic_lanes import (
+    C_ALPHA,
+    C_BETA,
     C_PRECISE,
     CUDA_CHUNKS,
     CUDA_LANES,
@@ -28,6 +30,8 @@ from warp_kelvin.kernels.dynamic_lanes import (
     STATIC,
     SWITCH_F32,
     SWITCH_F32_GRAB,
+    SWITCH_F64,
+    W_SWITCH,
     _layout,
     _shape,
     _statics,
@@ -348,6 +352,20 @@ def test_a_record_not_yet_live_keeps_no_precise_flag():
     assert flags == [[True, True], [False, False]]  # at t = 0.5 record 0 is live at βt = 1.25ε, record 1 not yet
 
 
+def _stage(records, kind, t, precision):
+    """The coefficient rows launch_stage_coefficients writes for ``records`` of ``kind`` (in that
+    kind's array, the other array empty) at the three stage times t."""
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device="cpu")
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device="cpu")
+    coeffs = wp.zeros((3, len(records), ROW), dtype=wp.float64, device="cpu")
+    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device="cpu")
+    clock = wp.array([t, t, t, 0.0], dtype=precision, device="cpu")
+    if kind == BrushKind.DYNAMIC_GRAB:
+        launch_stage_coefficients(rows, coeffs, empty, other, clock, 0, device="cpu")
+    else:
+        launch_stage_coefficients(empty, other, rows, coeffs, clock, 0, device="cpu")
+    return coeffs.numpy()
+
 
 @pytest.mark.parametrize("response", ["pulse", "push", "rate"])
 def test_float64_records_are_never_flagged_precise(response):
@@ -356,12 +374,8 @@ def test_float64_records_are_never_flagged_precise(response):
     flagged, from just after its onset to long after its wave has left (_switch's thresholds),
     while float32 records are, where float32 does not hold (the top of kernels/dynamic_lanes.py)."""
     rng = np.random.default_rng(9)
-    empty = wp.zeros((0, STATIC), dtype=wp.float64, device="cpu")
-    coeffs = wp.zeros((3, 2, ROW), dtype=wp.float64, device="cpu")
-    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device="cpu")
     for kind in (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE):
         records, _, _, beta = _records(kind, response, 0.3, rng)
-        rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device="cpu")
         # βt/ε at each time -> whether a float32 record is flagged there
         early = response != "rate"  # a pulse below PRECISE_BELOW_PULSE·ε, a push below PRECISE_BELOW_PUSH·ε
         below = (PRECISE_BELOW_PULSE, PRECISE_BELOW_PUSH)
@@ -370,10 +384,25 @@ def test_float64_records_are_never_flagged_precise(response):
         for c_over_eps, flagged32 in cases.items():
             t = c_over_eps * EPS / beta
             for precision, flagged in ((wp.float64, False), (wp.float32, flagged32)):
-                clock = wp.array([t, t, t, 0.0], dtype=precision, device="cpu")
-                launch_stage_coefficients(rows, coeffs, empty, other, clock, 0, device="cpu")
-                got = bool((coeffs.numpy()[:, :, C_PRECISE] != 0).any())
+                got = bool((_stage(records, kind, t, precision)[:, :, C_PRECISE] != 0).any())
                 assert got == flagged, (kind, c_over_eps, precision)
+
+
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+def test_each_record_kind_switches_at_its_own_series_radius(kind):
+    """The squared switch radius each wave's coefficient row holds, (switch·S)² with S² = ε² + (γt)²:
+    a float32 grab record at SWITCH_F32_GRAB·S, a float32 affine one at SWITCH_F32·S (its V'' needs
+    the series that far out), float64 records and flagged float32 ones at SWITCH_F64·S."""
+    records, _, alpha, beta = _records(kind, "push", 0.3, np.random.default_rng(10))
+    for c_over_eps, precision, switch in ((1.0, wp.float32, SWITCH_F32_GRAB if kind == BrushKind.DYNAMIC_GRAB
+                                           else SWITCH_F32), (1.0, wp.float64, SWITCH_F64),
+                                          (PRECISE_AFTER + 2, wp.float32, SWITCH_F64)):
+        t = c_over_eps * EPS / beta
+        rows = _stage(records, kind, t, precision)
+        for base, gamma in ((C_BETA, beta), (C_ALPHA, alpha)):
+            expected = switch**2 * (EPS**2 + (gamma * t) ** 2)
+            np.testing.assert_allclose(rows[:, :, base + W_SWITCH], expected, rtol=1e-6)
+
 
 # -- RK4 through the Simulator -----------------------------------------------------------------------------
 
