@@ -362,10 +362,12 @@ def family_lanes(lanes, module):
                 # Y = min(|r|²/ε², cutoff²), the cutoff tested on Y, and G − κ and H by Horner's rule: four
                 # operations fewer a lane, and on an H100 at 1M × 16 float32 396–400 → 428–431 G evaluations/s
                 # (benchmarks/gpu_h100_cusp_bilaplacian_ab.json); in wide blocks (the CPU's vectorized loops,
-                # WIDE_LANES or more) R = min(√|r|²/ε, cutoff) beside X = min(|r|²/ε², cutoff²) + 1 and Estrin's
-                # scheme, shorter dependency chains: the narrow form ran 0.97× as fast there (the clamped Y
-                # alone 0.91×; 200k × 16, 1 thread, in turns, eight times each;
-                # benchmarks/cpu_2core_cusp_bilaplacian_forms_ab.json).
+                # WIDE_LANES or more) R = min(√|r|²/ε, cutoff) beside X = min(|r|²/ε², cutoff²) + 1, Estrin's
+                # scheme and q = 1/(R + R₁) from a division of its own, shorter dependency chains: the narrow
+                # form ran 0.97× as fast there (the clamped Y alone 0.91×; 200k × 16, 1 thread, in turns,
+                # eight times each; benchmarks/cpu_2core_cusp_bilaplacian_forms_ab.json), and the second
+                # division took the cusp bi-Laplacian from 0.48 to 0.51 of the plain grab
+                # (benchmarks/cpu_2core_cusp_bilaplacian_division_ab.json).
                 cut2 = g0[3] * g0[3]
                 for lane in range(lanes):
                     if wp.static(lanes >= WIDE_LANES):  # √|r|² beside X: the shorter chain
@@ -383,7 +385,10 @@ def family_lanes(lanes, module):
                     T = Rm * (X2 * X2) * R1
                     Rs = R + R1
                     inv = one / (Rs * T)
-                    q = inv * T
+                    if wp.static(lanes >= WIDE_LANES):  # q from its own division: a shorter chain
+                        q = one / Rs
+                    else:  # one division for every factor
+                        q = inv * T
                     w = q * q
                     h = wp.where(inside, inv, zero)
                     if wp.static(lanes >= WIDE_LANES):  # Estrin's scheme: a shallow tree
