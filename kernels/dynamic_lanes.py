@@ -1302,11 +1302,11 @@ _KERNELS = {(*shape, (), precise): _lane_kernel(*shape, (), precise=precise) for
 
 
 def _shape(device, lanes, chunks, *, precise=False):
-    if precise:
-        lanes = lanes or (CUDA_PRECISE_LANES if device.is_cuda else CPU_PRECISE_LANES)
-        return lanes, chunks or (CUDA_PRECISE_CHUNKS if device.is_cuda else CPU_PRECISE_CHUNKS)
-    lanes = lanes or (CUDA_LANES if device.is_cuda else CPU_LANES)
-    return lanes, chunks or (CUDA_CHUNKS if device.is_cuda else CPU_CHUNKS)
+    """(lanes, chunks) as given, or the device's {CPU,CUDA}[_PRECISE]_LANES × …_CHUNKS of the working or
+    precise step (the names kernels/modules.py's device_modules reads; looked up at each call, as
+    tools/cuda_shape_sweep.py sets them)."""
+    prefix = ("CUDA" if device.is_cuda else "CPU") + ("_PRECISE" if precise else "")
+    return lanes or globals()[f"{prefix}_LANES"], chunks or globals()[f"{prefix}_CHUNKS"]
 
 
 def kernels_of(lanes, chunks, families=(), *, precise=False):

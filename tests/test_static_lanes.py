@@ -235,6 +235,14 @@ def evaluate_lanes(records, x, tau, *, precision, device, specialized=True, shap
     return out.numpy().astype(np.float64)
 
 
+def _held_in_float32(x, records):
+    """The positions float32 holds (its error beside them is the kernel's): x, and the records'
+    centres and centre velocities (in place), rounded to float32."""
+    for p in records:
+        p.center, p.center_velocity = (v.astype(np.float32).astype(np.float64) for v in (p.center, p.center_velocity))
+    return x.astype(np.float32).astype(np.float64)
+
+
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 @pytest.mark.parametrize(("family", "variant"), CASES)
 def test_lane_records_match_numpy(family, variant, precision, device):
@@ -245,11 +253,8 @@ def test_lane_records_match_numpy(family, variant, precision, device):
         records = lane_records(table, rng)
         centre = records[0].center + tau * records[0].center_velocity
         x = sample_points(rng, centre, table)
-        if precision == "float32":  # the positions float32 holds (its error beside them is the kernel's)
-            x = x.astype(np.float32).astype(np.float64)
-            for p in records:
-                p.center, p.center_velocity = (v.astype(np.float32).astype(np.float64)
-                                               for v in (p.center, p.center_velocity))
+        if precision == "float32":
+            x = _held_in_float32(x, records)
         expected = sum(reference(p, x, tau) for p in records)
         u = evaluate_lanes(records, x, tau, precision=precision, device=device)
         scale = np.abs(expected).max()
@@ -278,10 +283,7 @@ def test_sharp_records_in_cuda_block_shape_match_numpy(kernel, precision, device
     x = sample_points(rng, records[0].center + tau * records[0].center_velocity, table)
     x = np.concatenate([x, (records[0].center + tau * records[0].center_velocity)[None]])
     if precision == "float32":
-        x = x.astype(np.float32).astype(np.float64)
-        for p in records:
-            p.center, p.center_velocity = (v.astype(np.float32).astype(np.float64)
-                                           for v in (p.center, p.center_velocity))
+        x = _held_in_float32(x, records)
     expected = sum(reference(p, x, tau) for p in records)
     u = evaluate_lanes(records, x, tau, precision=precision, device=device, shape=shape)
     np.testing.assert_allclose(u, expected, rtol=0, atol=TOLERANCE[precision] * np.abs(expected).max())
