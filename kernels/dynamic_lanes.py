@@ -4,11 +4,14 @@ plain grabs: compact records, several vertices per thread, in the working precis
 The general kernel evaluates a dynamic record in float64 for one vertex at a time, regenerating
 the series of kernels/dynamic.py at every vertex. Here, per step:
 
-1. ``stage_coefficients`` (one thread per record and RK4 stage time) writes, in float64, what
+1. ``stage_coefficients`` (one thread per record, RK4 stage time and wave) writes, in float64, what
    depends only on the record and the time: for each wave γ ∈ {β, α} c = γt, the switch threshold
    (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
-   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), then float32 copies of
-   the polynomials and of what a float32 block reads of the record (the header at H_F32);
+   of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), with float32 copies of
+   the polynomials and of what a float32 block reads of the record (the header at H_F32). Its
+   threads are few, so on CUDA its time is one thread's chain of dependent operations: each value
+   is written as it is made and none read back (H100, 16 records: 91 → 70 µs a step, and the
+   dynamic grab 91.6 → 95.7 G evaluations/s at 1M × 16, benchmarks/gpu_h100_dynamic_stage_rows_ab.json);
 2. the lane kernels (16 vertices a thread on the CPU; on CUDA blocks of 2 vertices, one a thread:
    CUDA_LANES × CUDA_CHUNKS, the layout of kernels/grab.py's lane kernels)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
@@ -554,20 +557,6 @@ def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.fl
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
 
 
-# The float32 copy of one wave's series coefficients (W_V0 onwards) at W_F32, two to a float64 slot.
-@wp.func_native("""
-    char* row = (char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
-    const int step = coeffs.strides[2];
-    for (int k = 0; k < count; ++k) {
-        const double v = *(const double*)(row + (size_t)(base + first + k) * step);
-        *(float*)(row + (size_t)(base + to + (k >> 1)) * step + (k & 1) * sizeof(float)) = (float)v;
-    }
-""")
-def _float32_copy(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
-                  first: wp.int32, count: wp.int32, to: wp.int32): ...
-
-
-
 # One float32 value at float index k from slot ``slot`` of a coefficient row (two to a float64 slot).
 @wp.func_native("""
     char* row = (char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
@@ -622,27 +611,45 @@ def header(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, k
 
 
 @wp.func
-def _add_term(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, k: wp.int32,
-              term: wp.float64):
+def _put_coefficient(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+                     k: wp.int32, a: wp.float64, kv: wp.float64, k1: wp.float64, k2s: wp.float64):
+    """From the raw series coefficient a_k: coefficient k of V (kv·a_k), k − 1 of V' (k1·k·a_k) and
+    k − 2 of V'' (k2s·k(k − 1)·a_k) of the wave at ``base``, and their float32 copies (W_F32)."""
     if k < LANE_TERMS:
-        coeffs[stage, j, base + W_V0 + k] = coeffs[stage, j, base + W_V0 + k] + term
+        v0 = kv * a
+        coeffs[stage, j, base + W_V0 + k] = v0
+        _put_float32(coeffs, stage, j, base + W_F32, k, v0)
+        if k >= 1:
+            v1 = k1 * wp.float64(k) * a
+            coeffs[stage, j, base + W_V1 + k - 1] = v1
+            _put_float32(coeffs, stage, j, base + W_F32, LANE_TERMS + k - 1, v1)
+        if k >= 2:
+            v2 = k2s * wp.float64(k * (k - 1)) * a
+            coeffs[stage, j, base + W_V2 + k - 2] = v2
+            _put_float32(coeffs, stage, j, base + W_F32, 2 * LANE_TERMS - 1 + k - 2, v2)
 
 
 @wp.func
 def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
-                  c: wp.float64, eps: wp.float64, response: wp.int32):
+                  c: wp.float64, eps: wp.float64, response: wp.int32, kv: wp.float64, k1: wp.float64,
+                  k2s: wp.float64):
     """The raw coefficients a_k of ``dynamic_series`` (kernels/dynamic.py: the same recurrences and
-    terms), collected by power of y, into the V slots of the wave at ``base``."""
+    terms, each a_k summed in the same order from 0), collected by power of y, made into the wave's
+    polynomials of V, V' and V'' by _put_coefficient as they come. Each a_k takes two consecutive
+    degrees n, summed in a register, and nothing written is read back: one thread a record and
+    stage time does this, so on CUDA its time is the chain of one thread's dependent operations,
+    which loads of what it had just stored lengthened (a_k summed in its slot, the V slots read back
+    for V' and V'', all three for their float32 copies)."""
     S2 = eps * eps + c * c
     S = wp.sqrt(S2)
     x = -c / S
     ch = c / S
     e2 = eps * eps / S2
     two = wp.float64(2.0)
-    for k in range(LANE_TERMS):
-        coeffs[stage, j, base + W_V0 + k] = wp.float64(0.0)
+    zero = wp.float64(0.0)
     g = gegenbauer_start()
     n_max = 2 * LANE_TERMS + 2
+    acc = zero  # the a_k being summed
     for n in range(n_max + 1):
         if n >= 1:
             g = gegenbauer_next(g, n, x)
@@ -652,26 +659,37 @@ def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.i
         p_hat = w[2]
         odd = n % 2 == 1
         if response == RESPONSE_PULSE:
+            # a_k = w1 at n = 2k + 2, then + w0 at n = 2k + 3
             if n >= 2:
-                _add_term(coeffs, stage, j, base, (n - 2) // 2, wp.where(odd, w0, w1))
+                if odd:
+                    _put_coefficient(coeffs, stage, j, base, (n - 2) // 2, acc + w0, kv, k1, k2s)
+                else:
+                    acc = zero + w1
         elif response == RESPONSE_PULSE_RATE:
+            # a_k = n w1 at n = 2k + 3, then + n w0 at n = 2k + 4
             if n >= 3:
-                _add_term(coeffs, stage, j, base, (n - 3) // 2, wp.float64(n) * wp.where(odd, w1, w0))
+                if odd:
+                    acc = zero + wp.float64(n) * w1
+                else:
+                    _put_coefficient(coeffs, stage, j, base, (n - 3) // 2, acc + wp.float64(n) * w0, kv, k1,
+                                     k2s)
         else:
+            # a_k = −2p̂ at n = 2k + 1, then + w[3] at n = 2k + 3
             if odd:
-                _add_term(coeffs, stage, j, base, (n - 1) // 2, -two * p_hat)
                 if n >= 3:
-                    _add_term(coeffs, stage, j, base, (n - 3) // 2, w[3])
+                    _put_coefficient(coeffs, stage, j, base, (n - 3) // 2, acc + w[3], kv, k1, k2s)
+                acc = zero + (-two * p_hat)
 
 
 @wp.func
-def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, t: wp.float64,
-              eps: wp.float64, gamma: wp.float64, rho: wp.float64, response: wp.int32, switch_at: wp.float64):
-    """One wave of a coefficient row (the factors of ``dynamic_V``)."""
+def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, h: wp.int32,
+              t: wp.float64, eps: wp.float64, gamma: wp.float64, rho: wp.float64, response: wp.int32,
+              switch_at: wp.float64):
+    """One wave of a coefficient row (the factors of ``dynamic_V``) and its part of the float32
+    header (from H_F32 + h); returns its switch threshold."""
     c = gamma * t
     S2 = eps * eps + c * c
     S = wp.sqrt(S2)
-    _series_terms(coeffs, stage, j, base, c, eps, response)
     k_direct = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma)
     k = wp.float64(0.0)
     k2 = wp.float64(0.0)
@@ -684,21 +702,20 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
         k2 = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma * gamma)
         k = k2 / S
         k_direct = k_direct / gamma
+    threshold = switch_at * switch_at * S2
+    inv_S2 = wp.float64(1.0) / S2
     coeffs[stage, j, base + W_C] = c
-    coeffs[stage, j, base + W_SWITCH] = switch_at * switch_at * S2
-    coeffs[stage, j, base + W_INV_S2] = wp.float64(1.0) / S2
+    coeffs[stage, j, base + W_SWITCH] = threshold
+    coeffs[stage, j, base + W_INV_S2] = inv_S2
     coeffs[stage, j, base + W_K] = k_direct
     coeffs[stage, j, base + W_K2] = k2
-    k1 = k / S2
-    k2s = k / (S2 * S2)
-    # V' and V'' first: they read the raw a_k that the V slots still hold.
-    for m in range(LANE_TERMS - 1):
-        coeffs[stage, j, base + W_V1 + m] = k1 * wp.float64(m + 1) * coeffs[stage, j, base + W_V0 + m + 1]
-    for m in range(LANE_TERMS - 2):
-        coeffs[stage, j, base + W_V2 + m] = k2s * wp.float64((m + 2) * (m + 1)) * coeffs[stage, j, base + W_V0 + m + 2]
-    for m in range(LANE_TERMS):
-        coeffs[stage, j, base + W_V0 + m] = k * coeffs[stage, j, base + W_V0 + m]
-    _float32_copy(coeffs, stage, j, base, W_V0, 3 * LANE_TERMS - 3, W_F32)
+    _put_float32(coeffs, stage, j, H_F32, h, threshold)
+    _put_float32(coeffs, stage, j, H_F32, h + 1, inv_S2)
+    _put_float32(coeffs, stage, j, H_F32, h + 2, c)
+    _put_float32(coeffs, stage, j, H_F32, h + 3, k_direct)
+    _put_float32(coeffs, stage, j, H_F32, h + 4, k2)
+    _series_terms(coeffs, stage, j, base, c, eps, response, k, k / S2, k / (S2 * S2))
+    return threshold
 
 
 @wp.kernel
@@ -706,13 +723,17 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
                        switch_at: wp.float64, switch_precise: wp.float64, precise_below_pulse: wp.float64,
                        precise_below_push: wp.float64, precise_after: wp.float64,
                        coeffs: wp.array3d(dtype=wp.float64)):
-    """coeffs[stage, j]: record j's coefficient row at the step's stage time clock[slot + stage]; a
-    record evaluated in float64 at that time (precise) switches to its direct forms at switch_precise·S."""
-    stage, j = wp.tid()
+    """coeffs[stage, j]: record j's coefficient row at the step's stage time clock[slot + stage], the
+    β wave's part (with the flags and the common header) by thread w = 0, the α wave's by w = 1; a
+    record evaluated in float64 at that time (precise) switches to its direct forms at switch_precise·S.
+    (The two waves were one thread's work, one after the other: on CUDA this kernel's time is that
+    of one thread's chain of dependent operations.)"""
+    stage, j, w = wp.tid()
     t = wp.float64(clock[slot + stage]) - records[j, S_ONSET]
     live = t > wp.float64(0.0)
-    coeffs[stage, j, C_LIVE] = wp.where(live, wp.float64(1.0), wp.float64(0.0))
-    coeffs[stage, j, C_PRECISE] = wp.float64(0.0)  # a flag of an earlier time would pick the other step
+    if w == 0:
+        coeffs[stage, j, C_LIVE] = wp.where(live, wp.float64(1.0), wp.float64(0.0))
+        coeffs[stage, j, C_PRECISE] = wp.float64(0.0)  # a flag of an earlier time would pick the other step
     if live:
         eps = records[j, S_EPS]
         beta = records[j, S_BETA]
@@ -721,27 +742,29 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
         below = wp.where(response == RESPONSE_PUSH, precise_below_push,
                          wp.where(response == RESPONSE_PULSE, precise_below_pulse, wp.float64(0.0)))
         precise = c < below * eps or c > precise_after * eps
-        coeffs[stage, j, C_PRECISE] = wp.where(precise, wp.float64(1.0), wp.float64(0.0))
         switch = wp.where(precise, switch_precise, switch_at)
-        _wave_row(coeffs, stage, j, C_BETA, t, eps, beta, records[j, S_RHO], response, switch)
-        if records[j, S_PRESSURE] != wp.float64(0.0):
-            _wave_row(coeffs, stage, j, C_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response, switch)
-        # the float32 header of record_16
-        for i in range(3):
-            _put_float32(coeffs, stage, j, H_F32, i, records[j, S_CENTER + i])
-        _put_float32(coeffs, stage, j, H_F32, 3, eps * eps)
-        _put_float32(coeffs, stage, j, H_F32, 4, coeffs[stage, j, C_BETA + W_SWITCH])
-        for i in range(9):
-            _put_float32(coeffs, stage, j, H_F32, 5 + i, records[j, S_LOAD + i])
-        _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
-        for w in range(2):
-            base = wp.where(w == 0, C_BETA, C_ALPHA)
-            h = wp.where(w == 0, H_BETA, H_ALPHA)
-            _put_float32(coeffs, stage, j, H_F32, h, coeffs[stage, j, base + W_SWITCH])
-            _put_float32(coeffs, stage, j, H_F32, h + 1, coeffs[stage, j, base + W_INV_S2])
-            _put_float32(coeffs, stage, j, H_F32, h + 2, coeffs[stage, j, base + W_C])
-            _put_float32(coeffs, stage, j, H_F32, h + 3, coeffs[stage, j, base + W_K])
-            _put_float32(coeffs, stage, j, H_F32, h + 4, coeffs[stage, j, base + W_K2])
+        if w == 0:
+            coeffs[stage, j, C_PRECISE] = wp.where(precise, wp.float64(1.0), wp.float64(0.0))
+            threshold = _wave_row(coeffs, stage, j, C_BETA, H_BETA, t, eps, beta, records[j, S_RHO], response,
+                                  switch)
+            # the float32 header of record_16
+            for i in range(3):
+                _put_float32(coeffs, stage, j, H_F32, i, records[j, S_CENTER + i])
+            _put_float32(coeffs, stage, j, H_F32, 3, eps * eps)
+            _put_float32(coeffs, stage, j, H_F32, 4, threshold)
+            for i in range(9):
+                _put_float32(coeffs, stage, j, H_F32, 5 + i, records[j, S_LOAD + i])
+            _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
+        elif records[j, S_PRESSURE] != wp.float64(0.0):
+            _wave_row(coeffs, stage, j, C_ALPHA, H_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response,
+                      switch)
+        else:
+            # the α wave's header from its slots (not written: no α wave)
+            _put_float32(coeffs, stage, j, H_F32, H_ALPHA, coeffs[stage, j, C_ALPHA + W_SWITCH])
+            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 1, coeffs[stage, j, C_ALPHA + W_INV_S2])
+            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 2, coeffs[stage, j, C_ALPHA + W_C])
+            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 3, coeffs[stage, j, C_ALPHA + W_K])
+            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 4, coeffs[stage, j, C_ALPHA + W_K2])
 
 
 @wp.func
@@ -1361,7 +1384,7 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     for static, coeffs, grab in ((dgrabs, dgrab_coeffs, True), (daffines, daffine_coeffs, False)):
         if static.shape[0]:
             switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
-            wp.launch(stage_coefficients, dim=(3, static.shape[0]), inputs=[static, clock, slot, *switches],
+            wp.launch(stage_coefficients, dim=(3, static.shape[0], 2), inputs=[static, clock, slot, *switches],
                       outputs=[coeffs], device=device)
 
 

@@ -23,6 +23,9 @@ from warp_kelvin.kernels.dynamic_lanes import (
     C_PRECISE,
     CUDA_CHUNKS,
     CUDA_LANES,
+    H_ALPHA,
+    H_BETA,
+    H_F32,
     PRECISE_AFTER,
     PRECISE_BELOW_PULSE,
     PRECISE_BELOW_PUSH,
@@ -31,7 +34,14 @@ from warp_kelvin.kernels.dynamic_lanes import (
     SWITCH_F32,
     SWITCH_F32_GRAB,
     SWITCH_F64,
+    TERMS,
+    W_C,
+    W_F32,
+    W_INV_S2,
+    W_K,
+    W_K2,
     W_SWITCH,
+    W_V0,
     _layout,
     _shape,
     _statics,
@@ -332,6 +342,67 @@ def test_exactly_one_of_the_two_step_kernels_writes_the_step(device, flagged):
     moved = np.abs(reference - points).max()
     assert moved > 1e-4
     assert np.abs(out - reference).max() <= 1e-5 * moved
+
+
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("response", ["pulse", "push", "rate"])
+@pytest.mark.parametrize("nu", [0.3, 0.5])
+def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(kind, response, nu):
+    """The rows stage_coefficients writes (one thread a wave, each value written as it is made):
+    each wave's polynomials V, V′, V″ in y = s/S² against the mpmath closed forms (the push's without
+    its exact 2/r_e part, k₂ times it) at radii inside the series, their float32 copies and the float32
+    header the rounded float64 values; no α wave at ν = ½."""
+    import mpmath as mp
+
+    rng = np.random.default_rng(zlib.crc32(f"rows {int(kind)} {response} {nu}".encode()))
+    records, material, alpha, beta = _records(kind, response, nu, rng)
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device="cpu")
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device="cpu")
+    t = 1.3 * EPS / beta
+    clock = wp.array([t, 1.1 * t, 1.2 * t, 0.1 * t], dtype=wp.float32, device="cpu")
+    coeffs = wp.zeros((3, len(records), ROW), dtype=wp.float64, device="cpu")
+    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device="cpu")
+    args = (rows, coeffs, empty, other) if kind == BrushKind.DYNAMIC_GRAB else (empty, other, rows, coeffs)
+    launch_stage_coefficients(*args, clock, 0, device="cpu")
+    table = coeffs.numpy()
+    U = ref.RESPONSES[response]
+    waves = [(C_BETA, H_BETA, beta)] + ([(C_ALPHA, H_ALPHA, alpha)] if nu < 0.5 else [])
+    for stage in range(3):
+        tau = float(np.float32([t, 1.1 * t, 1.2 * t][stage]))
+        for j, p in enumerate(records):
+            row = table[stage, j]
+            floats = row.view(np.float32)
+            header = floats[2 * H_F32:2 * H_F32 + 25]
+            load = p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix.ravel()
+            expected = [*CENTER, EPS * EPS, row[C_BETA + W_SWITCH], *load, *([0.0] * (9 - len(load)))]
+            expected.append(0.0 if kind == BrushKind.DYNAMIC_GRAB else np.trace(p.matrix))
+            for base in (C_BETA, C_ALPHA):
+                expected += [row[base + W_SWITCH], row[base + W_INV_S2], row[base + W_C], row[base + W_K],
+                             row[base + W_K2]]
+            np.testing.assert_array_equal(header, np.float32(expected))
+            if nu == 0.5:
+                assert not row[C_ALPHA:C_ALPHA + W_F32].any()
+            for base, _, gamma in waves:
+                polys = row[base + W_V0:base + W_V0 + 3 * TERMS - 3]
+                np.testing.assert_array_equal(floats[2 * (base + W_F32):2 * (base + W_F32) + 3 * TERMS - 3],
+                                              polys.astype(np.float32))
+                V = [polys[:TERMS], polys[TERMS:2 * TERMS - 1], polys[2 * TERMS - 1:]]
+                S2 = 1.0 / row[base + W_INV_S2]
+                assert S2 == pytest.approx(EPS**2 + (gamma * tau) ** 2, rel=1e-12)
+                k2 = row[base + W_K2]
+                for r in (0.05 * math.sqrt(S2), 0.3 * math.sqrt(S2)):
+                    y = r * r / S2
+                    got = [np.polynomial.polynomial.polyval(y, v) for v in V]
+                    with mp.workdps(60):
+                        def wave(s, gamma=gamma, k2=k2, tau=tau):
+                            s = mp.mpf(s)
+                            exact = 2 * k2 / mp.sqrt(s + EPS**2) if response == "push" else 0
+                            return U(mp.sqrt(s), mp.mpf(tau), mp.mpf(EPS), mp.mpf(gamma), mp.mpf(material.density)) \
+                                - exact
+                        want = [float(mp.diff(wave, r * r, n)) for n in range(3)]
+                    for n in range(3):
+                        scale = max(abs(V[n][0]), abs(want[n]))
+                        assert abs(got[n] - want[n]) <= 1e-9 * scale, (stage, j, r, n, got[n], want[n])
 
 
 def test_a_record_not_yet_live_keeps_no_precise_flag():
