@@ -11,7 +11,8 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    the polynomials and of what a float32 block reads of the record (the header at H_F32). Its
    threads are few, so on CUDA its time is one thread's chain of dependent operations: each value
    is written as it is made and none read back (H100, 16 records: 91 → 70 µs a step, and the
-   dynamic grab 91.6 → 95.7 G evaluations/s at 1M × 16, benchmarks/gpu_h100_dynamic_stage_rows_ab.json);
+   dynamic grab 91.6 → 95.7 G evaluations/s at 1M × 16, benchmarks/gpu_h100_dynamic_stage_rows_ab.json),
+   and each thread is a CUDA block of its own (STAGE_BLOCK: 95.7 → 99.5–99.7 G);
 2. the lane kernels (16 vertices a thread on the CPU; on CUDA blocks of 2 vertices, one a thread:
    CUDA_LANES × CUDA_CHUNKS, the layout of kernels/grab.py's lane kernels)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
@@ -1369,6 +1370,13 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
     return kernels, threads, [zero, zero64, block_step, lane_step, threads]
 
 
+# Threads of stage_coefficients a CUDA block: one, so that its few threads (3 × records × 2) spread
+# over the multiprocessors; with Warp's 256 they shared one multiprocessor's float64 units (H100,
+# 1M × 16: dynamic grab 95.7 → 99.5–99.7 G evaluations/s, 32 a block 95.7–96.5;
+# benchmarks/gpu_h100_dynamic_stage_block.json).
+STAGE_BLOCK = 1
+
+
 def _switch(scalar, *, grab=False):
     """(switch, precise switch, precise below: pulse, push, precise after) of grab or affine records
     in ``scalar``."""
@@ -1385,7 +1393,7 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
         if static.shape[0]:
             switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
             wp.launch(stage_coefficients, dim=(3, static.shape[0], 2), inputs=[static, clock, slot, *switches],
-                      outputs=[coeffs], device=device)
+                      outputs=[coeffs], device=device, block_dim=STAGE_BLOCK)
 
 
 def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,
