@@ -404,6 +404,48 @@ _RECORD_16 = """
     const int n = LANE_TERMS_;
     wp::mat_t<3, 16, float> u;
 
+    // The direct forms' (D, D', D'') of one wave (header Hw) at r = |r| (clamped), V = k D / r³ etc.
+    auto forms = [&](const float* Hw, V s, V r, V& D0, V& D1, V& D2) {
+        const float c = Hw[2];
+        const V Rp = r + c, Rm = r - c;
+        const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
+        const V Ap = Rp2 + e2, Am = Rm2 + e2;
+        const V ip = rs(Ap), im = rs(Am);
+        const V ip2 = ip * ip, im2 = im * im;
+        const V ip3 = ip * ip2, im3 = im * im2;
+        const V ip5 = ip3 * ip2, im5 = im3 * im2;
+        D2 = s * 0.0f;
+        if (response == RESPONSE_PULSE_) {
+            // W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
+            const V Wp = (2.0f * Rp2 + e2 - 3.0f * (r * Rp)) * ip + (r * (Rp * Rp2)) * ip3;
+            const V Wm = (2.0f * Rm2 + e2 - 3.0f * (r * Rm)) * im + (r * (Rm * Rm2)) * im3;
+            D0 = Wp - Wm;
+            const float q3 = -3.0f * e4;
+            D1 = q3 * (r * (ip5 - im5));
+            if (second != 0)
+                D2 = q3 * ((ip5 - 5.0f * ((r * Rp) * (ip5 * ip2))) - (im5 - 5.0f * ((r * Rm) * (im5 * im2))));
+        } else if (response == RESPONSE_PULSE_RATE_) {
+            const V ip7 = ip5 * ip2, im7 = im5 * im2;
+            const float q = 3.0f * e4 * c;
+            D0 = (Rp * Rp2) * (2.0f * Rp2 + 5.0f * e2) + q;
+            D0 = D0 * ip5 + ((Rm * Rm2) * (2.0f * Rm2 + 5.0f * e2) - q) * im5;
+            const V g = Rp * ip7 + Rm * im7;
+            const float k15 = 15.0f * e4;
+            D1 = k15 * (r * g);
+            if (second != 0)
+                D2 = k15 * (g + r * ((Ap - 7.0f * Rp2) * (ip7 * ip2) + (Am - 7.0f * Rm2) * (im7 * im2)));
+        } else {
+            // the push's wave part (its exact 2/r_e part is added per record, below)
+            const V Xp = Rp * ip, Xm = Rm * im;
+            const V X = Xp + Xm;
+            D0 = (c * e2) * (ip - im) - (Rp * Rm) * X;
+            const V G = 2.0f * X + e2 * (Xp * ip2 + Xm * im2);
+            D1 = -(r * G);
+            if (second != 0)
+                D2 = -G - (3.0f * e4) * (r * (ip5 + im5));
+        }
+    };
+
     // (V, V', V'') of the wave at base: the series where s < (switch S)², the direct forms elsewhere
     auto wave = [&](int base, V s, V cl, V r, V ir, V& v0, V& v1, V& v2) {
 #define A_(i) ((float)C_(base + (i)))
@@ -441,45 +483,9 @@ _RECORD_16 = """
                 horner([&](int i) -> float { return A_(i); });
         }
         if (inside != full) {
-            const float c = Hw[2];
             const float k = Hw[3];
-            const V Rp = r + c, Rm = r - c;
-            const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
-            const V Ap = Rp2 + e2, Am = Rm2 + e2;
-            const V ip = rs(Ap), im = rs(Am);
-            const V ip2 = ip * ip, im2 = im * im;
-            const V ip3 = ip * ip2, im3 = im * im2;
-            const V ip5 = ip3 * ip2, im5 = im3 * im2;
-            V D0, D1, D2 = s * 0.0f;
-            if (response == RESPONSE_PULSE_) {
-                // W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
-                const V Wp = (2.0f * Rp2 + e2 - 3.0f * (r * Rp)) * ip + (r * (Rp * Rp2)) * ip3;
-                const V Wm = (2.0f * Rm2 + e2 - 3.0f * (r * Rm)) * im + (r * (Rm * Rm2)) * im3;
-                D0 = Wp - Wm;
-                const float q3 = -3.0f * e4;
-                D1 = q3 * (r * (ip5 - im5));
-                if (second != 0)
-                    D2 = q3 * ((ip5 - 5.0f * ((r * Rp) * (ip5 * ip2))) - (im5 - 5.0f * ((r * Rm) * (im5 * im2))));
-            } else if (response == RESPONSE_PULSE_RATE_) {
-                const V ip7 = ip5 * ip2, im7 = im5 * im2;
-                const float q = 3.0f * e4 * c;
-                D0 = (Rp * Rp2) * (2.0f * Rp2 + 5.0f * e2) + q;
-                D0 = D0 * ip5 + ((Rm * Rm2) * (2.0f * Rm2 + 5.0f * e2) - q) * im5;
-                const V g = Rp * ip7 + Rm * im7;
-                const float k15 = 15.0f * e4;
-                D1 = k15 * (r * g);
-                if (second != 0)
-                    D2 = k15 * (g + r * ((Ap - 7.0f * Rp2) * (ip7 * ip2) + (Am - 7.0f * Rm2) * (im7 * im2)));
-            } else {
-                // the push's wave part (its exact 2/r_e part is added per record, below)
-                const V Xp = Rp * ip, Xm = Rm * im;
-                const V X = Xp + Xm;
-                D0 = (c * e2) * (ip - im) - (Rp * Rm) * X;
-                const V G = 2.0f * X + e2 * (Xp * ip2 + Xm * im2);
-                D1 = -(r * G);
-                if (second != 0)
-                    D2 = -G - (3.0f * e4) * (r * (ip5 + im5));
-            }
+            V D0, D1, D2;
+            forms(Hw, s, r, D0, D1, D2);
             const V ir2 = ir * ir, ir3 = ir * ir2;
             const V d0 = k * (D0 * ir3);
             const V d1 = (0.5f * k) * ((D1 - 3.0f * (D0 * ir)) * (ir2 * ir2));
@@ -496,6 +502,64 @@ _RECORD_16 = """
     for (int h = 0; h < 16; h += W) {
         const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
         const V s = rx * rx + ry * ry + rz * rz;
+        if (bits(s < H[H_BETA_]) == 0 && !(pressure && bits(s < H[H_ALPHA_]) != 0)) {
+            // A block with every lane in both waves' direct forms (most blocks): the field from the
+            // forms' D, D', D'' at once, without the selects and the per-wave factors of wave()
+            // (no clamp: every lane is past it, at the β wave's threshold). With E = D' − 3D/r and
+            // F = D'' − 7D'/r + 15D/r² of each wave: V = kD/r³, V' = kE/(2r⁴), V'' = kF/(4r⁵).
+            const V ir = rs(s);
+            const V r = s * ir;
+            V Db0, Db1, Db2, Da0 = s * 0.0f, Da1 = Da0, Da2 = Da0;
+            forms(H + H_BETA_, s, r, Db0, Db1, Db2);
+            if (pressure)
+                forms(H + H_ALPHA_, s, r, Da0, Da1, Da2);
+            const float kb = H[H_BETA_ + 3], ka = pressure ? H[H_ALPHA_ + 3] : 0.0f;
+            const V ir2 = ir * ir, ir3 = ir * ir2, ir4 = ir2 * ir2;
+            const V Eb = kb * (Db1 - 3.0f * (Db0 * ir)), Ea = ka * (Da1 - 3.0f * (Da0 * ir));
+            V ie = s * 0.0f, t1 = ie;
+            float kb2 = 0.0f, ka2 = 0.0f;
+            if (response == RESPONSE_PUSH_) {
+                // the exact 2/r_e part: V, V', V'' = 2, −r_e⁻², 1.5 r_e⁻⁴ times 1/r_e, k₂ of each wave
+                ie = rs(s + e2);
+                kb2 = H[H_BETA_ + 4];
+                ka2 = pressure ? H[H_ALPHA_ + 4] : 0.0f;
+                t1 = -(ie * ie) * ie;
+            }
+            V ux, uy, uz;
+            if (second == 0) {
+                // A = Vα + 2Vβ + 2sVβ', B = 2(Vα' − Vβ')
+                const V A = ir3 * (ka * Da0 + (2.0f * kb) * Db0) + Eb * ir2
+                    + (2.0f * (ka2 + 2.0f * kb2)) * ie + (2.0f * kb2) * (s * t1);
+                const float fx = H[5], fy = H[6], fz = H[7];
+                const V B = ((Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1) * (rx * fx + ry * fy + rz * fz);
+                ux = A * fx + B * rx;
+                uy = A * fy + B * ry;
+                uz = A * fz + B * rz;
+            } else {
+                // B = 2(Vα' − Vβ'), ∂rA/r = 2Vα' + 8Vβ' + 4sVβ'', ∂rB/r = 4(Vα'' − Vβ'')
+                const V Fb = kb * (Db2 - 7.0f * (Db1 * ir) + 15.0f * (Db0 * ir2));
+                const V Fa = ka * (Da2 - 7.0f * (Da1 * ir) + 15.0f * (Da0 * ir2));
+                const V t2 = (-1.5f * (ie * ie)) * t1;
+                const V B = (Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1;
+                const V Ar = ir4 * (Ea + 4.0f * Eb) + Fb * ir3 + (2.0f * ka2 + 8.0f * kb2) * t1
+                    + (4.0f * kb2) * (s * t2);
+                const float f00 = H[5], f01 = H[6], f02 = H[7];
+                const float f10 = H[8], f11 = H[9], f12 = H[10];
+                const float f20 = H[11], f21 = H[12], f22 = H[13];
+                const float trace = H[14];
+                const V frx = f00 * rx + f01 * ry + f02 * rz;
+                const V fry = f10 * rx + f11 * ry + f12 * rz;
+                const V frz = f20 * rx + f21 * ry + f22 * rz;
+                const V Br = ((Fa - Fb) * (ir4 * ir) + (4.0f * (ka2 - kb2)) * t2) * (rx * frx + ry * fry + rz * frz);
+                ux = Ar * frx + Br * rx + B * (f00 * rx + f10 * ry + f20 * rz + trace * rx);
+                uy = Ar * fry + Br * ry + B * (f01 * rx + f11 * ry + f21 * rz + trace * ry);
+                uz = Ar * frz + Br * rz + B * (f02 * rx + f12 * ry + f22 * rz + trace * rz);
+            }
+            store(&u.data[0][h], ux);
+            store(&u.data[1][h], uy);
+            store(&u.data[2][h], uz);
+            continue;
+        }
         const V cl = sel(s > floor_, s, s * 0.0f + floor_);
         const V ir = rs(cl);
         const V r = cl * ir;
@@ -636,9 +700,10 @@ def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.i
                   k2s: wp.float64):
     """The raw coefficients a_k of ``dynamic_series`` (kernels/dynamic.py: the same recurrences and
     terms, each a_k summed in the same order from 0), collected by power of y, made into the wave's
-    polynomials of V, V' and V'' by _put_coefficient as they come. Each a_k takes two consecutive
-    degrees n, summed in a register, and nothing written is read back: one thread a record and
-    stage time does this, so on CUDA its time is the chain of one thread's dependent operations,
+    polynomials of V, V' and V'' by _put_coefficient as they come. Each a_k takes two degrees n
+    (2k + 2 and 2k + 3 for the pulse, 2k + 3 and 2k + 4 for the pulse rate, 2k + 1 and 2k + 3 for
+    the push), summed in a register, and nothing written is read back: one thread a record, stage
+    time and wave does this, so on CUDA its time is the chain of one thread's dependent operations,
     which loads of what it had just stored lengthened (a_k summed in its slot, the V slots read back
     for V' and V'', all three for their float32 copies)."""
     S2 = eps * eps + c * c
@@ -756,16 +821,9 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
             for i in range(9):
                 _put_float32(coeffs, stage, j, H_F32, 5 + i, records[j, S_LOAD + i])
             _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
-        elif records[j, S_PRESSURE] != wp.float64(0.0):
+        elif records[j, S_PRESSURE] != wp.float64(0.0):  # (no α wave at ν = ½: nothing of it is read)
             _wave_row(coeffs, stage, j, C_ALPHA, H_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response,
                       switch)
-        else:
-            # the α wave's header from its slots (not written: no α wave)
-            _put_float32(coeffs, stage, j, H_F32, H_ALPHA, coeffs[stage, j, C_ALPHA + W_SWITCH])
-            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 1, coeffs[stage, j, C_ALPHA + W_INV_S2])
-            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 2, coeffs[stage, j, C_ALPHA + W_C])
-            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 3, coeffs[stage, j, C_ALPHA + W_K])
-            _put_float32(coeffs, stage, j, H_F32, H_ALPHA + 4, coeffs[stage, j, C_ALPHA + W_K2])
 
 
 @wp.func
@@ -1370,11 +1428,21 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
     return kernels, threads, [zero, zero64, block_step, lane_step, threads]
 
 
-# Threads of stage_coefficients a CUDA block: one, so that its few threads (3 × records × 2) spread
-# over the multiprocessors; with Warp's 256 they shared one multiprocessor's float64 units (H100,
-# 1M × 16: dynamic grab 95.7 → 99.5–99.7 G evaluations/s, 32 a block 95.7–96.5;
-# benchmarks/gpu_h100_dynamic_stage_block.json).
+# Threads of stage_coefficients a CUDA block (stage_block): one, so that its few threads (3 ×
+# records × 2) spread over the multiprocessors; with Warp's 256 they shared one multiprocessor's
+# float64 units (H100, 1M × 16: dynamic grab 95.7 → 99.5–99.7 G evaluations/s, 32 a block
+# 95.7–96.5; benchmarks/gpu_h100_dynamic_stage_block.json). A multiprocessor holds at most 32
+# blocks (4,224 on an H100), so past STAGE_SPREAD threads they go 32 a block and still run at once.
 STAGE_BLOCK = 1
+STAGE_BLOCK_WIDE = 32
+STAGE_SPREAD = 4096
+# the block sizes this module's kernel is launched with on CUDA (built ahead by tools/cuda_prebuild.py)
+CUDA_BLOCK_DIMS = (STAGE_BLOCK, STAGE_BLOCK_WIDE)
+
+
+def stage_block(threads):
+    """The CUDA block size of a stage_coefficients launch of ``threads`` threads."""
+    return STAGE_BLOCK if threads <= STAGE_SPREAD else STAGE_BLOCK_WIDE
 
 
 def _switch(scalar, *, grab=False):
@@ -1389,11 +1457,13 @@ def _switch(scalar, *, grab=False):
 def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device):
     """The coefficient rows of both record arrays at the stage times clock[slot : slot + 3]
     (each coefficient array is (3, records, ROW) float64)."""
+    device = wp.get_device(device)
     for static, coeffs, grab in ((dgrabs, dgrab_coeffs, True), (daffines, daffine_coeffs, False)):
         if static.shape[0]:
             switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
             wp.launch(stage_coefficients, dim=(3, static.shape[0], 2), inputs=[static, clock, slot, *switches],
-                      outputs=[coeffs], device=device, block_dim=STAGE_BLOCK)
+                      outputs=[coeffs], device=device,
+                      block_dim=stage_block(6 * static.shape[0]) if device.is_cuda else None)
 
 
 def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,

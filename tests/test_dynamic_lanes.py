@@ -347,23 +347,25 @@ def test_exactly_one_of_the_two_step_kernels_writes_the_step(device, flagged):
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
 @pytest.mark.parametrize("response", ["pulse", "push", "rate"])
 @pytest.mark.parametrize("nu", [0.3, 0.5])
-def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(kind, response, nu):
-    """The rows stage_coefficients writes (one thread a wave, each value written as it is made):
+def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device, kind, response, nu):
+    """The rows stage_coefficients writes (one thread a wave, each value written as it is made; on
+    CUDA in blocks of one thread), over rows full of NaN as a row reused from an earlier step may be:
     each wave's polynomials V, V′, V″ in y = s/S² against the mpmath closed forms (the push's without
-    its exact 2/r_e part, k₂ times it) at radii inside the series, their float32 copies and the float32
-    header the rounded float64 values; no α wave at ν = ½."""
+    its exact 2/r_e part, k₂ times it) at radii inside the series, c = γt, the direct forms' factor k,
+    their float32 copies and the float32 header the rounded float64 values; at ν = ½ no α wave is
+    written."""
     import mpmath as mp
 
     rng = np.random.default_rng(zlib.crc32(f"rows {int(kind)} {response} {nu}".encode()))
     records, material, alpha, beta = _records(kind, response, nu, rng)
-    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device="cpu")
-    empty = wp.zeros((0, STATIC), dtype=wp.float64, device="cpu")
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
     t = 1.3 * EPS / beta
-    clock = wp.array([t, 1.1 * t, 1.2 * t, 0.1 * t], dtype=wp.float32, device="cpu")
-    coeffs = wp.zeros((3, len(records), ROW), dtype=wp.float64, device="cpu")
-    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device="cpu")
+    clock = wp.array([t, 1.1 * t, 1.2 * t, 0.1 * t], dtype=wp.float32, device=device)
+    coeffs = wp.array(np.full((3, len(records), ROW), np.nan), dtype=wp.float64, device=device)
+    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device=device)
     args = (rows, coeffs, empty, other) if kind == BrushKind.DYNAMIC_GRAB else (empty, other, rows, coeffs)
-    launch_stage_coefficients(*args, clock, 0, device="cpu")
+    launch_stage_coefficients(*args, clock, 0, device=device)
     table = coeffs.numpy()
     U = ref.RESPONSES[response]
     waves = [(C_BETA, H_BETA, beta)] + ([(C_ALPHA, H_ALPHA, alpha)] if nu < 0.5 else [])
@@ -379,11 +381,21 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(kind, 
             for base in (C_BETA, C_ALPHA):
                 expected += [row[base + W_SWITCH], row[base + W_INV_S2], row[base + W_C], row[base + W_K],
                              row[base + W_K2]]
-            np.testing.assert_array_equal(header, np.float32(expected))
-            if nu == 0.5:
-                assert not row[C_ALPHA:C_ALPHA + W_F32].any()
+            assert row[0] == 1.0 and row[C_PRECISE] == 0.0  # live, not flagged (βt = 1.3–1.6 ε)
+            np.testing.assert_array_equal(header[:20], np.float32(expected[:20]))
+            if nu == 0.5:  # the α wave's slots and header not written
+                fill = np.full(ROW, np.nan).view(np.uint32)[2 * H_F32:2 * H_F32 + 25]
+                assert np.isnan(row[C_ALPHA:H_F32]).all()
+                np.testing.assert_array_equal(header[20:].view(np.uint32), fill[20:])
+            else:
+                np.testing.assert_array_equal(header[20:], np.float32(expected[20:]))
             for base, _, gamma in waves:
+                assert row[base + W_C] == pytest.approx(gamma * tau, rel=1e-15)
+                k_direct = 1.0 / (16.0 * math.pi * material.density * gamma)
+                k_direct *= {"pulse": 1.0, "push": 1.0 / gamma, "rate": gamma}[response]
+                assert row[base + W_K] == pytest.approx(k_direct, rel=1e-14)
                 polys = row[base + W_V0:base + W_V0 + 3 * TERMS - 3]
+                assert np.isfinite(polys).all()
                 np.testing.assert_array_equal(floats[2 * (base + W_F32):2 * (base + W_F32) + 3 * TERMS - 3],
                                               polys.astype(np.float32))
                 V = [polys[:TERMS], polys[TERMS:2 * TERMS - 1], polys[2 * TERMS - 1:]]

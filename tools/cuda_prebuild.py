@@ -159,14 +159,25 @@ def main(argv=None):
     wp.init()
     for name in names:
         module = wp.get_module(f"warp_kelvin.kernels.{name}")
-        for use_ptx in ([False, True] if args.ptx else [False]):
-            t0 = time.perf_counter()
-            paths = wp.compile_aot_module(module, arch=args.arch, use_ptx=use_ptx)
-            print(f"{name}: {', '.join(p.name for p in paths)} in {time.perf_counter() - t0:.0f} s", flush=True)
-            if args.resources:
-                for path in paths:
-                    if str(path).endswith(".cubin"):
-                        print_resources(path)
+        # a module launched with block sizes of its own (CUDA_BLOCK_DIMS of its Python module) is a
+        # build for each: Warp keys a module's build by the launch's block size
+        source = sys.modules.get(f"warp_kelvin.kernels.{name}")
+        default = module.options["block_dim"]
+        for block_dim in dict.fromkeys((default, *getattr(source, "CUDA_BLOCK_DIMS", ()))):
+            module.options["block_dim"] = block_dim
+            try:
+                for use_ptx in ([False, True] if args.ptx else [False]):
+                    t0 = time.perf_counter()
+                    paths = wp.compile_aot_module(module, arch=args.arch, use_ptx=use_ptx)
+                    shown = "" if block_dim == default else f" (blocks of {block_dim})"
+                    print(f"{name}{shown}: {', '.join(p.name for p in paths)} in {time.perf_counter() - t0:.0f} s",
+                          flush=True)
+                    if args.resources:
+                        for path in paths:
+                            if str(path).endswith(".cubin"):
+                                print_resources(path)
+            finally:
+                module.options["block_dim"] = default
     return 0
 
 
