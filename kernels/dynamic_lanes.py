@@ -17,7 +17,9 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    CUDA_LANES × CUDA_CHUNKS, the layout of kernels/grab.py's lane kernels)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
    direct closed forms elsewhere, chosen with selects; a block computes the series only when one
-   of its lanes needs it, and the direct forms only when one lane is outside it. The push's exact
+   of its lanes needs it, and the direct forms only when one lane is outside it (on the CPU a
+   vector of lanes all outside both waves' series takes the field from the direct forms at once,
+   without the selects: ``record_16``'s all-direct path). The push's exact
    2/r_e part, the same in both waves and in the series and the direct forms, is added once per
    record (each wave's k₂ times it). A float32 block of 16 lanes runs ``record_16``: the same
    operations in native code on explicit vectors (one AVX-512 register, else two of 8 lanes;
@@ -307,7 +309,9 @@ def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
 # order), written on explicit vectors of 8 lanes on the CPU: Warp's lane loops, vectorized by LLVM,
 # gathered scalars into vectors and spilled (a quarter of the time in stack moves and shuffles).
 # A vector of 8 lanes takes the series only where one of its lanes needs it, and the direct forms
-# only where one is outside. CUDA (a 16-lane kernel made on request) runs the same code a lane at a time.
+# only where one is outside; a vector with every lane outside both waves' series takes the field
+# from the direct forms at once (the all-direct path: no clamp, no selects, the waves' factors
+# combined). CUDA (a 16-lane kernel made on request) runs the same code a lane at a time.
 _RECORD_16 = """
 #if defined(__CUDA_ARCH__)
     typedef float V;
@@ -1431,11 +1435,13 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
 # Threads of stage_coefficients a CUDA block (stage_block): one, so that its few threads (3 ×
 # records × 2) spread over the multiprocessors; with Warp's 256 they shared one multiprocessor's
 # float64 units (H100, 1M × 16: dynamic grab 95.7 → 99.5–99.7 G evaluations/s, 32 a block
-# 95.7–96.5; benchmarks/gpu_h100_dynamic_stage_block.json). A multiprocessor holds at most 32
-# blocks (4,224 on an H100), so past STAGE_SPREAD threads they go 32 a block and still run at once.
+# 95.7–96.5; benchmarks/gpu_h100_dynamic_stage_block.json). A block of one still takes a warp, and
+# the kernel's 160 registers a thread (sm_90, `tools/cuda_prebuild.py --resources`) leave room for
+# 12 warps a multiprocessor (1,584 on an H100 SXM's 132, 1,368 on the PCIe card's 114), so past
+# STAGE_SPREAD threads (about 220 records) they go 32 a block and still run at once.
 STAGE_BLOCK = 1
 STAGE_BLOCK_WIDE = 32
-STAGE_SPREAD = 4096
+STAGE_SPREAD = 1344
 # the block sizes this module's kernel is launched with on CUDA (built ahead by tools/cuda_prebuild.py)
 CUDA_BLOCK_DIMS = (STAGE_BLOCK, STAGE_BLOCK_WIDE)
 

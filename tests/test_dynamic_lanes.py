@@ -384,9 +384,10 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
             assert row[0] == 1.0 and row[C_PRECISE] == 0.0  # live, not flagged (βt = 1.3–1.6 ε)
             np.testing.assert_array_equal(header[:20], np.float32(expected[:20]))
             if nu == 0.5:  # the α wave's slots and header not written
-                fill = np.full(ROW, np.nan).view(np.uint32)[2 * H_F32:2 * H_F32 + 25]
-                assert np.isnan(row[C_ALPHA:H_F32]).all()
-                np.testing.assert_array_equal(header[20:].view(np.uint32), fill[20:])
+                fill = np.full(ROW, np.nan)
+                np.testing.assert_array_equal(row[C_ALPHA:H_F32].view(np.uint64), fill[C_ALPHA:H_F32].view(np.uint64))
+                np.testing.assert_array_equal(header[20:].view(np.uint32),
+                                              fill.view(np.uint32)[2 * H_F32 + 20:2 * H_F32 + 25])
             else:
                 np.testing.assert_array_equal(header[20:], np.float32(expected[20:]))
             for base, _, gamma in waves:
