@@ -503,6 +503,38 @@ _RECORD_16 = """
 #undef A_
     };
 
+    // The field at lanes h … h + W − 1 from its radial factors, stored in u: a grab's A and B
+    // (u = A f + B(r·f) r; Bt unused), an affine's ∂rA/r, ∂rB/r and B
+    // (ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r)).
+    auto put = [&](int h, V rx, V ry, V rz, V A, V Bq, V Bt) {
+        V ux, uy, uz;
+        if (second == 0) {
+            const float fx = H[5], fy = H[6], fz = H[7];
+            const V B = Bq * (rx * fx + ry * fy + rz * fz);
+            ux = A * fx + B * rx;
+            uy = A * fy + B * ry;
+            uz = A * fz + B * rz;
+        } else {
+            const float f00 = H[5], f01 = H[6], f02 = H[7];
+            const float f10 = H[8], f11 = H[9], f12 = H[10];
+            const float f20 = H[11], f21 = H[12], f22 = H[13];
+            const float trace = H[14];
+            const V frx = f00 * rx + f01 * ry + f02 * rz;
+            const V fry = f10 * rx + f11 * ry + f12 * rz;
+            const V frz = f20 * rx + f21 * ry + f22 * rz;
+            const V ftx = f00 * rx + f10 * ry + f20 * rz + trace * rx;
+            const V fty = f01 * rx + f11 * ry + f21 * rz + trace * ry;
+            const V ftz = f02 * rx + f12 * ry + f22 * rz + trace * rz;
+            const V Br = Bq * (rx * frx + ry * fry + rz * frz);
+            ux = A * frx + Br * rx + Bt * ftx;
+            uy = A * fry + Br * ry + Bt * fty;
+            uz = A * frz + Br * rz + Bt * ftz;
+        }
+        store(&u.data[0][h], ux);
+        store(&u.data[1][h], uy);
+        store(&u.data[2][h], uz);
+    };
+
     for (int h = 0; h < 16; h += W) {
         const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
         const V s = rx * rx + ry * ry + rz * rz;
@@ -529,16 +561,11 @@ _RECORD_16 = """
                 ka2 = pressure ? H[H_ALPHA_ + 4] : 0.0f;
                 t1 = -(ie * ie) * ie;
             }
-            V ux, uy, uz;
             if (second == 0) {
                 // A = Vα + 2Vβ + 2sVβ', B = 2(Vα' − Vβ')
                 const V A = ir3 * (ka * Da0 + (2.0f * kb) * Db0) + Eb * ir2
                     + (2.0f * (ka2 + 2.0f * kb2)) * ie + (2.0f * kb2) * (s * t1);
-                const float fx = H[5], fy = H[6], fz = H[7];
-                const V B = ((Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1) * (rx * fx + ry * fy + rz * fz);
-                ux = A * fx + B * rx;
-                uy = A * fy + B * ry;
-                uz = A * fz + B * rz;
+                put(h, rx, ry, rz, A, (Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1, s * 0.0f);
             } else {
                 // B = 2(Vα' − Vβ'), ∂rA/r = 2Vα' + 8Vβ' + 4sVβ'', ∂rB/r = 4(Vα'' − Vβ'')
                 const V Fb = kb * (Db2 - 7.0f * (Db1 * ir) + 15.0f * (Db0 * ir2));
@@ -547,21 +574,8 @@ _RECORD_16 = """
                 const V B = (Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1;
                 const V Ar = ir4 * (Ea + 4.0f * Eb) + Fb * ir3 + (2.0f * ka2 + 8.0f * kb2) * t1
                     + (4.0f * kb2) * (s * t2);
-                const float f00 = H[5], f01 = H[6], f02 = H[7];
-                const float f10 = H[8], f11 = H[9], f12 = H[10];
-                const float f20 = H[11], f21 = H[12], f22 = H[13];
-                const float trace = H[14];
-                const V frx = f00 * rx + f01 * ry + f02 * rz;
-                const V fry = f10 * rx + f11 * ry + f12 * rz;
-                const V frz = f20 * rx + f21 * ry + f22 * rz;
-                const V Br = ((Fa - Fb) * (ir4 * ir) + (4.0f * (ka2 - kb2)) * t2) * (rx * frx + ry * fry + rz * frz);
-                ux = Ar * frx + Br * rx + B * (f00 * rx + f10 * ry + f20 * rz + trace * rx);
-                uy = Ar * fry + Br * ry + B * (f01 * rx + f11 * ry + f21 * rz + trace * ry);
-                uz = Ar * frz + Br * rz + B * (f02 * rx + f12 * ry + f22 * rz + trace * rz);
+                put(h, rx, ry, rz, Ar, (Fa - Fb) * (ir4 * ir) + (4.0f * (ka2 - kb2)) * t2, B);
             }
-            store(&u.data[0][h], ux);
-            store(&u.data[1][h], uy);
-            store(&u.data[2][h], uz);
             continue;
         }
         const V cl = sel(s > floor_, s, s * 0.0f + floor_);
@@ -583,36 +597,10 @@ _RECORD_16 = """
             b0 = b0 + kb * t0; b1 = b1 + kb * t1; b2 = b2 + kb * t2;
             a0 = a0 + ka * t0; a1 = a1 + ka * t1; a2 = a2 + ka * t2;
         }
-        V ux, uy, uz;
-        if (second == 0) {
-            const float fx = H[5], fy = H[6], fz = H[7];
-            const V A = a0 + 2.0f * (b0 + s * b1);
-            const V B = 2.0f * (a1 - b1) * (rx * fx + ry * fy + rz * fz);
-            ux = A * fx + B * rx;
-            uy = A * fy + B * ry;
-            uz = A * fz + B * rz;
-        } else {
-            const float f00 = H[5], f01 = H[6], f02 = H[7];
-            const float f10 = H[8], f11 = H[9], f12 = H[10];
-            const float f20 = H[11], f21 = H[12], f22 = H[13];
-            const float trace = H[14];
-            const V frx = f00 * rx + f01 * ry + f02 * rz;
-            const V fry = f10 * rx + f11 * ry + f12 * rz;
-            const V frz = f20 * rx + f21 * ry + f22 * rz;
-            const V ftx = f00 * rx + f10 * ry + f20 * rz + trace * rx;
-            const V fty = f01 * rx + f11 * ry + f21 * rz + trace * ry;
-            const V ftz = f02 * rx + f12 * ry + f22 * rz + trace * rz;
-            // ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r)
-            const V B = 2.0f * (a1 - b1);
-            const V Ar = 2.0f * a1 + 8.0f * b1 + 4.0f * s * b2;
-            const V Br = 4.0f * (a2 - b2) * (rx * frx + ry * fry + rz * frz);
-            ux = Ar * frx + Br * rx + B * ftx;
-            uy = Ar * fry + Br * ry + B * fty;
-            uz = Ar * frz + Br * rz + B * ftz;
-        }
-        store(&u.data[0][h], ux);
-        store(&u.data[1][h], uy);
-        store(&u.data[2][h], uz);
+        if (second == 0)
+            put(h, rx, ry, rz, a0 + 2.0f * (b0 + s * b1), 2.0f * (a1 - b1), s * 0.0f);
+        else
+            put(h, rx, ry, rz, 2.0f * a1 + 8.0f * b1 + 4.0f * s * b2, 4.0f * (a2 - b2), 2.0f * (a1 - b1));
     }
 #undef S_
 #undef C_
