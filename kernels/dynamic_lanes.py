@@ -67,6 +67,7 @@ import warp as wp
 from .constants import RESPONSE_PULSE, RESPONSE_PULSE_RATE, RESPONSE_PUSH
 from .dynamic import _PI, gegenbauer_next, gegenbauer_start, series_weights
 from .grab import load_row, rsqrt, static_lanes_of
+from .integrators import CLOCK_STRIDE
 from .modules import shape_module
 
 # LLVM's default SLP settings (see kernels/grab.py): the lane loops below vectorize only with them.
@@ -781,13 +782,15 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
                        switch_at: wp.float64, switch_precise: wp.float64, precise_below_pulse: wp.float64,
                        precise_below_push: wp.float64, precise_after: wp.float64,
                        coeffs: wp.array3d(dtype=wp.float64)):
-    """coeffs[stage, j]: record j's coefficient row at the step's stage time clock[slot + stage], the
-    β wave's part (with the flags and the common header) by thread w = 0, the α wave's by w = 1; a
+    """coeffs[stage, j]: record j's coefficient row at stage time stage % 3 of step stage // 3 from
+    ``slot`` (clock[slot + CLOCK_STRIDE·(stage // 3) + stage % 3]; one step: stages 0, 1, 2), the β
+    wave's part (with the flags and the common header) by thread w = 0, the α wave's by w = 1; a
     record evaluated in float64 at that time (precise) switches to its direct forms at switch_precise·S.
     (The two waves were one thread's work, one after the other: on CUDA this kernel's time is that
-    of one thread's chain of dependent operations.)"""
+    of one thread's chain of dependent operations, which is why a span of steps has all its rows
+    written by one launch.)"""
     stage, j, w = wp.tid()
-    t = wp.float64(clock[slot + stage]) - records[j, S_ONSET]
+    t = wp.float64(clock[slot + (stage // 3) * CLOCK_STRIDE + stage % 3]) - records[j, S_ONSET]
     live = t > wp.float64(0.0)
     if w == 0:
         coeffs[stage, j, C_LIVE] = wp.where(live, wp.float64(1.0), wp.float64(0.0))
@@ -1448,16 +1451,18 @@ def _switch(scalar, *, grab=False):
     return SWITCH_F64, SWITCH_F64, 0.0, 0.0, 1e300
 
 
-def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device):
-    """The coefficient rows of both record arrays at the stage times clock[slot : slot + 3]
-    (each coefficient array is (3, records, ROW) float64)."""
+def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device, steps=1):
+    """The coefficient rows of both record arrays at the stage times of ``steps`` steps from
+    ``slot``: coeffs[3 s + i] at clock[slot + CLOCK_STRIDE·s + i] (each coefficient array is
+    (3·steps or more, records, ROW) float64; step s's rows are the view coeffs[3 s : 3 s + 3]).
+    Each row is the same whether written for one step or with a span's."""
     device = wp.get_device(device)
     for static, coeffs, grab in ((dgrabs, dgrab_coeffs, True), (daffines, daffine_coeffs, False)):
         if static.shape[0]:
             switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
-            wp.launch(stage_coefficients, dim=(3, static.shape[0], 2), inputs=[static, clock, slot, *switches],
+            wp.launch(stage_coefficients, dim=(3 * steps, static.shape[0], 2), inputs=[static, clock, slot, *switches],
                       outputs=[coeffs], device=device,
-                      block_dim=stage_block(6 * static.shape[0]) if device.is_cuda else None)
+                      block_dim=stage_block(6 * steps * static.shape[0]) if device.is_cuda else None)
 
 
 def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,

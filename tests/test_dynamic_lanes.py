@@ -49,6 +49,7 @@ from warp_kelvin.kernels.dynamic_lanes import (
     launch_rk4_dynamic,
     launch_stage_coefficients,
 )
+from warp_kelvin.kernels.integrators import CLOCK_STRIDE
 from warp_kelvin.sim.dynamic_packing import dynamic_static_rows
 from warp_kelvin.sim.packing import Packed
 
@@ -418,6 +419,44 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
                         assert abs(got[n] - want[n]) <= 1e-9 * scale, (stage, j, r, n, got[n], want[n])
 
 
+def _span_rows(records, kind, clock, slot, steps, device):
+    """The rows launch_stage_coefficients writes for ``steps`` steps from ``slot``, over NaN."""
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
+    other = wp.zeros((3 * steps, 1, ROW), dtype=wp.float64, device=device)
+    coeffs = wp.array(np.full((3 * steps, len(records), ROW), np.nan), dtype=wp.float64, device=device)
+    args = (rows, coeffs, empty, other) if kind == BrushKind.DYNAMIC_GRAB else (empty, other, rows, coeffs)
+    launch_stage_coefficients(*args, clock, slot, device=device, steps=steps)
+    return coeffs.numpy()
+
+
+def test_a_spans_rows_are_each_steps_rows(device):
+    """launch_stage_coefficients(steps=k) writes step s's rows at coeffs[3s : 3s + 3] from the clock
+    entry at slot + CLOCK_STRIDE·s: bit for bit the rows of that step launched alone, over rows full
+    of NaN (grab and affine records of every response at ν = 0.3 and ½; one not yet live at the
+    first steps, others flagged precise at the last ones)."""
+    rng = np.random.default_rng(21)
+    steps, slot = 5, CLOCK_STRIDE
+    for kind in (BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE):
+        records, beta = [], 1.0
+        for response in RESPONSES:
+            for nu in (0.3, 0.5):
+                some, _, _, beta = _records(kind, response, nu, rng, count=1)
+                records += some
+        records[1].onset = 0.3 * EPS / beta
+        times = np.linspace(0.1, 11.0, 3 * steps).reshape(steps, 3) * EPS / beta  # βt > 10ε at the end
+        clock = np.zeros(slot + CLOCK_STRIDE * steps)
+        for s in range(steps):
+            clock[slot + CLOCK_STRIDE * s:slot + CLOCK_STRIDE * s + 3] = times[s]
+        clock = wp.array(clock, dtype=wp.float32, device=device)
+        span = _span_rows(records, kind, clock, slot, steps, device)
+        alone = np.concatenate([_span_rows(records, kind, clock, slot + CLOCK_STRIDE * s, 1, device)
+                                for s in range(steps)])
+        np.testing.assert_array_equal(span.view(np.uint64), alone.view(np.uint64))
+        live, flagged = span[:, :, 0], span[:, :, C_PRECISE]
+        assert not live[0, 1] and live[-1].all() and flagged[-1].any() and not flagged[3].any()
+
+
 def test_a_record_not_yet_live_keeps_no_precise_flag():
     """The coefficient rows are reused from step to step: a record flagged at one time (βt > 10ε)
     and not yet live at the next (time run backwards, as when a preview scrubs) is not flagged
@@ -529,6 +568,39 @@ def test_rk4_step_matches_the_general_kernel(device, precision):
     assert moved > 0.01
     tolerance = 1e-10 if precision == "float64" else 1e-5
     assert np.abs(lanes - general).max() <= tolerance * moved
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_a_span_of_steps_matches_step_by_step(device, precision, monkeypatch):
+    """A span of steps inside one segment as advance() launches it for a CUDA graph (run here
+    eagerly, as the first time a span comes: the segment's coefficient rows written for up to
+    SPAN_STEPS steps by one launch, here 3, so that 7 steps take launches of 3, 3 and 1) gives bit
+    for bit the state of Simulator.step one step at a time."""
+    from warp_kelvin.sim import stepping
+
+    monkeypatch.setattr(stepping, "SPAN_STEPS", 3)
+    rng = np.random.default_rng(13)
+    points = rng.normal(size=(701, 3)) * 0.4
+    brushes = [wk.brush_from_dict(b) for b in BRUSHES]
+    out = []
+    for span in (True, False):
+        sim = wk.Simulator(wk.BrushModel(brushes, material=MATERIAL, vertex_count=len(points)), precision=precision,
+                           device=device, threads=1)
+        a, b = sim.state(points), sim.state(points)
+        plan = sim.schedule.substeps(0.2, 0.27, 7)
+        assert sim.schedule.segment_index(plan[0][0] + 1e-9) == sim.schedule.segment_index(plan[-1][0] + 1e-9)
+        if span:
+            assert sim._advance_graph(a, b, plan)
+            a = b  # an odd count ends in the scratch state
+        else:
+            for t, h in plan:
+                sim.step(a, b, t, h)
+                a, b = b, a
+        assert sim.segments.at(0.25).dynamic is not None
+        out.append(a.numpy())
+        sim.close()
+    assert np.array_equal(out[0], out[1])
+    assert not np.array_equal(out[0], points.astype(out[0].dtype))
 
 
 STATIC_BRUSHES = [

@@ -275,15 +275,27 @@ def test_threaded_steps_make_the_family_kernels_on_the_calling_thread(monkeypatc
     wp.synchronize()
 
 
-def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
+@pytest.mark.parametrize("dynamic", [False, True], ids=["static", "dynamic"])
+def test_frames_as_cuda_graphs_match_step_by_step_launches(device, dynamic):
     """advance() over many frames (a moving stroke, a static grab, a twist, breakpoints inside
-    frames) gives bit for bit the result of launching every substep by hand. On CUDA the frames
-    inside one segment replay captured graphs, so the comparison covers the graph path."""
+    frames; or advected dynamic grabs and an affine impulse with a static grab, whose coefficient
+    rows a frame's graph writes for its substeps at once) gives bit for bit the result of launching
+    every substep by hand. On CUDA the frames inside one segment replay captured graphs, so the
+    comparison covers the graph path."""
     brushes = [
         wk.KelvinletGrab(center=(0, 0, 0), radius=0.3, displacement=(0.2, 0, 0), start=0.05, duration=0.5),
         wk.KelvinletGrab(center=(0.2, 0.1, 0), radius=0.2, force=(0, 0.5, 0), start=0.0, duration=1.0),
         wk.brush_from_dict(twist_table(0.7)),
     ]
+    if dynamic:
+        brushes = [brushes[1]] + [wk.brush_from_dict(b) for b in (
+            {"type": "dynamic.grab", "center": [0.1, 0.0, 0.0], "radius": 0.2, "displacement": [0.0, 0.04, 0.02],
+             "profile": "step", "evaluation": "advected"},
+            {"type": "dynamic.grab", "center": [-0.2, 0.1, 0.0], "radius": 0.25, "displacement": [0.03, 0.0, 0.0],
+             "profile": "impulse", "evaluation": "advected", "start": 0.3},
+            {"type": "dynamic.affine", "center": [0.2, 0.2, -0.1], "radius": 0.2, "profile": "impulse",
+             "gradient": [[0.05, 0.1, 0], [-0.05, 0, 0.05], [0, 0.02, -0.05]], "evaluation": "advected",
+             "start": 0.1})]
     pts = np.random.default_rng(9).normal(scale=0.4, size=(2000, 3))
     frames = np.linspace(0.0, 1.0, 25)
 
@@ -302,6 +314,8 @@ def test_frames_as_cuda_graphs_match_step_by_step_launches(device):
 
     graphed, sim = run(True, False)
     by_hand, _ = run(False, True)
+    if dynamic:
+        assert sim.segments.at(0.5).dynamic is not None  # the dynamic lane kernel ran
     assert np.array_equal(graphed, by_hand)
     assert not np.array_equal(graphed, pts.astype(np.float32))
     if wp.get_device(device).is_cuda:

@@ -12,7 +12,7 @@ of static rows, and for each a (3, records, ROW) array of coefficient rows that
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -86,6 +86,18 @@ class DynamicLanes:
     dgrab_coeffs: wp.array
     daffine_coeffs: wp.array
     statics: tuple[wp.array, ...] | None = None
+    _spans: dict[int, tuple[wp.array, wp.array]] = field(default_factory=dict, repr=False)
+
+    def span_coeffs(self, steps: int) -> tuple[wp.array, wp.array]:
+        """(grab, affine) coefficient arrays of (3·steps, max(records, 1), ROW) float64 for the rows
+        of ``steps`` steps written at once (the segment's own arrays for one step)."""
+        if steps == 1:
+            return self.dgrab_coeffs, self.daffine_coeffs
+        if steps not in self._spans:
+            self._spans[steps] = tuple(
+                wp.zeros((3 * steps, *c.shape[1:]), dtype=wp.float64, device=c.device)
+                for c in (self.dgrab_coeffs, self.daffine_coeffs))  # type: ignore[assignment]
+        return self._spans[steps]
 
     @property
     def count(self) -> int:

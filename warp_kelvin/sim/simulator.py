@@ -161,9 +161,13 @@ class Simulator:
         self._write_clock([entry(segment, t, h) for t, h in plan])
 
         def launch_all() -> None:  # called only until the span is captured: a replay needs no launch
+            steps = [self.segments.stages(t, h)[:2] for t, h in plan]
+            if all(seg is steps[0][0] for seg, _ in steps):
+                self.stepper.launch_span(*steps[0], len(plan))(state, scratch, 0)
+                return
             a, b = state, scratch
-            for s, (t, h) in enumerate(plan):
-                self.stepper.launch(*self.segments.stages(t, h)[:2])(a, b, s * self.clock.stride)
+            for s, (seg, records) in enumerate(steps):
+                self.stepper.launch(seg, records)(a, b, s * self.clock.stride)
                 a, b = b, a
 
         self.graph_cache.run((self.segments.key(first), len(plan), state.ptr, scratch.ptr), launch_all)

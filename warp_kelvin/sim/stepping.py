@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import warp as wp
 
 from warp_kelvin.kernels import launch_euler, launch_implicit_euler, launch_rk4, launch_rk4_grabs, launch_rk4_mixed
-from warp_kelvin.kernels.dynamic_lanes import launch_rk4_dynamic, launch_stage_coefficients
+from warp_kelvin.kernels.dynamic_lanes import ROW, launch_rk4_dynamic, launch_stage_coefficients
 from warp_kelvin.kernels.dynamic_lanes import prepare as prepare_dynamic
 from warp_kelvin.kernels.grab import prepare_mixed
 
@@ -21,6 +21,17 @@ if TYPE_CHECKING:
 
 # launch(state_in, state_out, slot): one step whose times are at clock[slot : slot + 4]
 Launch = Callable[[wp.array, wp.array, int], None]
+
+
+# A span's dynamic coefficient rows are written for at most this many steps at once (fewer where
+# the rows would pass SPAN_ROW_BYTES for one record family).
+SPAN_STEPS = 16
+SPAN_ROW_BYTES = 32 << 20
+
+
+def span_steps(records: int) -> int:
+    """How many steps' coefficient rows one launch writes for ``records`` dynamic load terms."""
+    return max(1, min(SPAN_STEPS, SPAN_ROW_BYTES // (3 * max(records, 1) * ROW * 8)))
 
 
 class Integrator(StrEnum):
@@ -111,6 +122,46 @@ class Stepper:
                 run(lambda sl: kernel(records, targets, mesh_index[sl], self.clock.array, slot, a[sl], b[sl],
                                       device=device))
         return launch
+
+    def launch_span(self, segment: "Segment", records: tuple[wp.array, ...], steps: int) -> Launch:
+        """``launch(state_in, state_out, slot)`` of ``steps`` steps of one segment whose times are at
+        clock[slot + CLOCK_STRIDE·s : …] for s < steps, the states alternating from ``state_in``
+        (the last step writes ``state_out`` for an odd count, ``state_in`` for an even one).
+
+        The steps are this segment's ``launch`` one after the other, except that a dynamic
+        segment's coefficient rows are written for up to ``SPAN_STEPS`` steps by one launch before
+        those steps: on CUDA that launch's time is one thread's chain of float64 operations,
+        whatever its thread count, so a step no longer waits for its own. The rows and the results
+        are the same as step by step."""
+        stride = self.clock.stride
+        d = segment.dynamic
+        if d is None or self.integrator is not Integrator.RK4 or segment.active is not None:
+            step = self.launch(segment, records)
+
+            def launch(a: wp.array, b: wp.array, slot: int) -> None:
+                for s in range(steps):
+                    step(a, b, slot + s * stride)
+                    a, b = b, a
+            return launch
+        if self.runner.threads > 1:
+            prepare_dynamic(d.statics, self.clock.scalar, self.device)
+        chunk = span_steps(d.count)
+        device, run, statics = self.device, self.runner, d.statics
+
+        def launch_dynamic(a: wp.array, b: wp.array, slot: int) -> None:
+            for first in range(0, steps, chunk):
+                count = min(chunk, steps - first)
+                gc, ac = d.span_coeffs(chunk if count > 1 else 1)
+                launch_stage_coefficients(d.dgrabs, gc, d.daffines, ac, self.clock.array, slot + first * stride,
+                                          device=device, steps=count)
+                for s in range(count):
+                    dynamic_step(a, b, gc[3 * s:3 * s + 3], ac[3 * s:3 * s + 3], slot + (first + s) * stride)
+                    a, b = b, a
+
+        def dynamic_step(a: wp.array, b: wp.array, gc: wp.array, ac: wp.array, slot: int) -> None:
+            run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, gc, d.daffines, ac, self.clock.array, slot, a[sl],
+                                              b[sl], device=device, statics=statics))
+        return launch_dynamic
 
     def check(self, t: float, h: float) -> None:
         """After an implicit Euler step: raise ConvergenceError if a vertex hit the iteration cap."""
