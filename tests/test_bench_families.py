@@ -50,6 +50,27 @@ def test_ringing_counts_the_impulses_whose_waves_have_not_passed():
     assert all(b.start <= t for b in still) and min(b.start for b in still) > 0.0
 
 
+def test_every_timed_run_starts_from_the_same_points(device):
+    """A family run (one step on the CPU; on CUDA 10 frames of the same time span, each its own
+    state pair) starts from the bench's points every time it is reset, so that no run times a
+    dynamic brush on vertices the runs before it had moved."""
+    cuda = device != "cpu"
+    x = bench_families.family_points(3000)
+    stepper = bench_families._stepper("warp-cuda" if cuda else "warp-cpu",
+                                      bench_families.family_brushes("dynamic-grab", 4), x, precision="float32")
+    ends = []
+    for reset in (True, True, False):
+        if reset:
+            stepper.reset()
+        stepper.run()
+        ends.append([b.numpy() if not cuda else a.numpy() for a, b in stepper.states])
+    stepper.close()
+    assert len(ends[0]) == (bench_families.CUDA_FRAMES if cuda else 1)
+    assert all(np.array_equal(e, ends[0][0]) for e in ends[0] + ends[1])  # every frame, every reset run
+    assert not np.allclose(ends[0][0], x, atol=1e-4)
+    assert np.array_equal(ends[2][0], ends[0][0]) != cuda  # on CUDA, a run not reset goes on from where it ended
+
+
 def test_quick_family_mixed_and_long_shot_through_the_cli(tmp_path, capsys):
     path = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--workload", "family,mixed,long-shot", "--backend", "numpy,warp-cpu",

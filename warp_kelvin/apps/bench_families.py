@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import warp as wp
@@ -108,13 +108,28 @@ def family_brushes(name: str, count: int, seed: int = 1) -> list[Any]:
     return out
 
 
-def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
-             t: float = STEP_TIME) -> tuple[Callable[[], None], Callable[[], np.ndarray], Callable[[], None], int]:
-    """(run, read one RK4 step from x as (N, 3) float64, close, RK4 steps per run) on one backend.
+class Stepper(NamedTuple):
+    """One backend's timed work (see ``_stepper``)."""
 
-    ``run`` takes one step, except on CUDA: there it advances CUDA_FRAMES frames of CUDA_STEPS
-    steps, launched back to back, each frame replayed as one CUDA graph (as a simulation runs, so
-    that the host's per-launch work overlaps the GPU's rather than being timed as if it were)."""
+    run: Callable[[], None]
+    read: Callable[[], np.ndarray]
+    close: Callable[[], None]
+    per_run: int  # RK4 steps per run
+    reset: Callable[[], None]  # before each timed run, untimed: every frame's state back to x
+    states: list[tuple[wp.array, wp.array]]  # each frame's state pair (none for NumPy)
+
+
+def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str, t: float = STEP_TIME) -> Stepper:
+    """(run, read one RK4 step from x as (N, 3) float64, close, RK4 steps per run, reset) on one backend.
+
+    ``run`` takes one step from x, except on CUDA: there it advances CUDA_FRAMES frames of
+    CUDA_STEPS steps, launched back to back, each frame replayed as one CUDA graph (as a simulation
+    runs, so that the host's per-launch work overlaps the GPU's rather than being timed as if it
+    were). Each frame advances a state pair of its own, which ``reset`` sets back to x: every run
+    starts from the same positions, as a CPU step does, not from where the runs before it (the
+    same time span, again and again) had pushed the vertices, which changes what a dynamic brush
+    costs (how many blocks have a vertex inside a series radius). Call ``run`` twice before timing
+    it on CUDA: once to load and pack, once to capture the graphs."""
     if backend == "numpy":
         result: dict[str, np.ndarray] = {}
 
@@ -126,26 +141,33 @@ def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
                 run_numpy()
             return result["x"]
 
-        return run_numpy, read_numpy, lambda: None, 1
+        return Stepper(run_numpy, read_numpy, lambda: None, 1, lambda: None, [])
     sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision,
                     device=_device_of(backend), threads=_threads(backend))
-    a, b = sim.state(x), sim.state(x)
     cuda = backend == "warp-cuda"
+    rest = sim.state(x)
+    pairs = [(sim.state(x), sim.state(x)) for _ in range(CUDA_FRAMES if cuda else 1)]
 
     def run() -> None:
         if cuda:
-            for _ in range(CUDA_FRAMES):
+            for a, b in pairs:
                 sim.advance(a, b, t, t + CUDA_STEPS * H, steps=CUDA_STEPS)
         else:
-            sim.step(a, b, t, H)
+            sim.step(*pairs[0], t, H)
         wp.synchronize_device(sim.device)
+
+    def reset() -> None:
+        if cuda:
+            for a, _ in pairs:
+                wp.copy(a, rest)
+            wp.synchronize_device(sim.device)
 
     def read() -> np.ndarray:
         fresh, out = sim.state(x), sim.state(x)
         sim.step(fresh, out, t, H)
         return out.numpy().reshape(-1, 3).astype(np.float64)
 
-    return run, read, sim.close, CUDA_FRAMES * CUDA_STEPS if cuda else 1
+    return Stepper(run, read, sim.close, CUDA_FRAMES * CUDA_STEPS if cuda else 1, reset, pairs)
 
 
 def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
@@ -174,8 +196,10 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
         return []
     x = family_points(n)
     steps = {name: _stepper(backend, family_brushes(name, b), x, precision=precision) for name in families}
-    for run, _, _, _ in steps.values():
-        run()
+    for stepper in steps.values():
+        for _ in range(2 if stepper.per_run > 1 else 1):  # CUDA: load and pack, then capture
+            stepper.reset()
+            stepper.run()
     rates: dict[str, list[float]] = {name: [] for name in families}
     cpu_rates: dict[str, list[float]] = {name: [] for name in families}
     medians: dict[str, list[float]] = {name: [] for name in families}
@@ -183,19 +207,20 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
         times: dict[str, list[float]] = {name: [] for name in families}
         cpu: dict[str, list[float]] = {name: [] for name in families}
         for _ in range(repeats):
-            for name, (run, _, _, _) in steps.items():
+            for name, stepper in steps.items():
+                stepper.reset()
                 t0, c0 = time.perf_counter(), time.process_time()
-                run()
+                stepper.run()
                 times[name].append(time.perf_counter() - t0)
                 cpu[name].append(time.process_time() - c0)
         for name in families:
-            per_run = steps[name][3]
+            per_run = steps[name].per_run
             evaluations = 4.0 * n * b * FAMILIES[name][1]  # per RK4 step
             medians[name].append(statistics.median(times[name]) / per_run)
             rates[name].append(evaluations / medians[name][-1])
             cpu_rates[name].append(evaluations * per_run / statistics.median(cpu[name]))
-    for _, _, close, _ in steps.values():
-        close()
+    for stepper in steps.values():
+        stepper.close()
     rows = []
     grab = rates.get("grab")
     for name in families:
@@ -266,15 +291,19 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
     for backend in backends:
         if not available(backend):
             continue
-        run, read, close, per_run = _stepper(backend, brushes, x, precision=precision)
-        run()
+        stepper = _stepper(backend, brushes, x, precision=precision)
+        per_run = stepper.per_run
+        for _ in range(2 if per_run > 1 else 1):  # CUDA: load and pack, then capture
+            stepper.reset()
+            stepper.run()
         times = []
         for _ in range(repeats):
+            stepper.reset()
             t0 = time.perf_counter()
-            run()
+            stepper.run()
             times.append(time.perf_counter() - t0)
-        out = read()
-        close()
+        out = stepper.read()
+        stepper.close()
         median = statistics.median(times) / per_run
         row = _row_base("mixed", backend, precision)
         row.update(vertices=n, brushes=len(brushes), mix=mix_summary(tables), evaluations_per_vertex=evaluations,
