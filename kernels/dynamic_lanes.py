@@ -1423,13 +1423,14 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
     return kernels, threads, [zero, zero64, block_step, lane_step, threads]
 
 
-# Threads of stage_coefficients a CUDA block (stage_block): one, so that its few threads (3 ×
-# records × 2) spread over the multiprocessors; with Warp's 256 they shared one multiprocessor's
+# Threads of stage_coefficients a CUDA block (stage_block): one, so that its few threads (6 ×
+# records × the steps it writes) spread over the multiprocessors; with Warp's 256 they shared one multiprocessor's
 # float64 units (H100, 1M × 16: dynamic grab 95.7 → 99.5–99.7 G evaluations/s, 32 a block
 # 95.7–96.5; benchmarks/gpu_h100_dynamic_stage_block.json). A block of one still takes a warp, and
 # the kernel's 160 registers a thread (sm_90, `tools/cuda_prebuild.py --resources`) leave room for
 # 12 warps a multiprocessor (1,584 on an H100 SXM's 132, 1,368 on the PCIe card's 114), so past
-# STAGE_SPREAD threads (about 220 records) they go 32 a block and still run at once.
+# STAGE_SPREAD threads (about 220 records for one step) they go 32 a block and still run at once (a
+# span of steps writes its rows at once only while it stays within STAGE_SPREAD: sim/stepping.py).
 STAGE_BLOCK = 1
 STAGE_BLOCK_WIDE = 32
 STAGE_SPREAD = 1344

@@ -68,7 +68,10 @@ def test_every_timed_run_starts_from_the_same_points(device):
     assert len(ends[0]) == (bench_families.CUDA_FRAMES if cuda else 1)
     assert all(np.array_equal(e, ends[0][0]) for e in ends[0] + ends[1])  # every frame, every reset run
     assert not np.allclose(ends[0][0], x, atol=1e-4)
-    assert np.array_equal(ends[2][0], ends[0][0]) != cuda  # on CUDA, a run not reset goes on from where it ended
+    if cuda:  # a run not reset goes on from where the one before it ended
+        assert not np.array_equal(ends[2][0], ends[0][0])
+    else:  # a CPU run always steps from x
+        assert np.array_equal(ends[2][0], ends[0][0])
 
 
 def test_quick_family_mixed_and_long_shot_through_the_cli(tmp_path, capsys):

@@ -571,36 +571,49 @@ def test_rk4_step_matches_the_general_kernel(device, precision):
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
-def test_a_span_of_steps_matches_step_by_step(device, precision, monkeypatch):
+@pytest.mark.parametrize("window", [(0.0, 0.024), (0.2, 0.28)], ids=["flagged", "working"])
+def test_a_span_of_steps_matches_step_by_step(device, precision, window, monkeypatch):
     """A span of steps inside one segment as advance() launches it for a CUDA graph (run here
-    eagerly, as the first time a span comes: the segment's coefficient rows written for up to
-    SPAN_STEPS steps by one launch, here 3, so that 7 steps take launches of 3, 3 and 1) gives bit
-    for bit the state of Simulator.step one step at a time."""
+    eagerly, as the first time a span comes) writes the segment's coefficient rows for up to
+    span_steps() steps by one launch, here 3, so that 8 steps take launches of 3, 3 and 2, and
+    gives bit for bit the state of Simulator.step one step at a time; in float32 early on (βt
+    below 0.15ε for the pulses, 0.4ε for the pushes) the records are flagged and the step with the
+    float64 path runs, later the working step."""
     from warp_kelvin.sim import stepping
 
     monkeypatch.setattr(stepping, "SPAN_STEPS", 3)
+    launches = []
+
+    def counted(*args, steps=1, **kwargs):
+        launches.append(steps)
+        launch_stage_coefficients(*args, steps=steps, **kwargs)
+    monkeypatch.setattr(stepping, "launch_stage_coefficients", counted)
     rng = np.random.default_rng(13)
     points = rng.normal(size=(701, 3)) * 0.4
     brushes = [wk.brush_from_dict(b) for b in BRUSHES]
-    out = []
+    out, flagged = [], []
     for span in (True, False):
         sim = wk.Simulator(wk.BrushModel(brushes, material=MATERIAL, vertex_count=len(points)), precision=precision,
                            device=device, threads=1)
         a, b = sim.state(points), sim.state(points)
-        plan = sim.schedule.substeps(0.2, 0.27, 7)
-        assert sim.schedule.segment_index(plan[0][0] + 1e-9) == sim.schedule.segment_index(plan[-1][0] + 1e-9)
+        plan = sim.schedule.substeps(*window, 8)
+        launches.clear()
         if span:
             assert sim._advance_graph(a, b, plan)
-            a = b  # an odd count ends in the scratch state
+            assert launches == [3, 3, 2]
         else:
             for t, h in plan:
                 sim.step(a, b, t, h)
                 a, b = b, a
-        assert sim.segments.at(0.25).dynamic is not None
+            assert launches == [1] * 8
+        d = sim.segments.at(sum(window) / 2).dynamic
+        assert d is not None
+        flagged.append(bool((d.dgrab_coeffs.numpy()[:, :, C_PRECISE] != 0).any()))
         out.append(a.numpy())
         sim.close()
     assert np.array_equal(out[0], out[1])
     assert not np.array_equal(out[0], points.astype(out[0].dtype))
+    assert flagged[1] == (precision == "float32" and window[0] == 0.0)
 
 
 STATIC_BRUSHES = [

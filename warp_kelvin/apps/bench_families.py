@@ -108,7 +108,7 @@ def family_brushes(name: str, count: int, seed: int = 1) -> list[Any]:
     return out
 
 
-class Stepper(NamedTuple):
+class TimedRun(NamedTuple):
     """One backend's timed work (see ``_stepper``)."""
 
     run: Callable[[], None]
@@ -117,10 +117,17 @@ class Stepper(NamedTuple):
     per_run: int  # RK4 steps per run
     reset: Callable[[], None]  # before each timed run, untimed: every frame's state back to x
     states: list[tuple[wp.array, wp.array]]  # each frame's state pair (none for NumPy)
+    warmups: int  # runs before the timed ones (CUDA: one eager, one that captures the graphs)
+
+    def warm_up(self) -> None:
+        for _ in range(self.warmups):
+            self.reset()
+            self.run()
 
 
-def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str, t: float = STEP_TIME) -> Stepper:
-    """(run, read one RK4 step from x as (N, 3) float64, close, RK4 steps per run, reset) on one backend.
+def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str, t: float = STEP_TIME) -> TimedRun:
+    """(run, read one RK4 step from x as (N, 3) float64, close, RK4 steps per run, reset, the
+    frames' state pairs, warm-up runs) on one backend.
 
     ``run`` takes one step from x, except on CUDA: there it advances CUDA_FRAMES frames of
     CUDA_STEPS steps, launched back to back, each frame replayed as one CUDA graph (as a simulation
@@ -128,8 +135,8 @@ def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
     were). Each frame advances a state pair of its own, which ``reset`` sets back to x: every run
     starts from the same positions, as a CPU step does, not from where the runs before it (the
     same time span, again and again) had pushed the vertices, which changes what a dynamic brush
-    costs (how many blocks have a vertex inside a series radius). Call ``run`` twice before timing
-    it on CUDA: once to load and pack, once to capture the graphs."""
+    costs (how many blocks have a vertex inside a series radius). ``warm_up()`` before timing: on
+    CUDA two runs, one to load and pack, one to capture the graphs."""
     if backend == "numpy":
         result: dict[str, np.ndarray] = {}
 
@@ -141,11 +148,11 @@ def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
                 run_numpy()
             return result["x"]
 
-        return Stepper(run_numpy, read_numpy, lambda: None, 1, lambda: None, [])
+        return TimedRun(run_numpy, read_numpy, lambda: None, 1, lambda: None, [], 1)
     sim = Simulator(BrushModel(brushes, material=MATERIAL, vertex_count=len(x)), precision=precision,
                     device=_device_of(backend), threads=_threads(backend))
     cuda = backend == "warp-cuda"
-    rest = sim.state(x)
+    rest = sim.state(x) if cuda else None
     pairs = [(sim.state(x), sim.state(x)) for _ in range(CUDA_FRAMES if cuda else 1)]
 
     def run() -> None:
@@ -157,7 +164,7 @@ def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
         wp.synchronize_device(sim.device)
 
     def reset() -> None:
-        if cuda:
+        if rest is not None:
             for a, _ in pairs:
                 wp.copy(a, rest)
             wp.synchronize_device(sim.device)
@@ -167,7 +174,7 @@ def _stepper(backend: str, brushes: list[Any], x: np.ndarray, *, precision: str,
         sim.step(fresh, out, t, H)
         return out.numpy().reshape(-1, 3).astype(np.float64)
 
-    return Stepper(run, read, sim.close, CUDA_FRAMES * CUDA_STEPS if cuda else 1, reset, pairs)
+    return TimedRun(run, read, sim.close, CUDA_FRAMES * CUDA_STEPS if cuda else 1, reset, pairs, 2 if cuda else 1)
 
 
 def _row_base(workload: str, backend: str, precision: str) -> dict[str, Any]:
@@ -197,9 +204,7 @@ def run_family(backend: str, n: int, b: int, *, precision: str = "float32", roun
     x = family_points(n)
     steps = {name: _stepper(backend, family_brushes(name, b), x, precision=precision) for name in families}
     for stepper in steps.values():
-        for _ in range(2 if stepper.per_run > 1 else 1):  # CUDA: load and pack, then capture
-            stepper.reset()
-            stepper.run()
+        stepper.warm_up()
     rates: dict[str, list[float]] = {name: [] for name in families}
     cpu_rates: dict[str, list[float]] = {name: [] for name in families}
     medians: dict[str, list[float]] = {name: [] for name in families}
@@ -293,9 +298,7 @@ def run_mixed(backends: Sequence[str], n: int, *, precision: str = "float32", re
             continue
         stepper = _stepper(backend, brushes, x, precision=precision)
         per_run = stepper.per_run
-        for _ in range(2 if per_run > 1 else 1):  # CUDA: load and pack, then capture
-            stepper.reset()
-            stepper.run()
+        stepper.warm_up()
         times = []
         for _ in range(repeats):
             stepper.reset()

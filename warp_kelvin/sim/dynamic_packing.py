@@ -86,17 +86,19 @@ class DynamicLanes:
     dgrab_coeffs: wp.array
     daffine_coeffs: wp.array
     statics: tuple[wp.array, ...] | None = None
-    _spans: dict[int, tuple[wp.array, wp.array]] = field(default_factory=dict, repr=False)
+    _spans: dict[int, tuple[wp.array, wp.array]] = field(default_factory=dict, init=False, repr=False,
+                                                          compare=False)
 
     def span_coeffs(self, steps: int) -> tuple[wp.array, wp.array]:
         """(grab, affine) coefficient arrays of (3·steps, max(records, 1), ROW) float64 for the rows
-        of ``steps`` steps written at once (the segment's own arrays for one step)."""
+        of ``steps`` steps written at once (the segment's own arrays for one step), kept for the
+        segment's graphs."""
         if steps == 1:
             return self.dgrab_coeffs, self.daffine_coeffs
         if steps not in self._spans:
-            self._spans[steps] = tuple(
-                wp.zeros((3 * steps, *c.shape[1:]), dtype=wp.float64, device=c.device)
-                for c in (self.dgrab_coeffs, self.daffine_coeffs))  # type: ignore[assignment]
+            g, a = self.dgrab_coeffs, self.daffine_coeffs
+            self._spans[steps] = (wp.zeros((3 * steps, *g.shape[1:]), dtype=wp.float64, device=g.device),
+                                  wp.zeros((3 * steps, *a.shape[1:]), dtype=wp.float64, device=a.device))
         return self._spans[steps]
 
     @property

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import warp as wp
 
 from warp_kelvin.kernels import launch_euler, launch_implicit_euler, launch_rk4, launch_rk4_grabs, launch_rk4_mixed
-from warp_kelvin.kernels.dynamic_lanes import ROW, launch_rk4_dynamic, launch_stage_coefficients
+from warp_kelvin.kernels.dynamic_lanes import STAGE_SPREAD, launch_rk4_dynamic, launch_stage_coefficients
 from warp_kelvin.kernels.dynamic_lanes import prepare as prepare_dynamic
 from warp_kelvin.kernels.grab import prepare_mixed
 
@@ -23,15 +23,17 @@ if TYPE_CHECKING:
 Launch = Callable[[wp.array, wp.array, int], None]
 
 
-# A span's dynamic coefficient rows are written for at most this many steps at once (fewer where
-# the rows would pass SPAN_ROW_BYTES for one record family).
+# A span's dynamic coefficient rows are written for at most SPAN_STEPS steps by one launch, and
+# for no more steps than keep that launch within STAGE_SPREAD threads (6 a record and step), where
+# its CUDA blocks are of one thread: its rows then take at most 3 · STAGE_SPREAD / 6 · ROW float64
+# values (1.6 MB) per record array, whatever the record count.
 SPAN_STEPS = 16
-SPAN_ROW_BYTES = 32 << 20
 
 
 def span_steps(records: int) -> int:
-    """How many steps' coefficient rows one launch writes for ``records`` dynamic load terms."""
-    return max(1, min(SPAN_STEPS, SPAN_ROW_BYTES // (3 * max(records, 1) * ROW * 8)))
+    """How many steps' coefficient rows one launch writes for ``records`` dynamic load terms of one
+    array (1 past STAGE_SPREAD / 6 records: then each step writes its own, as without spans)."""
+    return max(1, min(SPAN_STEPS, STAGE_SPREAD // (6 * max(records, 1))))
 
 
 class Integrator(StrEnum):
@@ -129,10 +131,10 @@ class Stepper:
         (the last step writes ``state_out`` for an odd count, ``state_in`` for an even one).
 
         The steps are this segment's ``launch`` one after the other, except that a dynamic
-        segment's coefficient rows are written for up to ``SPAN_STEPS`` steps by one launch before
-        those steps: on CUDA that launch's time is one thread's chain of float64 operations,
-        whatever its thread count, so a step no longer waits for its own. The rows and the results
-        are the same as step by step."""
+        segment's coefficient rows are written for up to ``span_steps`` steps by one launch before
+        those steps: on CUDA that launch's time is one thread's chain of float64 operations, about
+        the same for one step's threads as for a span's, so a step no longer waits for its own.
+        The rows and the results are the same as step by step."""
         stride = self.clock.stride
         d = segment.dynamic
         if d is None or self.integrator is not Integrator.RK4 or segment.active is not None:
@@ -145,13 +147,13 @@ class Stepper:
             return launch
         if self.runner.threads > 1:
             prepare_dynamic(d.statics, self.clock.scalar, self.device)
-        chunk = span_steps(d.count)
+        chunk = min(steps, span_steps(max(d.dgrabs.shape[0], d.daffines.shape[0])))
         device, run, statics = self.device, self.runner, d.statics
 
         def launch_dynamic(a: wp.array, b: wp.array, slot: int) -> None:
             for first in range(0, steps, chunk):
                 count = min(chunk, steps - first)
-                gc, ac = d.span_coeffs(chunk if count > 1 else 1)
+                gc, ac = d.span_coeffs(chunk if count > 1 else 1)  # a shorter last chunk: the first rows
                 launch_stage_coefficients(d.dgrabs, gc, d.daffines, ac, self.clock.array, slot + first * stride,
                                           device=device, steps=count)
                 for s in range(count):
