@@ -8,7 +8,8 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    depends only on the record and the time: for each wave γ ∈ {β, α} c = γt, the switch threshold
    (switch·S)², 1/S², the direct forms' factor k, the push's k₂ and the polynomials in y = r²/S²
    of V, V' and V'' (LANE_TERMS terms, their constant factors folded in), with float32 copies of
-   the polynomials and of what a float32 block reads of the record (the header at H_F32). Its
+   the polynomials and of what a float32 block reads of the record (the header at H_F32), with the
+   terms a float32 lane evaluates of each wave's series (SERIES_TAIL: 11–30 of the 31). Its
    threads are few, so on CUDA its time is one thread's chain of dependent operations: each value
    is written as it is made and none read back (H100, 16 records: 91 → 70 µs a step, and the
    dynamic grab 91.6 → 95.7 G evaluations/s at 1M × 16, benchmarks/gpu_h100_dynamic_stage_rows_ab.json),
@@ -26,7 +27,7 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
-shrinks), which takes LANE_TERMS terms; a grab record, which needs no V'', only SWITCH_F32_GRAB·S
+shrinks), which takes up to LANE_TERMS terms; a grab record, which needs no V'', only SWITCH_F32_GRAB·S
 (fewer blocks then take its series: on an H100 at 1M × 16 the dynamic grab 76.7 → 91.7 G
 evaluations/s, benchmarks/gpu_h100_dynamic_grab_switch_ab.json). Two places where float32 does not hold 1e-5 of the
 largest displacement: right after the onset the direct pulse is a difference W(r, r + c) −
@@ -198,11 +199,22 @@ C_BETA = wp.constant(2)
 C_ALPHA = wp.constant(2 + WAVE)
 # then, from H_F32, what the float32 lanes read of the record at every block, as float32 (two to a
 # slot): the centre, ε², the β threshold, F (or f) row-major, tr F, then of each wave its threshold,
-# 1/S², c, k and k₂ (H_WAVE floats from H_BETA and H_ALPHA)
+# 1/S², c, k and k₂ (H_WAVE floats from H_BETA and H_ALPHA), then the terms of each wave's series a
+# float32 lane evaluates (β at H_TERMS, α at H_TERMS + 1; see SERIES_TAIL)
 H_F32 = wp.constant(2 + 2 * WAVE)
 H_BETA = wp.constant(15)
 H_ALPHA = wp.constant(20)
-H_COUNT = 25
+H_TERMS = wp.constant(25)
+H_COUNT = 27
+# A float32 lane's series of a wave keeps the fewest terms (at least 3) for which, at the wave's
+# switch radius, the terms dropped from each of V, V' and V'' (|a_k| y^k summed) come to at most
+# SERIES_TAIL of those kept: half a float32 rounding of the sum, which its float32 Horner
+# evaluation loses in rounding as it is. The count is one for the three polynomials (V' keeps one
+# term fewer than V, V'' two, as their Horner loops run together), chosen per record, wave and
+# stage time by stage_coefficients; a float64 lane evaluates every LANE_TERMS term. (A grab at
+# 0.4 S keeps 11–16 of the 31, an affine at 0.6 S 22–29, over βt = 0.5–5ε, every response, ν = 0,
+# 0.3 and 0.45; at βt = 9ε up to 16 and 30.)
+SERIES_TAIL = 2.0 ** -25
 ROW = 2 + 2 * WAVE + (H_COUNT + 1) // 2
 
 # The series of one wave at 16 lanes (series_lanes' operations, in its order): Horner in y = s/S²
@@ -283,8 +295,9 @@ def _native(snippet):
              "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
              "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
              "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA,
-             "H_ALPHA_": H_ALPHA, "LANE_TERMS_": TERMS, "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE,
-             "RESPONSE_PULSE_": RESPONSE_PULSE, "RESPONSE_PUSH_": RESPONSE_PUSH}
+             "H_ALPHA_": H_ALPHA, "H_TERMS_": H_TERMS, "LANE_TERMS_": TERMS,
+             "RESPONSE_PULSE_RATE_": RESPONSE_PULSE_RATE, "RESPONSE_PULSE_": RESPONSE_PULSE,
+             "RESPONSE_PUSH_": RESPONSE_PUSH}
     for key in sorted(names, key=len, reverse=True):  # longest first: RESPONSE_PULSE_RATE_ before RESPONSE_PULSE_
         snippet = snippet.replace(key, str(int(names[key])))
     return snippet
@@ -304,6 +317,81 @@ def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
 def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,  # noqa: F811
               s: wp.types.vector(length=16, dtype=wp.float64), second: wp.int32
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float64): ...
+
+
+# The series of one wave at a block of 2 lanes (CUDA's working step; series_lanes' operations, in
+# its order), read through a pointer to the row's coefficients (float32 lanes: their float32
+# copies) with the Horner loops unrolled, so that every read is one load at a constant offset:
+# through Warp's array indexing each read took its own address arithmetic, and its loop, a counter.
+SERIES_UNROLL = 4
+_SERIES_2 = """
+    const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    const int step = coeffs.strides[2];
+    const int n = LANE_TERMS_;
+    const bool f32 = sizeof(T) == sizeof(float);
+    // the terms a float32 lane evaluates (H_TERMS), every one for a float64 lane
+    const int k = H_TERMS_ + (base == C_BETA_ ? 0 : 1);
+    const int L = f32 ? (int)*(const float*)(row + (size_t)(H_F32_ + (k >> 1)) * step + (k & 1) * sizeof(float)) : n;
+    const T inv_S2 = f32 && step == sizeof(double)
+        ? ((const T*)(row + (size_t)H_F32_ * step))[(base == C_BETA_ ? H_BETA_ : H_ALPHA_) + 1]
+        : (T)(*(const double*)(row + (size_t)(base + W_INV_S2_) * step));
+    const T y0 = s.data[0][0] * inv_S2, y1 = s.data[0][1] * inv_S2;
+    T p0, q0, p1, q1, p2 = T(0), q2 = T(0);
+    // Horner over the coefficients read by F(i), i the index after W_V0 (V0[k] at k, V1[k] at n + k,
+    // V2[k] at 2n - 1 + k), the first L terms: float32 lanes read the float32 copies (W_F32) of a
+    // contiguous row
+    auto horner = [&](auto F) {
+        p0 = F(L - 1) * y0 + F(L - 2); q0 = F(L - 1) * y1 + F(L - 2);
+        p1 = q1 = F(n + L - 2);
+        if (second) {
+            p2 = q2 = F(2 * n + L - 4);
+#pragma unroll UNROLL_
+            for (int m = 0; m < L - 3; ++m) {
+                const T a0 = F(L - 3 - m), a1 = F(n + L - 3 - m), a2 = F(2 * n + L - 5 - m);
+                p0 = p0 * y0 + a0; q0 = q0 * y1 + a0;
+                p1 = p1 * y0 + a1; q1 = q1 * y1 + a1;
+                p2 = p2 * y0 + a2; q2 = q2 * y1 + a2;
+            }
+            const T a0 = F(0), a1 = F(n);
+            p0 = p0 * y0 + a0; q0 = q0 * y1 + a0;
+            p1 = p1 * y0 + a1; q1 = q1 * y1 + a1;
+        } else {
+#pragma unroll UNROLL_
+            for (int m = 0; m < L - 2; ++m) {
+                const T a0 = F(L - 3 - m), a1 = F(n + L - 3 - m);
+                p0 = p0 * y0 + a0; q0 = q0 * y1 + a0;
+                p1 = p1 * y0 + a1; q1 = q1 * y1 + a1;
+            }
+        }
+    };
+    if (step == sizeof(double)) {
+        const T* a = (const T*)(row + (size_t)(base + (f32 ? W_F32_ : W_V0_)) * step);
+#if defined(__CUDA_ARCH__)
+        horner([&](int i) -> T { return __ldg(a + i); });
+#else
+        horner([&](int i) -> T { return a[i]; });
+#endif
+    } else {
+        horner([&](int i) -> T { return (T)(*(const double*)(row + (size_t)(base + W_V0_ + i) * step)); });
+    }
+    wp::mat_t<3, 2, T> V;
+    V.data[0][0] = p0; V.data[0][1] = q0;
+    V.data[1][0] = p1; V.data[1][1] = q1;
+    V.data[2][0] = p2; V.data[2][1] = q2;
+    return V;
+"""
+
+
+@wp.func_native("    typedef float T;\n" + _native(_SERIES_2).replace("UNROLL_", str(SERIES_UNROLL)))
+def series_2(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+             s: wp.types.matrix(shape=(3, 2), dtype=wp.float32), second: wp.int32
+             ) -> wp.types.matrix(shape=(3, 2), dtype=wp.float32): ...
+
+
+@wp.func_native("    typedef double T;\n" + _native(_SERIES_2).replace("UNROLL_", str(SERIES_UNROLL)))
+def series_2(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,  # noqa: F811
+             s: wp.types.matrix(shape=(3, 2), dtype=wp.float64), second: wp.int32
+             ) -> wp.types.matrix(shape=(3, 2), dtype=wp.float64): ...
 
 
 # One compact record's field at a block of 16 float32 lanes (record_lanes' operations, in its
@@ -397,6 +485,9 @@ _RECORD_16 = """
             h[2] = (float)C_(base + W_C_);
             h[3] = (float)C_(base + W_K_);
             h[4] = (float)C_(base + W_K2_);
+            // the series' term count has no float64 source: its float32 in the row's header
+            const int k = H_TERMS_ + w;
+            header[k] = *(const float*)(crow + (size_t)(H_F32_ + (k >> 1)) * c_step + (k & 1) * sizeof(float));
         }
         H = header;
     }
@@ -406,7 +497,6 @@ _RECORD_16 = """
     const float floor_ = H[4];
     const float e2 = H[3];
     const float e4 = e2 * e2;
-    const int n = LANE_TERMS_;
     wp::mat_t<3, 16, float> u;
 
     // The direct forms' (D, D', D'') of one wave (header Hw) at r = |r| (clamped), V = k D / r³ etc.
@@ -458,7 +548,8 @@ _RECORD_16 = """
         const M in = s < Hw[0];
         const int inside = bits(in);
         v0 = v1 = v2 = s * 0.0f;
-        // Horner over the coefficients read by F(index in the row)
+        // Horner over the coefficients read by F(index in the row), the wave's first n terms
+        const int n = (int)H[H_TERMS_ + (base == C_BETA_ ? 0 : 1)];
         auto horner = [&](auto F) {
             const V y = s * Hw[1];
             v0 = y * F(W_V0_ + n - 1) + F(W_V0_ + n - 2);
@@ -668,6 +759,21 @@ def header(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, k
            value: wp.float64, like: wp.float64) -> wp.float64: ...
 
 
+# The terms of a wave's series a lane evaluates: for a float32 lane the count at float k of the
+# header (H_TERMS, written by stage_coefficients), for a float64 lane every one (LANE_TERMS).
+@wp.func_native(_native("""
+    const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
+    return (int)*((const float*)(row + (size_t)(H_F32_ + (k >> 1)) * coeffs.strides[2]) + (k & 1));
+"""))
+def series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, k: wp.int32,
+                 like: wp.float32) -> wp.int32: ...
+
+
+@wp.func_native(_native("return LANE_TERMS_;"))
+def series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, k: wp.int32,  # noqa: F811
+                 like: wp.float64) -> wp.int32: ...
+
+
 @wp.func
 def _put_coefficient(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
                      k: wp.int32, a: wp.float64, kv: wp.float64, k1: wp.float64, k2s: wp.float64):
@@ -741,11 +847,49 @@ def _series_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.i
 
 
 @wp.func
+def _polynomial_terms(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, first: wp.int32,
+                      count: wp.int32, y: wp.float64, fewest: wp.int32):
+    """The fewest terms n ≥ ``fewest`` of the polynomial of ``count`` coefficients from slot
+    ``first`` for which the dropped terms' |a_k| y^k sum to at most SERIES_TAIL of the kept ones'
+    (it reads back what _series_terms wrote: the rows kernel runs once for a span of steps)."""
+    total = wp.float64(0.0)
+    power = wp.float64(1.0)
+    for k in range(count):
+        total = total + wp.abs(coeffs[stage, j, first + k]) * power
+        power = power * y
+    inv_y = wp.float64(1.0) / y
+    power = power * inv_y  # y^(count − 1)
+    n = count
+    tail = wp.float64(0.0)
+    while n > fewest:
+        term = wp.abs(coeffs[stage, j, first + n - 1]) * power
+        if tail + term > wp.float64(SERIES_TAIL) * (total - tail - term):
+            break
+        tail = tail + term
+        power = power * inv_y
+        n = n - 1
+    return n
+
+
+@wp.func
+def _series_count(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32,
+                  y: wp.float64, second: wp.int32):
+    """The terms of the wave's series a float32 lane evaluates (H_TERMS, at least 3, which the lanes'
+    Horner loops need): those V needs, V' (one fewer) and, for an affine record (``second``), V''
+    (two fewer), at y = (switch radius / S)²."""
+    n = wp.max(_polynomial_terms(coeffs, stage, j, base + W_V0, LANE_TERMS, y, 3),
+               _polynomial_terms(coeffs, stage, j, base + W_V1, LANE_TERMS - 1, y, 2) + 1)
+    if second != 0:
+        n = wp.max(n, _polynomial_terms(coeffs, stage, j, base + W_V2, LANE_TERMS - 2, y, 1) + 2)
+    return n
+
+
+@wp.func
 def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, h: wp.int32,
               t: wp.float64, eps: wp.float64, gamma: wp.float64, rho: wp.float64, response: wp.int32,
-              switch_at: wp.float64):
+              switch_at: wp.float64, second: wp.int32):
     """One wave of a coefficient row (the factors of ``dynamic_V``) and its part of the float32
-    header (from H_F32 + h); returns its switch threshold."""
+    header (from H_F32 + h, and its series' term count); returns its switch threshold."""
     c = gamma * t
     S2 = eps * eps + c * c
     S = wp.sqrt(S2)
@@ -774,13 +918,15 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
     _put_float32(coeffs, stage, j, H_F32, h + 3, k_direct)
     _put_float32(coeffs, stage, j, H_F32, h + 4, k2)
     _series_terms(coeffs, stage, j, base, c, eps, response, k, k / S2, k / (S2 * S2))
+    _put_float32(coeffs, stage, j, H_F32, wp.where(base == C_BETA, H_TERMS, H_TERMS + 1),
+                 wp.float64(_series_count(coeffs, stage, j, base, switch_at * switch_at, second)))
     return threshold
 
 
 @wp.kernel
 def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dtype=Any), slot: wp.int32,
                        switch_at: wp.float64, switch_precise: wp.float64, precise_below_pulse: wp.float64,
-                       precise_below_push: wp.float64, precise_after: wp.float64,
+                       precise_below_push: wp.float64, precise_after: wp.float64, second: wp.int32,
                        coeffs: wp.array3d(dtype=wp.float64)):
     """coeffs[stage, j]: record j's coefficient row at stage time stage % 3 of step stage // 3 from
     ``slot`` (clock[slot + CLOCK_STRIDE·(stage // 3) + stage % 3]; one step: stages 0, 1, 2), the β
@@ -807,7 +953,7 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
         if w == 0:
             coeffs[stage, j, C_PRECISE] = wp.where(precise, wp.float64(1.0), wp.float64(0.0))
             threshold = _wave_row(coeffs, stage, j, C_BETA, H_BETA, t, eps, beta, records[j, S_RHO], response,
-                                  switch)
+                                  switch, second)
             # the float32 header of record_16
             for i in range(3):
                 _put_float32(coeffs, stage, j, H_F32, i, records[j, S_CENTER + i])
@@ -818,7 +964,7 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
             _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
         elif records[j, S_PRESSURE] != wp.float64(0.0):  # (no α wave at ν = ½: nothing of it is read)
             _wave_row(coeffs, stage, j, C_ALPHA, H_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response,
-                      switch)
+                      switch, second)
 
 
 @wp.func
@@ -941,29 +1087,31 @@ def _lane_parts(lanes, module, families=()):
     @wp.func(module=module)
     def series_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
                      eps: wp.float64, response: wp.int32, second: wp.int32):
-        """(V, ∂V/∂s, ∂²V/∂s²) of one wave from its series at each lane's s = s[0, lane] (Horner)."""
+        """(V, ∂V/∂s, ∂²V/∂s²) of one wave from its series at each lane's s = s[0, lane] (Horner over
+        the n terms series_terms gives: H_TERMS's for a float32 lane, every one for float64)."""
         zero = s[0, 0] * type(s[0, 0])(0.0)
         V = s * zero
         inv_S2 = header(coeffs, stage, j, wp.where(base == C_BETA, H_BETA, H_ALPHA) + 1,
                         coeffs[stage, j, base + W_INV_S2], zero)
+        n = series_terms(coeffs, stage, j, wp.where(base == C_BETA, H_TERMS, H_TERMS + 1), zero)
         y = s * zero
         # One loop for the two or three polynomials (independent multiply-add chains; the same
         # operations as three separate Horner loops): V leads by one step, V'' trails V' by one.
-        a_top = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 1, zero)
-        a_next = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 2, zero)
-        top1 = coefficient(coeffs, stage, j, base, W_V1 + LANE_TERMS - 2, zero)
+        a_top = coefficient(coeffs, stage, j, base, W_V0 + n - 1, zero)
+        a_next = coefficient(coeffs, stage, j, base, W_V0 + n - 2, zero)
+        top1 = coefficient(coeffs, stage, j, base, W_V1 + n - 2, zero)
         for lane in range(lanes):
             y[0, lane] = s[0, lane] * inv_S2
             V[0, lane] = a_top * y[0, lane] + a_next
             V[1, lane] = top1
         if second != 0:
-            top2 = coefficient(coeffs, stage, j, base, W_V2 + LANE_TERMS - 3, zero)
+            top2 = coefficient(coeffs, stage, j, base, W_V2 + n - 3, zero)
             for lane in range(lanes):
                 V[2, lane] = top2
-            for m in range(LANE_TERMS - 3):
-                a0 = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 3 - m, zero)
-                a1 = coefficient(coeffs, stage, j, base, W_V1 + LANE_TERMS - 3 - m, zero)
-                a2 = coefficient(coeffs, stage, j, base, W_V2 + LANE_TERMS - 4 - m, zero)
+            for m in range(n - 3):
+                a0 = coefficient(coeffs, stage, j, base, W_V0 + n - 3 - m, zero)
+                a1 = coefficient(coeffs, stage, j, base, W_V1 + n - 3 - m, zero)
+                a2 = coefficient(coeffs, stage, j, base, W_V2 + n - 4 - m, zero)
                 for lane in range(lanes):
                     V[0, lane] = V[0, lane] * y[0, lane] + a0
                     V[1, lane] = V[1, lane] * y[0, lane] + a1
@@ -974,9 +1122,9 @@ def _lane_parts(lanes, module, families=()):
                 V[0, lane] = V[0, lane] * y[0, lane] + a0
                 V[1, lane] = V[1, lane] * y[0, lane] + a1
         else:
-            for m in range(LANE_TERMS - 2):
-                a0 = coefficient(coeffs, stage, j, base, W_V0 + LANE_TERMS - 3 - m, zero)
-                a1 = coefficient(coeffs, stage, j, base, W_V1 + LANE_TERMS - 3 - m, zero)
+            for m in range(n - 2):
+                a0 = coefficient(coeffs, stage, j, base, W_V0 + n - 3 - m, zero)
+                a1 = coefficient(coeffs, stage, j, base, W_V1 + n - 3 - m, zero)
                 for lane in range(lanes):
                     V[0, lane] = V[0, lane] * y[0, lane] + a0
                     V[1, lane] = V[1, lane] * y[0, lane] + a1
@@ -987,7 +1135,12 @@ def _lane_parts(lanes, module, families=()):
                       eps: wp.float64, response: wp.int32, second: wp.int32):
         return series_16(coeffs, stage, j, base, s[0], second)
 
-    series_v = series_native if lanes == 16 else series_lanes
+    @wp.func(module=module)
+    def series_pair(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
+                    eps: wp.float64, response: wp.int32, second: wp.int32):
+        return series_2(coeffs, stage, j, base, s, second)
+
+    series_v = series_native if lanes == 16 else (series_pair if lanes == 2 else series_lanes)
 
     @wp.func(module=module)
     def wave_lanes(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, s: Any,
@@ -1461,7 +1614,8 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     for static, coeffs, grab in ((dgrabs, dgrab_coeffs, True), (daffines, daffine_coeffs, False)):
         if static.shape[0]:
             switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
-            wp.launch(stage_coefficients, dim=(3 * steps, static.shape[0], 2), inputs=[static, clock, slot, *switches],
+            wp.launch(stage_coefficients, dim=(3 * steps, static.shape[0], 2),
+                      inputs=[static, clock, slot, *switches, 0 if grab else 1],
                       outputs=[coeffs], device=device,
                       block_dim=stage_block(6 * steps * static.shape[0]) if device.is_cuda else None)
 

@@ -25,11 +25,14 @@ from warp_kelvin.kernels.dynamic_lanes import (
     CUDA_LANES,
     H_ALPHA,
     H_BETA,
+    H_COUNT,
     H_F32,
+    H_TERMS,
     PRECISE_AFTER,
     PRECISE_BELOW_PULSE,
     PRECISE_BELOW_PUSH,
     ROW,
+    SERIES_TAIL,
     STATIC,
     SWITCH_F32,
     SWITCH_F32_GRAB,
@@ -218,9 +221,10 @@ def test_float32_grab_lanes_hold_inside_the_affine_series_radius(device, respons
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
 @pytest.mark.parametrize("response", RESPONSES)
 def test_block_shape_of_the_gpu_matches_the_mpmath_reference_on_the_cpu(precision, kind, response):
-    """CUDA's block shape (CUDA_LANES × CUDA_CHUNKS) runs the Warp lane code, not the CPU's native
-    16-lane blocks, and float32 blocks read the float32 copies of the coefficient rows: the same
-    code on the CPU, on the dense sweep, within the same bounds."""
+    """CUDA's block shape (CUDA_LANES × CUDA_CHUNKS) runs its own code (its series native code over
+    2 lanes, the rest the Warp lane code), not the CPU's native 16-lane blocks, and float32 blocks
+    read the float32 copies of the coefficient rows: the same code on the CPU, on the dense sweep,
+    within the same bounds."""
     rng = np.random.default_rng(zlib.crc32(f"shape {int(kind)} {response}".encode()))
     assert not _dense_sweep_failures(rng, kind, response, 0.3, precision, "cpu", (CUDA_LANES, CUDA_CHUNKS))
 
@@ -293,6 +297,53 @@ def test_lanes_on_cuda_match_the_cpu_cuda(shape):
 # -- the step's two kernels -------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("shape", [None, (2, 1), (4, 1)], ids=["default", "2x1", "4x1"])
+def test_float32_lanes_evaluate_the_series_terms_the_row_gives(device, kind, shape):
+    """Every float32 block (the CPU's native 16 lanes, CUDA's native 2-lane series, the Warp lane
+    code of other shapes) runs its series over the count at H_TERMS: set to all 31 terms the step
+    moves by no more than float32 rounding (the dropped terms are below it), set to 3 it moves by
+    far more, at points inside the series radius (a pulse at βt = ε, ν = 0.3)."""
+    rng = np.random.default_rng(23 + int(kind))
+    records, _, alpha, beta = _records(kind, "pulse", 0.3, rng)
+    t = 1.0 * EPS / beta
+    h = 0.1 * t
+    S = math.hypot(EPS, beta * t)
+    dirs = rng.normal(size=(200, 3))
+    points = CENTER + dirs / np.linalg.norm(dirs, axis=1)[:, None] * rng.uniform(0.0, 0.35 * S, 200)[:, None]
+    device = wp.get_device(device)
+    rows = wp.array(dynamic_static_rows(records, segment_start=0.0), dtype=wp.float64, device=device)
+    empty = wp.zeros((0, STATIC), dtype=wp.float64, device=device)
+    other = wp.zeros((3, 1, ROW), dtype=wp.float64, device=device)
+    clock = wp.array([t, t + 0.5 * h, t + h, h], dtype=wp.float32, device=device)
+    coeffs = wp.zeros((3, len(records), ROW), dtype=wp.float64, device=device)
+    grab = kind == BrushKind.DYNAMIC_GRAB
+    args = (rows, coeffs, empty, other) if grab else (empty, other, rows, coeffs)
+    launch_stage_coefficients(*args, clock, 0, device=device)
+    table = coeffs.numpy()
+    counts = table.view(np.float32)[:, :, 2 * H_F32 + H_TERMS:2 * H_F32 + H_TERMS + 2]
+    assert (counts < TERMS).all() and not table[:, :, C_PRECISE].any()
+
+    def step(count=None):
+        written = table.copy()
+        if count is not None:
+            written.view(np.float32)[:, :, 2 * H_F32 + H_TERMS:2 * H_F32 + H_TERMS + 2] = count
+        c = wp.array(written, dtype=wp.float64, device=device)
+        x = wp.array(points, dtype=wp.vec3f, device=device)
+        out = wp.zeros_like(x)
+        g, a = (c, other) if grab else (other, c)
+        lanes, chunks = shape or (None, None)
+        launch_rk4_dynamic(wp.zeros(0, dtype=wp.vec4f, device=device), rows if grab else empty, g,
+                           empty if grab else rows, a, clock, 0, x, out, device=device, lanes=lanes, chunks=chunks)
+        return out.numpy().astype(np.float64) - points.astype(np.float32)
+
+    moved = step()
+    scale = np.abs(moved).max()
+    assert scale > 1e-6
+    assert np.abs(step(TERMS) - moved).max() <= 1e-5 * scale
+    assert np.abs(step(3) - moved).max() > 1e-3 * scale
+
+
 @pytest.mark.parametrize("flagged", ["none", "grab", "affine"])
 def test_exactly_one_of_the_two_step_kernels_writes_the_step(device, flagged):
     """A float32 step has a kernel without the float64 path and one with it (in its own block
@@ -353,8 +404,9 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
     CUDA in blocks of one thread), over rows full of NaN as a row reused from an earlier step may be:
     each wave's polynomials V, V′, V″ in y = s/S² against the mpmath closed forms (the push's without
     its exact 2/r_e part, k₂ times it) at radii inside the series, c = γt, the direct forms' factor k,
-    their float32 copies and the float32 header the rounded float64 values; at ν = ½ no α wave is
-    written."""
+    their float32 copies and the float32 header the rounded float64 values, each wave's series term
+    count for float32 lanes the fewest that SERIES_TAIL allows (recomputed here from the float64
+    polynomials); at ν = ½ no α wave is written."""
     import mpmath as mp
 
     rng = np.random.default_rng(zlib.crc32(f"rows {int(kind)} {response} {nu}".encode()))
@@ -375,7 +427,7 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
         for j, p in enumerate(records):
             row = table[stage, j]
             floats = row.view(np.float32)
-            header = floats[2 * H_F32:2 * H_F32 + 25]
+            header = floats[2 * H_F32:2 * H_F32 + H_COUNT]
             load = p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix.ravel()
             expected = [*CENTER, EPS * EPS, row[C_BETA + W_SWITCH], *load, *([0.0] * (9 - len(load)))]
             expected.append(0.0 if kind == BrushKind.DYNAMIC_GRAB else np.trace(p.matrix))
@@ -387,10 +439,14 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
             if nu == 0.5:  # the α wave's slots and header not written
                 fill = np.full(ROW, np.nan)
                 np.testing.assert_array_equal(row[C_ALPHA:H_F32].view(np.uint64), fill[C_ALPHA:H_F32].view(np.uint64))
-                np.testing.assert_array_equal(header[20:].view(np.uint32),
-                                              fill.view(np.uint32)[2 * H_F32 + 20:2 * H_F32 + 25])
+                unwritten = [*range(20, 25), H_TERMS + 1]
+                np.testing.assert_array_equal(header[unwritten].view(np.uint32),
+                                              fill.view(np.uint32)[[2 * H_F32 + i for i in unwritten]])
             else:
-                np.testing.assert_array_equal(header[20:], np.float32(expected[20:]))
+                np.testing.assert_array_equal(header[20:25], np.float32(expected[20:]))
+            for w, (base, _, _) in enumerate(waves):
+                _assert_fewest_terms(row[base + W_V0:base + W_V0 + 3 * TERMS - 3], header[H_TERMS + w],
+                                     row[base + W_SWITCH] * row[base + W_INV_S2], kind == BrushKind.DYNAMIC_AFFINE)
             for base, _, gamma in waves:
                 assert row[base + W_C] == pytest.approx(gamma * tau, rel=1e-15)
                 k_direct = 1.0 / (16.0 * math.pi * material.density * gamma)
@@ -417,6 +473,25 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
                     for n in range(3):
                         scale = max(abs(V[n][0]), abs(want[n]))
                         assert abs(got[n] - want[n]) <= 1e-9 * scale, (stage, j, r, n, got[n], want[n])
+
+
+def _assert_fewest_terms(polys, count, y, affine):
+    """``count`` is the fewest terms (≥ 3) of the series for which each of V, V' (one term fewer) and,
+    for an affine record, V'' (two fewer) drops terms whose |a_k| y^k sum to at most SERIES_TAIL of
+    the kept ones' (with 1e-9 of slack for the kernel's order of summation)."""
+    V = [polys[:TERMS], polys[TERMS:2 * TERMS - 1], polys[2 * TERMS - 1:]][:3 if affine else 2]
+
+    def holds(n, slack):
+        for shift, v in enumerate(V):
+            terms = np.abs(v) * y ** np.arange(len(v))
+            kept = n - shift
+            if terms[kept:].sum() > SERIES_TAIL * terms[:kept].sum() * slack:
+                return False
+        return True
+    n = int(count)
+    assert count == n and 3 <= n <= TERMS, count
+    assert holds(n, 1 + 1e-9)
+    assert n == 3 or not holds(n - 1, 1 - 1e-9)
 
 
 def _span_rows(records, kind, clock, slot, steps, device):
