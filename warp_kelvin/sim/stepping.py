@@ -106,17 +106,8 @@ class Stepper:
                 run(lambda sl: launch_rk4_mixed(grab_rows, affine_rows, compound_rows, self.clock.array, slot, a[sl],
                                                 b[sl], device=device, classics=classic_rows, fields=field_rows,
                                                 sharps=sharp_rows))
-        elif self.integrator is Integrator.RK4 and segment.dynamic is not None and segment.active is None:
-            d = segment.dynamic
-            if run.threads > 1:
-                prepare_dynamic(d.statics, self.clock.scalar, device)
-
-            def launch(a: wp.array, b: wp.array, slot: int) -> None:
-                launch_stage_coefficients(d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs, self.clock.array,
-                                          slot, device=device)
-                run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, d.dgrab_coeffs, d.daffines, d.daffine_coeffs,
-                                                  self.clock.array, slot, a[sl], b[sl], device=device,
-                                                  statics=d.statics))
+        elif self._dynamic(segment):
+            return self._dynamic_steps(segment, 1)
         else:
             kernel = launch_rk4 if self.integrator is Integrator.RK4 else launch_euler
 
@@ -135,35 +126,46 @@ class Stepper:
         those steps: on CUDA that launch's time is one thread's chain of float64 operations, about
         the same for one step's threads as for a span's, so a step no longer waits for its own.
         The rows and the results are the same as step by step."""
+        if self._dynamic(segment):
+            return self._dynamic_steps(segment, steps)
         stride = self.clock.stride
+        step = self.launch(segment, records)
+
+        def launch(a: wp.array, b: wp.array, slot: int) -> None:
+            for s in range(steps):
+                step(a, b, slot + s * stride)
+                a, b = b, a
+        return launch
+
+    def _dynamic(self, segment: "Segment") -> bool:
+        """Whether ``segment`` runs the dynamic lane kernel (RK4 over advected dynamic terms, packed once)."""
+        return self.integrator is Integrator.RK4 and segment.dynamic is not None and segment.active is None
+
+    def _dynamic_steps(self, segment: "Segment", steps: int) -> Launch:
+        """``launch_span`` of a dynamic segment (``launch`` for one step): the coefficient rows of up
+        to span_steps steps written by one launch, then each step's RK4 launch reading its own."""
         d = segment.dynamic
-        if d is None or self.integrator is not Integrator.RK4 or segment.active is not None:
-            step = self.launch(segment, records)
-
-            def launch(a: wp.array, b: wp.array, slot: int) -> None:
-                for s in range(steps):
-                    step(a, b, slot + s * stride)
-                    a, b = b, a
-            return launch
-        if self.runner.threads > 1:
-            prepare_dynamic(d.statics, self.clock.scalar, self.device)
+        assert d is not None  # checked by _dynamic
+        stride, device, run, statics = self.clock.stride, self.device, self.runner, d.statics
+        if run.threads > 1:  # the kernels made and loaded here, not by two threads at once
+            prepare_dynamic(statics, self.clock.scalar, device)
         chunk = min(steps, span_steps(max(d.dgrabs.shape[0], d.daffines.shape[0])))
-        device, run, statics = self.device, self.runner, d.statics
 
-        def launch_dynamic(a: wp.array, b: wp.array, slot: int) -> None:
+        def launch(a: wp.array, b: wp.array, slot: int) -> None:
             for first in range(0, steps, chunk):
                 count = min(chunk, steps - first)
                 gc, ac = d.span_coeffs(chunk if count > 1 else 1)  # a shorter last chunk: the first rows
                 launch_stage_coefficients(d.dgrabs, gc, d.daffines, ac, self.clock.array, slot + first * stride,
                                           device=device, steps=count)
                 for s in range(count):
-                    dynamic_step(a, b, gc[3 * s:3 * s + 3], ac[3 * s:3 * s + 3], slot + (first + s) * stride)
+                    g, f = (gc, ac) if chunk == 1 else (gc[3 * s:3 * s + 3], ac[3 * s:3 * s + 3])
+                    step(a, b, g, f, slot + (first + s) * stride)
                     a, b = b, a
 
-        def dynamic_step(a: wp.array, b: wp.array, gc: wp.array, ac: wp.array, slot: int) -> None:
+        def step(a: wp.array, b: wp.array, gc: wp.array, ac: wp.array, slot: int) -> None:
             run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, gc, d.daffines, ac, self.clock.array, slot, a[sl],
                                               b[sl], device=device, statics=statics))
-        return launch_dynamic
+        return launch
 
     def check(self, t: float, h: float) -> None:
         """After an implicit Euler step: raise ConvergenceError if a vertex hit the iteration cap."""
