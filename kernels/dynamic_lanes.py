@@ -1361,29 +1361,38 @@ def _lane_parts(lanes, module, families=()):
         return field_lanes
 
     @wp.func(module=module)
-    def load_lanes(x_in: wp.array(dtype=Any), block: wp.int32, block_step: wp.int32, lane_step: wp.int32, p: Any):
+    def load_lanes(x_in: wp.array(dtype=Any), order: wp.array(dtype=wp.int32), block: wp.int32, block_step: wp.int32,
+                   lane_step: wp.int32, p: Any):
         n = x_in.shape[0]
+        ordered = order.shape[0] == n
         for lane in range(lanes):
-            x = x_in[wp.min(block * block_step + lane * lane_step, n - 1)]
+            i = wp.min(block * block_step + lane * lane_step, n - 1)
+            if ordered:
+                i = order[i]
+            x = x_in[i]
             p[0, lane] = x[0]
             p[1, lane] = x[1]
             p[2, lane] = x[2]
         return p
 
     @wp.func(module=module)
-    def store_lanes(out: wp.array(dtype=Any), q: Any, block: wp.int32, block_step: wp.int32, lane_step: wp.int32):
+    def store_lanes(out: wp.array(dtype=Any), order: wp.array(dtype=wp.int32), q: Any, block: wp.int32,
+                    block_step: wp.int32, lane_step: wp.int32):
         n = out.shape[0]
+        ordered = order.shape[0] == n
         if block < (n + lanes - 1) // lanes:
             for lane in range(lanes):
                 i = block * block_step + lane * lane_step
                 if i < n:
+                    if ordered:
+                        i = order[i]
                     out[i] = type(out[0])(q[0, lane], q[1, lane], q[2, lane])
 
     return field_of, load_lanes, store_lanes
 
 
 def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
-    """(the RK4 step, the evaluation kernel) over plain grabs, compact dynamic records and the
+    """(the RK4 steps by precision, the evaluation kernel) over plain grabs, compact dynamic records and the
     compact records of the static lane families ``families`` (a tuple of STATIC_FAMILIES names, in
     that order; the kernels take every family's array but compile only these families' loops),
     with ``lanes`` vertices per block and ``chunks`` blocks per thread (the layout of
@@ -1399,7 +1408,6 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
 
     field = field_of(precise=precise)
 
-    @wp.kernel(module=module, name=f"rk4_step_{'precise' if precise else 'working'}")
     def step(
         grabs: wp.array(dtype=Any),
         dgrabs: wp.array2d(dtype=wp.float64),
@@ -1418,6 +1426,8 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
         block_step: wp.int32,
         lane_step: wp.int32,
         thread_step: wp.int32,
+        order_in: wp.array(dtype=wp.int32),
+        order_out: wp.array(dtype=wp.int32),
         x_in: wp.array(dtype=Any),
         x_out: wp.array(dtype=Any),
     ):
@@ -1448,7 +1458,7 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
         stages = wp.min(clock.shape[0] - slot, 4)
         for chunk in range(chunks):
             block = first + chunk * thread_step
-            p = load_lanes(x_in, block, block_step, lane_step, zero)
+            p = load_lanes(x_in, order_in, block, block_step, lane_step, zero)
             k = zero
             total = zero
             for i in range(stages):
@@ -1458,16 +1468,22 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
                 k = field(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
                           fields, sharps, row, p + step_of_k * k, zero64, tau)
                 total = total + wp.where(i == 0 or i == 3, one, two) * k
-            store_lanes(x_out, p + sixth * total, block, block_step, lane_step)
+            store_lanes(x_out, order_out, p + sixth * total, block, block_step, lane_step)
 
     zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
+    name = f"rk4_step_{'precise' if precise else 'working'}"
     if precise:
         zero = wp.types.matrix(shape=(3, lanes), dtype=wp.float32)
         rows = wp.array(dtype=wp.vec4f)
-        wp.overload(step, {"grabs": rows, "zero": zero, "zero64": zero64, **{name: rows for name in STATIC_FAMILIES},
-                           "clock": wp.array(dtype=wp.float32), "x_in": wp.array(dtype=wp.vec3f),
-                           "x_out": wp.array(dtype=wp.vec3f)})
-        return step, None
+        kernel = wp.kernel(step, module=module, name=name)
+        wp.overload(kernel, {"grabs": rows, "zero": zero, "zero64": zero64, **{n: rows for n in STATIC_FAMILIES},
+                             "clock": wp.array(dtype=wp.float32), "x_in": wp.array(dtype=wp.vec3f),
+                             "x_out": wp.array(dtype=wp.vec3f)})
+        return {wp.float32: kernel}, None
+    # a kernel for each precision, so that only float32's is capped at WORKING_REGISTERS (float64's
+    # takes up to 242, which the cap would spill)
+    steps = {wp.float32: wp.kernel(step, module=module, name=name, cuda_max_registers=WORKING_REGISTERS),
+             wp.float64: wp.kernel(step, module=module, name=f"{name}_float64")}
     field_lanes = field_of(precise=True)
 
     @wp.kernel(module=module)
@@ -1488,34 +1504,39 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
         block_step: wp.int32,
         lane_step: wp.int32,
         thread_step: wp.int32,
+        order: wp.array(dtype=wp.int32),
         points: wp.array(dtype=Any),
         out: wp.array(dtype=Any),
     ):
         """out = Σ of the records at the points at tau (the coefficient rows' stage 0)."""
         first = wp.tid()
-        p_next = load_lanes(points, first, block_step, lane_step, zero)
+        p_next = load_lanes(points, order, first, block_step, lane_step, zero)
         for chunk in range(chunks):
             block = first + chunk * thread_step
             p = p_next
             if chunk + 1 < chunks:
-                p_next = load_lanes(points, block + thread_step, block_step, lane_step, zero)
+                p_next = load_lanes(points, order, block + thread_step, block_step, lane_step, zero)
             u = field_lanes(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, affines, compounds, classics,
                             fields, sharps, 0, p, zero64, tau)
-            store_lanes(out, u, block, block_step, lane_step)
+            store_lanes(out, order, u, block, block_step, lane_step)
 
     for row, vec, scalar in ((wp.vec4f, wp.vec3f, wp.float32), (wp.vec4d, wp.vec3d, wp.float64)):
         zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)
         rows = wp.array(dtype=row)
         common = {"grabs": rows, "zero": zero, "zero64": zero64, **{name: rows for name in STATIC_FAMILIES}}
-        wp.overload(step, {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
-                           "x_out": wp.array(dtype=vec)})
+        wp.overload(steps[scalar], {**common, "clock": wp.array(dtype=scalar), "x_in": wp.array(dtype=vec),
+                                    "x_out": wp.array(dtype=vec)})
         wp.overload(evaluate, {**common, "tau": scalar, "points": wp.array(dtype=vec), "out": wp.array(dtype=vec)})
-    return step, evaluate
+    return steps, evaluate
 
 
 for _scalar in (wp.float32, wp.float64):
     wp.overload(stage_coefficients, {"clock": wp.array(dtype=_scalar)})
 
+# The working step's register cap on CUDA: at 128 a thread two 256-thread blocks fit on a
+# multiprocessor; past it, one (registers go 8 at a time). The step with static families took 130
+# once it read the vertices through an order (sim/vertex_order.py).
+WORKING_REGISTERS = 128
 CPU_LANES, CPU_CHUNKS = 16, 1
 CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS = CPU_LANES, CPU_CHUNKS
 # CUDA: blocks of 2 vertices, one a thread (the float32 step without the float64 path takes 128
@@ -1540,8 +1561,9 @@ def _shape(device, lanes, chunks, *, precise=False):
 
 
 def kernels_of(lanes, chunks, families=(), *, precise=False):
-    """(step, evaluate) of one block shape and set of static families, made if not yet: the working
-    step and the evaluation kernel, or with ``precise`` the step with the float64 path (and None)."""
+    """(steps, evaluate) of one block shape and set of static families, made if not yet: the working
+    steps ({wp.float32: kernel, wp.float64: kernel}) and the evaluation kernel, or with ``precise``
+    the step with the float64 path ({wp.float32: kernel}, and None)."""
     key = (lanes, chunks, tuple(families), bool(precise))
     return _KERNELS.get(key) or _KERNELS.setdefault(key, _lane_kernel(lanes, chunks, families, precise=precise))
 
@@ -1559,21 +1581,23 @@ def prepare(statics, scalar, device, *, lanes=None, chunks=None):
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     families = _statics(statics, scalar, device)[1]
-    step, _ = kernels_of(lanes, chunks, families)
-    wp.load_module(step.module, device=device)
+    steps, _ = kernels_of(lanes, chunks, families)
+    wp.load_module(steps[scalar].module, device=device)
     if scalar == wp.float32:
-        step, _ = kernels_of(*_shape(device, None, None, precise=True), families, precise=True)
-        wp.load_module(step.module, device=device)
+        steps, _ = kernels_of(*_shape(device, None, None, precise=True), families, precise=True)
+        wp.load_module(steps[scalar].module, device=device)
 
 
-def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False):
-    kernels = kernels_of(lanes, chunks, families, precise=precise)
+def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False, order=None, order_out=None, step=True):
+    steps, evaluate = kernels_of(lanes, chunks, families, precise=precise)
+    kernels = (steps.get(scalar), evaluate)  # the step of this precision (None: no such step)
     blocks = (n + lanes - 1) // lanes
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
     zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)()
     block_step, lane_step = (1, blocks) if device.is_cuda else (lanes, 1)
-    return kernels, threads, [zero, zero64, block_step, lane_step, threads]
+    orders = [_order(order, n, device)] + ([_order(order_out, n, device)] if step else [])
+    return kernels, threads, [zero, zero64, block_step, lane_step, threads, *orders]
 
 
 # Threads of stage_coefficients a CUDA block (stage_block): one, so that its few threads (6 ×
@@ -1620,17 +1644,33 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
                       block_dim=stage_block(6 * steps * static.shape[0]) if device.is_cuda else None)
 
 
+_NO_ORDER = {}
+
+
+def _order(order, n, device):
+    """``order`` if it is a vertex order for n vertices, else an empty array (the vertices in turn)."""
+    if order is not None and order.shape[0] == n:
+        return order
+    key = str(device)
+    if key not in _NO_ORDER:
+        _NO_ORDER[key] = wp.zeros(0, dtype=wp.int32, device=device)
+    return _NO_ORDER[key]
+
+
 def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, x_in, x_out, *, device,
-                       statics=None, lanes=None, chunks=None):
+                       statics=None, lanes=None, chunks=None, order_in=None, order_out=None):
     """One RK4 step over compact plain-grab rows (kernels/grab.py's layout), compact dynamic grab
     and affine records whose coefficient rows ``launch_stage_coefficients`` wrote for this step, and
     ``statics``: None, or the compact rows of the static lane families (STATIC_FAMILIES, in order,
     in kernels/grab.py's mixed layout; any may be None or hold no record). ``lanes`` and ``chunks``
-    set the working step's block shape; the precise step takes its device's."""
+    set the working step's block shape; the precise step takes its device's. ``order_in`` and
+    ``order_out``: None, or a permutation of the vertices (int32, N): the kernels' i-th vertex is
+    x_in[order_in[i]] and its result goes to x_out[order_out[i]] (None: the i-th; sim/vertex_order.py)."""
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     arrays, families = _statics(statics, clock.dtype, device)
-    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families)
+    orders = {"order": order_in, "order_out": order_out}
+    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families, **orders)
     launches = [(step, threads, layout)]
     if clock.dtype == wp.float32:
         # and the step with the float64 path, in its own block shape: the one without it runs unless
@@ -1640,7 +1680,7 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
         # the one to run (it checks the flags too).
         p_lanes, p_chunks = _shape(device, None, None, precise=True)
         (precise, _), p_threads, p_layout = _layout(x_in.shape[0], p_lanes, p_chunks, clock.dtype, device, families,
-                                                    precise=True)
+                                                    precise=True, **orders)
         launches.append((precise, p_threads, p_layout))
         if not device.is_cuda:
             flagged = any(bool((c.numpy()[:, :r.shape[0], C_PRECISE] != 0.0).any())
@@ -1652,7 +1692,7 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
 
 
 def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, device, statics=None, lanes=None,
-                                  chunks=None):
+                                  chunks=None, order=None):
     """out[i] = Σ of the compact records (as for launch_rk4_dynamic) at points[i], tau seconds after
     the segment start."""
     device = wp.get_device(device)
@@ -1662,6 +1702,7 @@ def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, 
     clock = wp.array([tau, tau, tau, 0.0], dtype=scalar, device=device)
     coeffs = [wp.zeros((3, max(a.shape[0], 1), ROW), dtype=wp.float64, device=device) for a in (dgrabs, daffines)]
     launch_stage_coefficients(dgrabs, coeffs[0], daffines, coeffs[1], clock, 0, device=device)
-    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device, families)
+    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device, families, order=order,
+                                             step=False)
     wp.launch(evaluate, dim=threads, inputs=[grabs, dgrabs, coeffs[0], daffines, coeffs[1], *arrays, scalar(tau),
                                              *layout, points], outputs=[out], device=device)

@@ -11,4 +11,4 @@ source "$(dirname "$0")/gpu_env.sh"
 python3 -m pytest -q -p no:cacheprovider -k "cuda" "$@" tests/test_reference_values.py tests/test_static_fields.py \
     tests/test_sharp.py tests/test_vector_fields.py tests/test_dynamic.py tests/test_calibration.py \
     tests/test_integrators.py tests/test_compound_precision.py tests/test_posing_device.py tests/test_dynamic_records.py \
-    tests/test_mixed_lanes.py tests/test_static_lanes.py tests/test_dynamic_lanes.py
+    tests/test_mixed_lanes.py tests/test_static_lanes.py tests/test_dynamic_lanes.py tests/test_vertex_order.py

@@ -12,6 +12,7 @@ from warp_kelvin.kernels.dynamic_lanes import prepare as prepare_dynamic
 from warp_kelvin.kernels.grab import prepare_mixed
 
 from ..errors import ConvergenceError
+from .vertex_order import morton_order
 
 if TYPE_CHECKING:
     from .clock import DeviceClock
@@ -77,6 +78,8 @@ class Stepper:
         self.max_iterations_used = 0
         self.tolerance = precision.scalar(IMPLICIT_RELATIVE_TOLERANCE[precision.name] * max(1.0, float(scene_size)))
         self.iterations: wp.array | None = None
+        self.vertex_order: wp.array | None = None  # CUDA's dynamic lanes: made at their first launch
+        self._ordered: tuple[wp.array, wp.array] | None = None  # a state pair in that order (a span's steps)
         if integrator is Integrator.IMPLICIT_EULER:
             self.iterations = wp.zeros(runner.vertex_count, dtype=wp.int32, device=self.device)
 
@@ -152,6 +155,12 @@ class Stepper:
         chunk = min(steps, span_steps(max(d.dgrabs.shape[0], d.daffines.shape[0])))
 
         def launch(a: wp.array, b: wp.array, slot: int) -> None:
+            self._order_from(a)
+            order, ordered = self.vertex_order, self._ordered
+            # In a vertex order, the steps between the first and the last run in it: the first
+            # takes the state in that order into one of the ordered pair, the last puts its result
+            # back, each vertex where the states alternating from ``a`` would have it.
+            paired = order is not None and ordered is not None and steps > 1
             for first in range(0, steps, chunk):
                 count = min(chunk, steps - first)
                 gc, ac = d.span_coeffs(chunk if count > 1 else 1)  # a shorter last chunk: the first rows
@@ -159,13 +168,34 @@ class Stepper:
                                           device=device, steps=count)
                 for s in range(count):
                     g, f = (gc, ac) if chunk == 1 else (gc[3 * s:3 * s + 3], ac[3 * s:3 * s + 3])
-                    step(a, b, g, f, slot + (first + s) * stride)
-                    a, b = b, a
+                    k = first + s
+                    if paired:
+                        assert ordered is not None
+                        src, order_in = (a, order) if k == 0 else (ordered[(k - 1) % 2], None)
+                        dst, order_out = ((b, a)[k % 2], order) if k == steps - 1 else (ordered[k % 2], None)
+                        step(src, dst, g, f, slot + k * stride, order_in, order_out)
+                    else:
+                        step((a, b)[k % 2], (b, a)[k % 2], g, f, slot + k * stride, order, order)
 
-        def step(a: wp.array, b: wp.array, gc: wp.array, ac: wp.array, slot: int) -> None:
+        def step(a: wp.array, b: wp.array, gc: wp.array, ac: wp.array, slot: int, order_in: wp.array | None,
+                 order_out: wp.array | None) -> None:
             run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, gc, d.daffines, ac, self.clock.array, slot, a[sl],
-                                              b[sl], device=device, statics=statics))
+                                              b[sl], device=device, statics=statics, order_in=order_in,
+                                              order_out=order_out))
         return launch
+
+    def _order_from(self, state: wp.array) -> None:
+        """On CUDA, the first time the dynamic lanes run (not while a graph is captured): the
+        vertices' Morton order of ``state``, in which those kernels take the vertices from then on,
+        and a state pair in that order for the steps inside a span (vertex_order.py: fewer warps
+        evaluate both a wave's series and its direct forms; a result differs only in its last
+        bits). Not on the CPU, whose 16-lane blocks gained little from it and lost to the gathers
+        (200k × 16, in turns, twice: dynamic affine 0.18 → 0.19 of the plain grab, grab 0.26 → 0.24)."""
+        device = self.device
+        if self.vertex_order is None and device.is_cuda and not device.is_capturing and state.shape[0] > 1:
+            self.vertex_order = wp.array(morton_order(state.numpy()), dtype=wp.int32, device=device)
+        if self.vertex_order is not None and self._ordered is None and not device.is_capturing:
+            self._ordered = (wp.empty_like(state), wp.empty_like(state))
 
     def check(self, t: float, h: float) -> None:
         """After an implicit Euler step: raise ConvergenceError if a vertex hit the iteration cap."""
