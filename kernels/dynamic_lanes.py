@@ -1482,7 +1482,8 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
         return {wp.float32: kernel}, None
     # a kernel for each precision, so that only float32's is capped at WORKING_REGISTERS (float64's
     # takes up to 242, which the cap would spill)
-    steps = {wp.float32: wp.kernel(step, module=module, name=name, cuda_max_registers=WORKING_REGISTERS),
+    steps = {wp.float32: wp.kernel(step, module=module, name=name,
+                                   cuda_max_registers=WORKING_REGISTERS.get((lanes, chunks))),
              wp.float64: wp.kernel(step, module=module, name=f"{name}_float64")}
     field_lanes = field_of(precise=True)
 
@@ -1533,10 +1534,11 @@ def _lane_kernel(lanes, chunks=1, families=(), *, precise=False):
 for _scalar in (wp.float32, wp.float64):
     wp.overload(stage_coefficients, {"clock": wp.array(dtype=_scalar)})
 
-# The working step's register cap on CUDA: at 128 a thread two 256-thread blocks fit on a
-# multiprocessor; past it, one (registers go 8 at a time). The step with static families took 130
-# once it read the vertices through an order (sim/vertex_order.py).
-WORKING_REGISTERS = 128
+# The float32 working step's register cap on CUDA, by block shape: at 128 a thread two 256-thread
+# blocks fit on a multiprocessor; past it, one (registers go 8 at a time). CUDA's 2 × 1 step with
+# static families took 130 once it read the vertices through an order (sim/vertex_order.py); other
+# shapes (tools/cuda_shape_sweep.py) are not capped.
+WORKING_REGISTERS = {(2, 1): 128}
 CPU_LANES, CPU_CHUNKS = 16, 1
 CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS = CPU_LANES, CPU_CHUNKS
 # CUDA: blocks of 2 vertices, one a thread (the float32 step without the float64 path takes 128
