@@ -1646,7 +1646,7 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
                       block_dim=stage_block(6 * steps * static.shape[0]) if device.is_cuda else None)
 
 
-_NO_ORDER = {}
+_NO_ORDER: dict = {}  # an empty vertex order by device
 
 
 def _order(order, n, device):

@@ -128,7 +128,10 @@ class Stepper:
         segment's coefficient rows are written for up to ``span_steps`` steps by one launch before
         those steps: on CUDA that launch's time is one thread's chain of float64 operations, about
         the same for one step's threads as for a span's, so a step no longer waits for its own.
-        The rows and the results are the same as step by step."""
+        The rows and the results are the same as step by step. (On CUDA, where the dynamic lanes
+        take the vertices in an order, the steps between the first and the last of a dynamic span
+        run in a state pair of the stepper's own: the buffer the last step does not write is left
+        as it was, not given the span's second-to-last state.)"""
         if self._dynamic(segment):
             return self._dynamic_steps(segment, steps)
         stride = self.clock.stride
@@ -155,7 +158,7 @@ class Stepper:
         chunk = min(steps, span_steps(max(d.dgrabs.shape[0], d.daffines.shape[0])))
 
         def launch(a: wp.array, b: wp.array, slot: int) -> None:
-            self._order_from(a)
+            self._order_from(a, pair=steps > 1)
             order, ordered = self.vertex_order, self._ordered
             # In a vertex order, the steps between the first and the last run in it: the first
             # takes the state in that order into one of the ordered pair, the last puts its result
@@ -184,17 +187,18 @@ class Stepper:
                                               order_out=order_out))
         return launch
 
-    def _order_from(self, state: wp.array) -> None:
+    def _order_from(self, state: wp.array, *, pair: bool) -> None:
         """On CUDA, the first time the dynamic lanes run (not while a graph is captured): the
         vertices' Morton order of ``state``, in which those kernels take the vertices from then on,
-        and a state pair in that order for the steps inside a span (vertex_order.py: fewer warps
+        and with ``pair`` (a span of steps) a state pair in that order for the steps inside a span,
+        if not yet made (vertex_order.py: fewer warps
         evaluate both a wave's series and its direct forms; a result differs only in its last
         bits). Not on the CPU, whose 16-lane blocks gained little from it and lost to the gathers
         (200k × 16, in turns, twice: dynamic affine 0.18 → 0.19 of the plain grab, grab 0.26 → 0.24)."""
         device = self.device
         if self.vertex_order is None and device.is_cuda and not device.is_capturing and state.shape[0] > 1:
             self.vertex_order = wp.array(morton_order(state.numpy()), dtype=wp.int32, device=device)
-        if self.vertex_order is not None and self._ordered is None and not device.is_capturing:
+        if pair and self.vertex_order is not None and self._ordered is None and not device.is_capturing:
             self._ordered = (wp.empty_like(state), wp.empty_like(state))
 
     def check(self, t: float, h: float) -> None:
