@@ -1590,7 +1590,7 @@ def prepare(statics, scalar, device, *, lanes=None, chunks=None):
         wp.load_module(steps[scalar].module, device=device)
 
 
-def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False, order=None, order_out=None, step=True):
+def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False, orders=(None, None)):
     steps, evaluate = kernels_of(lanes, chunks, families, precise=precise)
     kernels = (steps.get(scalar), evaluate)  # the step of this precision (None: no such step)
     blocks = (n + lanes - 1) // lanes
@@ -1598,8 +1598,8 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False, ord
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
     zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)()
     block_step, lane_step = (1, blocks) if device.is_cuda else (lanes, 1)
-    orders = [_order(order, n, device)] + ([_order(order_out, n, device)] if step else [])
-    return kernels, threads, [zero, zero64, block_step, lane_step, threads, *orders]
+    # the vertex orders the kernel takes (the step's in and out, the evaluation's one), empty for none
+    return kernels, threads, [zero, zero64, block_step, lane_step, threads, *(_order(o, n, device) for o in orders)]
 
 
 # Threads of stage_coefficients a CUDA block (stage_block): one, so that its few threads (6 ×
@@ -1671,8 +1671,8 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     device = wp.get_device(device)
     lanes, chunks = _shape(device, lanes, chunks)
     arrays, families = _statics(statics, clock.dtype, device)
-    orders = {"order": order_in, "order_out": order_out}
-    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families, **orders)
+    orders = (order_in, order_out)
+    (step, _), threads, layout = _layout(x_in.shape[0], lanes, chunks, clock.dtype, device, families, orders=orders)
     launches = [(step, threads, layout)]
     if clock.dtype == wp.float32:
         # and the step with the float64 path, in its own block shape: the one without it runs unless
@@ -1682,7 +1682,7 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
         # the one to run (it checks the flags too).
         p_lanes, p_chunks = _shape(device, None, None, precise=True)
         (precise, _), p_threads, p_layout = _layout(x_in.shape[0], p_lanes, p_chunks, clock.dtype, device, families,
-                                                    precise=True, **orders)
+                                                    precise=True, orders=orders)
         launches.append((precise, p_threads, p_layout))
         if not device.is_cuda:
             flagged = any(bool((c.numpy()[:, :r.shape[0], C_PRECISE] != 0.0).any())
@@ -1704,7 +1704,7 @@ def launch_evaluate_dynamic_lanes(grabs, dgrabs, daffines, tau, points, out, *, 
     clock = wp.array([tau, tau, tau, 0.0], dtype=scalar, device=device)
     coeffs = [wp.zeros((3, max(a.shape[0], 1), ROW), dtype=wp.float64, device=device) for a in (dgrabs, daffines)]
     launch_stage_coefficients(dgrabs, coeffs[0], daffines, coeffs[1], clock, 0, device=device)
-    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device, families, order=order,
-                                             step=False)
+    (_, evaluate), threads, layout = _layout(points.shape[0], lanes, chunks, scalar, device, families,
+                                             orders=(order,))
     wp.launch(evaluate, dim=threads, inputs=[grabs, dgrabs, coeffs[0], daffines, coeffs[1], *arrays, scalar(tau),
                                              *layout, points], outputs=[out], device=device)

@@ -160,10 +160,12 @@ class Stepper:
         def launch(a: wp.array, b: wp.array, slot: int) -> None:
             self._order_from(a, pair=steps > 1)
             order, ordered = self.vertex_order, self._ordered
-            # In a vertex order, the steps between the first and the last run in it: the first
-            # takes the state in that order into one of the ordered pair, the last puts its result
-            # back, each vertex where the states alternating from ``a`` would have it.
-            paired = order is not None and ordered is not None and steps > 1
+            # Step k reads ins[k % 2] (the first reads a) and writes outs[k % 2] (the last writes
+            # the buffer the states alternating from a give it), each with its vertex order. In an
+            # order, the steps between the first and the last run in the ordered pair, unindexed.
+            ins, outs = [(a, order), (b, order)], [(b, order), (a, order)]
+            if order is not None and ordered is not None and steps > 1:
+                ins, outs = [(ordered[1], None), (ordered[0], None)], [(ordered[0], None), (ordered[1], None)]
             for first in range(0, steps, chunk):
                 count = min(chunk, steps - first)
                 gc, ac = d.span_coeffs(chunk if count > 1 else 1)  # a shorter last chunk: the first rows
@@ -172,16 +174,13 @@ class Stepper:
                 for s in range(count):
                     g, f = (gc, ac) if chunk == 1 else (gc[3 * s:3 * s + 3], ac[3 * s:3 * s + 3])
                     k = first + s
-                    if paired:
-                        assert ordered is not None
-                        src, order_in = (a, order) if k == 0 else (ordered[(k - 1) % 2], None)
-                        dst, order_out = ((b, a)[k % 2], order) if k == steps - 1 else (ordered[k % 2], None)
-                        step(src, dst, g, f, slot + k * stride, order_in, order_out)
-                    else:
-                        step((a, b)[k % 2], (b, a)[k % 2], g, f, slot + k * stride, order, order)
+                    src = (a, order) if k == 0 else ins[k % 2]
+                    dst = ((b, a)[k % 2], order) if k == steps - 1 else outs[k % 2]
+                    step(src, dst, g, f, slot + k * stride)
 
-        def step(a: wp.array, b: wp.array, gc: wp.array, ac: wp.array, slot: int, order_in: wp.array | None,
-                 order_out: wp.array | None) -> None:
+        def step(src: tuple[wp.array, wp.array | None], dst: tuple[wp.array, wp.array | None], gc: wp.array,
+                 ac: wp.array, slot: int) -> None:
+            (a, order_in), (b, order_out) = src, dst
             run(lambda sl: launch_rk4_dynamic(d.grabs, d.dgrabs, gc, d.daffines, ac, self.clock.array, slot, a[sl],
                                               b[sl], device=device, statics=statics, order_in=order_in,
                                               order_out=order_out))
@@ -191,10 +190,10 @@ class Stepper:
         """On CUDA, the first time the dynamic lanes run (not while a graph is captured): the
         vertices' Morton order of ``state``, in which those kernels take the vertices from then on,
         and with ``pair`` (a span of steps) a state pair in that order for the steps inside a span,
-        if not yet made (vertex_order.py: fewer warps
-        evaluate both a wave's series and its direct forms; a result differs only in its last
-        bits). Not on the CPU, whose 16-lane blocks gained little from it and lost to the gathers
-        (200k × 16, in turns, twice: dynamic affine 0.18 → 0.19 of the plain grab, grab 0.26 → 0.24)."""
+        if not yet made (vertex_order.py: fewer warps evaluate both a wave's series and its direct
+        forms; a result differs only in its last bits). Not on the CPU, whose 16-lane blocks gained
+        little from it and lost to the gathers (200k × 16, in turns, twice: dynamic affine 0.18 →
+        0.19 of the plain grab, grab 0.26 → 0.24)."""
         device = self.device
         if self.vertex_order is None and device.is_cuda and not device.is_capturing and state.shape[0] > 1:
             self.vertex_order = wp.array(morton_order(state.numpy()), dtype=wp.int32, device=device)
