@@ -25,6 +25,12 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    record (each wave's k₂ times it). A float32 block of 16 lanes runs ``record_16``: the same
    operations in native code on explicit vectors (one AVX-512 register, else two of 8 lanes;
    a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
+   CUDA's float32 blocks of 2 lanes run the same native code a lane at a time (``record_2``; on
+   the CPU too, in that block shape): the record's float32 header read once, at fixed offsets from
+   one pointer (the Warp lane code computed each value's address from the row's strides), and a
+   lane outside both waves' series takes the all-direct path. Measured on an H100 at 1M × 16,
+   alternating, twice: dynamic grab 101.6 → 124.2 G evaluations/s, affine 76.6 → 88.5
+   (benchmarks/gpu_h100_dynamic_record_2.json); the float32 step still takes 128 registers.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
 shrinks), which takes up to LANE_TERMS terms; a grab record, which needs no V'', only SWITCH_F32_GRAB·S
@@ -400,13 +406,28 @@ def series_2(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32,
 # A vector of 8 lanes takes the series only where one of its lanes needs it, and the direct forms
 # only where one is outside; a vector with every lane outside both waves' series takes the field
 # from the direct forms at once (the all-direct path: no clamp, no selects, the waves' factors
-# combined). CUDA (a 16-lane kernel made on request) runs the same code a lane at a time.
+# combined). CUDA (a 16-lane kernel made on request, or record_2's 2 lanes) runs the same code a lane at
+# a time; so does the CPU at fewer than 8 lanes.
 _RECORD_16 = """
-#if defined(__CUDA_ARCH__)
+#if defined(__CUDA_ARCH__) || LANES_ < 8
     typedef float V;
     typedef int M;
     const int W = 1;
+#if defined(__CUDA_ARCH__)
     auto rs = [](V x) -> V { return rsqrtf(x); };
+#else
+    auto rs = [](V x) -> V {
+        // rsqrt_lane's: the bit-level first guess and three Newton steps
+        union { float f; unsigned int i; } v;
+        v.f = x;
+        v.i = 0x5f375a86u - (v.i >> 1);
+        float y = v.f;
+        const float h = 0.5f * x;
+        y = y * (1.5f - h * y * y);
+        y = y * (1.5f - h * y * y);
+        return y * (1.5f - h * y * y);
+    };
+#endif
     auto bits = [](M m) -> int { return m ? 1 : 0; };
     auto sel = [](M m, V a, V b) -> V { return m ? a : b; };
     auto load = [](const float* a) -> V { return *a; };
@@ -454,7 +475,7 @@ _RECORD_16 = """
 #endif
     };
 #endif
-#if !defined(__CUDA_ARCH__)
+#if !defined(__CUDA_ARCH__) && LANES_ >= 8
     auto sel = [](M m, V a, V b) -> V { return (V)((m & (M)a) | (~m & (M)b)); };
     auto load = [](const float* a) -> V { V v; __builtin_memcpy(&v, a, sizeof(v)); return v; };
     auto store = [](float* a, V v) { __builtin_memcpy(a, &v, sizeof(v)); };
@@ -467,8 +488,10 @@ _RECORD_16 = """
 #define S_(i) (*(const double*)(row + (size_t)(i) * row_step))
 #define C_(i) (*(const double*)(crow + (size_t)(i) * c_step))
     // the record's float32 header (converted here where the rows are not contiguous)
-    float header[H_COUNT_];
     const float* H = (const float*)(crow + (size_t)H_F32_ * c_step);
+#if !defined(__CUDA_ARCH__)
+    // (CUDA's rows are contiguous: launch_rk4_dynamic and launch_evaluate_dynamic_lanes check)
+    float header[H_COUNT_];
     if (c_step != sizeof(double)) {
         for (int i = 0; i < 3; ++i)
             header[i] = (float)S_(S_CENTER_ + i);
@@ -491,13 +514,25 @@ _RECORD_16 = """
         }
         H = header;
     }
+#elif LANES_ < 8
+    // the header read once for the lanes, which take it a lane at a time (H_COUNT_ is odd: the
+    // last slot's second float is unused)
+    float header[H_COUNT_ + 1];
+#pragma unroll
+    for (int i = 0; i < (H_COUNT_ + 1) / 2; ++i) {
+        const float2 v = ((const float2*)H)[i];
+        header[2 * i] = v.x;
+        header[2 * i + 1] = v.y;
+    }
+    H = header;
+#endif
     const float cx = H[0], cy = H[1], cz = H[2];
     const int response = (int)S_(S_RESPONSE_);
     const bool pressure = S_(S_PRESSURE_) != 0.0;
     const float floor_ = H[4];
     const float e2 = H[3];
     const float e4 = e2 * e2;
-    wp::mat_t<3, 16, float> u;
+    wp::mat_t<3, LANES_, float> u;
 
     // The direct forms' (D, D', D'') of one wave (header Hw) at r = |r| (clamped), V = k D / r³ etc.
     auto forms = [&](const float* Hw, V s, V r, V& D0, V& D1, V& D2) {
@@ -627,7 +662,10 @@ _RECORD_16 = """
         store(&u.data[2][h], uz);
     };
 
-    for (int h = 0; h < 16; h += W) {
+#if LANES_ < 8
+#pragma unroll
+#endif
+    for (int h = 0; h < LANES_; h += W) {
         const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
         const V s = rx * rx + ry * ry + rz * rz;
         if (bits(s < H[H_BETA_]) == 0 && !(pressure && bits(s < H[H_ALPHA_]) != 0)) {
@@ -700,10 +738,18 @@ _RECORD_16 = """
 """
 
 
-@wp.func_native(_native(_RECORD_16))
+@wp.func_native(_native(_RECORD_16.replace("LANES_", "16")))
 def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
               j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
+# The same at CUDA's blocks of 2 lanes (a lane at a time, on the CPU too): the header's float32
+# copy read at fixed offsets from one pointer, and the all-direct path's combined factors.
+@wp.func_native(_native(_RECORD_16.replace("LANES_", "2")))
+def record_2(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+             j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 2), dtype=wp.float32)
+             ) -> wp.types.matrix(shape=(3, 2), dtype=wp.float32): ...
 
 
 # One float32 value at float index k from slot ``slot`` of a coefficient row (two to a float64 slot).
@@ -1283,6 +1329,17 @@ def _lane_parts(lanes, module, families=()):
                          stage: wp.int32, j: wp.int32, second: wp.int32,
                          p: wp.types.matrix(shape=(3, 16), dtype=wp.float64)):
             return record_lanes(rows, coeffs, stage, j, second, p)
+    elif lanes == 2:
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                         j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 2), dtype=wp.float32)):
+            return record_2(rows, coeffs, stage, j, second, p)
+
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
+                         stage: wp.int32, j: wp.int32, second: wp.int32,
+                         p: wp.types.matrix(shape=(3, 2), dtype=wp.float64)):
+            return record_lanes(rows, coeffs, stage, j, second, p)
     else:
         record_block = record_lanes
 
@@ -1646,6 +1703,13 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
                       block_dim=stage_block(6 * steps * static.shape[0]) if device.is_cuda else None)
 
 
+def _check_rows(device, *coeffs):
+    """CUDA's float32 blocks read a coefficient row's float32 header at fixed offsets: each row
+    must be contiguous (as the arrays this module's callers make are)."""
+    if device.is_cuda and any(c.strides[-1] != 8 for c in coeffs):
+        raise ValueError(f"dynamic coefficient rows must be contiguous on CUDA (strides {[c.strides for c in coeffs]})")
+
+
 _NO_ORDER: dict = {}  # an empty vertex order by device
 
 
@@ -1669,6 +1733,7 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     ``order_out``: None, or a permutation of the vertices (int32, N): the kernels' i-th vertex is
     x_in[order_in[i]] and its result goes to x_out[order_out[i]] (None: the i-th; sim/vertex_order.py)."""
     device = wp.get_device(device)
+    _check_rows(device, dgrab_coeffs, daffine_coeffs)
     lanes, chunks = _shape(device, lanes, chunks)
     arrays, families = _statics(statics, clock.dtype, device)
     orders = (order_in, order_out)
