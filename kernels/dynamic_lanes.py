@@ -25,12 +25,18 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    record (each wave's k₂ times it). A float32 block of 16 lanes runs ``record_16``: the same
    operations in native code on explicit vectors (one AVX-512 register, else two of 8 lanes;
    a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
-   CUDA's float32 blocks of 2 lanes run the same native code a lane at a time (``record_2``; on
-   the CPU too, in that block shape): the record's float32 header read once, at fixed offsets from
-   one pointer (the Warp lane code computed each value's address from the row's strides), and a
-   lane outside both waves' series takes the all-direct path. Measured on an H100 at 1M × 16,
-   alternating, twice: dynamic grab 101.6 → 124.2 G evaluations/s, affine 76.6 → 88.5
-   (benchmarks/gpu_h100_dynamic_record_2.json); the float32 step still takes 128 registers.
+   CUDA's float32 blocks of 2 lanes run the same native code (``records_2``; on the CPU too, in
+   that block shape), both lanes at once in a register struct with the vector operations, the
+   loop over the records included: the record's float32 header read once, 16 bytes a load, at
+   fixed offsets from one pointer (the Warp lane code computed each value's address from the
+   row's strides), a block outside both waves' series on the all-direct path, and each lane's sum
+   taken in the field's last multiply-adds. A CUDA thread's two lanes are neighbouring vertices
+   (CUDA_ADJACENT), which in the vertex order take the same path far more often. Measured at 1M ×
+   16 float32, alternating, twice each: on an H100 the native record a lane at a time took the
+   dynamic grab 101.6 → 124.2 G evaluations/s and the affine 76.6 → 88.5
+   (benchmarks/gpu_h100_dynamic_record_2.json); on an H200 both lanes at once with the native
+   loop and neighbouring lanes 135.8 / 97.7 against 121.3 / 85.7 for that code
+   (benchmarks/gpu_h200_dynamic_record_loop.json). The float32 step takes 128 registers, unspilled.
 
 In float32 the series reaches SWITCH_F32·S (the direct forms lose (S/r)⁷ ulps in V'' as r
 shrinks), which takes up to LANE_TERMS terms; a grab record, which needs no V'', only SWITCH_F32_GRAB·S
@@ -298,7 +304,8 @@ _SERIES_16 = """
 def _native(snippet):
     """A native snippet with its NAME_ placeholders replaced by this module's constants."""
     names = {"S_CENTER_": S_CENTER, "S_EPS_": S_EPS, "S_RESPONSE_": S_RESPONSE, "S_PRESSURE_": S_PRESSURE,
-             "S_LOAD_": S_LOAD, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA, "W_SWITCH_": W_SWITCH,
+             "S_LOAD_": S_LOAD, "C_LIVE_": C_LIVE, "S_TRACE_": S_TRACE, "C_BETA_": C_BETA, "C_ALPHA_": C_ALPHA,
+             "W_SWITCH_": W_SWITCH,
              "W_INV_S2_": W_INV_S2, "W_C_": W_C, "W_K2_": W_K2, "W_K_": W_K, "W_V0_": W_V0, "W_V1_": W_V1,
              "W_V2_": W_V2, "W_F32_": W_F32, "H_F32_": H_F32, "H_COUNT_": H_COUNT, "H_BETA_": H_BETA,
              "H_ALPHA_": H_ALPHA, "H_TERMS_": H_TERMS, "LANE_TERMS_": TERMS,
@@ -408,30 +415,64 @@ def series_2(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32,
 # from the direct forms at once (the all-direct path: no clamp, no selects, the waves' factors
 # combined). CUDA (a 16-lane kernel made on request, or record_2's 2 lanes) runs the same code a lane at
 # a time; so does the CPU at fewer than 8 lanes.
-_RECORD_16 = """
-#if defined(__CUDA_ARCH__) || LANES_ < 8
+# The prologue of the record code: its vector types and operations (then _RECORD_BODY, then the
+# field: u).
+_RECORD_PROLOGUE = """
+#if defined(__CUDA_ARCH__) && LANES_ >= 8
     typedef float V;
     typedef int M;
     const int W = 1;
-#if defined(__CUDA_ARCH__)
     auto rs = [](V x) -> V { return rsqrtf(x); };
-#else
-    auto rs = [](V x) -> V {
-        // rsqrt_lane's: the bit-level first guess and three Newton steps
-        union { float f; unsigned int i; } v;
-        v.f = x;
-        v.i = 0x5f375a86u - (v.i >> 1);
-        float y = v.f;
-        const float h = 0.5f * x;
-        y = y * (1.5f - h * y * y);
-        y = y * (1.5f - h * y * y);
-        return y * (1.5f - h * y * y);
-    };
-#endif
     auto bits = [](M m) -> int { return m ? 1 : 0; };
     auto sel = [](M m, V a, V b) -> V { return m ? a : b; };
     auto load = [](const float* a) -> V { return *a; };
     auto store = [](float* a, V v) { *a = v; };
+#elif defined(__CUDA_ARCH__)
+    // the block's lanes at once, in registers (CUDA C++ has no vector types with operators: a
+    // scalar is always the right operand)
+    struct M { int m[LANES_]; };
+    struct V {
+        float v[LANES_];
+#define OP_(op) \
+        CUDA_CALLABLE V operator op(const V& o) const { \
+            V r; for (int i = 0; i < LANES_; ++i) r.v[i] = v[i] op o.v[i]; return r; } \
+        CUDA_CALLABLE V operator op(float o) const { \
+            V r; for (int i = 0; i < LANES_; ++i) r.v[i] = v[i] op o; return r; }
+        OP_(+) OP_(-) OP_(*)
+#undef OP_
+        CUDA_CALLABLE V operator-() const { V r; for (int i = 0; i < LANES_; ++i) r.v[i] = -v[i]; return r; }
+        CUDA_CALLABLE M operator<(float o) const { M r; for (int i = 0; i < LANES_; ++i) r.m[i] = v[i] < o; return r; }
+        CUDA_CALLABLE M operator>(float o) const { M r; for (int i = 0; i < LANES_; ++i) r.m[i] = v[i] > o; return r; }
+    };
+    const int W = LANES_;
+    auto rs = [](V x) -> V { V r; for (int i = 0; i < LANES_; ++i) r.v[i] = rsqrtf(x.v[i]); return r; };
+    auto bits = [](M m) -> int { int b = 0; for (int i = 0; i < LANES_; ++i) b |= (m.m[i] != 0) << i; return b; };
+    auto sel = [](M m, V a, V b) -> V {
+        V r; for (int i = 0; i < LANES_; ++i) r.v[i] = m.m[i] ? a.v[i] : b.v[i]; return r; };
+    auto load = [](const float* a) -> V { V r; for (int i = 0; i < LANES_; ++i) r.v[i] = a[i]; return r; };
+    auto store = [](float* a, V v) { for (int i = 0; i < LANES_; ++i) a[i] = v.v[i]; };
+#elif LANES_ < 8
+    // the block's lanes at once, as CUDA takes them, with rsqrt_lane's first guess and Newton steps
+    typedef float V __attribute__((vector_size(4 * LANES_)));
+    typedef int M __attribute__((vector_size(4 * LANES_)));
+    const int W = LANES_;
+    auto rs = [](V x) -> V {
+        M i;
+        __builtin_memcpy(&i, &x, sizeof(i));
+        i = 0x5f375a86 - (i >> 1);
+        V y;
+        __builtin_memcpy(&y, &i, sizeof(y));
+        const V h = 0.5f * x;
+        y = y * (1.5f - h * y * y);
+        y = y * (1.5f - h * y * y);
+        return y * (1.5f - h * y * y);
+    };
+    auto bits = [](M m) -> int {
+        int b = 0;
+        for (int i = 0; i < LANES_; ++i)
+            b |= (m[i] != 0) << i;
+        return b;
+    };
 #elif defined(__AVX512DQ__)
     typedef float V __attribute__((vector_size(64)));
     typedef int M __attribute__((vector_size(64)));
@@ -475,11 +516,15 @@ _RECORD_16 = """
 #endif
     };
 #endif
-#if !defined(__CUDA_ARCH__) && LANES_ >= 8
+#if !defined(__CUDA_ARCH__)
     auto sel = [](M m, V a, V b) -> V { return (V)((m & (M)a) | (~m & (M)b)); };
     auto load = [](const float* a) -> V { V v; __builtin_memcpy(&v, a, sizeof(v)); return v; };
     auto store = [](float* a, V v) { __builtin_memcpy(a, &v, sizeof(v)); };
 #endif
+"""
+
+# The field of record j at the block, added to u (the rows' S_ and C_ macros left defined).
+_RECORD_BODY = """
     const int full = (1 << W) - 1;
     const char* row = (const char*)rows.data + j * rows.strides[0];
     const int row_step = rows.strides[1];
@@ -515,14 +560,26 @@ _RECORD_16 = """
         H = header;
     }
 #elif LANES_ < 8
-    // the header read once for the lanes, which take it a lane at a time (H_COUNT_ is odd: the
-    // last slot's second float is unused)
-    float header[H_COUNT_ + 1];
+    // the header read into registers once a record (H_COUNT_ is odd: the last slot's second float
+    // is unused)
+    float header[(H_COUNT_ + 3) / 4 * 4];
+    if (((size_t)H & 15) == 0) {
+        // 16 bytes a load (the rows of the arrays this module makes are)
 #pragma unroll
-    for (int i = 0; i < (H_COUNT_ + 1) / 2; ++i) {
-        const float2 v = ((const float2*)H)[i];
-        header[2 * i] = v.x;
-        header[2 * i + 1] = v.y;
+        for (int i = 0; i < (H_COUNT_ + 3) / 4; ++i) {
+            const float4 v = ((const float4*)H)[i];
+            header[4 * i] = v.x;
+            header[4 * i + 1] = v.y;
+            header[4 * i + 2] = v.z;
+            header[4 * i + 3] = v.w;
+        }
+    } else {
+#pragma unroll
+        for (int i = 0; i < (H_COUNT_ + 1) / 2; ++i) {
+            const float2 v = ((const float2*)H)[i];
+            header[2 * i] = v.x;
+            header[2 * i + 1] = v.y;
+        }
     }
     H = header;
 #endif
@@ -532,7 +589,6 @@ _RECORD_16 = """
     const float floor_ = H[4];
     const float e2 = H[3];
     const float e4 = e2 * e2;
-    wp::mat_t<3, LANES_, float> u;
 
     // The direct forms' (D, D', D'') of one wave (header Hw) at r = |r| (clamped), V = k D / r³ etc.
     auto forms = [&](const float* Hw, V s, V r, V& D0, V& D1, V& D2) {
@@ -547,32 +603,32 @@ _RECORD_16 = """
         D2 = s * 0.0f;
         if (response == RESPONSE_PULSE_) {
             // W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
-            const V Wp = (2.0f * Rp2 + e2 - 3.0f * (r * Rp)) * ip + (r * (Rp * Rp2)) * ip3;
-            const V Wm = (2.0f * Rm2 + e2 - 3.0f * (r * Rm)) * im + (r * (Rm * Rm2)) * im3;
+            const V Wp = (Rp2 * 2.0f + e2 - (r * Rp) * 3.0f) * ip + (r * (Rp * Rp2)) * ip3;
+            const V Wm = (Rm2 * 2.0f + e2 - (r * Rm) * 3.0f) * im + (r * (Rm * Rm2)) * im3;
             D0 = Wp - Wm;
             const float q3 = -3.0f * e4;
-            D1 = q3 * (r * (ip5 - im5));
+            D1 = (r * (ip5 - im5)) * q3;
             if (second != 0)
-                D2 = q3 * ((ip5 - 5.0f * ((r * Rp) * (ip5 * ip2))) - (im5 - 5.0f * ((r * Rm) * (im5 * im2))));
+                D2 = ((ip5 - ((r * Rp) * (ip5 * ip2)) * 5.0f) - (im5 - ((r * Rm) * (im5 * im2)) * 5.0f)) * q3;
         } else if (response == RESPONSE_PULSE_RATE_) {
             const V ip7 = ip5 * ip2, im7 = im5 * im2;
             const float q = 3.0f * e4 * c;
-            D0 = (Rp * Rp2) * (2.0f * Rp2 + 5.0f * e2) + q;
-            D0 = D0 * ip5 + ((Rm * Rm2) * (2.0f * Rm2 + 5.0f * e2) - q) * im5;
+            D0 = (Rp * Rp2) * (Rp2 * 2.0f + 5.0f * e2) + q;
+            D0 = D0 * ip5 + ((Rm * Rm2) * (Rm2 * 2.0f + 5.0f * e2) - q) * im5;
             const V g = Rp * ip7 + Rm * im7;
             const float k15 = 15.0f * e4;
-            D1 = k15 * (r * g);
+            D1 = (r * g) * k15;
             if (second != 0)
-                D2 = k15 * (g + r * ((Ap - 7.0f * Rp2) * (ip7 * ip2) + (Am - 7.0f * Rm2) * (im7 * im2)));
+                D2 = (g + r * ((Ap - Rp2 * 7.0f) * (ip7 * ip2) + (Am - Rm2 * 7.0f) * (im7 * im2))) * k15;
         } else {
             // the push's wave part (its exact 2/r_e part is added per record, below)
             const V Xp = Rp * ip, Xm = Rm * im;
             const V X = Xp + Xm;
-            D0 = (c * e2) * (ip - im) - (Rp * Rm) * X;
-            const V G = 2.0f * X + e2 * (Xp * ip2 + Xm * im2);
+            D0 = (ip - im) * (c * e2) - (Rp * Rm) * X;
+            const V G = X * 2.0f + (Xp * ip2 + Xm * im2) * e2;
             D1 = -(r * G);
             if (second != 0)
-                D2 = -G - (3.0f * e4) * (r * (ip5 + im5));
+                D2 = -G - (r * (ip5 + im5)) * (3.0f * e4);
         }
     };
 
@@ -618,19 +674,19 @@ _RECORD_16 = """
             V D0, D1, D2;
             forms(Hw, s, r, D0, D1, D2);
             const V ir2 = ir * ir, ir3 = ir * ir2;
-            const V d0 = k * (D0 * ir3);
-            const V d1 = (0.5f * k) * ((D1 - 3.0f * (D0 * ir)) * (ir2 * ir2));
+            const V d0 = (D0 * ir3) * k;
+            const V d1 = ((D1 - (D0 * ir) * 3.0f) * (ir2 * ir2)) * (0.5f * k);
             v0 = sel(in, v0, d0);
             v1 = sel(in, v1, d1);
             if (second != 0) {
-                const V d2 = (0.25f * k) * ((D2 - 7.0f * (D1 * ir) + 15.0f * (D0 * ir2)) * (ir3 * ir2));
+                const V d2 = ((D2 - (D1 * ir) * 7.0f + (D0 * ir2) * 15.0f) * (ir3 * ir2)) * (0.25f * k);
                 v2 = sel(in, v2, d2);
             }
         }
 #undef A_
     };
 
-    // The field at lanes h … h + W − 1 from its radial factors, stored in u: a grab's A and B
+    // The field at lanes h … h + W − 1 from its radial factors, added to u: a grab's A and B
     // (u = A f + B(r·f) r; Bt unused), an affine's ∂rA/r, ∂rB/r and B
     // (ũ = (∂rA/r) F r + (∂rB/r)(rᵀFr) r + B(Fᵀr + tr(F) r)).
     auto put = [&](int h, V rx, V ry, V rz, V A, V Bq, V Bt) {
@@ -638,33 +694,30 @@ _RECORD_16 = """
         if (second == 0) {
             const float fx = H[5], fy = H[6], fz = H[7];
             const V B = Bq * (rx * fx + ry * fy + rz * fz);
-            ux = A * fx + B * rx;
-            uy = A * fy + B * ry;
-            uz = A * fz + B * rz;
+            ux = load(&u.data[0][h]) + A * fx + B * rx;
+            uy = load(&u.data[1][h]) + A * fy + B * ry;
+            uz = load(&u.data[2][h]) + A * fz + B * rz;
         } else {
             const float f00 = H[5], f01 = H[6], f02 = H[7];
             const float f10 = H[8], f11 = H[9], f12 = H[10];
             const float f20 = H[11], f21 = H[12], f22 = H[13];
             const float trace = H[14];
-            const V frx = f00 * rx + f01 * ry + f02 * rz;
-            const V fry = f10 * rx + f11 * ry + f12 * rz;
-            const V frz = f20 * rx + f21 * ry + f22 * rz;
-            const V ftx = f00 * rx + f10 * ry + f20 * rz + trace * rx;
-            const V fty = f01 * rx + f11 * ry + f21 * rz + trace * ry;
-            const V ftz = f02 * rx + f12 * ry + f22 * rz + trace * rz;
+            const V frx = rx * f00 + ry * f01 + rz * f02;
+            const V fry = rx * f10 + ry * f11 + rz * f12;
+            const V frz = rx * f20 + ry * f21 + rz * f22;
+            const V ftx = rx * f00 + ry * f10 + rz * f20 + rx * trace;
+            const V fty = rx * f01 + ry * f11 + rz * f21 + ry * trace;
+            const V ftz = rx * f02 + ry * f12 + rz * f22 + rz * trace;
             const V Br = Bq * (rx * frx + ry * fry + rz * frz);
-            ux = A * frx + Br * rx + Bt * ftx;
-            uy = A * fry + Br * ry + Bt * fty;
-            uz = A * frz + Br * rz + Bt * ftz;
+            ux = load(&u.data[0][h]) + A * frx + Br * rx + Bt * ftx;
+            uy = load(&u.data[1][h]) + A * fry + Br * ry + Bt * fty;
+            uz = load(&u.data[2][h]) + A * frz + Br * rz + Bt * ftz;
         }
         store(&u.data[0][h], ux);
         store(&u.data[1][h], uy);
         store(&u.data[2][h], uz);
     };
 
-#if LANES_ < 8
-#pragma unroll
-#endif
     for (int h = 0; h < LANES_; h += W) {
         const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
         const V s = rx * rx + ry * ry + rz * rz;
@@ -681,7 +734,7 @@ _RECORD_16 = """
                 forms(H + H_ALPHA_, s, r, Da0, Da1, Da2);
             const float kb = H[H_BETA_ + 3], ka = pressure ? H[H_ALPHA_ + 3] : 0.0f;
             const V ir2 = ir * ir, ir3 = ir * ir2, ir4 = ir2 * ir2;
-            const V Eb = kb * (Db1 - 3.0f * (Db0 * ir)), Ea = ka * (Da1 - 3.0f * (Da0 * ir));
+            const V Eb = (Db1 - (Db0 * ir) * 3.0f) * kb, Ea = (Da1 - (Da0 * ir) * 3.0f) * ka;
             V ie = s * 0.0f, t1 = ie;
             float kb2 = 0.0f, ka2 = 0.0f;
             if (response == RESPONSE_PUSH_) {
@@ -693,18 +746,18 @@ _RECORD_16 = """
             }
             if (second == 0) {
                 // A = Vα + 2Vβ + 2sVβ', B = 2(Vα' − Vβ')
-                const V A = ir3 * (ka * Da0 + (2.0f * kb) * Db0) + Eb * ir2
-                    + (2.0f * (ka2 + 2.0f * kb2)) * ie + (2.0f * kb2) * (s * t1);
-                put(h, rx, ry, rz, A, (Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1, s * 0.0f);
+                const V A = ir3 * (Da0 * ka + Db0 * (2.0f * kb)) + Eb * ir2
+                    + ie * (2.0f * (ka2 + 2.0f * kb2)) + (s * t1) * (2.0f * kb2);
+                put(h, rx, ry, rz, A, (Ea - Eb) * ir4 + t1 * (2.0f * (ka2 - kb2)), s * 0.0f);
             } else {
                 // B = 2(Vα' − Vβ'), ∂rA/r = 2Vα' + 8Vβ' + 4sVβ'', ∂rB/r = 4(Vα'' − Vβ'')
-                const V Fb = kb * (Db2 - 7.0f * (Db1 * ir) + 15.0f * (Db0 * ir2));
-                const V Fa = ka * (Da2 - 7.0f * (Da1 * ir) + 15.0f * (Da0 * ir2));
-                const V t2 = (-1.5f * (ie * ie)) * t1;
-                const V B = (Ea - Eb) * ir4 + (2.0f * (ka2 - kb2)) * t1;
-                const V Ar = ir4 * (Ea + 4.0f * Eb) + Fb * ir3 + (2.0f * ka2 + 8.0f * kb2) * t1
-                    + (4.0f * kb2) * (s * t2);
-                put(h, rx, ry, rz, Ar, (Fa - Fb) * (ir4 * ir) + (4.0f * (ka2 - kb2)) * t2, B);
+                const V Fb = (Db2 - (Db1 * ir) * 7.0f + (Db0 * ir2) * 15.0f) * kb;
+                const V Fa = (Da2 - (Da1 * ir) * 7.0f + (Da0 * ir2) * 15.0f) * ka;
+                const V t2 = ((ie * ie) * -1.5f) * t1;
+                const V B = (Ea - Eb) * ir4 + t1 * (2.0f * (ka2 - kb2));
+                const V Ar = ir4 * (Ea + Eb * 4.0f) + Fb * ir3 + t1 * (2.0f * ka2 + 8.0f * kb2)
+                    + (s * t2) * (4.0f * kb2);
+                put(h, rx, ry, rz, Ar, (Fa - Fb) * (ir4 * ir) + t2 * (4.0f * (ka2 - kb2)), B);
             }
             continue;
         }
@@ -720,20 +773,44 @@ _RECORD_16 = """
             const V ie = rs(s + e2);
             const float kb = H[H_BETA_ + 4];
             const float ka = pressure ? H[H_ALPHA_ + 4] : 0.0f;
-            const V t0 = 2.0f * ie;
+            const V t0 = ie * 2.0f;
             const V ie2 = ie * ie;
             const V t1 = -ie2 * ie;
-            const V t2 = -1.5f * ie2 * t1;
-            b0 = b0 + kb * t0; b1 = b1 + kb * t1; b2 = b2 + kb * t2;
-            a0 = a0 + ka * t0; a1 = a1 + ka * t1; a2 = a2 + ka * t2;
+            const V t2 = ie2 * -1.5f * t1;
+            b0 = b0 + t0 * kb; b1 = b1 + t1 * kb; b2 = b2 + t2 * kb;
+            a0 = a0 + t0 * ka; a1 = a1 + t1 * ka; a2 = a2 + t2 * ka;
         }
         if (second == 0)
-            put(h, rx, ry, rz, a0 + 2.0f * (b0 + s * b1), 2.0f * (a1 - b1), s * 0.0f);
+            put(h, rx, ry, rz, a0 + (b0 + s * b1) * 2.0f, (a1 - b1) * 2.0f, s * 0.0f);
         else
-            put(h, rx, ry, rz, 2.0f * a1 + 8.0f * b1 + 4.0f * s * b2, 4.0f * (a2 - b2), 2.0f * (a1 - b1));
+            put(h, rx, ry, rz, a1 * 2.0f + b1 * 8.0f + s * 4.0f * b2, (a2 - b2) * 4.0f, (a1 - b1) * 2.0f);
     }
+"""
+
+# One record's field at the block.
+_RECORD_16 = _RECORD_PROLOGUE + """
+    wp::mat_t<3, LANES_, float> u;
+    {
+""" + _RECORD_BODY + """
 #undef S_
 #undef C_
+    }
+    return u;
+"""
+
+# acc plus the field of every live record at the block: the loop over the records in native code
+# too, so that a record costs no more than its field (no address from the array's strides for its
+# live flag, and each lane's sum taken in its last multiply-adds).
+_RECORDS = _RECORD_PROLOGUE + """
+    wp::mat_t<3, LANES_, float> u = acc;
+    for (int j = 0; j < rows.shape[0]; ++j) {
+        if (*(const double*)((const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1]
+                             + (size_t)C_LIVE_ * coeffs.strides[2]) == 0.0)
+            continue;
+""" + _RECORD_BODY + """
+#undef S_
+#undef C_
+    }
     return u;
 """
 
@@ -750,6 +827,20 @@ def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.fl
 def record_2(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
              j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 2), dtype=wp.float32)
              ) -> wp.types.matrix(shape=(3, 2), dtype=wp.float32): ...
+
+
+@wp.func_native(_native(_RECORDS.replace("LANES_", "16")))
+def records_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+               second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32),
+               acc: wp.types.matrix(shape=(3, 16), dtype=wp.float32)
+               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
+
+
+@wp.func_native(_native(_RECORDS.replace("LANES_", "2")))
+def records_2(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+              second: wp.int32, p: wp.types.matrix(shape=(3, 2), dtype=wp.float32),
+              acc: wp.types.matrix(shape=(3, 2), dtype=wp.float32)
+              ) -> wp.types.matrix(shape=(3, 2), dtype=wp.float32): ...
 
 
 # One float32 value at float index k from slot ``slot`` of a coefficient row (two to a float64 slot).
@@ -1343,31 +1434,63 @@ def _lane_parts(lanes, module, families=()):
     else:
         record_block = record_lanes
 
+    @wp.func(module=module)
+    def records_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                      second: wp.int32, p: Any, u: Any):
+        """u plus the field of every live record at the block (the Warp lane code)."""
+        for j in range(rows.shape[0]):
+            if coeffs[stage, j, C_LIVE] != wp.float64(0.0):
+                u = u + record_lanes(rows, coeffs, stage, j, second, p)
+        return u
+
+    if lanes in (2, 16):
+        records_native = records_16 if lanes == 16 else records_2
+
+        @wp.func(module=module)
+        def records_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                          second: wp.int32, p: wp.types.matrix(shape=(3, lanes), dtype=wp.float32),
+                          u: wp.types.matrix(shape=(3, lanes), dtype=wp.float32)):
+            return records_native(rows, coeffs, stage, second, p, u)
+
+        @wp.func(module=module)
+        def records_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
+                          stage: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, lanes), dtype=wp.float64),
+                          u: wp.types.matrix(shape=(3, lanes), dtype=wp.float64)):
+            return records_lanes(rows, coeffs, stage, second, p, u)
+    else:
+        records_block = records_lanes
+
     def dynamic_of(precise):
-        @wp.func(module=module, name=f"dynamic_lanes_{int(precise)}")
+        if not precise:
+            @wp.func(module=module, name="dynamic_lanes_0")
+            def working_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),
+                              stage: wp.int32, second: wp.int32, p: Any, zero64: Any, tau: Any):
+                """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block,
+                every record in the precision of p (for kernels that run only when no record is
+                flagged)."""
+                return records_block(rows, coeffs, stage, second, p, p * type(tau)(0.0))
+
+            return working_lanes
+
+        @wp.func(module=module, name="dynamic_lanes_1")
         def dynamic_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),
                           stage: wp.int32, second: wp.int32, p: Any, zero64: Any, tau: Any):
-            """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block.
-            With ``precise``, a record flagged precise at this stage is evaluated in float64 (positions
-            converted exactly); without, every record in the precision of p (for kernels that run
-            only when no record is flagged)."""
+            """Σ of compact dynamic grab (second = 0) or affine (second = 1) records at the block, a
+            record flagged precise at this stage evaluated in float64 (positions converted exactly)."""
             u = p * type(tau)(0.0)
             for j in range(rows.shape[0]):
                 if coeffs[stage, j, C_LIVE] != wp.float64(0.0):
-                    if wp.static(precise):
-                        if coeffs[stage, j, C_PRECISE] != wp.float64(0.0):
-                            p64 = zero64
-                            for lane in range(lanes):
-                                p64[0, lane] = wp.float64(p[0, lane])
-                                p64[1, lane] = wp.float64(p[1, lane])
-                                p64[2, lane] = wp.float64(p[2, lane])
-                            w = record_lanes(rows, coeffs, stage, j, second, p64)
-                            for lane in range(lanes):
-                                u[0, lane] = u[0, lane] + type(tau)(w[0, lane])
-                                u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
-                                u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
-                        else:
-                            u = u + record_block(rows, coeffs, stage, j, second, p)
+                    if coeffs[stage, j, C_PRECISE] != wp.float64(0.0):
+                        p64 = zero64
+                        for lane in range(lanes):
+                            p64[0, lane] = wp.float64(p[0, lane])
+                            p64[1, lane] = wp.float64(p[1, lane])
+                            p64[2, lane] = wp.float64(p[2, lane])
+                        w = record_lanes(rows, coeffs, stage, j, second, p64)
+                        for lane in range(lanes):
+                            u[0, lane] = u[0, lane] + type(tau)(w[0, lane])
+                            u[1, lane] = u[1, lane] + type(tau)(w[1, lane])
+                            u[2, lane] = u[2, lane] + type(tau)(w[2, lane])
                     else:
                         u = u + record_block(rows, coeffs, stage, j, second, p)
             return u
@@ -1602,6 +1725,11 @@ CPU_PRECISE_LANES, CPU_PRECISE_CHUNKS = CPU_LANES, CPU_CHUNKS
 # registers; on an H100, 1M × 16, the fastest shape of 1 × 1 … 8 × 1 and 4 × 4 measured: dynamic
 # grab / affine 73.9 / 48.7 G evaluations/s, against 69.6 / 46.6 at 4 × 1 and 52.1 / 33.0 at 4 × 4)
 CUDA_LANES, CUDA_CHUNKS = 2, 1
+# A CUDA thread's lanes are neighbouring vertices (block b holds vertices lanes·b …), as on the CPU,
+# not kernels/grab.py's CUDA layout (lane l of block b: vertex b + l·blocks, loads coalesced lane by
+# lane): in the vertex order (sim/vertex_order.py) a thread's lanes then lie close together, and
+# take the same path through a record far more often than two vertices half the order apart.
+CUDA_ADJACENT = True
 # The step with the float64 path keeps the 4 × 4 blocks of the single step it replaces (255
 # registers there; that kernel, timed on an H100 at 1M × 16 in unflagged steps, ran 44.0 / 27.8 G
 # evaluations/s at 4 × 4 against 37.8 / 26.9 at 1 × 4; its flagged steps were not timed by shape).
@@ -1654,7 +1782,7 @@ def _layout(n, lanes, chunks, scalar, device, families=(), *, precise=False, ord
     threads = (blocks + chunks - 1) // chunks
     zero = wp.types.matrix(shape=(3, lanes), dtype=scalar)()
     zero64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)()
-    block_step, lane_step = (1, blocks) if device.is_cuda else (lanes, 1)
+    block_step, lane_step = (1, blocks) if device.is_cuda and not CUDA_ADJACENT else (lanes, 1)
     # the vertex orders the kernel takes (the step's in and out, the evaluation's one), empty for none
     return kernels, threads, [zero, zero64, block_step, lane_step, threads, *(_order(o, n, device) for o in orders)]
 
