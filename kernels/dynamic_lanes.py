@@ -15,16 +15,17 @@ the series of kernels/dynamic.py at every vertex. Here, per step:
    dynamic grab 91.6 → 95.7 G evaluations/s at 1M × 16, benchmarks/gpu_h100_dynamic_stage_rows_ab.json),
    and each thread is a CUDA block of its own (STAGE_BLOCK: 95.7 → 99.5–99.7 G);
 2. the lane kernels (16 vertices a thread on the CPU; on CUDA blocks of 2 vertices, one a thread:
-   CUDA_LANES × CUDA_CHUNKS, the layout of kernels/grab.py's lane kernels)
+   CUDA_LANES × CUDA_CHUNKS, a thread's lanes neighbouring vertices: CUDA_ADJACENT)
    take (V, V', V'') of each wave lane by lane from the series where r < switch·S and from the
    direct closed forms elsewhere, chosen with selects; a block computes the series only when one
-   of its lanes needs it, and the direct forms only when one lane is outside it (on the CPU a
-   vector of lanes all outside both waves' series takes the field from the direct forms at once,
-   without the selects: ``record_16``'s all-direct path). The push's exact
+   of its lanes needs it, and the direct forms only when one lane is outside it (in float32 a
+   block of lanes all outside both waves' series takes the field from the direct forms at once,
+   without the selects: the native record code's all-direct path). The push's exact
    2/r_e part, the same in both waves and in the series and the direct forms, is added once per
-   record (each wave's k₂ times it). A float32 block of 16 lanes runs ``record_16``: the same
-   operations in native code on explicit vectors (one AVX-512 register, else two of 8 lanes;
-   a lane at a time on CUDA), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
+   record (each wave's k₂ times it). A float32 block of 16 lanes runs ``records_16`` (the loop
+   over the records; ``record_16`` one record): the same operations in native code on explicit
+   vectors (one AVX-512 register, else two of 8 lanes; a lane at a time in a CUDA kernel of 16
+   lanes), as LLVM's vectorization of the Warp lane loops spilled and shuffled.
    CUDA's float32 blocks of 2 lanes run the same native code (``records_2``; on the CPU too, in
    that block shape), both lanes at once in a register struct with the vector operations, the
    loop over the records included: the record's float32 header read once, 16 bytes a load, at
@@ -228,6 +229,9 @@ H_COUNT = 27
 # 0.3 and 0.45; at βt = 9ε up to 16 and 30.)
 SERIES_TAIL = 2.0 ** -25
 ROW = 2 + 2 * WAVE + (H_COUNT + 1) // 2
+# CUDA's blocks copy the float32 header 16 bytes a load where it is aligned: the last load must
+# stay within the row's (H_COUNT + 1) // 2 slots
+assert (H_COUNT + 3) // 4 * 4 <= 2 * ((H_COUNT + 1) // 2)
 
 # The series of one wave at 16 lanes (series_lanes' operations, in its order): Horner in y = s/S²
 # over the coefficient row (read through a pointer: Warp's indexing wraps negative indices and
@@ -332,10 +336,11 @@ def series_16(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float64): ...
 
 
-# The series of one wave at a block of 2 lanes (CUDA's working step; series_lanes' operations, in
-# its order), read through a pointer to the row's coefficients (float32 lanes: their float32
-# copies) with the Horner loops unrolled, so that every read is one load at a constant offset:
-# through Warp's array indexing each read took its own address arithmetic, and its loop, a counter.
+# The series of one wave at a block of 2 lanes (series_lanes' operations, in its order; float64
+# blocks of 2 lanes, as float32 ones take the native record code), read through a pointer to the
+# row's coefficients with the Horner loops unrolled, so that every read is one load at a constant
+# offset: through Warp's array indexing each read took its own address arithmetic, and its loop, a
+# counter.
 SERIES_UNROLL = 4
 _SERIES_2 = """
     const char* row = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
@@ -413,8 +418,9 @@ def series_2(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32,
 # A vector of 8 lanes takes the series only where one of its lanes needs it, and the direct forms
 # only where one is outside; a vector with every lane outside both waves' series takes the field
 # from the direct forms at once (the all-direct path: no clamp, no selects, the waves' factors
-# combined). CUDA (a 16-lane kernel made on request, or record_2's 2 lanes) runs the same code a lane at
-# a time; so does the CPU at fewer than 8 lanes.
+# combined). A CUDA kernel of 16 lanes (made on request) runs the same code a lane at a time;
+# blocks of fewer than 8 lanes (CUDA's 2) take all their lanes at once, on CUDA in a register
+# struct, on the CPU in a vector of that many lanes.
 # The prologue of the record code: its vector types and operations (then _RECORD_BODY, then the
 # field: u).
 _RECORD_PROLOGUE = """
@@ -532,10 +538,11 @@ _RECORD_BODY = """
     const int c_step = coeffs.strides[2];
 #define S_(i) (*(const double*)(row + (size_t)(i) * row_step))
 #define C_(i) (*(const double*)(crow + (size_t)(i) * c_step))
-    // the record's float32 header (converted here where the rows are not contiguous)
+    // the record's float32 header (on the CPU converted here where the rows are not contiguous)
     const float* H = (const float*)(crow + (size_t)H_F32_ * c_step);
 #if !defined(__CUDA_ARCH__)
-    // (CUDA's rows are contiguous: launch_rk4_dynamic and launch_evaluate_dynamic_lanes check)
+    // (CUDA's rows must be contiguous: launch_rk4_dynamic checks; launch_evaluate_dynamic_lanes
+    // makes its own)
     float header[H_COUNT_];
     if (c_step != sizeof(double)) {
         for (int i = 0; i < 3; ++i)
@@ -560,8 +567,8 @@ _RECORD_BODY = """
         H = header;
     }
 #elif LANES_ < 8
-    // the header read into registers once a record (H_COUNT_ is odd: the last slot's second float
-    // is unused)
+    // the header read into registers once a record (H_COUNT_ floats in (H_COUNT_ + 1) / 2 slots;
+    // the 16-byte loads stay within them: the module's assert at ROW)
     float header[(H_COUNT_ + 3) / 4 * 4];
     if (((size_t)H & 15) == 0) {
         // 16 bytes a load (the rows of the arrays this module makes are)
@@ -821,7 +828,7 @@ def record_16(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.fl
               ) -> wp.types.matrix(shape=(3, 16), dtype=wp.float32): ...
 
 
-# The same at CUDA's blocks of 2 lanes (a lane at a time, on the CPU too): the header's float32
+# The same at CUDA's blocks of 2 lanes (both lanes at once, on the CPU too): the header's float32
 # copy read at fixed offsets from one pointer, and the all-direct path's combined factors.
 @wp.func_native(_native(_RECORD_16.replace("LANES_", "2")))
 def record_2(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
@@ -1859,7 +1866,9 @@ def launch_rk4_dynamic(grabs, dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     in kernels/grab.py's mixed layout; any may be None or hold no record). ``lanes`` and ``chunks``
     set the working step's block shape; the precise step takes its device's. ``order_in`` and
     ``order_out``: None, or a permutation of the vertices (int32, N): the kernels' i-th vertex is
-    x_in[order_in[i]] and its result goes to x_out[order_out[i]] (None: the i-th; sim/vertex_order.py)."""
+    x_in[order_in[i]] and its result goes to x_out[order_out[i]] (None: the i-th; sim/vertex_order.py).
+    On CUDA each coefficient row must be contiguous (a ValueError if not): the float32 blocks read
+    its header at fixed offsets (a direct wp.launch of these kernels must hold to that too)."""
     device = wp.get_device(device)
     _check_rows(device, dgrab_coeffs, daffine_coeffs)
     lanes, chunks = _shape(device, lanes, chunks)

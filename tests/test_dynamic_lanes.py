@@ -221,10 +221,11 @@ def test_float32_grab_lanes_hold_inside_the_affine_series_radius(device, respons
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
 @pytest.mark.parametrize("response", RESPONSES)
 def test_block_shape_of_the_gpu_matches_the_mpmath_reference_on_the_cpu(precision, kind, response):
-    """CUDA's block shape (CUDA_LANES × CUDA_CHUNKS) runs its own code (its series native code over
-    2 lanes, the rest the Warp lane code), not the CPU's native 16-lane blocks, and float32 blocks
-    read the float32 copies of the coefficient rows: the same code on the CPU, on the dense sweep,
-    within the same bounds."""
+    """CUDA's block shape (CUDA_LANES × CUDA_CHUNKS) runs its own code (the native record code
+    over 2 lanes at once, in float64 the Warp lane code with its native 2-lane series), not the
+    CPU's native 16-lane blocks, and float32 blocks read the float32 copies of the coefficient
+    rows: the same code on the CPU (a 2-lane vector where CUDA takes a register struct), on the
+    dense sweep, within the same bounds."""
     rng = np.random.default_rng(zlib.crc32(f"shape {int(kind)} {response}".encode()))
     assert not _dense_sweep_failures(rng, kind, response, 0.3, precision, "cpu", (CUDA_LANES, CUDA_CHUNKS))
 
@@ -300,8 +301,8 @@ def test_lanes_on_cuda_match_the_cpu_cuda(shape):
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
 @pytest.mark.parametrize("shape", [None, (2, 1), (4, 1)], ids=["default", "2x1", "4x1"])
 def test_float32_lanes_evaluate_the_series_terms_the_row_gives(device, kind, shape):
-    """Every float32 block (the CPU's native 16 lanes, CUDA's native 2-lane series, the Warp lane
-    code of other shapes) runs its series over the count at H_TERMS: set to all 31 terms the step
+    """Every float32 block (the CPU's native 16 lanes, CUDA's native 2-lane record code, the Warp
+    lane code of other shapes) runs its series over the count at H_TERMS: set to all 31 terms the step
     moves by no more than float32 rounding (the dropped terms are below it), set to 3 it moves by
     far more, at points inside the series radius (a pulse at βt = ε, ν = 0.3)."""
     rng = np.random.default_rng(23 + int(kind))
