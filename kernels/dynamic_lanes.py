@@ -1416,31 +1416,6 @@ def _lane_parts(lanes, module, families=()):
                 u[2, lane] = Ar * frz + Br * rz + B * ftz
         return u
 
-    if lanes == 16:
-        @wp.func(module=module)
-        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
-                         j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 16), dtype=wp.float32)):
-            return record_16(rows, coeffs, stage, j, second, p)
-
-        @wp.func(module=module)
-        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
-                         stage: wp.int32, j: wp.int32, second: wp.int32,
-                         p: wp.types.matrix(shape=(3, 16), dtype=wp.float64)):
-            return record_lanes(rows, coeffs, stage, j, second, p)
-    elif lanes == 2:
-        @wp.func(module=module)
-        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
-                         j: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, 2), dtype=wp.float32)):
-            return record_2(rows, coeffs, stage, j, second, p)
-
-        @wp.func(module=module)
-        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
-                         stage: wp.int32, j: wp.int32, second: wp.int32,
-                         p: wp.types.matrix(shape=(3, 2), dtype=wp.float64)):
-            return record_lanes(rows, coeffs, stage, j, second, p)
-    else:
-        record_block = record_lanes
-
     @wp.func(module=module)
     def records_lanes(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
                       second: wp.int32, p: Any, u: Any):
@@ -1451,20 +1426,33 @@ def _lane_parts(lanes, module, families=()):
         return u
 
     if lanes in (2, 16):
-        records_native = records_16 if lanes == 16 else records_2
+        # float32 blocks of these shapes take the native record code (one record, and the loop over
+        # the records), float64 ones the Warp lane code
+        record_native, records_native = (record_16, records_16) if lanes == 16 else (record_2, records_2)
+        block32 = wp.types.matrix(shape=(3, lanes), dtype=wp.float32)
+        block64 = wp.types.matrix(shape=(3, lanes), dtype=wp.float64)
+
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
+                         j: wp.int32, second: wp.int32, p: block32):
+            return record_native(rows, coeffs, stage, j, second, p)
+
+        @wp.func(module=module)
+        def record_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
+                         stage: wp.int32, j: wp.int32, second: wp.int32, p: block64):
+            return record_lanes(rows, coeffs, stage, j, second, p)
 
         @wp.func(module=module)
         def records_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32,
-                          second: wp.int32, p: wp.types.matrix(shape=(3, lanes), dtype=wp.float32),
-                          u: wp.types.matrix(shape=(3, lanes), dtype=wp.float32)):
+                          second: wp.int32, p: block32, u: block32):
             return records_native(rows, coeffs, stage, second, p, u)
 
         @wp.func(module=module)
         def records_block(rows: wp.array2d(dtype=wp.float64), coeffs: wp.array3d(dtype=wp.float64),  # noqa: F811
-                          stage: wp.int32, second: wp.int32, p: wp.types.matrix(shape=(3, lanes), dtype=wp.float64),
-                          u: wp.types.matrix(shape=(3, lanes), dtype=wp.float64)):
+                          stage: wp.int32, second: wp.int32, p: block64, u: block64):
             return records_lanes(rows, coeffs, stage, second, p, u)
     else:
+        record_block = record_lanes
         records_block = records_lanes
 
     def dynamic_of(precise):
