@@ -167,6 +167,17 @@ SWITCH_F32 = 0.6
 # ((S/r)⁵ in V'): its series stops at SWITCH_F32_GRAB·S, so that fewer blocks take it (see the top).
 SWITCH_F32_GRAB = 0.4
 SWITCH_F64 = 0.15
+# A float32 affine record's α wave leaves its series at SWITCH_F32_ALPHA of the β wave's switch
+# factor: at 0.36 S_α (S_α² = ε² + (αt)²). Its direct forms' rounding grows as fast as the β
+# wave's as r shrinks, but the α wave is the weaker (its push (β/α)² of the β wave's), so its
+# rounding reaches the same share of the largest displacement further in. Fewer blocks then take
+# its series, the larger of the two (S_α > S_β), and at fewer terms. Against the mpmath reference
+# (tests/test_dynamic_lanes.py; ν = 0, 0.3 and 0.45, every response, βt = 0.41–5ε), around the α
+# switch the worst float32 error goes 2.6e-6 → 5.3e-6 (CUDA's 2-lane shape 3.4e-6 → 4.7e-6), on the
+# dense sweep 2.6e-6 → 3.4e-6 (2.6e-6 → 4.4e-6); at a share of 0.4 it reaches 2.2e-5. A grab record
+# keeps one factor for both waves (at 0.6 of its 0.4 S its error there went 3.3e-6 → 7.8e-6, and its
+# series is short already).
+SWITCH_F32_ALPHA = 0.6
 # A float32 record is evaluated in float64 (and switches at SWITCH_F64·S, as float64 records do)
 # while βt < PRECISE_BELOW_PULSE·ε (pulse), βt < PRECISE_BELOW_PUSH·ε (push) or βt > PRECISE_AFTER·ε.
 PRECISE_BELOW_PULSE = 0.15
@@ -211,9 +222,10 @@ WAVE = 5 + 3 * TERMS - 3 + (3 * TERMS - 2) // 2
 C_BETA = wp.constant(2)
 C_ALPHA = wp.constant(2 + WAVE)
 # then, from H_F32, what the float32 lanes read of the record at every block, as float32 (two to a
-# slot): the centre, ε², the β threshold, F (or f) row-major, tr F, then of each wave its threshold,
-# 1/S², c, k and k₂ (H_WAVE floats from H_BETA and H_ALPHA), then the terms of each wave's series a
-# float32 lane evaluates (β at H_TERMS, α at H_TERMS + 1; see SERIES_TAIL)
+# slot): the centre, ε², the clamp of r (the smaller of the two waves' thresholds), F (or f)
+# row-major, tr F, then of each wave its threshold, 1/S², c, k and k₂ (H_WAVE floats from H_BETA
+# and H_ALPHA), then the terms of each wave's series a float32 lane evaluates (β at H_TERMS, α at
+# H_TERMS + 1; see SERIES_TAIL)
 H_F32 = wp.constant(2 + 2 * WAVE)
 H_BETA = wp.constant(15)
 H_ALPHA = wp.constant(20)
@@ -548,7 +560,8 @@ _RECORD_BODY = """
         for (int i = 0; i < 3; ++i)
             header[i] = (float)S_(S_CENTER_ + i);
         header[3] = (float)(S_(S_EPS_) * S_(S_EPS_));
-        header[4] = (float)C_(C_BETA_ + W_SWITCH_);
+        header[4] = (float)(S_(S_PRESSURE_) != 0.0 && C_(C_ALPHA_ + W_SWITCH_) < C_(C_BETA_ + W_SWITCH_)
+                            ? C_(C_ALPHA_ + W_SWITCH_) : C_(C_BETA_ + W_SWITCH_));
         for (int i = 0; i < 9; ++i)
             header[5 + i] = (float)S_(S_LOAD_ + i);
         header[14] = (float)S_(S_TRACE_);
@@ -731,7 +744,7 @@ _RECORD_BODY = """
         if (bits(s < H[H_BETA_]) == 0 && !(pressure && bits(s < H[H_ALPHA_]) != 0)) {
             // A block with every lane in both waves' direct forms (most blocks): the field from the
             // forms' D, D', D'' at once, without the selects and the per-wave factors of wave()
-            // (no clamp: every lane is past it, at the β wave's threshold). With E = D' − 3D/r and
+            // (no clamp: every lane is past it, the smaller of the waves' thresholds). With E = D' − 3D/r and
             // F = D'' − 7D'/r + 15D/r² of each wave: V = kD/r³, V' = kE/(2r⁴), V'' = kF/(4r⁵).
             const V ir = rs(s);
             const V r = s * ir;
@@ -1029,6 +1042,12 @@ def _series_count(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.i
 
 
 @wp.func
+def _threshold(switch_at: wp.float64, eps: wp.float64, c: wp.float64):
+    """A wave's switch threshold, (switch·S)² with S² = ε² + c²."""
+    return switch_at * switch_at * (eps * eps + c * c)
+
+
+@wp.func
 def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32, base: wp.int32, h: wp.int32,
               t: wp.float64, eps: wp.float64, gamma: wp.float64, rho: wp.float64, response: wp.int32,
               switch_at: wp.float64, second: wp.int32):
@@ -1049,7 +1068,7 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
         k2 = wp.float64(1.0) / (wp.float64(16.0) * _PI * rho * gamma * gamma)
         k = k2 / S
         k_direct = k_direct / gamma
-    threshold = switch_at * switch_at * S2
+    threshold = _threshold(switch_at, eps, c)
     inv_S2 = wp.float64(1.0) / S2
     coeffs[stage, j, base + W_C] = c
     coeffs[stage, j, base + W_SWITCH] = threshold
@@ -1071,7 +1090,7 @@ def _wave_row(coeffs: wp.array3d(dtype=wp.float64), stage: wp.int32, j: wp.int32
 def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dtype=Any), slot: wp.int32,
                        switch_at: wp.float64, switch_precise: wp.float64, precise_below_pulse: wp.float64,
                        precise_below_push: wp.float64, precise_after: wp.float64, second: wp.int32,
-                       coeffs: wp.array3d(dtype=wp.float64)):
+                       alpha_share: wp.float64, coeffs: wp.array3d(dtype=wp.float64)):
     """coeffs[stage, j]: record j's coefficient row at stage time stage % 3 of step stage // 3 from
     ``slot`` (clock[slot + CLOCK_STRIDE·(stage // 3) + stage % 3]; one step: stages 0, 1, 2), the β
     wave's part (with the flags and the common header) by thread w = 0, the α wave's by w = 1; a
@@ -1094,6 +1113,8 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
                          wp.where(response == RESPONSE_PULSE, precise_below_pulse, wp.float64(0.0)))
         precise = c < below * eps or c > precise_after * eps
         switch = wp.where(precise, switch_precise, switch_at)
+        switch_alpha = wp.where(precise, switch_precise, switch_at * alpha_share)
+        pressure = records[j, S_PRESSURE] != wp.float64(0.0)
         if w == 0:
             coeffs[stage, j, C_PRECISE] = wp.where(precise, wp.float64(1.0), wp.float64(0.0))
             threshold = _wave_row(coeffs, stage, j, C_BETA, H_BETA, t, eps, beta, records[j, S_RHO], response,
@@ -1102,13 +1123,16 @@ def stage_coefficients(records: wp.array2d(dtype=wp.float64), clock: wp.array(dt
             for i in range(3):
                 _put_float32(coeffs, stage, j, H_F32, i, records[j, S_CENTER + i])
             _put_float32(coeffs, stage, j, H_F32, 3, eps * eps)
+            # the clamp of the direct forms' r: the smaller of the two waves' thresholds
+            if pressure:
+                threshold = wp.min(threshold, _threshold(switch_alpha, eps, records[j, S_ALPHA] * t))
             _put_float32(coeffs, stage, j, H_F32, 4, threshold)
             for i in range(9):
                 _put_float32(coeffs, stage, j, H_F32, 5 + i, records[j, S_LOAD + i])
             _put_float32(coeffs, stage, j, H_F32, 14, records[j, S_TRACE])
-        elif records[j, S_PRESSURE] != wp.float64(0.0):  # (no α wave at ν = ½: nothing of it is read)
+        elif pressure:  # (no α wave at ν = ½: nothing of it is read)
             _wave_row(coeffs, stage, j, C_ALPHA, H_ALPHA, t, eps, records[j, S_ALPHA], records[j, S_RHO], response,
-                      switch, second)
+                      switch_alpha, second)
 
 
 @wp.func
@@ -1324,7 +1348,9 @@ def _lane_parts(lanes, module, families=()):
         cy = header(coeffs, stage, j, 1, rows[j, S_CENTER + 1], zero)
         cz = header(coeffs, stage, j, 2, rows[j, S_CENTER + 2], zero)
         d = p * zero  # rows: r
-        s = p * zero  # rows: r², then 1/r and r of max(r², the β wave's threshold) for the direct forms
+        s = p * zero  # rows: r², then 1/r and r of max(r², the clamp) for the direct forms
+        # the clamp: float32's header holds the smaller of the waves' thresholds; in float64 (and a
+        # flagged record's) both waves switch at one factor, where β's is the smaller (S_β ≤ S_α)
         floor = header(coeffs, stage, j, 4, coeffs[stage, j, C_BETA + W_SWITCH], zero)
         for lane in range(lanes):
             rx = p[0, lane] - cx
@@ -1803,12 +1829,12 @@ def stage_block(threads):
 
 
 def _switch(scalar, *, grab=False):
-    """(switch, precise switch, precise below: pulse, push, precise after) of grab or affine records
-    in ``scalar``."""
+    """(switch, precise switch, precise below: pulse, push, precise after, the α wave's share of the
+    switch) of grab or affine records in ``scalar``."""
     if scalar == wp.float32:
         return (SWITCH_F32_GRAB if grab else SWITCH_F32), SWITCH_F64, PRECISE_BELOW_PULSE, PRECISE_BELOW_PUSH, \
-            PRECISE_AFTER
-    return SWITCH_F64, SWITCH_F64, 0.0, 0.0, 1e300
+            PRECISE_AFTER, 1.0 if grab else SWITCH_F32_ALPHA
+    return SWITCH_F64, SWITCH_F64, 0.0, 0.0, 1e300, 1.0
 
 
 def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, clock, slot, *, device, steps=1):
@@ -1819,9 +1845,9 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
     device = wp.get_device(device)
     for static, coeffs, grab in ((dgrabs, dgrab_coeffs, True), (daffines, daffine_coeffs, False)):
         if static.shape[0]:
-            switches = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
+            *switches, alpha_share = [wp.float64(v) for v in _switch(clock.dtype, grab=grab)]
             wp.launch(stage_coefficients, dim=(3 * steps, static.shape[0], 2),
-                      inputs=[static, clock, slot, *switches, 0 if grab else 1],
+                      inputs=[static, clock, slot, *switches, 0 if grab else 1, alpha_share],
                       outputs=[coeffs], device=device,
                       block_dim=stage_block(6 * steps * static.shape[0]) if device.is_cuda else None)
 

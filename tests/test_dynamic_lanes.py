@@ -4,6 +4,7 @@ Simulator against the general kernel, on the CPU and CUDA; and the retirement of
 load terms (warp_kelvin/sim/dynamic_packing.py ``Settling``)."""
 
 import dataclasses
+import itertools
 import math
 import platform
 import zlib
@@ -35,6 +36,7 @@ from warp_kelvin.kernels.dynamic_lanes import (
     SERIES_TAIL,
     STATIC,
     SWITCH_F32,
+    SWITCH_F32_ALPHA,
     SWITCH_F32_GRAB,
     SWITCH_F64,
     TERMS,
@@ -189,6 +191,35 @@ def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind
     push lost 8e-5 in float32 there), ordinary and late times (the wavefronts)."""
     rng = np.random.default_rng(zlib.crc32(f"dense {int(kind)} {response} {nu}".encode()))
     assert not _dense_sweep_failures(rng, kind, response, nu, precision, device, (None, None))
+
+
+@pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
+@pytest.mark.parametrize("nu", [0.0, 0.3, 0.45])
+def test_float32_alpha_wave_holds_at_its_own_switch(device, kind, nu):
+    """A float32 affine record's α wave leaves its series at SWITCH_F32_ALPHA of the β wave's factor
+    (a grab's at the β wave's): around that radius (from half to twice it, densely) its direct
+    forms must hold 1e-5 of the largest displacement for every response, at times no record is
+    flagged for (βt from just past the push's flag to 5ε), in the device's block shape and, on the
+    CPU, in CUDA's. (At a share of 0.4 the affine lost 2.2e-5.)"""
+    shapes = [(None, None)] + ([(CUDA_LANES, CUDA_CHUNKS)] if wp.get_device(device).is_cpu else [])
+    for response, shape in itertools.product(RESPONSES, shapes):
+        rng = np.random.default_rng(zlib.crc32(f"alpha switch {int(kind)} {response} {nu}".encode()))
+        records, material, alpha, beta = _records(kind, response, nu, rng)
+        loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
+        factor = SWITCH_F32_GRAB if kind == BrushKind.DYNAMIC_GRAB else SWITCH_F32_ALPHA * SWITCH_F32
+        for bt in (PRECISE_BELOW_PUSH + 0.01, 1.0, 2.5, 5.0):
+            t = bt * EPS / beta
+            radii = np.linspace(0.5, 2.0, 80) * factor * math.hypot(EPS, alpha * t)
+            dirs = rng.normal(size=(len(radii), 3))
+            dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+            points = (CENTER + dirs * radii[:, None]).astype(np.float32).astype(np.float64)
+            u = _evaluate(records, kind, points, t, "float32", device, shape=shape)
+            # relative to the largest displacement of the field (its peak is at r = 0 or on a front)
+            field = _dense_points(t, alpha, beta, rng).astype(np.float32).astype(np.float64)
+            scale = np.abs(_reference(kind, response, field, loads, t, material)).max()
+            expected = _reference(kind, response, points, loads, t, material)
+            error = np.abs(u - expected).max() / max(scale, np.abs(expected).max())
+            assert error <= 1e-5, (response, shape, bt, error)
 
 
 @pytest.mark.parametrize("response", RESPONSES)
@@ -430,7 +461,8 @@ def test_coefficient_rows_hold_each_waves_series_and_their_float32_copies(device
             floats = row.view(np.float32)
             header = floats[2 * H_F32:2 * H_F32 + H_COUNT]
             load = p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix.ravel()
-            expected = [*CENTER, EPS * EPS, row[C_BETA + W_SWITCH], *load, *([0.0] * (9 - len(load)))]
+            clamp = min(row[C_BETA + W_SWITCH], row[C_ALPHA + W_SWITCH]) if nu < 0.5 else row[C_BETA + W_SWITCH]
+            expected = [*CENTER, EPS * EPS, clamp, *load, *([0.0] * (9 - len(load)))]
             expected.append(0.0 if kind == BrushKind.DYNAMIC_GRAB else np.trace(p.matrix))
             for base in (C_BETA, C_ALPHA):
                 expected += [row[base + W_SWITCH], row[base + W_INV_S2], row[base + W_C], row[base + W_K],
@@ -591,7 +623,8 @@ def test_float64_records_are_never_flagged_precise(response):
 def test_each_record_kind_switches_at_its_own_series_radius(kind):
     """The squared switch radius each wave's coefficient row holds, (switch·S)² with S² = ε² + (γt)²:
     a float32 grab record at SWITCH_F32_GRAB·S, a float32 affine one at SWITCH_F32·S (its V'' needs
-    the series that far out), float64 records and flagged float32 ones at SWITCH_F64·S."""
+    the series that far out) and its α wave at SWITCH_F32_ALPHA of that, float64 records and flagged
+    float32 ones at SWITCH_F64·S."""
     records, _, alpha, beta = _records(kind, "push", 0.3, np.random.default_rng(10))
     for c_over_eps, precision, switch in ((1.0, wp.float32, SWITCH_F32_GRAB if kind == BrushKind.DYNAMIC_GRAB
                                            else SWITCH_F32), (1.0, wp.float64, SWITCH_F64),
@@ -599,7 +632,8 @@ def test_each_record_kind_switches_at_its_own_series_radius(kind):
         t = c_over_eps * EPS / beta
         rows = _stage(records, kind, t, precision)
         for base, gamma in ((C_BETA, beta), (C_ALPHA, alpha)):
-            expected = switch**2 * (EPS**2 + (gamma * t) ** 2)
+            share = SWITCH_F32_ALPHA if base == C_ALPHA and switch == SWITCH_F32 else 1.0
+            expected = (share * switch) ** 2 * (EPS**2 + (gamma * t) ** 2)
             np.testing.assert_allclose(rows[:, :, base + W_SWITCH], expected, rtol=1e-6)
 
 
