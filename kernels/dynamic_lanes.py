@@ -171,12 +171,15 @@ SWITCH_F64 = 0.15
 # factor: at 0.36 S_α (S_α² = ε² + (αt)²). Its direct forms' rounding grows as fast as the β
 # wave's as r shrinks, but the α wave is the weaker (its push (β/α)² of the β wave's), so its
 # rounding reaches the same share of the largest displacement further in. Fewer blocks then take
-# its series, the larger of the two (S_α > S_β), and at fewer terms. Against the mpmath reference
-# (tests/test_dynamic_lanes.py; ν = 0, 0.3 and 0.45, every response, βt = 0.41–5ε), around the α
-# switch the worst float32 error goes 2.6e-6 → 5.3e-6 (CUDA's 2-lane shape 3.4e-6 → 4.7e-6), on the
-# dense sweep 2.6e-6 → 3.4e-6 (2.6e-6 → 4.4e-6); at a share of 0.4 it reaches 2.2e-5. A grab record
-# keeps one factor for both waves (at 0.6 of its 0.4 S its error there went 3.3e-6 → 7.8e-6, and its
-# series is short already).
+# its series, the larger of the two (S_α > S_β), and at fewer terms. The direct forms' r is clamped
+# at the smaller threshold (the α wave's now, often): clamped at the β wave's, as before, the α
+# wave's lanes between the two took a wrong r (0.17 of the largest displacement). Against the
+# mpmath reference (tests/test_dynamic_lanes.py; ν = 0–0.49, every response, βt = 0.41–9ε), around
+# the α switch the worst float32 error is 5.3e-6 of the largest displacement (5.6e-6 with the β
+# wave's factor, at a late time) and 4.7e-6 in CUDA's 2-lane shape (3.4e-6); on the dense sweep
+# 2.6e-6 → 3.4e-6 (2.6e-6 → 4.4e-6) for βt ≤ 5ε; at a share of 0.4 it reaches 2.2e-5. A grab
+# record keeps one factor for both waves (at 0.6 of its 0.4 S its error there went 3.3e-6 → 7.8e-6,
+# and its series is short already).
 SWITCH_F32_ALPHA = 0.6
 # A float32 record is evaluated in float64 (and switches at SWITCH_F64·S, as float64 records do)
 # while βt < PRECISE_BELOW_PULSE·ε (pulse), βt < PRECISE_BELOW_PUSH·ε (push) or βt > PRECISE_AFTER·ε.

@@ -194,20 +194,21 @@ def test_lanes_match_the_mpmath_reference_on_dense_radii(device, precision, kind
 
 
 @pytest.mark.parametrize("kind", [BrushKind.DYNAMIC_GRAB, BrushKind.DYNAMIC_AFFINE], ids=["grab", "affine"])
-@pytest.mark.parametrize("nu", [0.0, 0.3, 0.45])
+@pytest.mark.parametrize("nu", [0.0, 0.3, 0.45, 0.49])
 def test_float32_alpha_wave_holds_at_its_own_switch(device, kind, nu):
     """A float32 affine record's α wave leaves its series at SWITCH_F32_ALPHA of the β wave's factor
     (a grab's at the β wave's): around that radius (from half to twice it, densely) its direct
     forms must hold 1e-5 of the largest displacement for every response, at times no record is
-    flagged for (βt from just past the push's flag to 5ε), in the device's block shape and, on the
-    CPU, in CUDA's. (At a share of 0.4 the affine lost 2.2e-5.)"""
+    flagged for (βt from just past the push's flag to 9ε), in the device's block shape and, on the
+    CPU, in CUDA's. (At a share of 0.4 the affine lost 2.2e-5; with the direct forms' r clamped at
+    the β wave's threshold, as it was before the α wave had a switch of its own, 0.17.)"""
     shapes = [(None, None)] + ([(CUDA_LANES, CUDA_CHUNKS)] if wp.get_device(device).is_cpu else [])
     for response, shape in itertools.product(RESPONSES, shapes):
         rng = np.random.default_rng(zlib.crc32(f"alpha switch {int(kind)} {response} {nu}".encode()))
         records, material, alpha, beta = _records(kind, response, nu, rng)
         loads = [p.vector if kind == BrushKind.DYNAMIC_GRAB else p.matrix for p in records]
         factor = SWITCH_F32_GRAB if kind == BrushKind.DYNAMIC_GRAB else SWITCH_F32_ALPHA * SWITCH_F32
-        for bt in (PRECISE_BELOW_PUSH + 0.01, 1.0, 2.5, 5.0):
+        for bt in (PRECISE_BELOW_PUSH + 0.01, 1.0, 2.5, 5.0, 9.0):
             t = bt * EPS / beta
             radii = np.linspace(0.5, 2.0, 80) * factor * math.hypot(EPS, alpha * t)
             dirs = rng.normal(size=(len(radii), 3))
