@@ -244,8 +244,9 @@ H_COUNT = 27
 # 0.3 and 0.45; at βt = 9ε up to 16 and 30.)
 SERIES_TAIL = 2.0 ** -25
 ROW = 2 + 2 * WAVE + (H_COUNT + 1) // 2
-# CUDA's blocks copy the float32 header 16 bytes a load where it is aligned: the last load must
-# stay within the row's (H_COUNT + 1) // 2 slots
+# CUDA's blocks copy the float32 header 16 bytes a load (_check_rows: rows 16-byte aligned, so a
+# row is a 16-byte multiple); the last load must stay within the row's (H_COUNT + 1) // 2 slots
+assert ROW % 2 == 0
 assert (H_COUNT + 3) // 4 * 4 <= 2 * ((H_COUNT + 1) // 2)
 
 # The series of one wave at 16 lanes (series_lanes' operations, in its order): Horner in y = s/S²
@@ -445,13 +446,15 @@ _RECORD_PROLOGUE = """
     const int W = 1;
     auto rs = [](V x) -> V { return rsqrtf(x); };
     auto bits = [](M m) -> int { return m ? 1 : 0; };
+    auto any_ = [](M m) -> bool { return m != 0; };
+    auto all_ = any_;
     auto sel = [](M m, V a, V b) -> V { return m ? a : b; };
     auto load = [](const float* a) -> V { return *a; };
     auto store = [](float* a, V v) { *a = v; };
 #elif defined(__CUDA_ARCH__)
     // the block's lanes at once, in registers (CUDA C++ has no vector types with operators: a
     // scalar is always the right operand)
-    struct M { int m[LANES_]; };
+    struct M { bool m[LANES_]; };
     struct V {
         float v[LANES_];
 #define OP_(op) \
@@ -467,7 +470,9 @@ _RECORD_PROLOGUE = """
     };
     const int W = LANES_;
     auto rs = [](V x) -> V { V r; for (int i = 0; i < LANES_; ++i) r.v[i] = rsqrtf(x.v[i]); return r; };
-    auto bits = [](M m) -> int { int b = 0; for (int i = 0; i < LANES_; ++i) b |= (m.m[i] != 0) << i; return b; };
+    auto bits = [](M m) -> int { int b = 0; for (int i = 0; i < LANES_; ++i) b |= (int)m.m[i] << i; return b; };
+    auto any_ = [](M m) -> bool { bool b = false; for (int i = 0; i < LANES_; ++i) b = b || m.m[i]; return b; };
+    auto all_ = [](M m) -> bool { bool b = true; for (int i = 0; i < LANES_; ++i) b = b && m.m[i]; return b; };
     auto sel = [](M m, V a, V b) -> V {
         V r; for (int i = 0; i < LANES_; ++i) r.v[i] = m.m[i] ? a.v[i] : b.v[i]; return r; };
     auto load = [](const float* a) -> V { V r; for (int i = 0; i < LANES_; ++i) r.v[i] = a[i]; return r; };
@@ -538,6 +543,8 @@ _RECORD_PROLOGUE = """
     };
 #endif
 #if !defined(__CUDA_ARCH__)
+    auto any_ = [&](M m) -> bool { return bits(m) != 0; };
+    auto all_ = [&](M m) -> bool { return bits(m) == (1 << W) - 1; };
     auto sel = [](M m, V a, V b) -> V { return (V)((m & (M)a) | (~m & (M)b)); };
     auto load = [](const float* a) -> V { V v; __builtin_memcpy(&v, a, sizeof(v)); return v; };
     auto store = [](float* a, V v) { __builtin_memcpy(a, &v, sizeof(v)); };
@@ -546,7 +553,6 @@ _RECORD_PROLOGUE = """
 
 # The field of record j at the block, added to u (the rows' S_ and C_ macros left defined).
 _RECORD_BODY = """
-    const int full = (1 << W) - 1;
     const char* row = (const char*)rows.data + j * rows.strides[0];
     const int row_step = rows.strides[1];
     const char* crow = (const char*)coeffs.data + stage * coeffs.strides[0] + j * coeffs.strides[1];
@@ -586,23 +592,14 @@ _RECORD_BODY = """
     // the header read into registers once a record (H_COUNT_ floats in (H_COUNT_ + 1) / 2 slots;
     // the 16-byte loads stay within them: the module's assert at ROW)
     float header[(H_COUNT_ + 3) / 4 * 4];
-    if (((size_t)H & 15) == 0) {
-        // 16 bytes a load (the rows of the arrays this module makes are)
 #pragma unroll
-        for (int i = 0; i < (H_COUNT_ + 3) / 4; ++i) {
-            const float4 v = ((const float4*)H)[i];
-            header[4 * i] = v.x;
-            header[4 * i + 1] = v.y;
-            header[4 * i + 2] = v.z;
-            header[4 * i + 3] = v.w;
-        }
-    } else {
-#pragma unroll
-        for (int i = 0; i < (H_COUNT_ + 1) / 2; ++i) {
-            const float2 v = ((const float2*)H)[i];
-            header[2 * i] = v.x;
-            header[2 * i + 1] = v.y;
-        }
+    for (int i = 0; i < (H_COUNT_ + 3) / 4; ++i) {
+        // 16 bytes a load (_check_rows: CUDA's rows are 16-byte aligned)
+        const float4 v = ((const float4*)H)[i];
+        header[4 * i] = v.x;
+        header[4 * i + 1] = v.y;
+        header[4 * i + 2] = v.z;
+        header[4 * i + 3] = v.w;
     }
     H = header;
 #endif
@@ -614,44 +611,50 @@ _RECORD_BODY = """
     const float e4 = e2 * e2;
 
     // The direct forms' (D, D', D'') of one wave (header Hw) at r = |r| (clamped), V = k D / r³ etc.
-    auto forms = [&](const float* Hw, V s, V r, V& D0, V& D1, V& D2) {
+    // As D, D'/r and D'' − 7D'/r: V = kD/r³, V' = k(rQ − 3D/r)/(2r⁴), V'' = k(T + 15D/r²)/(4r⁵) with
+    // Q = D'/r and T = D'' − 7Q, each response's Q and T in the fewest operations (r·(1/r) taken as 1).
+    auto forms = [&](const float* Hw, V s, V r, V& D0, V& Q, V& T) {
         const float c = Hw[2];
         const V Rp = r + c, Rm = r - c;
-        const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
-        const V Ap = Rp2 + e2, Am = Rm2 + e2;
+        const V Ap = Rp * Rp + e2, Am = Rm * Rm + e2;
         const V ip = rs(Ap), im = rs(Am);
         const V ip2 = ip * ip, im2 = im * im;
         const V ip3 = ip * ip2, im3 = im * im2;
         const V ip5 = ip3 * ip2, im5 = im3 * im2;
-        D2 = s * 0.0f;
+        T = s * 0.0f;
         if (response == RESPONSE_PULSE_) {
             // W(r, s) = (2s² + ε² − 3rs)/s_e + r s³/s_e³ at s = R±
+            const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
             const V Wp = (Rp2 * 2.0f + e2 - (r * Rp) * 3.0f) * ip + (r * (Rp * Rp2)) * ip3;
             const V Wm = (Rm2 * 2.0f + e2 - (r * Rm) * 3.0f) * im + (r * (Rm * Rm2)) * im3;
             D0 = Wp - Wm;
             const float q3 = -3.0f * e4;
-            D1 = (r * (ip5 - im5)) * q3;
+            // D' = q3 r (i₊⁵ − i₋⁵), D'' = q3 ((i₊⁵ − 5 r R₊ i₊⁷) − (i₋⁵ − 5 r R₋ i₋⁷))
+            Q = (ip5 - im5) * q3;
             if (second != 0)
-                D2 = ((ip5 - ((r * Rp) * (ip5 * ip2)) * 5.0f) - (im5 - ((r * Rm) * (im5 * im2)) * 5.0f)) * q3;
+                T = ((ip5 - im5) * -6.0f - (r * (Rp * (ip5 * ip2) - Rm * (im5 * im2))) * 5.0f) * q3;
         } else if (response == RESPONSE_PULSE_RATE_) {
+            const V Rp2 = Rp * Rp, Rm2 = Rm * Rm;
             const V ip7 = ip5 * ip2, im7 = im5 * im2;
             const float q = 3.0f * e4 * c;
             D0 = (Rp * Rp2) * (Rp2 * 2.0f + 5.0f * e2) + q;
             D0 = D0 * ip5 + ((Rm * Rm2) * (Rm2 * 2.0f + 5.0f * e2) - q) * im5;
+            // D' = k15 r g, D'' = k15 (g + r((A₊ − 7R₊²) i₊⁹ + (A₋ − 7R₋²) i₋⁹))
             const V g = Rp * ip7 + Rm * im7;
             const float k15 = 15.0f * e4;
-            D1 = (r * g) * k15;
+            Q = g * k15;
             if (second != 0)
-                D2 = (g + r * ((Ap - Rp2 * 7.0f) * (ip7 * ip2) + (Am - Rm2 * 7.0f) * (im7 * im2))) * k15;
+                T = (r * ((Ap - Rp2 * 7.0f) * (ip7 * ip2) + (Am - Rm2 * 7.0f) * (im7 * im2)) - g * 6.0f) * k15;
         } else {
-            // the push's wave part (its exact 2/r_e part is added per record, below)
+            // the push's wave part (its exact 2/r_e part is added per record, below): D' = −rG,
+            // D'' = −G − 3ε⁴ r (i₊⁵ + i₋⁵)
             const V Xp = Rp * ip, Xm = Rm * im;
             const V X = Xp + Xm;
             D0 = (ip - im) * (c * e2) - (Rp * Rm) * X;
             const V G = X * 2.0f + (Xp * ip2 + Xm * im2) * e2;
-            D1 = -(r * G);
+            Q = -G;
             if (second != 0)
-                D2 = -G - (r * (ip5 + im5)) * (3.0f * e4);
+                T = G * 6.0f - (r * (ip5 + im5)) * (3.0f * e4);
         }
     };
 
@@ -660,7 +663,6 @@ _RECORD_BODY = """
 #define A_(i) ((float)C_(base + (i)))
         const float* Hw = H + (base == C_BETA_ ? H_BETA_ : H_ALPHA_);
         const M in = s < Hw[0];
-        const int inside = bits(in);
         v0 = v1 = v2 = s * 0.0f;
         // Horner over the coefficients read by F(index in the row), the wave's first n terms
         const int n = (int)H[H_TERMS_ + (base == C_BETA_ ? 0 : 1)];
@@ -684,7 +686,7 @@ _RECORD_BODY = """
                 }
             }
         };
-        if (inside != 0) {
+        if (any_(in)) {
             // the float32 copy of the coefficients where the rows are contiguous
             const float* cf = (const float*)(crow + (size_t)(base + W_F32_) * c_step) - W_V0_;
             if (c_step == sizeof(double))
@@ -692,17 +694,17 @@ _RECORD_BODY = """
             else
                 horner([&](int i) -> float { return A_(i); });
         }
-        if (inside != full) {
+        if (!all_(in)) {
             const float k = Hw[3];
-            V D0, D1, D2;
-            forms(Hw, s, r, D0, D1, D2);
+            V D0, Q, T;
+            forms(Hw, s, r, D0, Q, T);
             const V ir2 = ir * ir, ir3 = ir * ir2;
             const V d0 = (D0 * ir3) * k;
-            const V d1 = ((D1 - (D0 * ir) * 3.0f) * (ir2 * ir2)) * (0.5f * k);
+            const V d1 = ((r * Q - (D0 * ir) * 3.0f) * (ir2 * ir2)) * (0.5f * k);
             v0 = sel(in, v0, d0);
             v1 = sel(in, v1, d1);
             if (second != 0) {
-                const V d2 = ((D2 - (D1 * ir) * 7.0f + (D0 * ir2) * 15.0f) * (ir3 * ir2)) * (0.25f * k);
+                const V d2 = ((T + (D0 * ir2) * 15.0f) * (ir3 * ir2)) * (0.25f * k);
                 v2 = sel(in, v2, d2);
             }
         }
@@ -728,9 +730,9 @@ _RECORD_BODY = """
             const V frx = rx * f00 + ry * f01 + rz * f02;
             const V fry = rx * f10 + ry * f11 + rz * f12;
             const V frz = rx * f20 + ry * f21 + rz * f22;
-            const V ftx = rx * f00 + ry * f10 + rz * f20 + rx * trace;
-            const V fty = rx * f01 + ry * f11 + rz * f21 + ry * trace;
-            const V ftz = rx * f02 + ry * f12 + rz * f22 + rz * trace;
+            const V ftx = rx * (f00 + trace) + ry * f10 + rz * f20;
+            const V fty = rx * f01 + ry * (f11 + trace) + rz * f21;
+            const V ftz = rx * f02 + ry * f12 + rz * (f22 + trace);
             const V Br = Bq * (rx * frx + ry * fry + rz * frz);
             ux = load(&u.data[0][h]) + A * frx + Br * rx + Bt * ftx;
             uy = load(&u.data[1][h]) + A * fry + Br * ry + Bt * fty;
@@ -744,20 +746,20 @@ _RECORD_BODY = """
     for (int h = 0; h < LANES_; h += W) {
         const V rx = load(&p.data[0][h]) - cx, ry = load(&p.data[1][h]) - cy, rz = load(&p.data[2][h]) - cz;
         const V s = rx * rx + ry * ry + rz * rz;
-        if (bits(s < H[H_BETA_]) == 0 && !(pressure && bits(s < H[H_ALPHA_]) != 0)) {
+        if (!any_(s < H[H_BETA_]) && !(pressure && any_(s < H[H_ALPHA_]))) {
             // A block with every lane in both waves' direct forms (most blocks): the field from the
             // forms' D, D', D'' at once, without the selects and the per-wave factors of wave()
-            // (no clamp: every lane is past it, the smaller of the waves' thresholds). With E = D' − 3D/r and
-            // F = D'' − 7D'/r + 15D/r² of each wave: V = kD/r³, V' = kE/(2r⁴), V'' = kF/(4r⁵).
+            // (no clamp: every lane is past it, the smaller of the waves' thresholds). With E = rQ − 3D/r
+            // and F = T + 15D/r² of each wave: V = kD/r³, V' = kE/(2r⁴), V'' = kF/(4r⁵).
             const V ir = rs(s);
             const V r = s * ir;
-            V Db0, Db1, Db2, Da0 = s * 0.0f, Da1 = Da0, Da2 = Da0;
-            forms(H + H_BETA_, s, r, Db0, Db1, Db2);
+            V Db0, Qb, Tb, Da0 = s * 0.0f, Qa = Da0, Ta = Da0;
+            forms(H + H_BETA_, s, r, Db0, Qb, Tb);
             if (pressure)
-                forms(H + H_ALPHA_, s, r, Da0, Da1, Da2);
+                forms(H + H_ALPHA_, s, r, Da0, Qa, Ta);
             const float kb = H[H_BETA_ + 3], ka = pressure ? H[H_ALPHA_ + 3] : 0.0f;
             const V ir2 = ir * ir, ir3 = ir * ir2, ir4 = ir2 * ir2;
-            const V Eb = (Db1 - (Db0 * ir) * 3.0f) * kb, Ea = (Da1 - (Da0 * ir) * 3.0f) * ka;
+            const V Eb = (r * Qb - (Db0 * ir) * 3.0f) * kb, Ea = (r * Qa - (Da0 * ir) * 3.0f) * ka;
             V ie = s * 0.0f, t1 = ie;
             float kb2 = 0.0f, ka2 = 0.0f;
             if (response == RESPONSE_PUSH_) {
@@ -774,8 +776,8 @@ _RECORD_BODY = """
                 put(h, rx, ry, rz, A, (Ea - Eb) * ir4 + t1 * (2.0f * (ka2 - kb2)), s * 0.0f);
             } else {
                 // B = 2(Vα' − Vβ'), ∂rA/r = 2Vα' + 8Vβ' + 4sVβ'', ∂rB/r = 4(Vα'' − Vβ'')
-                const V Fb = (Db2 - (Db1 * ir) * 7.0f + (Db0 * ir2) * 15.0f) * kb;
-                const V Fa = (Da2 - (Da1 * ir) * 7.0f + (Da0 * ir2) * 15.0f) * ka;
+                const V Fb = (Tb + (Db0 * ir2) * 15.0f) * kb;
+                const V Fa = (Ta + (Da0 * ir2) * 15.0f) * ka;
                 const V t2 = ((ie * ie) * -1.5f) * t1;
                 const V B = (Ea - Eb) * ir4 + t1 * (2.0f * (ka2 - kb2));
                 const V Ar = ir4 * (Ea + Eb * 4.0f) + Fb * ir3 + t1 * (2.0f * ka2 + 8.0f * kb2)
@@ -1856,10 +1858,13 @@ def launch_stage_coefficients(dgrabs, dgrab_coeffs, daffines, daffine_coeffs, cl
 
 
 def _check_rows(device, *coeffs):
-    """CUDA's float32 blocks read a coefficient row's float32 header at fixed offsets: each row
-    must be contiguous (as the arrays this module's callers make are)."""
-    if device.is_cuda and any(c.strides[-1] != 8 for c in coeffs):
-        raise ValueError(f"dynamic coefficient rows must be contiguous on CUDA (strides {[c.strides for c in coeffs]})")
+    """CUDA's float32 blocks read a coefficient row's float32 header at fixed offsets, 16 bytes a
+    load: each row must be contiguous and 16-byte aligned (as the arrays this module's callers
+    make are: ROW·8 bytes a row)."""
+    if device.is_cuda and any(c.strides[-1] != 8 or c.strides[1] % 16 or c.strides[0] % 16 or c.ptr % 16
+                              for c in coeffs if c.shape[0] and c.shape[1]):
+        raise ValueError("dynamic coefficient rows must be contiguous and 16-byte aligned on CUDA "
+                         f"(strides {[c.strides for c in coeffs]})")
 
 
 _NO_ORDER: dict = {}  # an empty vertex order by device
