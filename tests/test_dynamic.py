@@ -63,7 +63,7 @@ def test_grab_matches_the_high_precision_reference(profile, response, nu, precis
                                device=device, precision=precision)
         theirs = np.array([ref.grab(response, p, f, float(t), EPS, MU, nu, RHO) for p in pts])
         err = np.linalg.norm(mine - theirs, axis=1).max() / np.linalg.norm(theirs, axis=1).max()
-        assert err < (1e-9 if precision == "float64" else 1e-4), (t, err)
+        assert err < (1e-9 if precision == "float64" else 1e-5), (t, err)
 
 
 @pytest.mark.parametrize("precision", ["float64", "float32"])
@@ -76,7 +76,7 @@ def test_affine_matches_the_high_precision_reference(profile, response, precisio
         mine = wk.displacement(brush, pts, material=MATERIAL, time=float(t), device=device, precision=precision)
         theirs = np.array([ref.affine(response, p, F, float(t), EPS, MU, NU, RHO) for p in pts])
         err = np.linalg.norm(mine - theirs, axis=1).max() / np.linalg.norm(theirs, axis=1).max()
-        assert err < (1e-7 if precision == "float64" else 1e-4), (t, err)
+        assert err < (1e-7 if precision == "float64" else 1e-5), (t, err)
 
 
 def test_series_and_direct_forms_meet_at_the_switch():

@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 import math
 import platform
+import types
 import zlib
 
 import numpy as np
@@ -47,6 +48,7 @@ from warp_kelvin.kernels.dynamic_lanes import (
     W_K2,
     W_SWITCH,
     W_V0,
+    _check_rows,
     _layout,
     _shape,
     _statics,
@@ -582,6 +584,34 @@ def test_a_record_not_yet_live_keeps_no_precise_flag():
         launch_stage_coefficients(rows, coeffs, empty, other, clock, 0, device="cpu")
         flags.append((coeffs.numpy()[:, :, C_PRECISE] != 0).any(axis=0).tolist())
     assert flags == [[True, True], [False, False]]  # at t = 0.5 record 0 is live at βt = 1.25ε, record 1 not yet
+
+
+def test_cuda_rows_must_be_contiguous_and_16_byte_aligned():
+    """CUDA's float32 blocks read each coefficient row's float32 header 16 bytes a load at fixed
+    offsets, so a CUDA step refuses rows that are not contiguous or not 16-byte aligned (a ValueError
+    naming the strides) rather than read past them; the CPU, which reads a row element by element
+    where it is not contiguous, takes any. Checked on CPU arrays with a stand-in CUDA device."""
+    cuda, cpu = types.SimpleNamespace(is_cuda=True), types.SimpleNamespace(is_cuda=False)
+    made = wp.zeros((3, 2, ROW), dtype=wp.float64, device="cpu")  # as the simulator makes them
+    assert made.strides[1] % 16 == 0 and made.ptr % 16 == 0
+    odd = wp.zeros((3, 2, ROW + 1), dtype=wp.float64, device="cpu")  # rows 8 bytes off alignment
+    even = wp.zeros((3, 2, ROW + 2), dtype=wp.float64, device="cpu")
+    views = {
+        "rows 8 bytes apart from 16": wp.array(ptr=odd.ptr, dtype=wp.float64, shape=(3, 2, ROW),
+                                               strides=odd.strides, device="cpu"),
+        "start 8 bytes off": wp.array(ptr=even.ptr + 8, dtype=wp.float64, shape=(3, 2, ROW),
+                                      strides=even.strides, device="cpu"),
+        "every other value": wp.array(ptr=even.ptr, dtype=wp.float64, shape=(3, 2, ROW // 2),
+                                      strides=(even.strides[0], even.strides[1], 16), device="cpu"),
+    }
+    empty = wp.array(ptr=even.ptr + 8, dtype=wp.float64, shape=(3, 0, ROW), strides=even.strides, device="cpu")
+    _check_rows(cuda, made, made)
+    _check_rows(cuda, made, empty)  # an empty list of records reads nothing
+    for name, view in views.items():
+        _check_rows(cpu, made, view)
+        with pytest.raises(ValueError, match="contiguous and 16-byte aligned") as caught:
+            _check_rows(cuda, made, view)
+        assert str(view.strides) in str(caught.value), name
 
 
 def _stage(records, kind, t, precision):
