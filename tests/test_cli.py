@@ -5,6 +5,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,6 +215,36 @@ def test_showcase_bakes_with_no_scene_from_any_directory(tmp_path):
 
     pts = np.asarray(UsdGeom.Mesh(stage.GetPrimAtPath("/World/bunny")).GetPointsAttr().Get(12))
     assert len(pts) == 6102 and np.all(np.isfinite(pts))
+
+
+def test_a_reader_that_stops_early_ends_the_command_quietly_with_sigpipes_status():
+    """`warp-kelvin schema | head`: once the reader has gone, the command stops with 141 (128 +
+    SIGPIPE, as a tool that SIGPIPE ends) and says nothing on stderr, not an error about output."""
+    env = {**os.environ, "PYTHONPATH": ""}
+    command = [sys.executable, "-m", "warp_kelvin", "schema"]
+    with subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env) as proc:
+        assert proc.stdout is not None and proc.stderr is not None
+        assert proc.stdout.read(10)  # the first bytes, then the reader goes
+        proc.stdout.close()
+        err = proc.stderr.read().decode()
+        code = proc.wait(timeout=120)
+    assert code == 141, err
+    assert "error" not in err and "Traceback" not in err
+
+
+def test_the_source_tree_runs_from_its_root(tmp_path):
+    """Python started in a checkout's root imports the checkout's warp_kelvin/ (ahead of any installed
+    copy), whose kernels are the top-level kernels/ folder: they are found there."""
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    for name in ("warp_kelvin", "kernels"):
+        shutil.copytree(root / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__", "kernels"))
+    code = "import warp_kelvin.kernels as k, warp_kelvin.sim.simulator; print(k.__file__)"
+    result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "PYTHONPATH": ""})
+    assert result.returncode == 0, result.stderr
+    assert Path(result.stdout.strip()) == tmp_path / "kernels" / "__init__.py"
 
 
 def test_toml_helper_round_trips():

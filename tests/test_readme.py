@@ -37,3 +37,29 @@ def test_readme_sends_no_one_to_the_design_documents():
     readme = (ROOT / "README.md").read_text()
     for name in ("DESIGN.md", "MATH.md", "STYLE.md", "ECOSYSTEM.md", "shared docs"):
         assert name not in readme
+
+
+def scene_examples():
+    readme = (ROOT / "README.md").read_text()
+    return [b for b in re.findall(r"```toml\n(.*?)```", readme, flags=re.S) if "[[mesh]]" in b]
+
+
+def test_readme_has_scene_examples():
+    assert len(scene_examples()) >= 2
+
+
+@pytest.mark.parametrize("index", range(len(scene_examples())))
+def test_readme_scene_example_bakes(index, tmp_path, capsys):
+    """Each whole scene in the README (a block with a mesh) is valid as written and bakes its first
+    frames."""
+    from pxr import Usd, UsdGeom
+
+    from warp_kelvin.apps.cli import main
+
+    scene = tmp_path / "example.toml"
+    scene.write_text(scene_examples()[index])
+    out = tmp_path / "example.usdc"
+    assert main(["bake", str(scene), "-o", str(out), "--frames", "1:3", "--quiet"]) == 0, capsys.readouterr().err
+    stage = Usd.Stage.Open(str(out))
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert meshes and all(np.isfinite(np.asarray(m.GetPointsAttr().Get(3))).all() for m in meshes)

@@ -3,9 +3,18 @@
 ``import warp_kelvin as wk`` needs only warp and numpy.
 """
 
+import os
 from typing import Any
 
 import warp as wp
+
+# In a source checkout the kernel package is the repository's top-level kernels/ folder, which an
+# install places at warp_kelvin/kernels. Python run from the checkout's root finds this folder,
+# warp_kelvin/, before any installed copy, so the kernels are looked for beside it too.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+if not os.path.isdir(os.path.join(_HERE, "kernels")) and os.path.isfile(
+        os.path.join(_HERE, os.pardir, "kernels", "__init__.py")):
+    __path__.append(os.path.dirname(_HERE))
 
 # Keep stdout clean for machine-readable output (Warp prints its banner otherwise).
 wp.config.log_level = wp.LOG_WARNING

@@ -2,7 +2,9 @@
 
 import argparse
 import json
+import os
 import re
+import select
 import signal
 import sys
 import threading
@@ -451,6 +453,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(s, handler)
 
 
+def _stdout_closed() -> bool:
+    """Whether stdout's reader has gone (a pipe whose reading end is closed, as `| head` leaves it);
+    if so, stdout is pointed at the null device, so that what is still buffered for it is dropped
+    at exit instead of raising again."""
+    try:
+        fd = sys.stdout.fileno()
+        poll = select.poll()
+        poll.register(fd, select.POLLOUT)
+        closed = any(events & select.POLLERR for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no file descriptor, or no poll (Windows)
+        return False
+    if closed:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    return closed
+
+
 def _run(argv: Sequence[str] | None) -> int:
     args = argparse.Namespace(outcome="nothing was written")
     try:
@@ -472,6 +492,11 @@ def _run(argv: Sequence[str] | None) -> int:
     except ConvergenceError as err:
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
         return 1
+    except BrokenPipeError as err:
+        if not _stdout_closed():
+            print(f"warp-kelvin: error: {err}; no output was written", file=sys.stderr)
+            return 1
+        return 128 + signal.SIGPIPE  # the reader of stdout stopped early (`| head`): as SIGPIPE ends a tool
     except OSError as err:
         print(f"warp-kelvin: error: {err}; no output was written", file=sys.stderr)
         return 1
