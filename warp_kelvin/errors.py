@@ -2,6 +2,8 @@
 
 import difflib
 import math
+import os
+import socket
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Self
@@ -114,12 +116,58 @@ class NonFiniteError(ConvergenceError):
         super().__init__(message)
 
 
+def huge_integer(value: Any, key: str = "") -> tuple[str, int] | None:
+    """(key, value) of the first integer in a TOML-shaped value (tables, arrays, scalars) that no
+    float holds (|n| > 1.8e308), which no key allows; None if there is none."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        try:
+            float(value)
+        except OverflowError:
+            return key, value
+        return None
+    items: Iterable[tuple[str, Any]] = ()
+    if isinstance(value, dict):
+        items = ((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
+    elif isinstance(value, (list, tuple)):
+        items = ((f"{key}[{i}]", v) for i, v in enumerate(value))
+    for k, v in items:
+        found = huge_integer(v, k)
+        if found is not None:
+            return found
+    return None
+
+
+def huge_integer_text(n: int) -> str:
+    """A short rendering of an integer too large to print whole in a message."""
+    digits = len(str(abs(n)))
+    return f"{'-' if n < 0 else ''}an integer of {digits} digits"
+
+
 def check_file_target(path: str | Path, *, key: str, what: str) -> Path:
     """A file about to be written at ``path`` (the ``what``, e.g. "output"): its folder exists and
     it is not a folder itself, or a SceneError naming ``key`` and the path."""
     target = Path(path)
-    if not target.absolute().parent.is_dir():
-        raise SceneError(f"the {what}'s folder does not exist", key=key, value=str(path))
-    if target.is_dir():
-        raise SceneError(f"the {what} is a folder", key=key, value=str(path))
+    try:
+        if not target.absolute().parent.is_dir():
+            raise SceneError(f"the {what}'s folder does not exist", key=key, value=str(path))
+        if target.is_dir():
+            raise SceneError(f"the {what} is a folder", key=key, value=str(path))
+        target.resolve()  # a symlink loop raises here, before any work
+        longest = os.fsencode(target.name)
+        try:
+            name_max = os.pathconf(target.absolute().parent, "PC_NAME_MAX")
+        except (AttributeError, OSError, ValueError):  # no pathconf (Windows), or no limit known
+            name_max = 255
+        # the temporary file written beside it: .<name>.<pid>@<host>.<12 hex>.tmp<suffix>, or .old.clips
+        room = name_max - (len(".." + "@" + ".tmp.old.clips") + 10 + min(len(socket.gethostname()), 64) + 13)
+        if len(longest) > room:
+            raise SceneError(f"the {what}'s name is too long ({len(longest)} bytes, and a temporary file with a "
+                             "longer name is written beside it)", key=key, value=str(path),
+                             allowed=f"a name of at most {room} bytes")
+    except RuntimeError:  # Python 3.11-3.12: a symlink loop
+        raise SceneError(f"the {what} is a symlink loop", key=key, value=str(path)) from None
+    except OSError as err:  # a name too long, a loop (3.13), a folder that cannot be read
+        raise SceneError(f"cannot write the {what} there: {err.strerror or err}", key=key, value=str(path)) from None
     return target

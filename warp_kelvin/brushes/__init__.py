@@ -5,7 +5,7 @@ from typing import Any
 
 from warp_kelvin.kernels.constants import Falloff
 
-from ..errors import BrushError, did_you_mean
+from ..errors import BrushError, did_you_mean, huge_integer, huge_integer_text
 from .base import Anchor, Brush, BrushBase
 from .classic import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist
 from .dynamic import (
@@ -52,11 +52,15 @@ def brush_from_dict(d: dict[str, Any]) -> BrushBase:
     name = d.get("name") if isinstance(d.get("name"), str) else None
     try:
         kind = d.get("type")
-        if kind not in BRUSH_TYPES:
+        if not isinstance(kind, str) or kind not in BRUSH_TYPES:
             if "type" not in d:
                 raise BrushError("missing key", key="type", allowed=", ".join(BRUSH_TYPES))
-            raise BrushError(f"unknown brush type{did_you_mean(kind, BRUSH_TYPES)}", key="type", value=kind,
-                             allowed=", ".join(BRUSH_TYPES))
+            hint = did_you_mean(kind, BRUSH_TYPES) if isinstance(kind, str) else ""
+            raise BrushError(f"unknown brush type{hint}", key="type", value=kind, allowed=", ".join(BRUSH_TYPES))
+        huge = huge_integer({k: v for k, v in d.items() if k != "type"})
+        if huge is not None:
+            raise BrushError("a number beyond any float's range", key=huge[0], value=huge_integer_text(huge[1]),
+                             allowed="|value| ≤ 1.8e308")
         cls = BRUSH_TYPES[kind]
         fields = {f.name: f for f in dataclasses.fields(cls)}
         missing = [f.name for f in fields.values()

@@ -354,8 +354,10 @@ class USDFrames:
     def __init__(self, path: str | Path) -> None:
         from pxr import UsdGeom
 
+        self.path = Path(path)
         self.stage = open_usd(path)
         self.prims = [UsdGeom.Mesh(p) for p in self.stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+        self.counts: dict[str, int] = {}  # points of each mesh at the first frame (meshes())
         if not self.prims:
             raise SceneError("the USD file holds no UsdGeomMesh", file=str(path))
         self.frames = list(range(int(self.stage.GetStartTimeCode()), int(self.stage.GetEndTimeCode()) + 1))
@@ -364,11 +366,23 @@ class USDFrames:
         self.up_axis = UsdGeom.GetStageUpAxis(self.stage)
 
     def meshes(self) -> list[MeshTuple]:
+        """Each mesh's name, first-frame points and faces, refused (SceneError) where the faces would
+        index outside the points: the renderer reads them unchecked."""
+        from ..scene.meshes import check_topology
+
         out = []
         for m in self.prims:
-            rest = np.asarray(m.GetPointsAttr().Get(self.frames[0]), np.float64)
-            out.append((m.GetPrim().GetName(), rest, np.asarray(m.GetFaceVertexCountsAttr().Get()),
-                        np.asarray(m.GetFaceVertexIndicesAttr().Get())))
+            where = f"{self.path}:{m.GetPath()}"
+            try:
+                rest = np.asarray(m.GetPointsAttr().Get(self.frames[0]), np.float64).reshape(-1, 3)
+                counts = np.asarray(m.GetFaceVertexCountsAttr().Get(), np.int64).reshape(-1)
+                indices = np.asarray(m.GetFaceVertexIndicesAttr().Get(), np.int64).reshape(-1)
+            except (TypeError, ValueError, OverflowError):
+                raise SceneError("a mesh's points or faces are not arrays of their types", file=str(self.path),
+                                 value=where) from None
+            check_topology(len(rest), counts, indices, key="mesh", where=where)
+            self.counts[m.GetPrim().GetName()] = len(rest)
+            out.append((m.GetPrim().GetName(), rest, counts.astype(np.int32), indices.astype(np.int32)))
         return out
 
     def markers(self, frame: int) -> dict[str, np.ndarray]:
@@ -376,8 +390,15 @@ class USDFrames:
 
     def get(self, frame: int) -> tuple[float, FrameMeshes]:
         t = (frame - self.frames[0]) / self.time_codes_per_second
-        return t, {m.GetPrim().GetName(): (np.asarray(m.GetPointsAttr().Get(frame), np.float64), None, None)
-                   for m in self.prims}
+        out: FrameMeshes = {}
+        for m in self.prims:
+            name = m.GetPrim().GetName()
+            points = np.asarray(m.GetPointsAttr().Get(frame), np.float64)
+            if points.size != 3 * self.counts.get(name, points.size // 3):
+                raise SceneError(f"mesh {name!r} has {points.size // 3} points at time code {frame}, "
+                                 f"{self.counts[name]} at the first frame", file=str(self.path))
+            out[name] = (points.reshape(-1, 3), None, None)
+        return t, out
 
 
 # -- the player -------------------------------------------------------------------------------------------

@@ -82,11 +82,20 @@ def primitive_size(primitive: str, spec: dict[str, Any]) -> tuple[int, int]:
     return n, n
 
 
+# the fewest cells a closed primitive's resolution needs: below them its faces have fewer than three
+# corners (a cylinder's caps), or it has no rings (a uv-sphere's)
+MIN_RESOLUTION = {"cylinder": (3, 1), "uv-sphere": (3, 2), "torus": (3, 3)}
+
+
 def check_primitive(primitive: str, spec: dict[str, Any], *, key: str) -> None:
     """Refuse a primitive that cannot be indexed or built (a hard limit)."""
-    vertices, grid = primitive_size(primitive, spec)
     size_key = f"{key}.resolution" if "resolution" in spec else key
     value = list(spec["resolution"]) if "resolution" in spec else None
+    least = MIN_RESOLUTION.get(primitive)
+    if least is not None and value is not None and any(v < m for v, m in zip(value, least)):
+        raise SceneError(f"too few cells for a {primitive}", key=size_key, value=value,
+                         allowed=f"at least {list(least)}")
+    vertices, grid = primitive_size(primitive, spec)
     if vertices > MAX_VERTICES:
         raise SceneError(f"{primitive} of {vertices:.3g} vertices: more than int32 indices hold",
                          key=size_key, value=value, allowed=f"at most {MAX_VERTICES:,} vertices")

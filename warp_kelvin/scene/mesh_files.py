@@ -79,7 +79,7 @@ def _obj_index(token: str, vertex_count: int, name: str, number: int) -> int:
 def read_obj(path: str | Path) -> MeshArrays:
     """Positions (``v``) and polygons (``f``) of a Wavefront OBJ file, in file order."""
     path = Path(path)
-    text = path.read_bytes().decode("utf-8", errors="replace")
+    text = path.read_bytes().decode("utf-8-sig", errors="replace")  # a byte-order mark (Windows tools) is not text
     points: list[list[float]] = []
     counts: list[int] = []
     indices: list[int] = []

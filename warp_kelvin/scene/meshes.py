@@ -140,16 +140,34 @@ def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
     value = points_attr.Get(Usd.TimeCode.Default())
     if value is None and points_attr.GetNumTimeSamples() > 0:
         value = points_attr.Get(Usd.TimeCode.EarliestTime())
-    points = np.asarray(value or [], dtype=np.float64).reshape(-1, 3)
+    where = f"{path}:{prim.GetPath()}"
+    try:
+        points = np.asarray(value if value is not None else [], dtype=np.float64).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise SceneError(f"the USD mesh's points are not 3-vectors (a {points_attr.GetTypeName()})", key=key,
+                         value=where, allowed="point3f[] (or float3[], double3[])") from None
     from .animation import topology_value
 
-    counts = topology_value(mesh.GetFaceVertexCountsAttr()).astype(np.int32)  # default, else earliest sample
-    indices = topology_value(mesh.GetFaceVertexIndicesAttr()).astype(np.int32)
+    try:
+        counts = topology_value(mesh.GetFaceVertexCountsAttr()).astype(np.int32)  # default, else earliest sample
+        indices = topology_value(mesh.GetFaceVertexIndicesAttr()).astype(np.int32)
+    except (TypeError, ValueError, OverflowError):
+        raise SceneError("the USD mesh's faceVertexCounts or faceVertexIndices are not integer arrays", key=key,
+                         value=where) from None
     if len(points) == 0 or len(counts) == 0:
-        raise SceneError("the USD mesh has no points or faces", key=key, value=f"{path}:{prim.GetPath()}")
+        raise SceneError("the USD mesh has no points or faces", key=key, value=where)
+    check_topology(len(points), counts, indices, key=key, where=where)
+    for primvar in UsdGeom.PrimvarsAPI(prim).GetPrimvarsWithValues():  # carried into the output as authored
+        if not UsdGeom.Primvar.IsValidInterpolation(primvar.GetInterpolation()):
+            raise SceneError(f"primvar {primvar.GetPrimvarName()!r} has interpolation "
+                             f"{primvar.GetInterpolation()!r}", key=key, value=where,
+                             allowed="constant, uniform, varying, vertex, faceVarying")
+    meters = UsdGeom.GetStageMetersPerUnit(stage)
+    if not (math.isfinite(meters) and meters > 0):
+        raise SceneError(f"the USD file's metersPerUnit is {meters}", key=key, value=str(path), allowed="> 0")
     local_to_world = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()),
                                 dtype=np.float64)
-    units = np.eye(4) * (UsdGeom.GetStageMetersPerUnit(stage) / meters_per_unit)
+    units = np.eye(4) * (meters / meters_per_unit)
     units[3, 3] = 1.0
     to_scene = _up_axis_matrix(UsdGeom.GetStageUpAxis(stage), up_axis) @ units
     to_world = local_to_world @ to_scene
@@ -211,6 +229,41 @@ def resolve_path(text: str, base_dir: str | Path) -> Path:
     return path if path.is_absolute() else Path(base_dir) / path
 
 
+def check_topology(vertex_count: int, counts: np.ndarray, indices: np.ndarray, *, key: str, where: str) -> None:
+    """Refuse faces that the rest of the pipeline (and any USD reader of the output) would index out
+    of bounds: a face of fewer than 3 corners, face vertex counts that do not add up to the indices,
+    an index outside the points."""
+    small = np.nonzero(counts < 3)[0]
+    if len(small):
+        raise SceneError(f"face {small[0]} has {counts[small[0]]} vertices", key=key, value=where,
+                         allowed="faces of at least 3 vertices")
+    total = int(counts.astype(np.int64).sum())
+    if total != len(indices):
+        raise SceneError(f"the face vertex counts add up to {total} but there are {len(indices)} face vertex indices",
+                         key=key, value=where, allowed="as many indices as the counts add up to")
+    bad = np.nonzero((indices < 0) | (indices >= vertex_count))[0]
+    if len(bad):
+        face = int(np.searchsorted(np.cumsum(counts), bad[0], side="right"))
+        raise SceneError(f"face {face} has vertex index {indices[bad[0]]}, out of range", key=key, value=where,
+                         allowed=f"0 … {vertex_count - 1} ({vertex_count} points)")
+
+
+# the largest coordinate the output's float32 points hold
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_placed(points: np.ndarray, spec: dict[str, Any], key: str) -> None:
+    """Refuse a mesh whose vertices, placed in the scene (after its transforms), are not finite or
+    lie beyond float32's range, which the USD output's points cannot hold."""
+    bad = np.nonzero(~(np.abs(points) <= FLOAT32_MAX).all(axis=1))[0]
+    if len(bad):
+        count = "1 vertex is" if len(bad) == 1 else f"{len(bad)} vertices are"
+        raise SceneError(f"mesh {spec['name']!r}: {count} beyond float32's range in the scene, after the mesh's "
+                         f"transforms (vertex {bad[0]} = {[float(c) for c in points[bad[0]]]})",
+                         key=f"{key}.{'path' if 'path' in spec else 'primitive'}",
+                         value=spec.get("path", spec.get("primitive")), allowed=f"|coordinates| ≤ {FLOAT32_MAX:.4g}")
+
+
 def check_finite(points: np.ndarray, spec: dict[str, Any], key: str) -> None:
     """Refuse a mesh file with a NaN or infinite vertex, naming the file and the mesh."""
     bad = np.nonzero(~np.isfinite(points).all(axis=1))[0]
@@ -248,10 +301,22 @@ def _load_still(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis
     if "primitive" in spec:
         builder, params = PRIMITIVES[spec["primitive"]]
         points, counts, indices = builder(**{k: spec[k] for k in params if k in spec})
-        return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform)
+        placed = apply(transform, points)
+        check_placed(placed, spec, key)
+        return MeshData(spec["name"], placed, counts, indices, to_world=transform)
     path = resolve_path(spec["path"], base_dir)
     suffix = path.suffix.lower()
-    if not path.is_file():
+    try:
+        regular = path.is_file()
+        if not regular and path.exists():
+            raise SceneError("the mesh path is not a regular file (a folder, a pipe or a device)", key=f"{key}.path",
+                             value=str(spec["path"]))
+    except OSError as err:  # a name too long, a folder that cannot be read
+        raise SceneError(f"cannot read the mesh file: {err.strerror or err}", key=f"{key}.path",
+                         value=str(spec["path"])) from None
+    except RuntimeError:  # Python 3.11-3.12: a symlink loop
+        raise SceneError("the mesh path is a symlink loop", key=f"{key}.path", value=str(spec["path"])) from None
+    if not regular:
         match = PACKAGE_PATH.fullmatch(spec["path"])
         hint = ("" if match is None or package_folder(match.group(1))
                 else f" ({match.group(1)!r} is not an installed package)")
@@ -261,7 +326,9 @@ def _load_still(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis
             path, spec.get("prim"), f"{key}.path", up_axis=up_axis, meters_per_unit=meters_per_unit)
         check_finite(points, spec, key)
         to_world = to_world @ transform
-        rest = apply(to_world, points)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below
+            rest = apply(to_world, points)
+        check_placed(rest, spec, key)
         from .animation import usd_animation
 
         animation = usd_animation(stage, prim, rest, to_scene @ transform, fps=fps,
@@ -275,8 +342,12 @@ def _load_still(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis
     reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons
     points, counts, indices = reader(path, f"{key}.path")
     check_finite(points, spec, key)
-    return MeshData(spec["name"], apply(transform, points), counts, indices, to_world=transform,
-                    file=str(path.resolve()))
+    if reader is _read_trimesh:
+        check_topology(len(points), counts, indices, key=f"{key}.path", where=str(path))
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below
+        placed = apply(transform, points)
+    check_placed(placed, spec, key)
+    return MeshData(spec["name"], placed, counts, indices, to_world=transform, file=str(path.resolve()))
 
 
 def usd_dependencies(path: Path) -> tuple[str, ...]:

@@ -20,7 +20,7 @@ import numpy as np
 from ..brushes import brush_from_dict
 from ..brushes.base import BrushBase
 from ..brushes.follow import DynamicFollow
-from ..errors import BrushError, SceneError, did_you_mean
+from ..errors import BrushError, SceneError, did_you_mean, huge_integer, huge_integer_text
 from ..material import Material
 from ..sim.packing import pack
 from ..version import __version__
@@ -175,6 +175,10 @@ class Scene:
         where = str(file) if file is not None else None
         if not isinstance(d, dict):
             raise SceneError("a scene must be a table", file=where)
+        huge = huge_integer(d)
+        if huge is not None:
+            raise SceneError("a number beyond any float's range", file=where, key=huge[0],
+                             value=huge_integer_text(huge[1]), allowed="|value| ≤ 1.8e308")
         try:
             model = SceneFile.model_validate(d)
         except ValidationError as err:
@@ -487,6 +491,8 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a TOML scene file; raises SceneError (a ValueError)."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_file():  # reading a pipe would wait for a writer
+            raise SceneError("the scene path is not a regular file (a folder, a pipe or a device)", file=str(path))
         text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise SceneError("scene file not found", file=str(path)) from None
