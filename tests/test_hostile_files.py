@@ -155,3 +155,12 @@ def test_the_preview_of_a_usd_file_refuses_faces_outside_its_points(tmp_path):
     frames = USDFrames(tmp_path / "m.usda")
     (name, rest, counts, indices), = frames.meshes()
     assert name == "M" and rest.shape == (4, 3) and counts.tolist() == [3, 3]
+
+
+def test_an_error_shows_a_long_list_by_its_first_items_and_its_length():
+    """A message about 2,000 pins shows the first few and the count, not 60 kB of numbers; short
+    values are shown whole."""
+    pins = [[1.0 + 0.01 * i, 0.0, 0.0] for i in range(2000)]
+    text = str(wk.BrushError("the pins make a singular system", key="pins", value=pins))
+    assert len(text) < 400 and "[1.0, 0.0, 0.0], [1.01, 0.0, 0.0]" in text and "(2000 items)" in text
+    assert str(wk.SceneError("bad", key="center", value=[1.0, 2.0])) == "key 'center' = [1.0, 2.0]: bad"

@@ -22,6 +22,24 @@ def shown(value: Any) -> Any:
     return value
 
 
+LONGEST_VALUE = 300  # characters of a value an error message shows (a list of 2,000 pins is not read)
+
+
+def _abridged(value: Any) -> str:
+    """``repr(value)``, or for a long list its first items and how many there are in all."""
+    text = repr(value)
+    if len(text) <= LONGEST_VALUE or not isinstance(value, list):
+        return text
+    head, shown_items = "[", 0
+    for item in value:
+        piece = repr(item)
+        if len(head) + len(piece) > LONGEST_VALUE - 40:
+            break
+        head += piece + ", "
+        shown_items += 1
+    return f"{head}… ({len(value)} items)]"
+
+
 class _Literal(str):
     def __repr__(self) -> str:
         return str(self)
@@ -70,7 +88,7 @@ class SceneError(ValueError):
         if self.key is not None:
             where = f"key {self.key!r}"
             if self.value is not SceneError._UNSET:
-                where += f" = {shown(self.value)!r}"
+                where += f" = {_abridged(shown(self.value))}"
             parts.append(where)
         text = ": ".join(parts + [self.reason])
         if self.allowed:
