@@ -12,7 +12,7 @@ import pytest
 import warp_kelvin as wk
 
 from .helpers import open_stage
-from .test_bad_input import EARLIER, assert_refused, base_scene, prepare, run
+from .test_bad_input import EARLIER, GRAB, assert_refused, base_scene, prepare, run
 
 USD_MESH = """#usda 1.0
 (
@@ -164,3 +164,20 @@ def test_an_error_shows_a_long_list_by_its_first_items_and_its_length():
     text = str(wk.BrushError("the pins make a singular system", key="pins", value=pins))
     assert len(text) < 400 and "[1.0, 0.0, 0.0], [1.01, 0.0, 0.0]" in text and "(2000 items)" in text
     assert str(wk.SceneError("bad", key="center", value=[1.0, 2.0])) == "key 'center' = [1.0, 2.0]: bad"
+
+
+def test_a_pin_region_found_bad_while_baking_names_the_scene_and_the_brush(tmp_path, capsys):
+    """pins_from's pins are placed when the brush starts, during the bake: a pin at the centre is
+    refused then, naming the scene file and the brush as a load-time error does."""
+    scene = base_scene()
+    scene["mesh"][0]["resolution"] = [4, 2, 2]
+    scene["brush"] = [GRAB | {"name": "hold", "center": [0.0, 0.1, 0.1],  # a vertex of the box's surface
+                              "pins_from": {"mesh": "bar", "box": [[-0.05, 0.05, 0.05], [0.05, 0.15, 0.15]]}}]
+    path = prepare(tmp_path, scene)
+    assert_refused(tmp_path, capsys, ["bake", path, "-o", tmp_path / "out.usdc", "--quiet"],
+                   [str(path), "brush 0 ('hold')", "at the brush centre"])
+
+
+def test_an_empty_output_path_is_refused_not_taken_as_the_default(tmp_path, capsys):
+    path = prepare(tmp_path, base_scene())
+    assert_refused(tmp_path, capsys, ["bake", path, "-o", ""], ["'output'"])

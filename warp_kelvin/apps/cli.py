@@ -98,7 +98,7 @@ def _bake(args: argparse.Namespace) -> int:
     _import_pxr()
     _check_device_option(args.device)
     scene = _load(args.scene)
-    output = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.usdc"
+    output = Path(args.output) if args.output is not None else Path.cwd() / f"{scene.name}.usdc"
     frames = parse_frames(args.frames, scene) if args.frames else None
     check_file_target(output, key="output", what="output")
     args.outcome = f"{output} was not written" + (" (the existing file is unchanged)" if output.exists() else "")
@@ -488,6 +488,9 @@ def _run(argv: Sequence[str] | None) -> int:
         print(f"warp-kelvin: interrupted ({signal.Signals(signum).name}); {args.outcome}", file=sys.stderr)
         return 128 + signum
     except SceneError as err:
+        scene = getattr(args, "scene", None)
+        if err.file is None and scene and getattr(args, "command", None) in ("bake", "check"):
+            err = err.located(file=scene)  # found while baking (a pin region, an anchor): name the scene too
         print(f"warp-kelvin: error: {err}", file=sys.stderr)
         return 2
     except ConvergenceError as err:

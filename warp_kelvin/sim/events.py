@@ -11,6 +11,7 @@ import numpy as np
 import warp as wp
 
 from ..brushes.pins import thin
+from ..errors import SceneError
 
 if TYPE_CHECKING:
     from .model import BrushModel
@@ -44,12 +45,15 @@ class Events:
         points = state.numpy().reshape(-1, 3).astype(np.float64)
         for i in due:
             brush = self.brushes[i]
-            if brush.anchor is not None:
-                brush = brush.anchored(points[self.mesh_offsets[brush.anchor.mesh] + brush.anchor.vertex])
-            if getattr(brush, "pins_from", None) is not None:
-                region = points[self.pin_regions[i]]
-                brush = brush.with_pins(thin(region, 0.5 * brush.radius))
-                self.pin_residuals[brush.name or f"brush {i}"] = brush.pin_residual(self.material, region,
-                                                                                    time=brush.start)
+            try:
+                if brush.anchor is not None:
+                    brush = brush.anchored(points[self.mesh_offsets[brush.anchor.mesh] + brush.anchor.vertex])
+                if getattr(brush, "pins_from", None) is not None:
+                    region = points[self.pin_regions[i]]
+                    brush = brush.with_pins(thin(region, 0.5 * brush.radius))
+                    self.pin_residuals[brush.name or f"brush {i}"] = brush.pin_residual(self.material, region,
+                                                                                        time=brush.start)
+            except SceneError as err:  # pins placed where the brush starts (its region, its anchor): say whose
+                raise (err if err.brush is not None else err.located(brush=(i, self.brushes[i].name))) from None
             self.brushes[i] = brush
         return True
