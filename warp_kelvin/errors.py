@@ -178,8 +178,10 @@ def check_file_target(path: str | Path, *, key: str, what: str) -> Path:
             name_max = os.pathconf(target.absolute().parent, "PC_NAME_MAX")
         except (AttributeError, OSError, ValueError):  # no pathconf (Windows), or no limit known
             name_max = 255
-        # the temporary file written beside it: .<name>.<pid>@<host>.<12 hex>.tmp<suffix>, or .old.clips
-        room = name_max - (len(".." + "@" + ".tmp.old.clips") + 10 + min(len(socket.gethostname()), 64) + 13)
+        # the temporary file written beside it, .<stem>.<pid>@<host>.<12 hex>.tmp<suffix> (or .old.clips
+        # for clips): the name's own bytes plus at most this many
+        pid, host, random_part, ending = 10, min(len(socket.gethostname()), 64), 12, len(".tmp.old.clips")
+        room = name_max - (len("." + "." + "@" + ".") + pid + host + random_part + ending)
         if len(longest) > room:
             raise SceneError(f"the {what}'s name is too long ({len(longest)} bytes, and a temporary file with a "
                              "longer name is written beside it)", key=key, value=str(path),

@@ -100,8 +100,11 @@ def _bake(args: argparse.Namespace) -> int:
     scene = _load(args.scene)
     output = Path(args.output) if args.output is not None else Path.cwd() / f"{scene.name}.usdc"
     frames = parse_frames(args.frames, scene) if args.frames else None
-    check_file_target(output, key="output", what="output")
-    args.outcome = f"{output} was not written" + (" (the existing file is unchanged)" if output.exists() else "")
+    try:
+        existed = output.exists()
+    except OSError:  # a name too long: bake() refuses it, naming the key
+        existed = False
+    args.outcome = f"{output} was not written" + (" (the existing file is unchanged)" if existed else "")
 
     def written(path: Path) -> None:  # runs with the signals held back from the rename
         args.outcome = f"{path} was written"

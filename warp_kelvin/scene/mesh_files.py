@@ -305,12 +305,27 @@ def read_ply(path: str | Path) -> MeshArrays:
         raise MeshFileError(f"{path.name}: no vertex element")
     if counts is None or indices is None:  # no face element (both are set together)
         counts, indices = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    problem = topology_problem(len(points), counts, indices)
+    if problem is not None:
+        raise MeshFileError(f"{path.name}: {problem[0]} (allowed: {problem[1]})")
+    return points, counts.astype(np.int32), indices.astype(np.int32)
+
+
+def topology_problem(vertex_count: int, counts: np.ndarray, indices: np.ndarray) -> tuple[str, str] | None:
+    """(what is wrong, what is allowed) of faces that would be indexed out of bounds downstream (by
+    the kernels' one-rings, the renderer, any USD reader of the output): a face of fewer than 3
+    corners, face vertex counts that do not add up to the indices, an index outside the points;
+    None if there is nothing wrong."""
     small = np.nonzero(counts < 3)[0]
     if len(small):
-        raise MeshFileError(f"{path.name}: face {small[0]} has {counts[small[0]]} vertices (at least 3 needed)")
-    bad = np.nonzero((indices < 0) | (indices >= len(points)))[0]
+        return f"face {small[0]} has {counts[small[0]]} vertices", "faces of at least 3 vertices"
+    total = int(np.asarray(counts, np.int64).sum())
+    if total != len(indices):
+        return (f"the face vertex counts add up to {total} but there are {len(indices)} face vertex indices",
+                "as many indices as the counts add up to")
+    bad = np.nonzero((indices < 0) | (indices >= vertex_count))[0]
     if len(bad):
         face = int(np.searchsorted(np.cumsum(counts), bad[0], side="right"))
-        raise MeshFileError(f"{path.name}: face {face} has vertex index {indices[bad[0]]}, out of range "
-                            f"({len(points)} vertices)")
-    return points, counts.astype(np.int32), indices.astype(np.int32)
+        return (f"face {face} has vertex index {indices[bad[0]]}, out of range",
+                f"0 … {vertex_count - 1} ({vertex_count} points)")
+    return None

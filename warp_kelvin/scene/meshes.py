@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SceneError
-from .mesh_files import POLYGON_SUFFIXES, read_mesh_file
+from .mesh_files import POLYGON_SUFFIXES, read_mesh_file, topology_problem
 
 TRIMESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
@@ -230,22 +230,10 @@ def resolve_path(text: str, base_dir: str | Path) -> Path:
 
 
 def check_topology(vertex_count: int, counts: np.ndarray, indices: np.ndarray, *, key: str, where: str) -> None:
-    """Refuse faces that the rest of the pipeline (and any USD reader of the output) would index out
-    of bounds: a face of fewer than 3 corners, face vertex counts that do not add up to the indices,
-    an index outside the points."""
-    small = np.nonzero(counts < 3)[0]
-    if len(small):
-        raise SceneError(f"face {small[0]} has {counts[small[0]]} vertices", key=key, value=where,
-                         allowed="faces of at least 3 vertices")
-    total = int(counts.astype(np.int64).sum())
-    if total != len(indices):
-        raise SceneError(f"the face vertex counts add up to {total} but there are {len(indices)} face vertex indices",
-                         key=key, value=where, allowed="as many indices as the counts add up to")
-    bad = np.nonzero((indices < 0) | (indices >= vertex_count))[0]
-    if len(bad):
-        face = int(np.searchsorted(np.cumsum(counts), bad[0], side="right"))
-        raise SceneError(f"face {face} has vertex index {indices[bad[0]]}, out of range", key=key, value=where,
-                         allowed=f"0 … {vertex_count - 1} ({vertex_count} points)")
+    """Refuse (SceneError at ``key``, ``where`` as the value) faces that ``topology_problem`` finds wrong."""
+    problem = topology_problem(vertex_count, counts, indices)
+    if problem is not None:
+        raise SceneError(problem[0], key=key, value=where, allowed=problem[1])
 
 
 # the largest coordinate the output's float32 points hold
