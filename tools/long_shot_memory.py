@@ -24,19 +24,33 @@ from warp_kelvin.apps.bench import machine_info, versions  # noqa: E402
 from warp_kelvin.apps.bench_families import run_long_shot  # noqa: E402
 
 
+def counts(text: str) -> list[int]:
+    """``125,250,500`` -> [125, 250, 500] (each at least 1), for argparse."""
+    try:
+        values = [int(c) for c in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"each count must be at least 1: {text!r}")
+    return values
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--vertices", type=int, default=100_000)
-    parser.add_argument("--impulses", default="125,250,500,1000,2000")
-    parser.add_argument("--frames-per-load", type=float, default=2400 / 500)
+    parser.add_argument("--vertices", type=lambda t: counts(t)[0], default=100_000)
+    parser.add_argument("--impulses", type=counts, default=[125, 250, 500, 1000, 2000])
+    parser.add_argument("--frames-per-load", type=float, default=2400 / 500)  # > 0: checked below
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
+    fpl = args.frames_per_load
+    if not (0 < fpl < 1e6) or round(min(args.impulses) * fpl) < 2:
+        parser.error(f"argument --frames-per-load: {fpl} (allowed: 0 … 1e6, at least 2 frames for {min(args.impulses)} loads)")
     backend = "warp-cuda" if args.device == "cuda" else "warp-cpu"
     results = []
     print(f"{'loads':>6} {'frames':>6} {'evaluation':<12} {'ringing':>7} {'all (ms)':>9} {'ringing (ms)':>12} "
           f"{'ratio':>6} {'peak all (MiB)':>14} {'peak ringing (MiB)':>18}")
-    for count in (int(c) for c in args.impulses.split(",")):
+    for count in args.impulses:
         frames = round(count * args.frames_per_load)
         rows = run_long_shot(backend, args.vertices, count, frames)
         for every, still in zip(rows[::2], rows[1::2]):
