@@ -45,7 +45,8 @@ def main() -> None:
     args = parser.parse_args()
     fpl = args.frames_per_load
     if not (0 < fpl < 1e6) or round(min(args.impulses) * fpl) < 2:
-        parser.error(f"argument --frames-per-load: {fpl} (allowed: 0 … 1e6, at least 2 frames for {min(args.impulses)} loads)")
+        parser.error(f"argument --frames-per-load: {fpl} (allowed: 0 … 1e6, giving at least 2 frames for "
+                     f"{min(args.impulses)} loads)")
     backend = "warp-cuda" if args.device == "cuda" else "warp-cpu"
     results = []
     print(f"{'loads':>6} {'frames':>6} {'evaluation':<12} {'ringing':>7} {'all (ms)':>9} {'ringing (ms)':>12} "
