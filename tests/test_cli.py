@@ -140,6 +140,9 @@ def test_bad_mesh_exits_2_and_touches_nothing(case, tmp_path, capsys):
 @pytest.mark.parametrize(("args", "fragment"), [
     (["--frames", "2:9"], "--frames"),
     (["--frames", "two"], "--frames"),
+    (["--frames", "1:1_0"], "--frames"),  # int() would read 10
+    (["--frames", " 1:2"], "--frames"),
+    (["--frames", "\u0661:2"], "--frames"),  # an Arabic-Indic one
     (["-o", "out.obj"], "must be a USD file"),
     (["--overlay"], "--overlay needs exactly one mesh, read from a USD file"),
 ])

@@ -211,3 +211,61 @@ def test_singular_pin_system_names_the_closest_pins():
                              pins=((0.5, 0, 0), (0.9, 0.2, 0), (0.5 + 3e-5, 0, 0)))
     with pytest.raises(wk.BrushError, match=r"singular.*pins 0 and 2 are 0\.0001 radii apart"):
         wk.displacement(brush, [[0, 0, 0]], material=MATERIAL)
+
+
+def _with_singular_values(sigma, seed=0):
+    rng = np.random.default_rng(seed)
+    u, _ = np.linalg.qr(rng.normal(size=(len(sigma), len(sigma))))
+    v, _ = np.linalg.qr(rng.normal(size=(len(sigma), len(sigma))))
+    return (u * sigma) @ v.T
+
+
+@pytest.mark.parametrize("spread", [1e3, 1e10, 1e14])
+@pytest.mark.parametrize("top", ["spread", "clustered"])
+def test_large_systems_condition_number_is_estimated_within_a_few_per_cent(spread, top):
+    size = pin_solver.EXACT_CONDITION_UP_TO + 50
+    sigma = np.geomspace(1.0, 1.0 / spread, size)
+    if top == "clustered":
+        sigma[:5] = 1.0  # nearly equal largest and smallest singular values: power iteration's worst case
+        sigma[-5:] = 1.0 / spread
+    estimate, inverse = pin_solver.condition_number(_with_singular_values(sigma))
+    assert inverse is not None
+    # a lower bound by power iteration, but for the inverse's own rounding, about cond · 1e-16
+    assert 0.9 * spread <= estimate <= spread * (1.0001 + 1e-15 * spread)
+
+
+def test_a_large_exactly_singular_system_has_no_finite_condition():
+    m = _with_singular_values(np.geomspace(1.0, 1e-3, pin_solver.EXACT_CONDITION_UP_TO + 10))
+    m[:, 3] = m[:, 7]
+    estimate, _ = pin_solver.condition_number(m)
+    assert not estimate <= pin_solver.MAX_CONDITION
+
+
+def _grid_pins(count, spacing):
+    side = int(np.ceil(count ** (1 / 3)))
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)[:count]
+    return grid * spacing + 0.5
+
+
+def test_a_large_pin_system_matches_the_exact_path(monkeypatch):
+    # 210 pins: 633 unknowns, the estimated condition number and the solve from the inverse
+    ladder = (np.array([0.2]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
+    pins = _grid_pins(210, 0.3)
+    args = dict(center=np.zeros(3), pins=pins, gradients=False, load_kind="displacement",
+                load=np.array([0.1, -0.05, 0.02]), ladder=ladder, radius=0.2)
+    large = pin_solver.solve(**args)
+    monkeypatch.setattr(pin_solver, "EXACT_CONDITION_UP_TO", 10_000)
+    exact = pin_solver.solve(**args)
+    scale = np.abs(exact.pin_forces).max()
+    np.testing.assert_allclose(large.pin_forces, exact.pin_forces, atol=1e-12 * scale)
+    np.testing.assert_allclose(large.force, exact.force, atol=1e-12 * np.abs(exact.force).max())
+    assert large.residual < 1e-13
+
+
+def test_a_large_pin_system_with_two_pins_too_close_is_refused_naming_them():
+    ladder = (np.array([0.2]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
+    pins = _grid_pins(210, 0.3)
+    pins[7] = pins[3] + [2e-5, 0, 0]  # 1e-4 radii: past the geometry check, singular with gradient rows
+    with pytest.raises(wk.BrushError, match=r"singular.*pins 3 and 7 are 0\.0001 radii apart"):
+        pin_solver.solve(center=np.zeros(3), pins=pins, gradients=True, load_kind="displacement",
+                         load=np.array([0.1, 0, 0]), ladder=ladder, radius=0.2)

@@ -88,10 +88,13 @@ def affine_tensor(r: np.ndarray, eps: np.ndarray, weights: np.ndarray, a: float,
 
 
 def _responses(points: np.ndarray, sources: np.ndarray, tensor: Callable[..., Any],
-               ladder: Ladder) -> tuple[np.ndarray, np.ndarray]:
-    """Value (P, 3, Q, m) and gradient (P, 9, Q, m) rows of unit loads at ``sources``."""
+               ladder: Ladder, *, gradient: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Value (P, 3, Q, m) and gradient (P, 9, Q, m) rows of unit loads at ``sources`` (the gradient
+    rows empty, (P, 9, Q, 0), unless ``gradient``)."""
     r = points[:, None, :] - sources[None, :, :]
     value = tensor(r, *ladder).transpose(0, 2, 1, 3)
+    if not gradient:
+        return value, np.empty((*value.shape[:1], 9, *value.shape[2:3], 0))
     grads = []
     for j in range(3):
         rc = r.astype(np.complex128)
@@ -148,6 +151,64 @@ def _singular_cause(center: np.ndarray, pins: np.ndarray, radius: float, a: floa
     return f"{cause} (the closest pair); space the pins about a radius apart, or thin them"
 
 
+MAX_CONDITION = 1e13  # a pin system less well conditioned than this (2-norm) is refused as singular
+# Up to this many unknowns the condition number is the singular values' exact ratio (0.1 s at 600);
+# above, where the SVD costs 20x the solve (3,000 unknowns: 6.5 s against 0.3 s), it is estimated
+# from the inverse by power iteration.
+EXACT_CONDITION_UP_TO = 600
+_POWER_STEPS = 40
+
+
+def _norm_estimate(apply: Callable[[np.ndarray], np.ndarray], apply_t: Callable[[np.ndarray], np.ndarray],
+                   size: int) -> float:
+    """‖M‖₂ by power iteration on MᵀM from a fixed start: a lower bound, within a few per cent of it
+    after _POWER_STEPS steps unless the top singular values are nearly equal (then near them too)."""
+    v = np.random.default_rng(0).normal(size=size)
+    v /= np.linalg.norm(v)
+    sigma = 0.0
+    for _ in range(_POWER_STEPS):
+        w = apply(v)
+        sigma = float(np.linalg.norm(w))
+        if not np.isfinite(sigma) or sigma == 0.0:
+            return sigma
+        v = apply_t(w)
+        v /= np.linalg.norm(v)
+    return sigma
+
+
+def condition_number(matrix: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """The 2-norm condition number of a square matrix and, when it was formed, the inverse: exact
+    up to EXACT_CONDITION_UP_TO rows, above from ‖M‖₂ and ‖M⁻¹‖₂ by power iteration (inf where the
+    inverse cannot be formed)."""
+    if len(matrix) <= EXACT_CONDITION_UP_TO:
+        return float(np.linalg.cond(matrix)), None
+    try:
+        inverse = np.linalg.inv(matrix)
+    except np.linalg.LinAlgError:
+        return float("inf"), None
+    if not np.isfinite(inverse).all():
+        return float("inf"), None
+    size = len(matrix)
+    norm = _norm_estimate(lambda v: matrix @ v, lambda w: matrix.T @ w, size)
+    inverse_norm = _norm_estimate(lambda v: inverse @ v, lambda w: inverse.T @ w, size)
+    return norm * inverse_norm, inverse
+
+
+def _solve_conditioned(matrix: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """x with matrix @ x = rhs and the matrix's condition number (None where it is singular); from the
+    inverse, when condition_number formed it, with one step of iterative refinement."""
+    condition, inverse = condition_number(matrix)
+    if not np.isfinite(condition) or condition > MAX_CONDITION:
+        return np.empty(0), condition
+    if inverse is None:
+        try:
+            return np.linalg.solve(matrix, rhs), condition
+        except np.linalg.LinAlgError:
+            return None
+    x = inverse @ rhs
+    return x + inverse @ (rhs - matrix @ x), condition
+
+
 def solve(*, center: np.ndarray | Sequence[float], pins: np.ndarray | Sequence[Sequence[float]], gradients: bool,
           load_kind: str, load: np.ndarray, ladder: Ladder, radius: float) -> PinSolution:
     """Solve the superposition for one evaluation time.
@@ -165,11 +226,13 @@ def solve(*, center: np.ndarray | Sequence[float], pins: np.ndarray | Sequence[S
     check_pin_geometry(center, pins, radius)
     n = len(pins)
     here = np.vstack([center[None], pins])
-    gv, gg = _responses(here, pins, grab_tensor, ladder)
-    rows_value = [gv[1:].reshape(3 * n, 3 * n)]  # u(p_i) from g
-    rows_grad = [gg[1:].reshape(9 * n, 3 * n)]
-    centre_value = [gv[0].reshape(3, 3 * n)]
-    centre_grad = [gg[0].reshape(9, 3 * n)]
+    # the pins' gradient rows only where they are pinned, the centre's where the load is a gradient
+    gv, gg = _responses(pins, pins, grab_tensor, ladder, gradient=gradients)
+    cgv, cgg = _responses(center[None], pins, grab_tensor, ladder, gradient=load_kind == "gradient")
+    rows_value = [gv.reshape(3 * n, 3 * n)]  # u(p_i) from g
+    rows_grad = [gg.reshape(9 * n, 3 * n)] if gradients else []
+    centre_value = [cgv[0].reshape(3, 3 * n)]
+    centre_grad = [cgg[0].reshape(9, -1)]
     if gradients:
         av, ag = _responses(here, pins, affine_tensor, ladder)
         rows_value.append(av[1:].reshape(3 * n, 9 * n))
@@ -213,15 +276,21 @@ def solve(*, center: np.ndarray | Sequence[float], pins: np.ndarray | Sequence[S
         # Unknown force matrices in the trace-free basis; gradient rows projected on it (trace row dropped).
         expand = _block_diag([TRACE_FREE if k == 9 else np.eye(k) for k in col_blocks])
         project = _block_diag([TRACE_FREE.T if k == 9 else np.eye(k) for k in row_blocks])
+        reduced, reduced_rhs = project @ matrix @ expand, project @ rhs
     else:
-        expand, project = np.eye(matrix.shape[1]), np.eye(matrix.shape[0])
-    reduced = project @ matrix @ expand
-    condition = np.linalg.cond(reduced)
-    if not np.isfinite(condition) or condition > 1e13:
+        reduced, reduced_rhs = matrix, rhs
+    solved = _solve_conditioned(reduced, reduced_rhs)
+    if solved is None:
+        raise BrushError("the pin system is singular: "
+                         + _singular_cause(center, pins, radius, a, b, gradients=gradients or load_kind == "gradient"),
+                         key="pins", value=pins.tolist())
+    x, condition = solved
+    if not np.isfinite(condition) or condition > MAX_CONDITION:
         raise BrushError(f"the pin system is singular (condition number {condition:.3g}): "
                          + _singular_cause(center, pins, radius, a, b, gradients=gradients or load_kind == "gradient"),
                          key="pins", value=pins.tolist())
-    x = expand @ np.linalg.solve(reduced, project @ rhs)
+    if incompressible(a, b) and 9 in col_blocks:
+        x = expand @ x
     residual = np.abs(matrix @ x - rhs).max() / max(np.abs(rhs).max(), 1e-300)
     if load_kind == "force":
         force = np.asarray(load, np.float64)

@@ -57,7 +57,8 @@ def parse_frames(text: str, scene: "Scene") -> range:
     allowed = f"A:B or A:B:S with {first} ≤ A ≤ B ≤ {last} and a step S ≥ 1"
     parts = text.split(":")
     try:
-        if len(parts) not in (2, 3):
+        # plain decimal integers only (int() also takes "1_0", " 10" and other scripts' digits)
+        if len(parts) not in (2, 3) or not all(re.fullmatch(r"-?[0-9]+", v) for v in parts):
             raise ValueError
         a, b, step = (int(v) for v in parts + ["1"] * (3 - len(parts)))
     except ValueError:
