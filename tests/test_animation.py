@@ -7,6 +7,7 @@ dynamic Kelvinlet pulse (tests/dynamic_reference.py) convolved with a load compu
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -577,3 +578,31 @@ def test_check_describes_a_follow_scene(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "dynamic.follow" in out and "impulses from the motion of 'ball'" in out
     assert "12 frames, 0 steps" in out  # closed form: only the frames are evaluated
+
+
+def test_check_names_the_samples_and_a_unit_scale_the_file_did_not_set(tmp_path, capsys):
+    from warp_kelvin.apps.cli import main
+
+    make_cache(tmp_path / "cache.usda", range(1, 11))
+    stage = Usd.Stage.Open(str(tmp_path / "cache.usda"))
+    stage.ClearMetadata("metersPerUnit")  # unset: USD's default, centimetres
+    stage.GetRootLayer().Save()
+    write_scene(tmp_path / "s.toml", scene_dict({"name": "body", "path": "cache.usda"}, brushes=[GRAB]))
+    assert main(["check", str(tmp_path / "s.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "mesh 'body': " in out and "animated: 10 time samples at scene frames 1–10" in out
+    assert ("note: mesh[0] ('body'): the USD file's metersPerUnit is 0.01 (not set in the file: USD's default, "
+            "centimetres), so its points are scaled by 0.01 into the scene's units") in out
+    scene = wk.load_scene(tmp_path / "s.toml")
+    np.testing.assert_allclose(scene.rest_points(), plane_points()[0] * 0.01, atol=1e-9)
+
+
+def test_a_region_box_that_misses_the_mesh_names_its_bounding_box(tmp_path):
+    make_cache(tmp_path / "cache.usda", range(1, 11))
+    brush = follow(region_box=((50, 50, 50), (60, 60, 60)), mesh="body")
+    d = scene_dict({"name": "body", "path": "cache.usda"}, brushes=[brush])
+    lo, hi = plane_points()[0].min(axis=0), plane_points()[0].max(axis=0)
+    bounds = f"[[{', '.join(f'{v:.4g}' for v in lo)}], [{', '.join(f'{v:.4g}' for v in hi)}]]"
+    with pytest.raises(wk.SceneError, match=r"holds no vertex.*rest bounding box of mesh 'body', "
+                       + re.escape(bounds)):
+        wk.Scene.from_dict(d, base_dir=tmp_path)

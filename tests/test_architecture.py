@@ -1,6 +1,6 @@
 """The import contract, checked from the source: layers import only downward, and no module cycles.
 
-    apps → io → scene → sim → brushes → base (errors, material, version) → kernels
+    apps → io → scene → sim → brushes → base (errors, host, material, version) → kernels
 
 A module may import from its own layer and any layer below it, never above; the package's
 ``__init__`` is the public facade and sits above every layer. Function-level imports count too.
@@ -11,7 +11,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ["kernels", "base", "brushes", "sim", "scene", "io", "apps"]
-BASE = {"errors", "material", "version"}
+BASE = {"errors", "host", "material", "version"}
 # Imported only where used, never at module level in the core (a GPU machine may have only warp and numpy).
 HEAVY = {"pxr", "trimesh", "pydantic", "pyvista", "dask", "distributed", "matplotlib"}
 

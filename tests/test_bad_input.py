@@ -448,6 +448,8 @@ API = {
     "displacement: boolean points": (displacement(points=np.ones((2, 3), bool)), wk.SceneError, ["'points'"]),
     "displacement: precision float16": (displacement(precision="float16"), wk.SceneError, ["'precision'"]),
     "integrate: steps 0": (integrate(steps=0), wk.SceneError, ["'steps'", "0"]),
+    "integrate: a closed-form dynamic brush": (integrate(brushes=[grab(), pulse()]), wk.SceneError,
+                                               ["'brushes[1].evaluation'", "'onset'", "closed form", "advected"]),
     "integrate: steps -1": (integrate(steps=-1), wk.SceneError, ["'steps'", "-1"]),
     "integrate: steps 2.5": (integrate(steps=2.5), wk.SceneError, ["'steps'"]),
     "integrate: steps 10**12": (integrate(steps=10**12), wk.SceneError, ["'steps'"]),

@@ -46,3 +46,21 @@ def test_an_unknown_backend_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--backend" in err and "nump" in err and "warp-cpu" in err
     assert not out.exists()
+
+
+def test_a_backend_this_machine_lacks_is_exit_2_with_the_reason(tmp_path, capsys, monkeypatch):
+    from warp_kelvin.apps import bench
+
+    monkeypatch.setattr(bench.wp, "is_cuda_available", lambda: False)
+    out = tmp_path / "b.json"
+    assert main(["bench", "--quick", "--workload", "field", "--backend", "warp-cuda", "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "warp-cuda needs a CUDA device" in err and "warp-cpu" in err and not out.exists()
+
+
+def test_backends_with_no_row_in_the_workloads_are_exit_2(tmp_path, capsys, monkeypatch):
+    from warp_kelvin.apps import bench
+
+    monkeypatch.setattr(bench, "unavailable", lambda backend: None)  # as if libigl were installed
+    assert main(["bench", "--quick", "--workload", "family", "--backend", "libigl"]) == 2
+    assert "no benchmark of these workloads runs on these backends" in capsys.readouterr().err

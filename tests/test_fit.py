@@ -375,3 +375,79 @@ def test_fit_command_bad_input_exits_2_with_one_message(case, tmp_path, capsys, 
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and err.startswith("warp-kelvin: error:"), err
     assert not (tmp_path / "fitted.toml").exists()
+
+
+def test_fit_command_reads_an_animated_target_at_the_frame_asked(tmp_path, capsys, monkeypatch):
+    # a bake as the target: its points are time samples, the first of them the rest shape
+    pytest.importorskip("pxr")
+    monkeypatch.chdir(tmp_path)
+    points, faces = _sphere()
+    _write_obj(tmp_path / "rest.obj", points, faces)
+    (tmp_path / "shot.toml").write_text(
+        '[scene]\nframe_end = 6\n[[mesh]]\npath = "rest.obj"\n'
+        '[[brush]]\ntype = "kelvinlet.grab"\ncenter = [0.3, 0.2, 0.0]\nradius = 0.3\ndisplacement = [0, 0.1, 0]\n')
+    assert main(["bake", "shot.toml", "-o", "shot.usdc", "--quiet"]) == 0
+    assert main(["fit", "rest.obj", "shot.usdc", "--count", "1", "--types", "grab"]) == 2
+    err = capsys.readouterr().err
+    assert "TARGET's points are animated (6 time samples, time codes 1–6): choose the pose to fit with --frame" in err
+    assert main(["fit", "rest.obj", "shot.usdc", "--frame", "1"]) == 2  # the rest pose
+    assert "TARGET is the rest shape itself: there is nothing to fit" in capsys.readouterr().err
+    assert main(["fit", "rest.obj", "shot.usdc", "--frame", "7"]) == 2
+    assert "--frame" in capsys.readouterr().err and not (tmp_path / "fitted.toml").exists()
+    assert main(["fit", "rest.obj", "shot.usdc", "--frame", "6", "--count", "1", "--types", "grab", "--quiet"]) == 0
+    assert main(["bake", "fitted.toml", "-o", "fitted.usdc", "--quiet"]) == 0
+    target = _baked_points(tmp_path / "shot.usdc", "/World/rest", 6)
+    baked = _baked_points(tmp_path / "fitted.usdc", "/World/rest", 1)
+    scale = np.linalg.norm(np.ptp(target, axis=0))
+    assert np.abs(baked - target).max() <= 0.05 * np.abs(target - points).max()  # one grab fitted to one grab
+    assert np.abs(target - points).max() > 0.01 * scale
+
+
+def test_fit_command_refuses_a_target_that_is_the_rest_shape(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    points, faces = _sphere()
+    _write_obj(tmp_path / "rest.obj", points, faces)
+    _write_obj(tmp_path / "target.obj", points, faces)
+    assert main(["fit", "rest.obj", "target.obj"]) == 2
+    assert "TARGET is the rest shape itself" in capsys.readouterr().err
+    assert main(["fit", "rest.obj", "target.obj", "--frame", "3"]) == 2  # a still target has no frames
+    assert "TARGET's points are not animated" in capsys.readouterr().err
+    assert not (tmp_path / "fitted.toml").exists()
+
+
+def test_fit_command_with_a_non_usd_rest_and_no_target_says_what_to_give(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    points, faces = _sphere()
+    _write_obj(tmp_path / "rest.obj", points, faces)
+    assert main(["fit", "rest.obj"]) == 2
+    err = capsys.readouterr().err
+    assert "not a USD file, so it holds no blend shape to fit" in err and "a TARGET mesh, --markers FILE" in err
+    assert "the USD file" not in err
+
+
+def test_fit_command_reads_a_blend_shape_under_a_skel_root_without_a_skeleton(tmp_path, monkeypatch):
+    from pxr import Sdf, Usd, UsdSkel
+
+    monkeypatch.chdir(tmp_path)
+    points, faces = _sphere()
+    target = wk.integrate(TRUTH[:1], points, material=wk.Material(), t0=0.0, t1=1.0, steps=4)
+    _write_blend_shape(tmp_path / "head.usda", points, faces, target - points, np.arange(len(points)))
+    stage = Usd.Stage.Open(str(tmp_path / "head.usda"))  # the mesh under a SkelRoot, and no Skeleton
+    UsdSkel.Root.Define(stage, "/Rig")
+    edit = Sdf.BatchNamespaceEdit()
+    edit.Add("/Head", "/Rig/Head")
+    assert stage.GetRootLayer().Apply(edit)
+    UsdSkel.BindingAPI(stage.GetPrimAtPath("/Rig/Head")).GetBlendShapeTargetsRel().SetTargets(["/Rig/Head/smile"])
+    stage.GetRootLayer().Save()
+    assert main(["fit", "head.usda", "--count", "1", "--types", "twist", "--quiet"]) == 0
+    assert main(["bake", "fitted.toml", "-o", "fitted.usdc", "--quiet"]) == 0
+    baked = _baked_points(tmp_path / "fitted.usdc", "/World/head", 1)
+    assert np.abs(baked - target).max() <= 1e-6 * np.linalg.norm(np.ptp(target, axis=0))
+
+
+def test_a_brush_at_the_minimum_radius_packs_finite(recwarn):
+    from warp_kelvin.sim.fitting import BrushGeometry, Layout
+
+    g = BrushGeometry.from_brush(wk.KelvinletGrab(center=(0, 0, 0), radius=0.1, force=(0, 1, 0)), wk.Material())
+    theta = Layout([g], min_radius=0.1).pack([g])
+    assert np.isfinite(theta).all() and not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

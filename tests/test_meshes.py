@@ -40,13 +40,20 @@ def test_trimesh_formats_keep_the_vertex_order(suffix, tmp_path):
     assert scene.meshes[0].name == "tets"
 
 
-def test_stl_keeps_its_per_face_corners(tmp_path):
+def test_stl_keeps_its_corners_welded_into_shared_vertices(tmp_path):
     vertices, faces = shuffled_tetrahedra(np.random.default_rng(1))
     path = tmp_path / "tets.stl"
     trimesh.Trimesh(vertices, faces, process=False).export(path)
     scene = wk.Scene.from_dict(scene_with_mesh({"path": str(path)}))
-    np.testing.assert_allclose(scene.rest_points()[scene.meshes[0].face_vertex_indices], vertices[faces.ravel()],
-                               atol=1e-6)
+    indices = scene.meshes[0].face_vertex_indices
+    np.testing.assert_allclose(scene.rest_points()[indices], vertices[faces.ravel()], atol=1e-6)
+    # the file's 3 corners a triangle, welded: one vertex per position the faces use, connected as before
+    used = np.unique(faces)
+    assert scene.vertex_count == len(used) < 3 * len(faces)
+    first_use = [faces.ravel().tolist().index(v) for v in used]
+    np.testing.assert_allclose(scene.rest_points(), vertices[faces.ravel()[np.sort(first_use)]], atol=1e-6)
+    same = faces.ravel()[:, None] == faces.ravel()[None, :]
+    np.testing.assert_array_equal(indices[:, None] == indices[None, :], same)
 
 
 def test_object_transform_matches_usd_xform_ops():

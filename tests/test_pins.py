@@ -269,3 +269,33 @@ def test_a_large_pin_system_with_two_pins_too_close_is_refused_naming_them():
     with pytest.raises(wk.BrushError, match=r"singular.*pins 3 and 7 are 0\.0001 radii apart"):
         pin_solver.solve(center=np.zeros(3), pins=pins, gradients=True, load_kind="displacement",
                          load=np.array([0.1, 0, 0]), ladder=ladder, radius=0.2)
+
+
+@pytest.mark.parametrize(("count", "gradients"), [(4_001, False), (1_001, True)])
+def test_too_many_pins_are_refused_before_anything_is_built(count, gradients, monkeypatch):
+    def no_geometry(*args, **kwargs):
+        raise AssertionError("the pins were looked at")
+    monkeypatch.setattr(pin_solver, "check_pin_geometry", no_geometry)
+    ladder = (np.array([0.2]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
+    limit = "1,000" if gradients else "4,000"
+    with pytest.raises(wk.BrushError, match=rf"{count:,} pins are too many: more than {limit} pins") as err:
+        pin_solver.solve(center=np.zeros(3), pins=np.ones((count, 3)), gradients=gradients, load_kind="displacement",
+                         load=np.array([0.1, 0, 0]), ladder=ladder, radius=0.2)
+    assert err.value.key == "pins"
+
+
+def test_a_pin_system_larger_than_the_memory_is_refused(monkeypatch):
+    monkeypatch.setattr(pin_solver, "available_memory", lambda: 10**9)  # 1 GB: about 4,000 unknowns
+    ladder = (np.array([0.2]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
+    with pytest.raises(wk.BrushError, match=r"1,500 pins are too many: about 1.22 GB to solve, 1 GB available"):
+        pin_solver.solve(center=np.zeros(3), pins=_grid_pins(1_500, 0.3), gradients=False, load_kind="displacement",
+                         load=np.array([0.1, 0, 0]), ladder=ladder, radius=0.2)
+    pin_solver.check_pin_count(1_000, gradients=False)  # 0.54 GB: solved
+
+
+def test_too_many_pins_in_a_scene_name_the_brush():
+    pins = [[1.0 + 0.01 * i, 0.0, 0.0] for i in range(4_001)]
+    d = {"mesh": [{"primitive": "box"}], "brush": [{"type": "kelvinlet.grab", "name": "tug", "center": [0, 0, 0],
+                                                    "radius": 0.3, "displacement": [0, 1, 0], "pins": pins}]}
+    with pytest.raises(wk.SceneError, match=r"brush 0 .'tug'.*4,001 pins are too many"):
+        wk.Scene.from_dict(d)

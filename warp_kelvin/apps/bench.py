@@ -297,6 +297,18 @@ def run_closed_form(backend: str, n: int, b: int, *, precision: str = "float32",
     return results
 
 
+def unavailable(backend: str) -> str | None:
+    """Why ``backend`` cannot run here, or None: warp-cuda needs a CUDA device, libigl its package."""
+    if backend == "warp-cuda" and not wp.is_cuda_available():
+        return "warp-cuda needs a CUDA device (and its driver)"
+    if backend == "libigl":
+        import importlib.util
+
+        if importlib.util.find_spec("igl") is None:
+            return "libigl needs the libigl package (pip install libigl)"
+    return None
+
+
 def run_workload(workload: str, backend: str, n: int, b: int, *, precision: str = "float32",
                  repeats: int = 5) -> dict[str, Any] | None:
     """One (workload, backend, size) measurement -> result dict (None when the backend is absent)."""
@@ -489,8 +501,8 @@ LEGEND = ("median (ms): one RK4 step (field, dynamic) or one evaluation pass (di
           "closed-form: dynamic impulse records at one time, general kernel and dynamic-records kernel in turns",
           "family: one RK4 step per family (a bi/tri-scale brush counts one evaluation per scale), families in "
           "turns, × grab: the ratio to the plain grab of the same backend and round",
-          "mixed: one RK4 step of the showcase's mix of families; long-shot: the last frame of 500 impulses "
-          "and steps over 2,400 frames, every load against those still ringing")
+          "mixed: one RK4 step of the showcase's mix of families; long-shot: the last frame of many impulses "
+          "and steps (500 over 2,400 frames; --quick: 16 over 240), every load against those still ringing")
 
 
 def table_row(*cells: object) -> str:

@@ -138,6 +138,22 @@ def _check_device_option(device: str | None) -> None:
         resolve_device(device, key="--device")
 
 
+def _motion(animation: Any) -> str:
+    """How a mesh moves, for ``check``: its USD time samples or skinned poses, its keys, or nothing."""
+    if animation is None:
+        return ""
+    parts = []
+    if getattr(animation, "kind", None) == "keys":
+        parts.append("keyed transform")
+        animation = animation.base
+    if animation is not None:
+        frames = animation.frames
+        what = "time samples" if animation.kind == "cache" else "skinned poses (UsdSkel)"
+        span = f"scene frame {frames[0]:g}" if len(frames) == 1 else f"scene frames {frames[0]:g}–{frames[-1]:g}"
+        parts.append(f"{len(frames)} {what} at {span}")
+    return ", animated: " + " over ".join(parts)
+
+
 def _check(args: argparse.Namespace) -> int:
     from ..scene.limits import check_bake, describe, estimate
 
@@ -148,13 +164,14 @@ def _check(args: argparse.Namespace) -> int:
     m = scene.material
     print(f"material: shear_modulus {m.shear_modulus:g}, poisson_ratio {m.poisson_ratio:g}, density {m.density:g}")
     for mesh in scene.meshes:
-        print(f"mesh {mesh.name!r}: {mesh.vertex_count} vertices, {len(mesh.face_vertex_counts)} faces")
+        print(f"mesh {mesh.name!r}: {mesh.vertex_count} vertices, {len(mesh.face_vertex_counts)} faces"
+              + _motion(mesh.animation))
     for i, b in enumerate(scene.brushes):
         label = f" ({b.name!r})" if b.name else ""
         impulses = getattr(b, "impulses", None)
         if impulses is not None:  # dynamic.follow: loads from the animation
             times = impulses[0]
-            when = (f"{len(times)} impulses from the motion of {b.region.mesh!r}"
+            when = (f"{len(times)} impulse{'s' if len(times) != 1 else ''} from the motion of {b.region.mesh!r}"
                     + (f", t = {times[0]:g}–{times[-1]:g} s" if len(times) else " (the region does not accelerate)"))
         elif b.dynamic:
             when = f"{b.profile} from t = {b.start:g} s, {b.evaluation}"
@@ -203,8 +220,16 @@ def _bench(args: argparse.Namespace) -> int:
     for b in backends or ():
         if b not in bench.BACKENDS:
             raise SceneError("unknown backend", key="--backend", value=b, allowed=", ".join(bench.BACKENDS))
+        missing = bench.unavailable(b)
+        if missing:
+            here = [name for name in bench.BACKENDS if not bench.unavailable(name)]
+            raise SceneError(f"not available on this machine: {missing}", key="--backend", value=b,
+                             allowed=", ".join(here))
     _check_json(args.json)
     report = bench.run(quick=args.quick, workloads=workloads, backends=backends)
+    if not report["results"]:
+        raise SceneError("no benchmark of these workloads runs on these backends (libigl: the field workload "
+                         "only)", key="--backend", value=args.backend)
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     return 0

@@ -38,6 +38,8 @@ def add_parser(sub: "argparse._SubParsersAction[Any]") -> "argparse.ArgumentPars
                    help="fit only some vertices: lines 'index x y z' (target positions; no TARGET) or "
                         "'index' (positions from TARGET)")
     p.add_argument("--blend-shape", metavar="NAME", help="the blend shape to fit when the USD file holds several")
+    p.add_argument("--frame", type=float, metavar="T",
+                   help="the time code of TARGET's points to fit when they are animated (a mesh cache, a bake)")
     p.add_argument("--steps", type=int, default=4, help="RK4 steps of the fitted bake (default: 4)")
     p.add_argument("--iterations", type=int, default=50, help="Levenberg-Marquardt iterations (default: 50)")
     p.add_argument("--poisson-ratio", type=float, default=Material().poisson_ratio,
@@ -56,37 +58,77 @@ def _name(path: str | Path) -> str:
     return re.sub(r"[^A-Za-z0-9_]", "_", stem) or "mesh"
 
 
+def _target_points(path: str, frame: float | None) -> np.ndarray:
+    """TARGET's points: its only pose, or, when they are animated (USD time samples), the pose at
+    the time code ``frame``, which must then be given and lie within the samples."""
+    target = _mesh(path, "TARGET")
+    animation = target.animation
+    codes = getattr(animation, "codes", None) if getattr(animation, "kind", None) == "cache" else None
+    if codes is None or len(codes) < 2:
+        if frame is not None:
+            raise SceneError("TARGET's points are not animated: there is no frame to choose", key="--frame",
+                             value=frame, allowed="--frame only with a TARGET whose points have time samples")
+        return target.rest_points
+    span = f"{codes[0]:g}–{codes[-1]:g}"
+    if frame is None:
+        raise SceneError(f"TARGET's points are animated ({len(codes)} time samples, time codes {span}): "
+                         "choose the pose to fit with --frame", key="TARGET", value=path,
+                         allowed=f"--frame T with {span}")
+    if not (math.isfinite(frame) and codes[0] <= frame <= codes[-1]):
+        raise SceneError("outside TARGET's time samples", key="--frame", value=frame, allowed=f"{span}")
+    return np.array(animation.pose_at(frame), dtype=np.float64)
+
+
 def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None = None,
-                blend_shape: str | None = None) -> tuple[MeshData, np.ndarray, np.ndarray | None]:
-    """(rest MeshData, target (M, 3), marker indices or None) from the command line's files."""
+                blend_shape: str | None = None,
+                frame: float | None = None) -> tuple[MeshData, np.ndarray, np.ndarray | None]:
+    """(rest MeshData, target (M, 3), marker indices or None) from the command line's files (``frame``:
+    the time code of an animated TARGET's points)."""
     from ..io.blend_shapes import blend_shapes, read_blend_shape
 
     target: np.ndarray | None
+    if frame is not None and target_path is None:
+        raise SceneError("--frame chooses a pose of TARGET, and there is none", key="--frame", value=frame,
+                         allowed="--frame with a TARGET whose points have time samples")
     if target_path is None and markers is None:
         rest, target, _ = read_blend_shape(rest_path, shape=blend_shape, key="REST")
-        return rest, target, None
+        return rest, _moved(target, rest.rest_points, "the blend shape"), None
     rest = _mesh(rest_path, "REST")
     target = None
     if target_path is not None:
         if blend_shapes(target_path, key="TARGET"):
+            if frame is not None:
+                raise SceneError("TARGET is a blend shape: there is no frame to choose", key="--frame", value=frame)
             target = read_blend_shape(target_path, shape=blend_shape, rest=rest, key="TARGET")[1]
         else:
-            target = _mesh(target_path, "TARGET").rest_points
+            target = _target_points(target_path, frame)
         if len(target) != rest.vertex_count:
             raise SceneError("TARGET's vertex count differs from REST's", key="TARGET", value=f"{len(target)} vertices",
                              allowed=f"{rest.vertex_count} (the same vertices, in order)")
     if markers is None:
         assert target is not None  # the blend shape in REST is read above
-        return rest, target, None
+        return rest, _moved(target, rest.rest_points, "TARGET"), None
     index, positions = read_markers(markers, has_target=target is not None)
+    bad = index[(index < 0) | (index >= rest.vertex_count)]  # TARGET has REST's vertex count
+    if len(bad):
+        raise SceneError("marker vertex index out of range", key="--markers", value=int(bad[0]),
+                         allowed=f"0 … {rest.vertex_count - 1}")
     if target is not None:
-        bad = index[(index < 0) | (index >= len(target))]
-        if len(bad):
-            raise SceneError("marker vertex index out of range", key="--markers", value=int(bad[0]),
-                             allowed=f"0 … {len(target) - 1}")
         positions = target[index]
     assert positions is not None  # from the marker file when there is no TARGET
-    return rest, positions, index
+    return rest, _moved(positions, rest.rest_points[index], "the markers"), index
+
+
+def _moved(target: np.ndarray, rest: np.ndarray, what: str) -> np.ndarray:
+    """``target``, unless it is the rest shape itself (nothing to fit: every brush would come out
+    empty), to float32 rounding: no point moved more than 1e-6 of the rest's bounding-box diagonal."""
+    rest = np.asarray(rest, np.float64)
+    moved = np.abs(np.asarray(target, np.float64) - rest).max(initial=0.0)
+    if moved <= 1e-6 * np.linalg.norm(np.ptp(rest, axis=0)) if len(rest) else True:
+        raise SceneError(f"{what} is the rest shape itself: there is nothing to fit", key="TARGET",
+                         allowed="a target whose points differ from REST's (an animated TARGET: choose a "
+                                 "pose with --frame)")
+    return target
 
 
 def read_markers(path: str | Path, *, has_target: bool) -> tuple[np.ndarray, np.ndarray | None]:
@@ -154,7 +196,8 @@ def run(args: "argparse.Namespace") -> int:
     output = Path(args.output)
     if output.suffix.lower() != ".toml":
         raise SceneError("the output is a scene file", key="--output", value=str(output), allowed="a .toml path")
-    rest, target, markers = load_inputs(args.rest, args.target, markers=args.markers, blend_shape=args.blend_shape)
+    rest, target, markers = load_inputs(args.rest, args.target, markers=args.markers, blend_shape=args.blend_shape,
+                                        frame=args.frame)
     material = Material(poisson_ratio=args.poisson_ratio)
     started = time.perf_counter()
     with Progress(quiet=args.quiet, label="fitting", unit="iteration") as progress:

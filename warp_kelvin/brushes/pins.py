@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BrushError
+from ..host import available_memory
 
 _STEP = 1e-30  # complex step
 
@@ -114,6 +115,26 @@ class PinSolution:
     pin_forces: np.ndarray  # (n, 3)
     pin_matrices: np.ndarray | None  # (n, 3, 3) with gradient pins
     residual: float  # relative residual of the linear solve
+
+
+MAX_PIN_UNKNOWNS = 12_000  # 4,000 pins, 1,000 with gradients: a dense system of about 1 GB, solved in minutes
+SOLVE_BYTES = 60  # peak host bytes per entry of the system while it is built and solved (8 GB at 12,000)
+
+
+def check_pin_count(count: int, *, gradients: bool) -> None:
+    """A pin system is dense (its unknowns squared in memory, cubed in time): refuse one too large
+    to solve, or larger than the memory available, before anything is built."""
+    unknowns = count * (12 if gradients else 3)
+    limit = MAX_PIN_UNKNOWNS // (12 if gradients else 3)
+    memory = available_memory()
+    need = SOLVE_BYTES * unknowns**2
+    if unknowns > MAX_PIN_UNKNOWNS or (memory is not None and need > memory):
+        why = (f"more than {limit:,} pins{' with pin_gradients' if gradients else ''} (a dense system of "
+               f"{unknowns:,} unknowns)" if unknowns > MAX_PIN_UNKNOWNS
+               else f"about {need / 1e9:.3g} GB to solve, {memory / 1e9:.3g} GB available" if memory else "")
+        raise BrushError(f"{count:,} pins are too many: {why}; pin fewer points (a pins_from region is thinned "
+                         "to half the radius apart: a smaller region or a larger radius gives fewer)",
+                         key="pins", value=count, allowed=f"at most {limit:,} pins")
 
 
 def check_pin_geometry(center: np.ndarray, pins: np.ndarray, radius: float) -> None:
@@ -223,8 +244,9 @@ def solve(*, center: np.ndarray | Sequence[float], pins: np.ndarray | Sequence[S
     """
     pins = np.asarray(pins, np.float64).reshape(-1, 3)
     center = np.asarray(center, np.float64)
-    check_pin_geometry(center, pins, radius)
     n = len(pins)
+    check_pin_count(n, gradients=gradients)
+    check_pin_geometry(center, pins, radius)
     here = np.vstack([center[None], pins])
     # the pins' gradient rows only where they are pinned, the centre's where the load is a gradient
     gv, gg = _responses(pins, pins, grab_tensor, ladder, gradient=gradients)

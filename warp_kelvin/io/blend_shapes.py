@@ -48,6 +48,10 @@ def blend_shapes(path: str | Path, *, key: str = "target") -> dict[str, str | No
 
 
 def _pick(shapes: dict[str, str | None], name: str | None, path: Path, key: str) -> str:
+    if not shapes and path.suffix.lower() not in USD_SUFFIXES:
+        raise SceneError(f"not a USD file, so it holds no blend shape to fit: with no TARGET, {key} must be a USD "
+                         "file holding a UsdSkelBlendShape", key=key, value=str(path),
+                         allowed="a TARGET mesh, --markers FILE, or a USD file with a blend shape")
     if not shapes:
         raise SceneError("the USD file holds no UsdSkelBlendShape", key=key, value=str(path))
     if name is None:

@@ -478,7 +478,8 @@ class Player:
         if str(path).lower().endswith(".gif"):
             pl.open_gif(str(path), fps=self.source.fps)
         else:
-            pl.open_movie(str(path), framerate=self.source.fps)
+            # frames as rendered (ffmpeg's default pads them to multiples of 16 pixels; yuv420p needs even sizes)
+            pl.open_movie(str(path), framerate=self.source.fps, macro_block_size=2)
         for frame in self.source.frames:
             self.show_frame(frame)
             pl.write_frame()

@@ -354,7 +354,9 @@ def usd_animation(stage: Any, prim: Any, rest: np.ndarray, to_scene: np.ndarray,
     if skel_root:
         cache.Populate(skel_root, Usd.PrimDefaultPredicate)
         skinning = cache.GetSkinningQuery(prim)
-    if skinning and (skinning.HasJointInfluences() or skinning.HasBlendShapes()):
+    # blend shapes are posed by a skeleton's animation: without a skeleton they never move the mesh
+    if skinning and (skinning.HasJointInfluences()
+                     or (skinning.HasBlendShapes() and UsdSkel.BindingAPI(prim).GetInheritedSkeleton())):
         return _skinned(stage, prim, mesh, cache, skinning, rest, to_world, code_of, key=key, where=where)
     points_attr = mesh.GetPointsAttr()
     codes = sorted(set(points_attr.GetTimeSamples()) | set(_xform_codes(prim)))

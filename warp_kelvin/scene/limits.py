@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import NonFiniteError, SceneError
+from ..host import available_memory
 from ..sim.closed_form import closed_form_brushes
 
 if TYPE_CHECKING:
@@ -49,18 +50,6 @@ def _bytes(n: float) -> str:
             return f"{n:.3g} {prefix}B"
         n /= 1000.0
     return f"{n:.3g} PB"
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (``MemAvailable``), or None where unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return None
 
 
 def primitive_size(primitive: str, spec: dict[str, Any]) -> tuple[int, int]:

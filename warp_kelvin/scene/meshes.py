@@ -36,6 +36,8 @@ class MeshData:
             absolute, symlinks resolved): a bake must not replace any of them either.
         animation: the mesh's pose over time (``warp_kelvin.scene.animation``), or None for a
             still mesh: USD time samples, UsdSkel skinning, or transform keys in the scene.
+        units: how a USD source's points were scaled into the scene's units, in words, or None
+            where they were not (the scene's ``check`` notes it).
     """
 
     name: str
@@ -49,6 +51,7 @@ class MeshData:
     file: str | None = None
     dependencies: tuple[str, ...] = ()
     animation: Any = None
+    units: str | None = None
     _triangles: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -96,8 +99,20 @@ def _read_trimesh(path: Path, key: str) -> tuple[np.ndarray, np.ndarray, np.ndar
     vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
     if len(vertices) == 0 or len(faces) == 0:
         raise SceneError("the file holds no mesh (no vertices or faces)", key=key, value=str(path))
+    if path.suffix.lower() == ".stl":
+        vertices, faces = _welded(vertices, faces)
     counts = np.full(len(faces), faces.shape[1], dtype=np.int32)
     return vertices, counts, faces.ravel().astype(np.int32)
+
+
+def _welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An STL file stores each triangle's own three corners: corners at exactly the same position
+    become one vertex (in the order of their first corner), so the surface is connected again."""
+    unique, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # first-seen order
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return unique[order], rank[inverse.reshape(-1)][faces]
 
 
 def _up_axis_matrix(source_up: str, scene_up: str) -> np.ndarray:
@@ -174,6 +189,21 @@ def _read_usd(path: Path, prim_path: str | None, key: str, *, up_axis: str,
     normals = mesh.GetNormalsAttr().HasAuthoredValue() or UsdGeom.PrimvarsAPI(prim).HasPrimvar("normals")
     scheme = mesh.GetSubdivisionSchemeAttr().Get() if mesh.GetSubdivisionSchemeAttr().HasAuthoredValue() else "none"
     return points, counts, indices, to_world, scheme, normals, (stage, prim, to_scene)
+
+
+def _unit_note(stage: Any, meters_per_unit: float) -> str | None:
+    """The scale a USD stage's metersPerUnit puts on its points, in words (None for 1)."""
+    from pxr import UsdGeom
+
+    meters = UsdGeom.GetStageMetersPerUnit(stage)
+    scale = meters / meters_per_unit
+    if scale == 1.0:
+        return None
+    unset = not stage.HasAuthoredMetadata(UsdGeom.Tokens.metersPerUnit)
+    return (f"the USD file's metersPerUnit is {meters:g}"
+            + (" (not set in the file: USD's default, centimetres)" if unset else "")
+            + f", so its points are scaled by {scale:g} into the scene's units (scene.meters_per_unit = "
+            f"{meters_per_unit:g})")
 
 
 PACKAGE_PATH = re.compile(r"([A-Za-z_][\w.]+):(.+)")
@@ -324,7 +354,8 @@ def _load_still(spec: dict[str, Any], *, base_dir: str | Path, key: str, up_axis
                                   key=key)
         return MeshData(spec["name"], rest, counts, indices, to_world=to_world, subdivision_scheme=scheme,
                         has_normals=normals, source=(str(path.resolve()), str(prim.GetPath())),
-                        file=str(path.resolve()), dependencies=usd_dependencies(path), animation=animation)
+                        file=str(path.resolve()), dependencies=usd_dependencies(path), animation=animation,
+                        units=_unit_note(stage, meters_per_unit))
     if spec.get("prim") is not None:
         raise SceneError("prim is for USD input only", key=f"{key}.prim", value=spec["prim"])
     reader = read_mesh_file if suffix in POLYGON_SUFFIXES else _read_trimesh  # OBJ/PLY keep their polygons

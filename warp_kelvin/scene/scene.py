@@ -211,6 +211,8 @@ class Scene:
                                         meters_per_unit=settings.meters_per_unit, fps=settings.fps))
             except SceneError as err:
                 raise err.located(file=where) from None
+            if meshes[-1].units is not None:
+                notes.append(f"mesh[{i}] ({meshes[-1].name!r}): {meshes[-1].units}")
         slices, offset = {}, 0
         for m in meshes:
             slices[m.name] = slice(offset, offset + m.vertex_count)
@@ -415,8 +417,16 @@ def _pin_region(spec: "PinsFrom", meshes: Sequence[MeshData], slices: dict[str, 
         local = _subset_vertices(mesh, spec.group)
         key, value = "pins_from.group", spec.group
     if len(local) == 0:
-        raise BrushError("the region holds no vertex of the mesh", key=key, value=value)
+        raise BrushError("the region holds no vertex of the mesh", key=key, value=value,
+                         allowed=_rest_bounds(mesh) if spec.box is not None else None)
     return offset + local
+
+
+def _rest_bounds(mesh: MeshData) -> str:
+    """Where a region box can find the mesh's vertices: its rest bounding box, in scene units."""
+    lo, hi = mesh.rest_points.min(axis=0), mesh.rest_points.max(axis=0)
+    return (f"a box overlapping the rest bounding box of mesh {mesh.name!r}, "
+            f"[[{', '.join(f'{v:.4g}' for v in lo)}], [{', '.join(f'{v:.4g}' for v in hi)}]] in scene units")
 
 
 def _resolve_follow(brush: DynamicFollow, meshes: Sequence[MeshData], settings: SceneSettings,
@@ -442,7 +452,8 @@ def _resolve_follow(brush: DynamicFollow, meshes: Sequence[MeshData], settings: 
         lo, hi = np.asarray(region.box)
         local = np.nonzero(np.all((mesh.rest_points >= lo) & (mesh.rest_points <= hi), axis=1))[0]
         if len(local) == 0:
-            raise BrushError("the region holds no vertex of the mesh", key="region.box", value=[list(lo), list(hi)])
+            raise BrushError("the region holds no vertex of the mesh", key="region.box", value=[list(lo), list(hi)],
+                             allowed=_rest_bounds(mesh))
     else:
         local = _subset_vertices(mesh, region.group, key="region.group")
     if brush.targets is None:

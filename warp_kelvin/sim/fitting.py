@@ -103,8 +103,10 @@ class Layout:
             self.load_mask[self.offsets[k] + 4:self.offsets[k + 1]] = True
 
     def pack(self, geometry: Sequence[BrushGeometry]) -> np.ndarray:
-        return np.concatenate([np.concatenate([g.center, [np.log(g.radius - self.min_radius)], _load_vector(g)])
-                               for g in geometry])
+        # a radius at the minimum itself (placement clamps to it) packs as a finite log
+        floor = 1e-12 * max(self.min_radius, 1.0)
+        return np.concatenate([np.concatenate([g.center, [np.log(max(g.radius - self.min_radius, floor))],
+                                               _load_vector(g)]) for g in geometry])
 
     def unpack(self, theta: np.ndarray) -> list[BrushGeometry]:
         theta = np.asarray(theta, dtype=np.float64)

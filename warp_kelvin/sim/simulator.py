@@ -18,6 +18,7 @@ from ..errors import SceneError
 from ..material import Material
 from .arguments import check_brushes, check_count, check_device, check_material, check_points, check_steps, check_time
 from .clock import DeviceClock
+from .closed_form import closed_form_brushes
 from .displacement import _as_points, check_precision
 from .events import Events
 from .graphs import GraphCache
@@ -196,6 +197,14 @@ def integrate(brushes: object, points: object, *, material: Material, t0: float 
     device = check_device(device)
     if t1 is not None and t1 < t0:
         raise SceneError("t1 is before t0", key="t1", value=t1, allowed=f"a time ≥ t0 ({t0:g})")
+    closed = closed_form_brushes(brushes)
+    if closed:
+        i = closed[0]
+        raise SceneError(f"brush {i} ({brushes[i].type}) is evaluated in closed form (evaluation = "
+                         f"{brushes[i].evaluation!r}): it has no velocity field to integrate; take it with "
+                         "wk.displacement(..., time=t), bake it in a scene (wk.bake), or make it "
+                         "evaluation = 'advected'", key=f"brushes[{i}].evaluation", value=brushes[i].evaluation,
+                         allowed="'advected' for a dynamic brush in wk.integrate")
     if t1 is None:
         t1 = max((b.end for b in brushes), default=t0)
     model = BrushModel(brushes, material=material, vertex_count=len(pts),
