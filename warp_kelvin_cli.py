@@ -29,12 +29,21 @@ def main() -> int:
         return 128 + signum
     # The handler stays until the command line installs its own (no moment without one).
     try:
-        return cli_main()
+        code = cli_main()
     except KeyboardInterrupt:  # a signal in the instant before cli_main's handlers are in place
         signum = received[-1] if received else signal.SIGINT
         print(f"warp-kelvin: interrupted ({signal.Signals(signum).name}) while starting; nothing was written",
               file=sys.stderr)
         return 128 + signum
+    return _finished(code)
+
+
+def _finished(code: int) -> int:
+    """The command is done (its output, if any, in place, its status decided): a signal during the
+    interpreter's shutdown must not turn that status into 130 or 143, so both are ignored from here."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":

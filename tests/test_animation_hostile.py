@@ -160,7 +160,7 @@ def test_check_reports_a_scene_with_dynamic_follow(tmp_path, capsys):
 # -- mesh caches ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad", ["point_count", "nan"])
+@pytest.mark.parametrize("bad", ["point_count", "nan", "beyond float32", "beyond float32 outside the frames"])
 def test_a_bad_time_sample_is_refused_when_the_scene_loads(tmp_path, bad):
     """A cache whose point count changes at time code 7, or holds a NaN at time code 6, loads without
     complaint: the samples are read lazily, so `check` says the scene is fine and `bake` refuses it only
@@ -175,6 +175,12 @@ def test_a_bad_time_sample_is_refused_when_the_scene_loads(tmp_path, bad):
         return moved
 
     make_cache(tmp_path / "cache.usda", motion=motion)
+    if bad.startswith("beyond float32"):  # a transform sample that throws the points past float32's range
+        stage = Usd.Stage.Open(str(tmp_path / "cache.usda"))
+        op = UsdGeom.Xform.Define(stage, "/Root").AddTranslateOp()
+        op.Set(Gf.Vec3d(0, 0, 0), 1)
+        op.Set(Gf.Vec3d(1e42, 0, 0), 500 if bad.endswith("frames") else 5)  # baked: points not finite, exit 1
+        stage.GetRootLayer().Save()
     write_scene(tmp_path / "s.toml", cache_scene("cache.usda"))
     with pytest.raises(wk.SceneError) as err:
         wk.load_scene(tmp_path / "s.toml")
@@ -469,3 +475,15 @@ def test_follow_errors_print_the_value_as_written():
     with pytest.raises(wk.SceneError) as err:
         wk.Scene.from_dict(keyed_ball(MOVE, [follow(anchor={"mesh": "ball", "vertex": 0})]))
     assert "Anchor(" not in str(err.value)
+
+
+@pytest.mark.parametrize(("keys", "fragment"), [
+    ({"interpolation": "linear"}, "the keys table keys nothing"),
+    ({"scale": [[1, 1], [8, 1e15]]}, "beyond float32's range at frame 8"),  # 1e45 with the mesh's own 1e30
+])
+def test_keys_that_key_nothing_or_leave_float32_are_refused_when_the_scene_loads(keys, fragment):
+    d = keyed_ball(keys)
+    d["mesh"][0] |= {"radius": 1e15, "scale": 1e15}
+    with pytest.raises(wk.SceneError, match=fragment) as err:
+        wk.Scene.from_dict(d)
+    assert err.value.key == "mesh[0].keys"

@@ -369,6 +369,9 @@ CLI = {
     "-o not USD": (["bake", "{scene}", "-o", "{tmp}/out.obj"], ["must be a USD file"]),
     "-o in a missing folder": (["bake", "{scene}", "-o", "{tmp}/nowhere/out.usdc"], ["folder does not exist"]),
     "-o a folder": (["bake", "{scene}", "-o", "{tmp}/sub.usdc"], ["is a folder"]),
+    "--clips beyond any frame count": (["bake", "{scene}", "--clips", "99999999999999999999999", "-o",
+                                        "{tmp}/out.usdc"], ["'--clips'", "at most 1,000,000"]),
+    "-o a dangling symlink": (["bake", "{scene}", "-o", "{tmp}/dangling.usdc"], ["'output'", "symlink to a missing"]),
     "--overlay on a primitive": (["bake", "{scene}", "--overlay", "-o", "{tmp}/out.usdc"], ["--overlay needs"]),
     "--device gpu": (["bake", "{scene}", "--device", "gpu", "-o", "{tmp}/out.usdc"], ["'--device'", "'gpu'"]),
     "--device cuda:x": (["bake", "{scene}", "--device", "cuda:x", "-o", "{tmp}/out.usdc"], ["'--device'", "'cuda:x'"]),
@@ -386,6 +389,18 @@ CLI = {
     "preview a missing USD file": (["preview", "{tmp}/gone.usdc"], ["gone.usdc", "not found"]),
     "preview window size words": (["preview", "{scene}", "--window-size", "wide", "tall"], ["--window-size"]),
     "preview unknown quantity": (["preview", "{scene}", "--quantity", "speed"], ["--quantity", "'speed'"]),
+    "preview negative window": (["preview", "{scene}", "--screenshot", "{tmp}/s.png", "--window-size", "-5", "100"],
+                                ["'--window-size'", "16 … 16384"]),
+    "preview huge window": (["preview", "{scene}", "--screenshot", "{tmp}/s.png", "--window-size", "100000",
+                             "100000"], ["'--window-size'"]),
+    "preview zero window": (["preview", "{scene}", "--window-size", "0", "0"], ["'--window-size'"]),
+    "preview screenshot .txt": (["preview", "{scene}", "--screenshot", "{tmp}/s.txt"], ["'--screenshot'", ".png"]),
+    "preview screenshot over the scene": (["preview", "{scene}", "--screenshot", "{scene}"], ["'--screenshot'"]),
+    "preview movie .toml": (["preview", "{scene}", "--movie", "{scene}"], ["'--movie'", ".mp4 .gif"]),
+    "preview screenshot in a missing folder": (["preview", "{scene}", "--screenshot", "{tmp}/no/s.png"],
+                                               ["'--screenshot'", "does not exist"]),
+    "sculpt negative window": (["sculpt", "{scene}", "--screenshot", "{tmp}/s.png", "--window-size", "-5", "100"],
+                               ["'--window-size'"]),
     "figures unknown figure": (["figures", "{tmp}/figs", "--only", "nope"], ["'--only'", "'nope'"]),
     "bench unknown workload": (["bench", "--workload", "nope"], ["'--workload'", "'nope'"]),
 }
@@ -398,6 +413,7 @@ def test_bad_command_line_is_refused(case, tmp_path, capsys):
     (tmp_path / "sub.usdc").mkdir()
     (tmp_path / "latin.toml").write_bytes("[scene]\nname = \"caf\xe9\"\n".encode("latin-1"))
     (tmp_path / "broken.toml").write_text("[scene\nfps = 24")
+    (tmp_path / "dangling.usdc").symlink_to(tmp_path / "nowhere" / "x.usdc")
     args = [a.format(scene=path, tmp=tmp_path) for a in args]
     assert_refused(tmp_path, capsys, args, fragments)
 
@@ -420,6 +436,24 @@ def pulse():
 def displacement(**kw):
     args = {"brushes": grab(), "points": POINTS, "material": MATERIAL} | kw
     return lambda: wk.displacement(args.pop("brushes"), args.pop("points"), **args)
+
+
+BOX = {"mesh": [{"primitive": "box"}]}
+
+
+def simulator():
+    return wk.Simulator(wk.BrushModel([grab()], material=MATERIAL, vertex_count=len(POINTS)))
+
+
+def simulator_step(*, h=0.1, state=None):
+    sim = simulator()
+    a = sim.state(POINTS)
+    sim.step(a if state is None else state, sim.state(POINTS), 0.0, h)
+
+
+def simulator_advance(*, t1=0.5, steps=2):
+    sim = simulator()
+    sim.advance(sim.state(POINTS), sim.state(POINTS), 0.0, t1, steps=steps)
 
 
 def integrate(**kw):
@@ -448,6 +482,45 @@ API = {
     "displacement: boolean points": (displacement(points=np.ones((2, 3), bool)), wk.SceneError, ["'points'"]),
     "displacement: precision float16": (displacement(precision="float16"), wk.SceneError, ["'precision'"]),
     "integrate: steps 0": (integrate(steps=0), wk.SceneError, ["'steps'", "0"]),
+    "BrushModel: vertex_count 2.5": (lambda: wk.BrushModel([], material=MATERIAL, vertex_count=2.5), wk.SceneError,
+                                     ["'vertex_count'"]),
+    "BrushModel: vertex_count -1": (lambda: wk.BrushModel([], material=MATERIAL, vertex_count=-1), wk.SceneError,
+                                    ["'vertex_count'"]),
+    "BrushModel: a dict as the material": (lambda: wk.BrushModel([], material={}, vertex_count=2), wk.SceneError,
+                                           ["'material'"]),
+    "BrushModel: a dict as a brush": (lambda: wk.BrushModel([{"type": "x"}], material=MATERIAL, vertex_count=2),
+                                      wk.BrushError, ["brushes"]),
+    "Simulator: threads 0": (lambda: wk.Simulator(wk.BrushModel([grab()], material=MATERIAL, vertex_count=2),
+                                                  threads=0), wk.SceneError, ["'threads'"]),
+    "Simulator: state of the wrong count": (lambda: simulator().state(np.zeros((5, 3))), wk.SceneError,
+                                            ["'points'", "(2, 3)"]),
+    "Simulator: step h nan": (lambda: simulator_step(h=math.nan), wk.SceneError, ["'h'"]),
+    "Simulator: step h negative": (lambda: simulator_step(h=-0.1), wk.SceneError, ["'h'", "h > 0"]),
+    "Simulator: step of a foreign state": (lambda: simulator_step(state=wk.Simulator(wk.BrushModel(
+        [grab()], material=MATERIAL, vertex_count=3)).state(np.zeros((3, 3)))), wk.SceneError, ["'state'", "(2,)"]),
+    "Simulator: advance steps 0": (lambda: simulator_advance(steps=0), wk.SceneError, ["'steps'"]),
+    "Simulator: advance t1 before t0": (lambda: simulator_advance(t1=-1.0), wk.SceneError, ["'t1'"]),
+    "Simulator: advance t1 inf": (lambda: simulator_advance(t1=math.inf), wk.SceneError, ["'t1'"]),
+    "Material: shear_modulus 1e300": (lambda: wk.Material(shear_modulus=1e300), wk.SceneError,
+                                      ["'material.shear_modulus'", "[1e-15, 1e+15]"]),
+    "Material: density 1e-300": (lambda: wk.Material(density=1e-300), wk.SceneError, ["'material.density'"]),
+    "scene: shear_modulus 1e-300": (lambda: wk.Scene.from_dict(BOX | {"material": {"shear_modulus": 1e-300}},
+                                                               file="s.toml"),
+                                    wk.SceneError, ["s.toml", "'material.shear_modulus'"]),
+    "bake: a number as the scene": (lambda: wk.bake(5, "o.usdc"), wk.SceneError, ["'scene'", "int"]),
+    "bake: a number as the output": (lambda: wk.bake(wk.Scene.from_dict(BOX), 5), wk.SceneError, ["'output'"]),
+    "bake: bytes as the output": (lambda: wk.bake(wk.Scene.from_dict(BOX), b"o.usdc"), wk.SceneError, ["'output'"]),
+    "bake: timings a list": (lambda: wk.bake(wk.Scene.from_dict(BOX), writer=wk.WriterNull(), timings=[]),
+                             wk.SceneError, ["'timings'"]),
+    "bake: progress a number": (lambda: wk.bake(wk.Scene.from_dict(BOX), writer=wk.WriterNull(), progress=5),
+                                wk.SceneError, ["'progress'"]),
+    "bake: device a number": (lambda: wk.bake(wk.Scene.from_dict(BOX), writer=wk.WriterNull(), device=0),
+                              wk.SceneError, ["'device'"]),
+    "bake: save_every 0": (lambda: wk.bake(wk.Scene.from_dict(BOX), writer=wk.WriterNull(), save_every=0),
+                           wk.SceneError, ["'save_every'"]),
+    "Scene.from_dict: file a number": (lambda: wk.Scene.from_dict(BOX, file=5), wk.SceneError, ["'file'"]),
+    "Scene.from_dict: base_dir a number": (lambda: wk.Scene.from_dict(BOX, base_dir=5), wk.SceneError,
+                                           ["'base_dir'"]),
     "integrate: a closed-form dynamic brush": (integrate(brushes=[grab(), pulse()]), wk.SceneError,
                                                ["'brushes[1].evaluation'", "'onset'", "closed form", "advected"]),
     "integrate: steps -1": (integrate(steps=-1), wk.SceneError, ["'steps'", "-1"]),
@@ -593,3 +666,35 @@ def test_values_print_as_written_and_key_paths_as_the_user_reads_them(tmp_path, 
     d["mesh"][0]["size"] = [1.0, -2.0, 1.0]
     err = assert_refused(tmp_path, capsys, ["check", prepare(tmp_path, d)], ["key 'mesh[0].size[1]' = -2.0"])
     assert "list[" not in err and "MeshSection" not in err
+
+
+def test_an_output_folder_that_takes_no_new_file_is_refused_before_the_work(tmp_path, capsys, monkeypatch):
+    # a read-only or immutable folder (as root, only chattr +i makes one): pxr's traceback came at the end
+    import pathlib
+
+    real_open = pathlib.Path.open
+
+    def refusing_open(self, *args, **kwargs):
+        if self.name.endswith(".probe.tmp"):
+            raise PermissionError(1, "Operation not permitted")
+        return real_open(self, *args, **kwargs)
+
+    path = prepare(tmp_path, base_scene())
+    monkeypatch.setattr(pathlib.Path, "open", refusing_open)
+    assert_refused(tmp_path, capsys, ["bake", str(path), "-o", str(tmp_path / "out.usdc")],
+                   ["'output'", "cannot write in the output's folder: Operation not permitted"])
+
+
+def test_numpy_values_in_a_scene_table_validate_as_the_file_would():
+    # np.float32(0.3) was refused as "= 0.30000001192092896: invalid value (allowed: a number)"
+    scene = wk.Scene.from_dict({"scene": {"frame_end": np.int64(4)}, "material": {"poisson_ratio": np.float32(0.3)},
+                                "mesh": [{"primitive": "box", "resolution": np.array([2, 2, 2])}]})
+    assert scene.settings.frame_end == 4 and scene.material.poisson_ratio == float(np.float32(0.3))
+    plain = wk.Scene.from_dict({"mesh": [{"primitive": "box", "resolution": [2, 2, 2]}]})
+    assert scene.vertex_count == plain.vertex_count
+    brush = wk.brush_from_dict({"type": "kelvinlet.grab", "center": np.zeros(3), "radius": np.array(0.3),
+                                "displacement": [0, 0.1, 0]})
+    assert brush.radius == 0.3 and brush.center == (0.0, 0.0, 0.0)
+    with pytest.raises(wk.BrushError, match="radius"):  # still checked: a NumPy NaN is refused like a TOML nan
+        wk.brush_from_dict({"type": "kelvinlet.grab", "center": [0, 0, 0], "radius": np.float64("nan"),
+                            "displacement": [0, 0.1, 0]})

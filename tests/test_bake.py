@@ -362,3 +362,16 @@ def test_a_baked_file_is_a_mesh_input_whose_rest_pose_is_its_first_frame(tmp_pat
     again = wk.Scene.from_dict({"mesh": [{"name": "bar", "path": "first.usdc"}]}, base_dir=tmp_path)
     np.testing.assert_allclose(again.rest_points(), scene.rest_points(), rtol=0, atol=1e-6)
     assert again.meshes[0].face_vertex_counts.tolist() == scene.meshes[0].face_vertex_counts.tolist()
+
+
+def test_bake_takes_a_scene_file_path_or_a_scene_table(tmp_path):
+    from .helpers import write_scene
+
+    table = {"scene": {"frame_end": 3}, "mesh": [{"primitive": "box"}],
+             "brush": [{"type": "kelvinlet.grab", "center": [0, 0, 0], "radius": 0.3, "displacement": [0, 0.1, 0]}]}
+    write_scene(tmp_path / "s.toml", table)
+    a = wk.bake(str(tmp_path / "s.toml"), tmp_path / "a.usdc")
+    b = wk.bake(table, tmp_path / "b.usdc")
+    c = wk.bake(wk.Scene.from_dict(table), tmp_path / "c.usdc")
+    assert a["frames"] == b["frames"] == c["frames"]
+    assert (tmp_path / "a.usdc").stat().st_size > 0 and b["scene_hash"] == c["scene_hash"]

@@ -267,3 +267,19 @@ def test_a_json_report_into_a_missing_folder_or_onto_a_folder_is_refused_before_
         assert "--json" in captured.err and str(target) in captured.err and reason in captured.err
         assert "G evals/s" not in captured.out  # no bench ran
         assert sorted(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("entry", ["launcher", "module"])
+def test_a_signal_after_the_command_finished_keeps_its_exit_status(entry):
+    # a Ctrl-C or SIGTERM during the interpreter's shutdown, once the output is in place, exited 130
+    # (or 143) with no message: a script would take the replaced file for the old one
+    finish = ("import warp_kelvin_cli as m; code = m._finished(0)" if entry == "launcher" else
+              "import runpy, sys; sys.argv = ['warp-kelvin', 'schema']\n"
+              "try:\n    runpy.run_module('warp_kelvin', run_name='__main__')\n"
+              "except SystemExit as e:\n    code = e.code")
+    script = (finish + "\nimport os, signal, time\n"
+              "os.kill(os.getpid(), signal.SIGINT); os.kill(os.getpid(), signal.SIGTERM); time.sleep(0.2)\n"
+              "raise SystemExit(code)\n")
+    root = Path(__file__).resolve().parents[1]
+    result = subprocess.run([sys.executable, "-c", script], cwd=root, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr

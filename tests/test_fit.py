@@ -304,6 +304,9 @@ def test_fit_command_writes_a_scene_that_bakes_to_the_target(tmp_path, capsys, m
     target = wk.integrate(TRUTH, points, material=wk.Material(), t0=0.0, t1=1.0, steps=4)
     _write_obj(tmp_path / "rest.obj", points, faces)
     _write_obj(tmp_path / "target.obj", target, faces)
+    assert main(["fit", "rest.obj", "target.obj", "-o", "out/fitted.toml", "--count", "2"]) == 2  # no folder
+    assert "the output's folder does not exist" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    (tmp_path / "out").mkdir()
     assert main(["fit", "rest.obj", "target.obj", "-o", "out/fitted.toml", "--count", "2",
                  "--types", "grab,twist"]) == 0
     captured = capsys.readouterr()
@@ -353,7 +356,8 @@ def test_fit_command_reads_a_usd_blend_shape(tmp_path, capsys, monkeypatch):
     assert np.abs(baked - target).max() <= 1e-6 * np.linalg.norm(np.ptp(target, axis=0))
 
 
-@pytest.mark.parametrize("case", ["vertex count", "NaN target", "no overlap", "marker out of range"])
+@pytest.mark.parametrize("case", ["vertex count", "NaN target", "no overlap", "marker out of range", "far target",
+                                  "huge marker", "count", "steps", "blend shape of an OBJ"])
 def test_fit_command_bad_input_exits_2_with_one_message(case, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     points, faces = _sphere()
@@ -371,6 +375,17 @@ def test_fit_command_bad_input_exits_2_with_one_message(case, tmp_path, capsys, 
     if case == "marker out of range":
         (tmp_path / "markers.txt").write_text(f"3\n{len(points)}\n")
         argv += ["--markers", "markers.txt"]
+    if case == "far target":  # overlapping the rest's box, but scaled 1e10: LAPACK hung on it, deaf to signals
+        _write_obj(tmp_path / "target.obj", (points + 0.01) * 1e10, faces)
+    if case == "huge marker":
+        (tmp_path / "markers.txt").write_text("99999999999999999999999999 0 0 0\n")
+        argv = ["fit", "rest.obj", "--markers", "markers.txt"]
+    if case == "count":
+        argv += ["--count", "100000"]
+    if case == "steps":
+        argv += ["--steps", "10000000"]
+    if case == "blend shape of an OBJ":
+        argv += ["--blend-shape", "smile"]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and err.startswith("warp-kelvin: error:"), err
@@ -451,3 +466,15 @@ def test_a_brush_at_the_minimum_radius_packs_finite(recwarn):
     g = BrushGeometry.from_brush(wk.KelvinletGrab(center=(0, 0, 0), radius=0.1, force=(0, 1, 0)), wk.Material())
     theta = Layout([g], min_radius=0.1).pack([g])
     assert np.isfinite(theta).all() and not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_fit_command_fits_a_single_marker(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    points, faces = _sphere()
+    _write_obj(tmp_path / "rest.obj", points, faces)
+    tip = (points[3] + [0.0, 0.05, 0.0]).tolist()  # pulled out of the rest's box: fine for a marker
+    (tmp_path / "m1.txt").write_text(f"3 {tip[0]!r} {tip[1]!r} {tip[2]!r}\n")
+    assert main(["fit", "rest.obj", "--markers", "m1.txt", "--count", "1", "--types", "grab"]) == 0
+    out = capsys.readouterr().out
+    residual = float(out.split("residual max ")[1].split(" %")[0])
+    assert residual < 1.0  # per cent of the rest shape's diagonal (a single marker's box has none)

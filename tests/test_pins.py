@@ -299,3 +299,15 @@ def test_too_many_pins_in_a_scene_name_the_brush():
                                                     "radius": 0.3, "displacement": [0, 1, 0], "pins": pins}]}
     with pytest.raises(wk.SceneError, match=r"brush 0 .'tug'.*4,001 pins are too many"):
         wk.Scene.from_dict(d)
+
+
+def test_a_pins_from_region_with_too_many_pins_names_the_region(tmp_path):
+    # 10,201 vertices 0.01 apart, thinned to 0.002 (half the radius): all pinned, past the 4,000 limit
+    d = {"scene": {"frame_end": 3}, "mesh": [{"name": "sheet", "primitive": "plane", "resolution": [100, 100]}],
+         "brush": [{"type": "kelvinlet.grab", "name": "tug", "center": [0, 0.5, 0], "radius": 0.004,
+                    "displacement": [0, 0.001, 0], "pins_from": {"mesh": "sheet", "box": [[-1, -1, -1], [1, 1, 1]]}}]}
+    scene = wk.Scene.from_dict(d)
+    with pytest.raises(wk.SceneError, match=r"brush 0 .'tug'.*key 'pins_from'.*10,201 pins are too many.*thinned from "
+                                            r"the region") as err:
+        wk.bake(scene, writer=wk.WriterNull())
+    assert "pins[" not in str(err.value)

@@ -134,6 +134,19 @@ class NonFiniteError(ConvergenceError):
         super().__init__(message)
 
 
+def plain(value: Any) -> Any:
+    """A TOML-shaped value with NumPy scalars and arrays made Python numbers and lists (as a TOML
+    file gives them), so a table built with NumPy validates like the file would."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(plain(v) for v in value)
+    kind = type(value).__module__
+    if kind == "numpy" and hasattr(value, "tolist"):  # np.float32(0.3), np.int64(4), np.array([2, 2, 2])
+        return plain(value.tolist())
+    return value
+
+
 def huge_integer(value: Any, key: str = "") -> tuple[str, int] | None:
     """(key, value) of the first integer in a TOML-shaped value (tables, arrays, scalars) that no
     float holds (|n| > 1.8e308), which no key allows; None if there is none."""
@@ -173,6 +186,20 @@ def check_file_target(path: str | Path, *, key: str, what: str) -> Path:
         if target.is_dir():
             raise SceneError(f"the {what} is a folder", key=key, value=str(path))
         target.resolve()  # a symlink loop raises here, before any work
+        if target.is_symlink() and not target.exists():
+            raise SceneError(f"the {what} is a symlink to a missing file ({os.readlink(target)})", key=key,
+                             value=str(path), allowed="a file path, or a symlink to an existing file")
+        # the folder must take new files (a read-only or immutable one failed only once the work was done)
+        probe = target.absolute().parent / f".{os.getpid()}.probe.tmp"
+        try:
+            probe.open("x").close()
+        except FileExistsError:
+            pass
+        except OSError as err:
+            raise SceneError(f"cannot write in the {what}'s folder: {err.strerror or err}", key=key,
+                             value=str(path)) from None
+        else:
+            probe.unlink(missing_ok=True)
         longest = os.fsencode(target.name)
         try:
             name_max = os.pathconf(target.absolute().parent, "PC_NAME_MAX")

@@ -10,6 +10,16 @@ import numpy as np
 
 from .errors import SceneError
 
+# Every number of a scene or brush: |value| ≤ 1e15. Beyond, the squares the kernels form (r² + ε²)
+# overflow float32 (from ~1.8e19) and then float64 (from ~1.3e154).
+MAX_MAGNITUDE = 1e15
+# μ and ρ in [1e-15, 1e15]: the wave speeds √(μ/ρ) then stay within 1e15 (1e300 and 1e-300 made NaN fields)
+_RANGE = f"a number in [{1 / MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]"
+
+
+def _in_range(value: float) -> bool:
+    return 1.0 / MAX_MAGNITUDE <= value <= MAX_MAGNITUDE
+
 
 @dataclass(frozen=True, kw_only=True)
 class Material:
@@ -28,9 +38,9 @@ class Material:
 
     def __post_init__(self) -> None:
         for key, value, ok, allowed in (
-            ("shear_modulus", self.shear_modulus, lambda v: v > 0, "a finite number > 0"),
+            ("shear_modulus", self.shear_modulus, _in_range, _RANGE),
             ("poisson_ratio", self.poisson_ratio, lambda v: 0.0 <= v <= 0.5, "a number in [0, 0.5]"),
-            ("density", self.density, lambda v: v > 0, "a finite number > 0"),
+            ("density", self.density, _in_range, _RANGE),
         ):
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
                 raise SceneError("must be a number", key=f"material.{key}", value=value, allowed=allowed)

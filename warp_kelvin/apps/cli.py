@@ -247,9 +247,35 @@ def _has_preview_extra() -> bool:
     return True
 
 
+PICTURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+MOVIE_SUFFIXES = (".mp4", ".gif")
+WINDOW_SIZES = (16, 16384)  # pixels a side
+
+
+def _check_picture_options(args: argparse.Namespace) -> None:
+    """The window size and the picture and movie paths of ``preview``/``sculpt``, before any work."""
+    low, high = WINDOW_SIZES
+    if not all(low <= v <= high for v in args.window_size):
+        raise SceneError("out of range", key="--window-size", value=" ".join(map(str, args.window_size)),
+                         allowed=f"W H, each {low} … {high} pixels")
+    for key, suffixes in (("--screenshot", PICTURE_SUFFIXES), ("--movie", MOVIE_SUFFIXES)):
+        path = getattr(args, key[2:], None)
+        if path is None:
+            continue
+        if Path(path).suffix.lower() not in suffixes:
+            raise SceneError("not a file type it can write", key=key, value=path, allowed=" ".join(suffixes))
+        try:
+            if Path(path).is_dir() or not Path(path).resolve().parent.is_dir():
+                raise SceneError("is a folder, or in a folder that does not exist", key=key, value=path,
+                                 allowed="a file in an existing folder")
+        except (OSError, RuntimeError):  # a name too long, a symlink loop
+            raise SceneError("cannot be written", key=key, value=path, allowed="a file in an existing folder") from None
+
+
 def _preview(args: argparse.Namespace) -> int:
     from ..io.preview import Player, SceneFrames, USDFrames
 
+    _check_picture_options(args)
     if not _has_preview_extra():
         return 2
     target = Path(args.target)
@@ -344,6 +370,7 @@ def _farm(args: argparse.Namespace) -> int:
 
 
 def _sculpt(args: argparse.Namespace) -> int:
+    _check_picture_options(args)
     if not _has_preview_extra():
         return 2
     from ..io.sculpt import Sculptor

@@ -14,12 +14,18 @@ from ..errors import SceneError
 from ..material import Material
 from ..scene.meshes import PACKAGE_PATH, MeshData, load_mesh
 from ..scene.toml_text import to_toml, write_atomic
+from ..sim.arguments import MAX_SUBSTEPS
 from ..sim.fitting import DEFAULT_TYPES, FitResult, fit
 from .progress import Progress
 
 if TYPE_CHECKING:
     import argparse
 
+
+
+MAX_COUNT = 64  # brushes placed one by one, each a greedy search over the vertices
+MAX_STEPS = MAX_SUBSTEPS  # the fitted scene's substeps
+MAX_ITERATIONS = 10_000
 
 
 def add_parser(sub: "argparse._SubParsersAction[Any]") -> "argparse.ArgumentParser":
@@ -96,6 +102,9 @@ def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None 
     rest = _mesh(rest_path, "REST")
     target = None
     if target_path is not None:
+        if blend_shape is not None and not blend_shapes(target_path, key="TARGET"):
+            raise SceneError("TARGET holds no blend shape to choose", key="--blend-shape", value=blend_shape,
+                             allowed="--blend-shape with a USD TARGET (or REST) that holds UsdSkelBlendShapes")
         if blend_shapes(target_path, key="TARGET"):
             if frame is not None:
                 raise SceneError("TARGET is a blend shape: there is no frame to choose", key="--frame", value=frame)
@@ -149,8 +158,9 @@ def read_markers(path: str | Path, *, has_target: bool) -> tuple[np.ndarray, np.
     try:
         index = np.array([int(r[0]) for r in rows], dtype=np.int64)
         positions = np.array([[float(v) for v in r[1:]] for r in rows]) if not has_target else None
-    except ValueError as err:
-        raise SceneError(f"not a number ({err})", key="--markers", value=str(path)) from None
+    except (ValueError, OverflowError) as err:  # an index beyond int64 overflows
+        raise SceneError(f"not a number, or an index out of range ({err})", key="--markers",
+                         value=str(path)) from None
     return index, positions
 
 
@@ -187,15 +197,19 @@ def _rest_spec(rest_path: str, rest: MeshData, output: Path) -> dict[str, Any]:
 
 
 def run(args: "argparse.Namespace") -> int:
-    checks = (("--count", args.count, 1), ("--steps", args.steps, 1), ("--iterations", args.iterations, 0))
-    for key, value, low in checks:
-        if value < low:
-            raise SceneError("out of range", key=key, value=value, allowed=f"an integer ≥ {low}")
+    checks = (("--count", args.count, 1, MAX_COUNT), ("--steps", args.steps, 1, MAX_STEPS),
+              ("--iterations", args.iterations, 0, MAX_ITERATIONS))
+    for key, value, low, high in checks:
+        if not low <= value <= high:
+            raise SceneError("out of range", key=key, value=value, allowed=f"an integer {low} … {high:,}")
     if not (0.0 <= args.poisson_ratio < 0.5) or not math.isfinite(args.poisson_ratio):
         raise SceneError("out of range", key="--poisson-ratio", value=args.poisson_ratio, allowed="0 ≤ ν < 0.5")
     output = Path(args.output)
-    if output.suffix.lower() != ".toml":
-        raise SceneError("the output is a scene file", key="--output", value=str(output), allowed="a .toml path")
+    if output.suffix.lower() != ".toml" or not args.output:
+        raise SceneError("the output is a scene file", key="--output", value=args.output, allowed="a .toml path")
+    if not output.resolve().parent.is_dir():
+        raise SceneError("the output's folder does not exist", key="--output", value=args.output,
+                         allowed="a path in an existing folder")
     rest, target, markers = load_inputs(args.rest, args.target, markers=args.markers, blend_shape=args.blend_shape,
                                         frame=args.frame)
     material = Material(poisson_ratio=args.poisson_ratio)
@@ -209,7 +223,6 @@ def run(args: "argparse.Namespace") -> int:
     fitted = f"{len(target)} {'markers' if markers is not None else 'vertices'}"
     header = [f"warp-kelvin fit: {len(result.brushes)} brushes fitted to {fitted} of {args.rest}",
               summary, f"bake it with: warp-kelvin bake {output.name} (frame 1 is the fitted shape)"]
-    output.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(output, scene_toml(result, _rest_spec(args.rest, rest, output), name=_name(output), header=header))
     if not args.quiet:
         print(f"fitted {len(result.brushes)} brushes to {fitted} in {seconds:.1f} s: {summary}")

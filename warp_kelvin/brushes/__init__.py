@@ -5,7 +5,7 @@ from typing import Any
 
 from warp_kelvin.kernels.constants import Falloff
 
-from ..errors import BrushError, did_you_mean, huge_integer, huge_integer_text
+from ..errors import BrushError, did_you_mean, huge_integer, huge_integer_text, plain
 from .base import Anchor, Brush, BrushBase
 from .classic import ClassicGrab, ClassicScale, ClassicShear, ClassicTwist
 from .dynamic import (
@@ -49,6 +49,7 @@ def brush_from_dict(d: dict[str, Any]) -> BrushBase:
     """
     if not isinstance(d, dict):
         raise BrushError("a brush must be a table", value=d, allowed="a table of keys")
+    d = plain(d)
     name = d.get("name") if isinstance(d.get("name"), str) else None
     try:
         kind = d.get("type")

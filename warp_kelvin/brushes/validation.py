@@ -13,10 +13,7 @@ from typing import Any, Literal, NoReturn, overload
 import numpy as np
 
 from ..errors import BrushError, did_you_mean
-
-# Every number of a scene or brush: |value| ≤ 1e15. Beyond, the squares the kernels form (r² + ε²)
-# overflow float32 (from ~1.8e19) and then float64 (from ~1.3e154).
-MAX_MAGNITUDE = 1e15
+from ..material import MAX_MAGNITUDE
 
 
 def fail(key: str, value: Any, allowed: str, reason: str = "wrong type") -> NoReturn:

@@ -82,6 +82,38 @@ def _check_frames(frames: object, scene: "Scene") -> range:
     return frames
 
 
+def _scene_of(scene: object) -> "Scene":
+    """``bake``'s scene: a ``Scene``, or a scene file's path (loaded), or a scene table (``Scene.from_dict``)."""
+    from ..scene.scene import Scene, load_scene
+
+    if isinstance(scene, Scene):
+        return scene
+    if isinstance(scene, (str, os.PathLike)):
+        return load_scene(Path(scene))
+    if isinstance(scene, dict):
+        return Scene.from_dict(scene)
+    raise SceneError("not a scene", key="scene", value=type(scene).__name__,
+                     allowed="a wk.Scene, a scene file's path, or a scene table (dict)")
+
+
+def _check_bake_arguments(output: object, *, device: object, progress: object, save_every: object,
+                          timings: object, on_written: object) -> None:
+    """The types of ``bake``'s plain arguments (a wrong one failed deep inside, or after the work)."""
+    from ..sim.arguments import check_count, check_device
+
+    if output is not None and not isinstance(output, (str, os.PathLike)):
+        raise SceneError("not a path", key="output", value=type(output).__name__, allowed="a str or a pathlib.Path")
+    if device is not None:
+        check_device(device)
+    for key, value in (("progress", progress), ("on_written", on_written)):
+        if value is not None and not callable(value):
+            raise SceneError("not callable", key=key, value=type(value).__name__, allowed="a function, or None")
+    check_count(save_every, key="save_every")
+    if timings is not None and not isinstance(timings, dict):
+        raise SceneError("not a dict", key="timings", value=type(timings).__name__,
+                         allowed="a dict that receives the seconds, or None")
+
+
 def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
     output = Path(output)
     if output.suffix.lower() not in USD_OUTPUT_SUFFIXES:
@@ -456,6 +488,9 @@ def bake(scene: "Scene", output: str | Path | None = None, *, writer: Writer | N
         written), step, vertices, seconds, device, precision, pin_residuals, writer_process (whether
         the USD was written in a child process).
     """
+    scene = _scene_of(scene)
+    _check_bake_arguments(output, device=device, progress=progress, save_every=save_every, timings=timings,
+                          on_written=on_written)
     if (output is None) == (writer is None):
         raise SceneError("give exactly one of output and writer", key="output" if output is None else "writer",
                          allowed="an output path, or a writer (wk.WriterUSD, wk.WriterNull, a preview window)")

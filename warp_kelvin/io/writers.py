@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import SceneError
+from ..errors import SceneError, huge_integer_text
 from ..scene.meshes import MeshData, apply, vertex_normals
 
 if TYPE_CHECKING:
@@ -28,10 +28,14 @@ INDEX_BYTES_PER_SAMPLE = 16
 CLIP_PROVENANCE = ("package", "version", "warp", "device", "precision", "scene_hash")
 
 
+MAX_CLIP = 1_000_000  # frames a clip layer (a scene simulates at most this many; USD's clip metadata is int64)
+
+
 def check_clips(clips: object) -> None:
     """``clips``: None (one file) or a whole number of written frames per clip layer, at least 1."""
-    if clips is not None and (isinstance(clips, bool) or not isinstance(clips, int) or clips < 1):
-        raise SceneError("must be a whole number of frames, at least 1", key="--clips", value=clips,
+    if clips is not None and (isinstance(clips, bool) or not isinstance(clips, int) or not 1 <= clips <= MAX_CLIP):
+        raise SceneError("must be a whole number of frames, at least 1 and at most 1,000,000", key="--clips",
+                         value=huge_integer_text(clips) if isinstance(clips, int) and abs(clips) > 10**18 else clips,
                          allowed="1, 2, … written frames per clip layer (or none: one file)")
 
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SceneError
-from .meshes import rotation_xyz
+from .meshes import FLOAT32_MAX, rotation_xyz
 
 INTERPOLATIONS = ("smooth", "linear")
 
@@ -299,9 +299,20 @@ def keyed(rest: np.ndarray, keys: dict[str, Any], *, key: str, base: Animation |
         bad = int(np.nonzero(scale[1][:, 0] <= 0.0)[0][0])
         raise SceneError("a scale key must be > 0", key=f"{key}.scale[{bad}][1]", value=float(scale[1][bad, 0]),
                          allowed="a number > 0")
-    return KeyedAnimation(rest, translate=_keys(keys.get("translate"), 3, f"{key}.translate"),
-                          rotate=_keys(keys.get("rotate"), 3, f"{key}.rotate"), scale=scale,
-                          interpolation=keys.get("interpolation", "smooth"), pivot=keys.get("pivot"), base=base)
+    animation = KeyedAnimation(rest, translate=_keys(keys.get("translate"), 3, f"{key}.translate"),
+                               rotate=_keys(keys.get("rotate"), 3, f"{key}.rotate"), scale=scale,
+                               interpolation=keys.get("interpolation", "smooth"), pivot=keys.get("pivot"), base=base)
+    if all(channel is None for channel in animation.channels.values()):
+        raise SceneError("the keys table keys nothing", key=key, value=sorted(keys),
+                         allowed="at least one of translate, rotate, scale")
+    knots = sorted({float(f) for channel in animation.channels.values() if channel is not None for f in channel[0]})
+    for frame in knots:  # the pose at every key: one beyond float32's range is refused now, not mid-bake
+        with np.errstate(over="ignore", invalid="ignore"):
+            pose = animation.points(frame)
+        if not (np.abs(pose) <= FLOAT32_MAX).all():
+            raise SceneError(f"the keys place a vertex beyond float32's range at frame {frame:g}", key=key,
+                             allowed=f"poses with |coordinates| ≤ {FLOAT32_MAX:.4g}")
+    return animation
 
 
 # -- from USD ----------------------------------------------------------------------------------------
@@ -345,8 +356,9 @@ def usd_animation(stage: Any, prim: Any, rest: np.ndarray, to_scene: np.ndarray,
     n = len(rest)
 
     def to_world(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-        m = matrix @ to_scene
-        return points @ m[:3, :3] + m[3, :3]
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused by _checked
+            m = matrix @ to_scene
+            return points @ m[:3, :3] + m[3, :3]
 
     cache = UsdSkel.Cache()
     skel_root = UsdSkel.Root.Find(prim)
@@ -462,6 +474,10 @@ def _checked(points: np.ndarray, n: int, key: str, code: float, where: str) -> n
     if not np.isfinite(points).all():
         raise SceneError(f"a point is not finite at time code {code:g}", key=f"{key}.path", value=where,
                          allowed="finite coordinates")
+    if not (np.abs(points) <= FLOAT32_MAX).all():
+        raise SceneError(f"a point lies beyond float32's range in the scene at time code {code:g}, which the "
+                         "output's points cannot hold", key=f"{key}.path", value=where,
+                         allowed=f"|coordinates| ≤ {FLOAT32_MAX:.4g} after the transforms")
     return points
 
 

@@ -9,6 +9,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ import numpy as np
 from ..brushes import brush_from_dict
 from ..brushes.base import BrushBase
 from ..brushes.follow import DynamicFollow
-from ..errors import BrushError, SceneError, did_you_mean, huge_integer, huge_integer_text
+from ..errors import BrushError, SceneError, did_you_mean, huge_integer, huge_integer_text, plain
 from ..material import Material
 from ..sim.packing import pack
 from ..version import __version__
@@ -172,9 +173,14 @@ class Scene:
 
         from .schema import SceneFile
 
+        for key, value in (("file", file), ("base_dir", base_dir)):
+            if value is not None and not isinstance(value, (str, os.PathLike)):
+                raise SceneError("not a path", key=key, value=type(value).__name__,
+                                 allowed="a str, a pathlib.Path, or None")
         where = str(file) if file is not None else None
         if not isinstance(d, dict):
             raise SceneError("a scene must be a table", file=where)
+        d = plain(d)
         huge = huge_integer(d)
         if huge is not None:
             raise SceneError("a number beyond any float's range", file=where, key=huge[0],
@@ -199,7 +205,10 @@ class Scene:
             resolve_device(settings.device)
         except SceneError as err:
             raise err.located(file=where) from None
-        material = Material(**model.material.model_dump())
+        try:
+            material = Material(**model.material.model_dump())
+        except SceneError as err:  # μ, ρ outside [1e-15, 1e15]
+            raise err.located(file=where) from None
         base = Path(base_dir) if base_dir is not None else (Path(file).parent if file is not None else Path.cwd())
         mesh_tables = model.mesh if isinstance(model.mesh, list) else [model.mesh]
         notes: list[str] = []

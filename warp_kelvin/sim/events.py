@@ -54,6 +54,11 @@ class Events:
                     self.pin_residuals[brush.name or f"brush {i}"] = brush.pin_residual(self.material, region,
                                                                                         time=brush.start)
             except SceneError as err:  # pins placed where the brush starts (its region, its anchor): say whose
+                if getattr(self.brushes[i], "pins_from", None) is not None and (err.key or "").startswith("pins"):
+                    # the pins are the region's thinned vertices, not a key of the scene: name the region
+                    err = type(err)(f"{err.reason} (among the pins thinned from the region, at t = "
+                                    f"{self.brushes[i].start:g} s)", key="pins_from",
+                                    allowed="a region whose thinned vertices make a solvable pin system")
                 raise (err if err.brush is not None else err.located(brush=(i, self.brushes[i].name))) from None
             self.brushes[i] = brush
         return True

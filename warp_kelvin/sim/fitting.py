@@ -37,6 +37,7 @@ PINCH_BASIS = np.array([
 LOAD_SIZES = {FitFamily.GRAB: 3, FitFamily.TWIST: 3, FitFamily.SCALE: 1, FitFamily.PINCH: 5, FitFamily.AFFINE: 9}
 FAMILIES = {name: family for family, name in FAMILY_NAMES.items()}
 DEFAULT_TYPES = ("grab", "twist", "scale", "pinch")
+MAX_MOVE = 10.0  # a target moving a vertex further than this many rest-shape sizes is not a deformation of it
 LOADS_ONLY, JOINT = 3, 2  # iterations after each placement: loads only (geometry fixed), then everything
 MIN_RADIUS = 0.02  # default lower bound of the radii, a fraction of the bounding-box diagonal
 RADIUS_FRACTIONS = (0.05, 0.1, 0.2, 0.4)  # greedy radius candidates, fractions of the bounding-box diagonal
@@ -300,11 +301,20 @@ def _check_inputs(rest: ArrayLike, target: ArrayLike, markers: ArrayLike | None,
     lo, hi = np.minimum(rest.min(0), target.min(0)), np.maximum(rest.max(0), target.max(0))
     rest_lo, rest_hi, t_lo, t_hi = rest[index].min(0), rest[index].max(0), target.min(0), target.max(0)
     pad = 1e-9 * max(float(np.linalg.norm(hi - lo)), 1e-300)
-    if np.any(t_lo > rest_hi + pad) or np.any(rest_lo > t_hi + pad):
+    # a whole target's box must meet the rest's (a few markers' boxes need not: a pulled tip leaves it)
+    if markers is None and (np.any(t_lo > rest_hi + pad) or np.any(rest_lo > t_hi + pad)):
         raise SceneError("the target does not overlap the rest shape (disjoint bounding boxes): not a deformation "
                          "of it (wrong file, units or transform?)", key="target",
                          value=f"bounds {t_lo.round(6).tolist()} … {t_hi.round(6).tolist()}",
                          allowed=f"bounds meeting {rest_lo.round(6).tolist()} … {rest_hi.round(6).tolist()}")
+    size = float(np.linalg.norm(rest.max(0) - rest.min(0)))
+    moves = np.linalg.norm(target - rest[index], axis=1)
+    far = int(np.argmax(moves))
+    if moves[far] > MAX_MOVE * max(size, 1e-300):
+        raise SceneError(f"the target moves a vertex by {moves[far]:.4g}, {moves[far] / max(size, 1e-300):.3g}× the "
+                         f"rest shape's size ({size:.4g}, its bounding-box diagonal): not a deformation of it (wrong "
+                         "file, units or transform?)", key="target", value=f"vertex {int(index[far])}",
+                         allowed=f"moves of at most {MAX_MOVE:g}× the rest shape's size")
     return rest, target, index, w
 
 
@@ -351,7 +361,8 @@ def fit(rest: ArrayLike, target: ArrayLike, *, markers: ArrayLike | None = None,
         min_radius = min([MIN_RADIUS * size] + [0.5 * g.radius for g in geometry])
     elif any(g.radius <= min_radius for g in geometry):
         raise SceneError("a starting brush's radius is not above min_radius", key="min_radius", value=min_radius)
-    scale = max(float(np.linalg.norm(target.max(0) - target.min(0))), 1e-300)
+    # the target's bounding-box diagonal (a single marker's is 0: the rest shape's instead)
+    scale = float(np.linalg.norm(target.max(0) - target.min(0))) or size or 1.0
     history: list[float] = []
 
     def problem(rows: np.ndarray) -> Problem:

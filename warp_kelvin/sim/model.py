@@ -5,7 +5,11 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import SceneError
 from ..material import Material
+from .arguments import check_brushes, check_count, check_material
+
+MAX_VERTICES = 2**31 - 1  # vertex indices are int32
 
 
 @dataclass
@@ -33,10 +37,15 @@ class BrushModel:
     scene_size: float = 1.0
 
     def __post_init__(self) -> None:
-        self.brushes = list(self.brushes)
+        self.brushes = check_brushes(self.brushes)
+        self.material = check_material(self.material)
+        self.vertex_count = check_count(self.vertex_count, key="vertex_count", high=MAX_VERTICES)
         self.mesh_names = tuple(self.mesh_names)
         if self.mesh_index is None:
             self.mesh_index = np.zeros(self.vertex_count, dtype=np.int32)
         self.mesh_index = np.asarray(self.mesh_index, dtype=np.int32)
+        if self.mesh_index.shape != (self.vertex_count,):
+            raise SceneError("one mesh index per vertex is needed", key="mesh_index", value=self.mesh_index.shape,
+                             allowed=f"({self.vertex_count},)")
         self.mesh_offsets = dict(self.mesh_offsets) or {name: 0 for name in self.mesh_names}
         self.pin_regions = dict(self.pin_regions)

@@ -29,6 +29,8 @@ from .segments import Packer, Segments, entry
 from .stepping import Integrator, Stepper
 from .threads import SliceRunner
 
+MAX_THREADS = 1024  # CPU launches split over at most this many Python threads
+
 
 class Simulator:
     """Steps the vertices of a ``BrushModel`` through the velocity fields of its brushes.
@@ -57,6 +59,8 @@ class Simulator:
         if not isinstance(model, BrushModel):
             raise SceneError("the simulator takes a BrushModel", key="model", value=type(model).__name__,
                              allowed="wk.BrushModel(brushes=..., material=..., vertex_count=...)")
+        threads = check_count(threads, key="threads", high=MAX_THREADS)
+        max_iterations = check_count(max_iterations, key="max_iterations")
         self.model = model
         self.precision = PRECISIONS[precision]
         self.device = wp.get_device(device)
@@ -91,7 +95,23 @@ class Simulator:
 
     def state(self, points: np.ndarray) -> wp.array:
         """A device array (N,) of vec3 holding ``points`` ((N, 3), scene units)."""
+        points = check_points(points)
+        if len(points) != self.vertex_count:
+            raise SceneError("one point per vertex of the model is needed", key="points", value=points.shape,
+                             allowed=f"({self.vertex_count}, 3)")
         return wp.array(_as_points(points, self.precision.name), dtype=self.precision.vec3, device=self.device)
+
+    def _check_states(self, *states: object) -> None:
+        """State arrays this simulator made (``state``): its vertex count, precision and device."""
+        for state in states:
+            if not isinstance(state, wp.array) or state.shape != (self.vertex_count,) or \
+                    state.dtype is not self.precision.vec3 or state.device != self.device:
+                what = (f"a {type(state).__name__}" if not isinstance(state, wp.array) else
+                        f"an array of shape {state.shape}, {getattr(state.dtype, '__name__', state.dtype)} on "
+                        f"{state.device}")
+                raise SceneError(f"not a state of this simulator ({what})", key="state",
+                                 allowed=f"sim.state(points): ({self.vertex_count},) {self.precision.vec3.__name__} "
+                                         f"on {self.device}")
 
     def resolve(self, state: wp.array, t: float) -> None:
         """Resolve the events starting by time t (anchors, pin regions) from the positions in ``state``."""
@@ -108,6 +128,10 @@ class Simulator:
 
         The step must not straddle a breakpoint (``advance`` splits steps so that none does).
         """
+        t, h = check_time(t, key="t"), check_time(h, key="h")
+        if not h > 0.0:
+            raise SceneError("the step must be longer than zero", key="h", value=h, allowed="h > 0")
+        self._check_states(state_in, state_out)
         self.resolve(state_in, t + 0.5 * h)
         if self.segments.settle(state_in, t):
             self.graph_cache.clear()
@@ -131,6 +155,10 @@ class Simulator:
         on every such span is one clock upload and one graph launch. Same kernels, same clock
         values: the result is bitwise that of the step-by-step launches.
         """
+        t0, t1, steps = check_time(t0, key="t0"), check_time(t1, key="t1"), check_steps(steps)
+        if t1 < t0:
+            raise SceneError("t1 is before t0", key="t1", value=t1, allowed=f"a time ≥ t0 ({t0:g})")
+        self._check_states(state, scratch)
         pending = sorted({float(s) for s in stops if t0 < s <= t1})
         plan = self.schedule.substeps(t0, t1, steps, cuts=pending)
         if pending and on_stop is None:
