@@ -479,7 +479,7 @@ def test_follow_errors_print_the_value_as_written():
 
 @pytest.mark.parametrize(("keys", "fragment"), [
     ({"interpolation": "linear"}, "the keys table keys nothing"),
-    ({"scale": [[1, 1], [8, 1e15]]}, "beyond float32's range at frame 8"),  # 1e45 with the mesh's own 1e30
+    ({"scale": [[1, 1], [8, 1e15]]}, "beyond float32's range"),  # 1e45 with the mesh's own 1e30
 ])
 def test_keys_that_key_nothing_or_leave_float32_are_refused_when_the_scene_loads(keys, fragment):
     d = keyed_ball(keys)

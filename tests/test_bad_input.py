@@ -504,6 +504,9 @@ API = {
     "Material: shear_modulus 1e300": (lambda: wk.Material(shear_modulus=1e300), wk.SceneError,
                                       ["'material.shear_modulus'", "[1e-15, 1e+15]"]),
     "Material: density 1e-300": (lambda: wk.Material(density=1e-300), wk.SceneError, ["'material.density'"]),
+    "dynamic.follow: shear_modulus 1e-300": (lambda: wk.brush_from_dict(
+        {"type": "dynamic.follow", "radius": 0.3, "region": {"mesh": "m", "vertex": 0}, "shear_modulus": 1e-300}),
+        wk.BrushError, ["'shear_modulus'", "[1e-15, 1e+15]"]),
     "scene: shear_modulus 1e-300": (lambda: wk.Scene.from_dict(BOX | {"material": {"shear_modulus": 1e-300}},
                                                                file="s.toml"),
                                     wk.SceneError, ["s.toml", "'material.shear_modulus'"]),
@@ -670,19 +673,25 @@ def test_values_print_as_written_and_key_paths_as_the_user_reads_them(tmp_path, 
 
 def test_an_output_folder_that_takes_no_new_file_is_refused_before_the_work(tmp_path, capsys, monkeypatch):
     # a read-only or immutable folder (as root, only chattr +i makes one): pxr's traceback came at the end
-    import pathlib
+    import tempfile
 
-    real_open = pathlib.Path.open
+    real_mkstemp = tempfile.mkstemp
 
-    def refusing_open(self, *args, **kwargs):
-        if self.name.endswith(".probe.tmp"):
+    def refusing_mkstemp(*args, **kwargs):
+        if str(kwargs.get("suffix", "")).endswith(".probe.tmp"):
             raise PermissionError(1, "Operation not permitted")
-        return real_open(self, *args, **kwargs)
+        return real_mkstemp(*args, **kwargs)
 
     path = prepare(tmp_path, base_scene())
-    monkeypatch.setattr(pathlib.Path, "open", refusing_open)
+    monkeypatch.setattr(tempfile, "mkstemp", refusing_mkstemp)
     assert_refused(tmp_path, capsys, ["bake", str(path), "-o", str(tmp_path / "out.usdc")],
                    ["'output'", "cannot write in the output's folder: Operation not permitted"])
+
+
+def test_a_row_of_too_many_values_says_so_in_words():
+    # pydantic's own text leaked: "Tuple should have at most 4 items after validation, not 5"
+    with pytest.raises(wk.SceneError, match=r"translate\[0\]' = \[1, 0, 0, 0, 5\]: has 5 values \(allowed: at most 4"):
+        wk.Scene.from_dict({"mesh": [{"primitive": "box", "keys": {"translate": [[1, 0, 0, 0, 5]]}}]})
 
 
 def test_numpy_values_in_a_scene_table_validate_as_the_file_would():
@@ -698,3 +707,10 @@ def test_numpy_values_in_a_scene_table_validate_as_the_file_would():
     with pytest.raises(wk.BrushError, match="radius"):  # still checked: a NumPy NaN is refused like a TOML nan
         wk.brush_from_dict({"type": "kelvinlet.grab", "center": [0, 0, 0], "radius": np.float64("nan"),
                             "displacement": [0, 0.1, 0]})
+
+
+def test_a_brush_model_takes_any_iterable_of_brushes_and_integrate_no_points():
+    model = wk.BrushModel((b for b in [grab()]), material=MATERIAL, vertex_count=2)
+    assert len(model.brushes) == 1 and len(wk.BrushModel({0: grab()}.values(), material=MATERIAL,
+                                                         vertex_count=2).brushes) == 1
+    assert wk.integrate([grab()], np.zeros((0, 3)), material=MATERIAL).shape == (0, 3)

@@ -356,8 +356,12 @@ def test_fit_command_reads_a_usd_blend_shape(tmp_path, capsys, monkeypatch):
     assert np.abs(baked - target).max() <= 1e-6 * np.linalg.norm(np.ptp(target, axis=0))
 
 
-@pytest.mark.parametrize("case", ["vertex count", "NaN target", "no overlap", "marker out of range", "far target",
-                                  "huge marker", "count", "steps", "blend shape of an OBJ"])
+REASONS = {"vertex count": "vertex count differs", "NaN target": "NaN", "no overlap": "does not overlap",
+           "marker out of range": "out of range", "far target": "moves a vertex by", "huge marker": "'--markers'",
+           "count": "'--count' = 100000", "steps": "'--steps' = 10000000", "blend shape of an OBJ": "'--blend-shape'"}
+
+
+@pytest.mark.parametrize("case", list(REASONS))
 def test_fit_command_bad_input_exits_2_with_one_message(case, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     points, faces = _sphere()
@@ -389,6 +393,7 @@ def test_fit_command_bad_input_exits_2_with_one_message(case, tmp_path, capsys, 
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and err.startswith("warp-kelvin: error:"), err
+    assert REASONS[case] in err, err
     assert not (tmp_path / "fitted.toml").exists()
 
 

@@ -287,7 +287,8 @@ def test_too_many_pins_are_refused_before_anything_is_built(count, gradients, mo
 def test_a_pin_system_larger_than_the_memory_is_refused(monkeypatch):
     monkeypatch.setattr(pin_solver, "available_memory", lambda: 10**9)  # 1 GB: about 4,000 unknowns
     ladder = (np.array([0.2]), np.array([1.0]), MATERIAL.a, MATERIAL.b)
-    with pytest.raises(wk.BrushError, match=r"1,500 pins are too many: about 1.22 GB to solve, 1 GB available"):
+    with pytest.raises(wk.BrushError, match=r"1,500 pins are too many: about 1.22 GB to solve, 1 GB available.*"
+                                            r"allowed: at most 1,360 pins"):
         pin_solver.solve(center=np.zeros(3), pins=_grid_pins(1_500, 0.3), gradients=False, load_kind="displacement",
                          load=np.array([0.1, 0, 0]), ladder=ladder, radius=0.2)
     pin_solver.check_pin_count(1_000, gradients=False)  # 0.54 GB: solved

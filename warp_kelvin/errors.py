@@ -176,9 +176,25 @@ def huge_integer_text(n: int) -> str:
     return f"{'-' if n < 0 else ''}an integer of {digits} digits"
 
 
-def check_file_target(path: str | Path, *, key: str, what: str) -> Path:
+def _probe_folder(folder: Path, *, key: str, what: str, path: str | Path) -> None:
+    """Create and remove a uniquely named empty file in ``folder``, or a SceneError saying why not."""
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".warp-kelvin.", suffix=".probe.tmp")
+    except OSError as err:
+        raise SceneError(f"cannot write in the {what}'s folder: {err.strerror or err}", key=key,
+                         value=str(path)) from None
+    try:
+        os.close(fd)
+    finally:
+        os.unlink(name)
+
+
+def check_file_target(path: str | Path, *, key: str, what: str, renamed: bool = False) -> Path:
     """A file about to be written at ``path`` (the ``what``, e.g. "output"): its folder exists and
-    it is not a folder itself, or a SceneError naming ``key`` and the path."""
+    it is not a folder itself, or a SceneError naming ``key`` and the path. ``renamed``: the file is
+    written beside it and renamed into place, so its folder must take a new file (tried now)."""
     target = Path(path)
     try:
         if not target.absolute().parent.is_dir():
@@ -189,17 +205,8 @@ def check_file_target(path: str | Path, *, key: str, what: str) -> Path:
         if target.is_symlink() and not target.exists():
             raise SceneError(f"the {what} is a symlink to a missing file ({os.readlink(target)})", key=key,
                              value=str(path), allowed="a file path, or a symlink to an existing file")
-        # the folder must take new files (a read-only or immutable one failed only once the work was done)
-        probe = target.absolute().parent / f".{os.getpid()}.probe.tmp"
-        try:
-            probe.open("x").close()
-        except FileExistsError:
-            pass
-        except OSError as err:
-            raise SceneError(f"cannot write in the {what}'s folder: {err.strerror or err}", key=key,
-                             value=str(path)) from None
-        else:
-            probe.unlink(missing_ok=True)
+        if renamed:  # the folder must take a new file (a read-only or immutable one failed after the work)
+            _probe_folder(target.absolute().parent, key=key, what=what, path=path)
         longest = os.fsencode(target.name)
         try:
             name_max = os.pathconf(target.absolute().parent, "PC_NAME_MAX")

@@ -26,10 +26,10 @@ class Material:
     """Isotropic linear elastic material.
 
     Attributes:
-        shear_modulus: μ > 0 (Pa in consistent units). Calibrated brushes do not depend on it.
+        shear_modulus: μ in [1e-15, 1e15] (Pa in consistent units). Calibrated brushes do not depend on it.
         poisson_ratio: ν ∈ [0, 0.5]; 0.5 is incompressible (grab, twist and pinch are then
             divergence-free; the scale brush does not exist).
-        density: ρ > 0, used by dynamic brushes.
+        density: ρ in [1e-15, 1e15], used by dynamic brushes.
     """
 
     shear_modulus: float = 1.0

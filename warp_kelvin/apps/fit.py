@@ -69,12 +69,14 @@ def _target_points(path: str, frame: float | None) -> np.ndarray:
     the time code ``frame``, which must then be given and lie within the samples."""
     target = _mesh(path, "TARGET")
     animation = target.animation
-    codes = getattr(animation, "codes", None) if getattr(animation, "kind", None) == "cache" else None
+    # USD time samples or UsdSkel poses (keys cannot come with a bare mesh file)
+    codes = getattr(animation, "codes", None) if getattr(animation, "kind", None) in ("cache", "skel") else None
     if codes is None or len(codes) < 2:
         if frame is not None:
             raise SceneError("TARGET's points are not animated: there is no frame to choose", key="--frame",
                              value=frame, allowed="--frame only with a TARGET whose points have time samples")
-        return target.rest_points
+        # a single sample is the pose (a mesh cache with no default value has only that one)
+        return target.rest_points if codes is None else np.array(animation.pose_at(float(codes[0])), dtype=np.float64)
     span = f"{codes[0]:g}–{codes[-1]:g}"
     if frame is None:
         raise SceneError(f"TARGET's points are animated ({len(codes)} time samples, time codes {span}): "
@@ -98,7 +100,7 @@ def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None 
                          allowed="--frame with a TARGET whose points have time samples")
     if target_path is None and markers is None:
         rest, target, _ = read_blend_shape(rest_path, shape=blend_shape, key="REST")
-        return rest, _moved(target, rest.rest_points, "the blend shape"), None
+        return rest, _moved(target, rest.rest_points, "the blend shape", key="REST"), None
     rest = _mesh(rest_path, "REST")
     target = None
     if target_path is not None:
@@ -116,7 +118,7 @@ def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None 
                              allowed=f"{rest.vertex_count} (the same vertices, in order)")
     if markers is None:
         assert target is not None  # the blend shape in REST is read above
-        return rest, _moved(target, rest.rest_points, "TARGET"), None
+        return rest, _moved(target, rest.rest_points, "TARGET", key="TARGET"), None
     index, positions = read_markers(markers, has_target=target is not None)
     bad = index[(index < 0) | (index >= rest.vertex_count)]  # TARGET has REST's vertex count
     if len(bad):
@@ -125,18 +127,20 @@ def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None 
     if target is not None:
         positions = target[index]
     assert positions is not None  # from the marker file when there is no TARGET
-    return rest, _moved(positions, rest.rest_points[index], "the markers"), index
+    return rest, _moved(positions, rest.rest_points[index], "the markers",
+                        key="TARGET" if target is not None else "--markers"), index
 
 
-def _moved(target: np.ndarray, rest: np.ndarray, what: str) -> np.ndarray:
+def _moved(target: np.ndarray, rest: np.ndarray, what: str, *, key: str) -> np.ndarray:
     """``target``, unless it is the rest shape itself (nothing to fit: every brush would come out
     empty), to float32 rounding: no point moved more than 1e-6 of the rest's bounding-box diagonal."""
     rest = np.asarray(rest, np.float64)
     moved = np.abs(np.asarray(target, np.float64) - rest).max(initial=0.0)
     if moved <= 1e-6 * np.linalg.norm(np.ptp(rest, axis=0)) if len(rest) else True:
-        raise SceneError(f"{what} is the rest shape itself: there is nothing to fit", key="TARGET",
-                         allowed="a target whose points differ from REST's (an animated TARGET: choose a "
-                                 "pose with --frame)")
+        raise SceneError(f"{what} {'are' if what.endswith('s') else 'is'} the rest shape itself: there is "
+                         "nothing to fit", key=key,
+                         allowed="positions that differ from REST's" + (" (an animated TARGET: choose a pose with "
+                                                                        "--frame)" if key == "TARGET" else ""))
     return target
 
 

@@ -184,9 +184,10 @@ DOCS = {
                                         "Unset: no bound.", SCENE_UNITS, "> 0"),
     ("dynamic.follow", "shear_modulus"): KeyDoc("μ of this brush (stiffness; with density, the wave speed "
                                                 "β = √(μ/ρ)). Unset: `[material]`'s.", "Pa in consistent units",
-                                                "> 0"),
+                                                "1e-15 … 1e15"),
     ("dynamic.follow", "poisson_ratio"): KeyDoc("ν of this brush. Unset: `[material]`'s.", "", "0 … 0.5"),
-    ("dynamic.follow", "density"): KeyDoc("ρ of this brush. Unset: `[material]`'s.", "mass per scene unit³", "> 0"),
+    ("dynamic.follow", "density"): KeyDoc("ρ of this brush. Unset: `[material]`'s.", "mass per scene unit³",
+                                          "1e-15 … 1e15"),
     ("dynamic.pinch", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX,
                                               "symmetric and trace-free"),
     ("dynamic.affine", "force_matrix"): KeyDoc("The paper's raw load matrix F.", RAW_DYNAMIC_MATRIX, "any 3×3"),

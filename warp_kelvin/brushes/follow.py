@@ -22,7 +22,7 @@ import numpy as np
 from warp_kelvin.kernels.constants import Response
 
 from ..errors import BrushError
-from ..material import Material
+from ..material import MAX_MAGNITUDE, Material
 from .base import BrushBase, Vec3
 from .dynamic import wave_speeds
 from .fields import DynamicTerm
@@ -91,10 +91,15 @@ class DynamicFollow(BrushBase):
         if self.region.vertex is not None:
             check(self.region.vertex >= 0, "region.vertex", self.region.vertex, "a vertex index ≥ 0")
         check(self.radius > 0.0, "radius", self.radius, "a length > 0")
-        for key in ("mass", "limit", "shear_modulus", "density"):
+        for key in ("mass", "limit"):
             value = getattr(self, key)
             if value is not None:
                 check(value > 0.0, key, value, "a number > 0")
+        for key in ("shear_modulus", "density"):  # the material's range: wave speeds √(μ/ρ) within 1e15
+            value = getattr(self, key)
+            if value is not None:
+                check(1.0 / MAX_MAGNITUDE <= value <= MAX_MAGNITUDE, key, value,
+                      f"a number in [{1.0 / MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]")
         if self.poisson_ratio is not None:
             check(0.0 <= self.poisson_ratio <= 0.5, "poisson_ratio", self.poisson_ratio, "a number in [0, 0.5]")
 

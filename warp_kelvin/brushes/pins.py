@@ -15,6 +15,7 @@ The unit responses are evaluated for all (point, source) pairs at once; gradient
 complex-step differentiation (exact to rounding: the Kelvinlets are analytic in r).
 """
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -123,18 +124,23 @@ SOLVE_BYTES = 60  # peak host bytes per entry of the system while it is built an
 
 def check_pin_count(count: int, *, gradients: bool) -> None:
     """A pin system is dense (its unknowns squared in memory, cubed in time): refuse one too large
-    to solve, or larger than the memory available, before anything is built."""
-    unknowns = count * (12 if gradients else 3)
-    limit = MAX_PIN_UNKNOWNS // (12 if gradients else 3)
+    to solve, or larger than the memory available now, before anything is built."""
+    per_pin = 12 if gradients else 3
+    limit = MAX_PIN_UNKNOWNS // per_pin
     memory = available_memory()
-    need = SOLVE_BYTES * unknowns**2
-    if unknowns > MAX_PIN_UNKNOWNS or (memory is not None and need > memory):
+    fits = math.isqrt(max(int(memory // SOLVE_BYTES), 0)) // per_pin if memory is not None else limit
+    if count <= min(limit, fits):
+        return
+    unknowns = count * per_pin
+    if count > limit:
         why = (f"more than {limit:,} pins{' with pin_gradients' if gradients else ''} (a dense system of "
-               f"{unknowns:,} unknowns)" if unknowns > MAX_PIN_UNKNOWNS
-               else f"about {need / 1e9:.3g} GB to solve, {memory / 1e9:.3g} GB available" if memory else "")
-        raise BrushError(f"{count:,} pins are too many: {why}; pin fewer points (a pins_from region is thinned "
-                         "to half the radius apart: a smaller region or a larger radius gives fewer)",
-                         key="pins", value=count, allowed=f"at most {limit:,} pins")
+               f"{unknowns:,} unknowns)")
+    else:
+        assert memory is not None  # fits < count only from the memory
+        why = f"about {SOLVE_BYTES * unknowns**2 / 1e9:.3g} GB to solve, {memory / 1e9:.3g} GB available"
+    raise BrushError(f"{count:,} pins are too many: {why}; pin fewer points (a pins_from region is thinned to "
+                     "half the radius apart: a smaller region or a larger radius gives fewer)", key="pins",
+                     value=count, allowed=f"at most {min(limit, fits):,} pins")
 
 
 def check_pin_geometry(center: np.ndarray, pins: np.ndarray, radius: float) -> None:

@@ -119,7 +119,7 @@ def _check_output(output: str | Path, scene: "Scene", *, overlay: bool) -> Path:
     if output.suffix.lower() not in USD_OUTPUT_SUFFIXES:
         raise SceneError("the output must be a USD file", key="output", value=str(output),
                          allowed=", ".join(USD_OUTPUT_SUFFIXES))
-    check_file_target(output, key="output", what="output")
+    check_file_target(output, key="output", what="output", renamed=True)
     if overlay:
         transformed = [m for m in scene.resolved["mesh"]
                        if m.get("translate", (0, 0, 0)) != [0, 0, 0] or m.get("rotate", (0, 0, 0)) != [0, 0, 0]

@@ -305,13 +305,18 @@ def keyed(rest: np.ndarray, keys: dict[str, Any], *, key: str, base: Animation |
     if all(channel is None for channel in animation.channels.values()):
         raise SceneError("the keys table keys nothing", key=key, value=sorted(keys),
                          allowed="at least one of translate, rotate, scale")
-    knots = sorted({float(f) for channel in animation.channels.values() if channel is not None for f in channel[0]})
-    for frame in knots:  # the pose at every key: one beyond float32's range is refused now, not mid-bake
-        with np.errstate(over="ignore", invalid="ignore"):
-            pose = animation.points(frame)
-        if not (np.abs(pose) <= FLOAT32_MAX).all():
-            raise SceneError(f"the keys place a vertex beyond float32's range at frame {frame:g}", key=key,
-                             allowed=f"poses with |coordinates| ≤ {FLOAT32_MAX:.4g}")
+    if base is None:  # poses beyond float32's range refused now, not mid-bake: |x| ≤ s·max|X − pivot| + |pivot| + |T|
+        reach = float(np.linalg.norm(rest - animation.pivot, axis=1).max(initial=0.0))
+        channels = animation.channels
+        largest_scale = float(np.abs(channels["scale"][1]).max()) if channels["scale"] is not None else 1.0
+        largest_move = (float(np.linalg.norm(channels["translate"][1], axis=1).max())
+                        if channels["translate"] is not None else 0.0)
+        with np.errstate(over="ignore"):
+            bound = largest_scale * reach + float(np.linalg.norm(animation.pivot)) + largest_move
+        if not bound <= FLOAT32_MAX:
+            raise SceneError(f"the keys can place a vertex beyond float32's range (|coordinates| up to {bound:.3g}: "
+                             f"scale {largest_scale:g} of a mesh reaching {reach:.3g} from its pivot, moved by "
+                             f"{largest_move:.3g})", key=key, allowed=f"poses with |coordinates| ≤ {FLOAT32_MAX:.4g}")
     return animation
 
 

@@ -94,6 +94,11 @@ def _pydantic_error(err: "pydantic.ValidationError", raw: Any, file: str | None)
     allowed = first["msg"].removeprefix("Value error, ").removeprefix("Input should be ")
     if kind in ("model_type", "dict_type", "model_attributes_type"):
         allowed = "a table"
+    if kind in ("too_long", "too_short") and isinstance(first.get("input"), (list, tuple)):
+        ctx = first.get("ctx", {})
+        count = ctx.get("max_length") if kind == "too_long" else ctx.get("min_length")
+        return SceneError(f"has {len(first['input'])} values", file=file, key=key, value=first["input"],
+                          allowed=f"{'at most' if kind == 'too_long' else 'at least'} {count} values")
     ctx = first.get("ctx", {})
     if ctx.get("expected"):
         allowed = f"one of {ctx['expected']}"

@@ -41,6 +41,8 @@ def _number(value: object) -> object:
 
 Number = Annotated[float, BeforeValidator(_number), Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 Positive = Annotated[float, BeforeValidator(_number), Field(gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+# μ and ρ: within [1e-15, 1e15], as wk.Material holds them (the wave speeds √(μ/ρ) then stay finite)
+Modulus = Annotated[float, BeforeValidator(_number), Field(ge=1 / MAX_MAGNITUDE, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 Frame = Annotated[StrictInt, Field(ge=-MAX_FRAME, le=MAX_FRAME)]  # exact as a USD time code (a double)
 Vec3 = tuple[Number, Number, Number]
 STRICT = ConfigDict(extra="forbid", use_attribute_docstrings=True)  # the docstrings describe the keys
@@ -205,18 +207,18 @@ class MeshSection(BaseModel):
 
 
 class MaterialSection(BaseModel):
-    """``[material]``: μ > 0, ν ∈ [0, 0.5], ρ > 0."""
+    """``[material]``: μ, ρ ∈ [1e-15, 1e15], ν ∈ [0, 0.5]."""
 
     model_config = STRICT
-    shear_modulus: Positive = 1.0
-    """μ > 0 (Pa in consistent units). Calibrated brushes do not depend on it; with density it sets the wave speeds of
-    dynamic brushes."""
+    shear_modulus: Modulus = 1.0
+    """μ in [1e-15, 1e15] (Pa in consistent units; `wk.Material` holds the same range). Calibrated brushes do not
+    depend on it; with density it sets the wave speeds of dynamic brushes."""
     poisson_ratio: Annotated[float, BeforeValidator(_number), Field(ge=0.0, le=0.5, allow_inf_nan=False)] = 0.45
     """ν in [0, 0.5]; 0.5 is incompressible (grab, twist and pinch are then divergence-free; a calibrated scale brush
     is refused)."""
-    density: Positive = 1.0
-    """ρ > 0, used by dynamic brushes: wave speeds α = √((λ + 2μ)/ρ), β = √(μ/ρ). Units: mass per scene unit³
-    (consistent with μ)."""
+    density: Modulus = 1.0
+    """ρ in [1e-15, 1e15], used by dynamic brushes: wave speeds α = √((λ + 2μ)/ρ), β = √(μ/ρ). Units: mass per scene
+    unit³ (consistent with μ)."""
 
 
 class SceneFile(BaseModel):

@@ -7,6 +7,7 @@ the argument, the value and what is allowed, and returns the value in the form t
 import math
 import numbers
 import re
+from collections.abc import Iterable
 from typing import Any, Literal, overload
 
 import numpy as np
@@ -31,10 +32,12 @@ def check_brushes(brushes: object) -> list[Any]:
     The items are ``BrushBase`` instances; typed ``Any`` because the simulation reads the timing methods
     (``breakpoints``, ``end``, ``center_at``) that the static and dynamic families define separately.
     """
-    items = list(brushes) if isinstance(brushes, (list, tuple)) else [brushes]
+    # a sequence or any other iterable of brushes (a generator, dict.values()); a lone brush is one
+    many = not isinstance(brushes, (BrushBase, str, bytes, dict)) and isinstance(brushes, Iterable)
+    items = list(brushes) if many else [brushes]  # type: ignore[call-overload]
     for i, b in enumerate(items):
         if not isinstance(b, BrushBase):
-            key = f"brushes[{i}]" if isinstance(brushes, (list, tuple)) else "brushes"
+            key = f"brushes[{i}]" if many else "brushes"
             raise BrushError(f"not a brush (got {_kind(b)})", key=key,
                              allowed="a brush: wk.brush_from_dict(table) or a class such as wk.KelvinletGrab")
     return items

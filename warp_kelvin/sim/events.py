@@ -58,7 +58,7 @@ class Events:
                     # the pins are the region's thinned vertices, not a key of the scene: name the region
                     err = type(err)(f"{err.reason} (among the pins thinned from the region, at t = "
                                     f"{self.brushes[i].start:g} s)", key="pins_from",
-                                    allowed="a region whose thinned vertices make a solvable pin system")
+                                    allowed=err.allowed or "a region whose thinned vertices make a solvable pin system")
                 raise (err if err.brush is not None else err.located(brush=(i, self.brushes[i].name))) from None
             self.brushes[i] = brush
         return True

@@ -29,7 +29,7 @@ from .segments import Packer, Segments, entry
 from .stepping import Integrator, Stepper
 from .threads import SliceRunner
 
-MAX_THREADS = 1024  # CPU launches split over at most this many Python threads
+MAX_THREADS = 65_536  # CPU launches split over at most this many Python threads
 
 
 class Simulator:
@@ -225,6 +225,8 @@ def integrate(brushes: object, points: object, *, material: Material, t0: float 
     device = check_device(device)
     if t1 is not None and t1 < t0:
         raise SceneError("t1 is before t0", key="t1", value=t1, allowed=f"a time ≥ t0 ({t0:g})")
+    if len(pts) == 0:  # no points: nothing moves
+        return pts.astype(np.float64 if precision == "float64" else np.float32)
     closed = closed_form_brushes(brushes)
     if closed:
         i = closed[0]
