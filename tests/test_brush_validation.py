@@ -105,3 +105,18 @@ def test_constructor_validates_too():
 def test_bad_material(key, value):
     with pytest.raises(wk.SceneError, match=f"material.{key}"):
         wk.Material(**{key: value})
+
+
+@pytest.mark.parametrize(("call", "fragments"), [
+    (lambda: wk.KelvinletGrab(displacment=(0, 1, 0), center=(0, 0, 0), radius=0.3),
+     ["'displacment'", "did you mean 'displacement'"]),
+    (lambda: wk.KelvinletGrab((0, 0, 0)), ["keyword arguments, not 1 positional"]),
+    (lambda: wk.KelvinletTwist(center=(0, 0, 0)), ["'radius'", "missing key for kelvinlet.twist"]),
+    (lambda: wk.Material(poison_ratio=0.3), ["'material.poison_ratio'", "did you mean 'poisson_ratio'"]),
+])
+def test_brush_classes_and_the_material_name_a_wrong_keyword(call, fragments):
+    # the dataclasses' own TypeError said "unexpected keyword argument" with no key path or suggestion
+    with pytest.raises(ValueError) as err:
+        call()
+    for fragment in fragments:
+        assert fragment in str(err.value), str(err.value)

@@ -1,5 +1,6 @@
 """Linear elastic material of a scene."""
 
+import dataclasses
 import math
 import numbers
 from collections.abc import Mapping
@@ -8,7 +9,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from .errors import SceneError
+from .errors import SceneError, did_you_mean
 
 # Every number of a scene or brush: |value| ≤ 1e15. Beyond, the squares the kernels form (r² + ε²)
 # overflow float32 (from ~1.8e19) and then float64 (from ~1.3e154).
@@ -21,8 +22,23 @@ def _in_range(value: float) -> bool:
     return 1.0 / MAX_MAGNITUDE <= value <= MAX_MAGNITUDE
 
 
+class _MaterialType(type):
+    """A keyword ``Material`` lacks is a SceneError naming it (with a did-you-mean), not a TypeError."""
+
+    def __call__(cls, *args: object, **kwargs: object) -> object:
+        names: list[str] = [f.name for f in dataclasses.fields(cls)] if dataclasses.is_dataclass(cls) else []
+        for key in kwargs:
+            if names and key not in names:
+                raise SceneError(f"unknown key{did_you_mean(key, names)}", key=f"material.{key}",
+                                 allowed=", ".join(names))
+        if args and names:
+            raise SceneError("Material takes its values as keyword arguments", key="material",
+                             allowed=", ".join(names))
+        return super().__call__(*args, **kwargs)
+
+
 @dataclass(frozen=True, kw_only=True)
-class Material:
+class Material(metaclass=_MaterialType):
     """Isotropic linear elastic material.
 
     Attributes:

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, ClassVar, Self, cast
 
 import numpy as np
 
+from ..errors import BrushError, did_you_mean
 from .validation import check, convert, exactly_one
 
 if TYPE_CHECKING:
@@ -36,8 +37,31 @@ class Anchor:
     vertex: int
 
 
+class _BrushType(type):
+    """The brush classes' metaclass: a keyword the class lacks, or a positional argument, is a
+    BrushError naming it (with a did-you-mean), as ``brush_from_dict`` says of a table's key,
+    instead of the dataclass's TypeError."""
+
+    def __call__(cls, *args: object, **kwargs: object) -> object:
+        if dataclasses.is_dataclass(cls):
+            names = [f.name for f in dataclasses.fields(cls) if f.init]
+            kind = getattr(cls, "type", "") or cls.__name__
+            for key in kwargs:
+                if key not in names:
+                    raise BrushError(f"unknown key for {kind}{did_you_mean(key, names)}", key=key,
+                                     allowed=", ".join(names))
+            if args:
+                raise BrushError(f"{cls.__name__} takes its keys as keyword arguments, not {len(args)} positional",
+                                 allowed=", ".join(names))
+            for f in dataclasses.fields(cls):
+                if f.init and f.name not in kwargs and f.default is dataclasses.MISSING \
+                        and f.default_factory is dataclasses.MISSING:
+                    raise BrushError(f"missing key for {kind}", key=f.name)
+        return super().__call__(*args, **kwargs)
+
+
 @dataclass(frozen=True, kw_only=True)
-class BrushBase:
+class BrushBase(metaclass=_BrushType):
     """Fields shared by every brush.
 
     Attributes:
