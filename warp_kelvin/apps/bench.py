@@ -26,6 +26,7 @@ import warp as wp
 from warp_kelvin.kernels import launch_evaluate, launch_evaluate_dynamic, launch_evaluate_grabs
 
 from ..brushes import DynamicAffine, DynamicGrab, KelvinletGrab
+from ..host import proc_kilobytes
 from ..material import Material
 from ..sim.model import BrushModel
 from ..sim.packing import PRECISIONS, grabs_to_device, pack, to_device
@@ -430,14 +431,8 @@ def _peak_rss_bytes() -> int:
     fork and exec, so a child of a large parent would report the parent's size."""
     import resource
 
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = proc_kilobytes("/proc/self/status", "VmHWM")
+    return peak if peak is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
 def bake_child(vertex_target: int, frames: int) -> None:

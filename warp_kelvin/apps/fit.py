@@ -104,10 +104,11 @@ def load_inputs(rest_path: str, target_path: str | None, *, markers: str | None 
     rest = _mesh(rest_path, "REST")
     target = None
     if target_path is not None:
-        if blend_shape is not None and not blend_shapes(target_path, key="TARGET"):
+        shapes = blend_shapes(target_path, key="TARGET")
+        if blend_shape is not None and not shapes:
             raise SceneError("TARGET holds no blend shape to choose", key="--blend-shape", value=blend_shape,
                              allowed="--blend-shape with a USD TARGET (or REST) that holds UsdSkelBlendShapes")
-        if blend_shapes(target_path, key="TARGET"):
+        if shapes:
             if frame is not None:
                 raise SceneError("TARGET is a blend shape: there is no frame to choose", key="--frame", value=frame)
             target = read_blend_shape(target_path, shape=blend_shape, rest=rest, key="TARGET")[1]
@@ -136,7 +137,7 @@ def _moved(target: np.ndarray, rest: np.ndarray, what: str, *, key: str) -> np.n
     empty), to float32 rounding: no point moved more than 1e-6 of the rest's bounding-box diagonal."""
     rest = np.asarray(rest, np.float64)
     moved = np.abs(np.asarray(target, np.float64) - rest).max(initial=0.0)
-    if moved <= 1e-6 * np.linalg.norm(np.ptp(rest, axis=0)) if len(rest) else True:
+    if len(rest) == 0 or moved <= 1e-6 * np.linalg.norm(np.ptp(rest, axis=0)):
         raise SceneError(f"{what} {'are' if what.endswith('s') else 'is'} the rest shape itself: there is "
                          "nothing to fit", key=key,
                          allowed="positions that differ from REST's" + (" (an animated TARGET: choose a pose with "

@@ -221,17 +221,17 @@ def condition_number(matrix: np.ndarray) -> tuple[float, np.ndarray | None]:
     return norm * inverse_norm, inverse
 
 
-def _solve_conditioned(matrix: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """x with matrix @ x = rhs and the matrix's condition number (None where it is singular); from the
-    inverse, when condition_number formed it, with one step of iterative refinement."""
+def _solve_conditioned(matrix: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """(x with matrix @ x = rhs, or None where the matrix is singular, and its condition number); x
+    from the inverse, when condition_number formed it, with one step of iterative refinement."""
     condition, inverse = condition_number(matrix)
-    if not np.isfinite(condition) or condition > MAX_CONDITION:
-        return np.empty(0), condition
+    if not condition <= MAX_CONDITION:  # NaN and inf included
+        return None, condition
     if inverse is None:
         try:
             return np.linalg.solve(matrix, rhs), condition
         except np.linalg.LinAlgError:
-            return None
+            return None, float("inf")
     x = inverse @ rhs
     return x + inverse @ (rhs - matrix @ x), condition
 
@@ -307,13 +307,8 @@ def solve(*, center: np.ndarray | Sequence[float], pins: np.ndarray | Sequence[S
         reduced, reduced_rhs = project @ matrix @ expand, project @ rhs
     else:
         reduced, reduced_rhs = matrix, rhs
-    solved = _solve_conditioned(reduced, reduced_rhs)
-    if solved is None:
-        raise BrushError("the pin system is singular: "
-                         + _singular_cause(center, pins, radius, a, b, gradients=gradients or load_kind == "gradient"),
-                         key="pins", value=pins.tolist())
-    x, condition = solved
-    if not np.isfinite(condition) or condition > MAX_CONDITION:
+    x, condition = _solve_conditioned(reduced, reduced_rhs)
+    if x is None:
         raise BrushError(f"the pin system is singular (condition number {condition:.3g}): "
                          + _singular_cause(center, pins, radius, a, b, gradients=gradients or load_kind == "gradient"),
                          key="pins", value=pins.tolist())

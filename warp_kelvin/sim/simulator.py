@@ -132,6 +132,10 @@ class Simulator:
         if not h > 0.0:
             raise SceneError("the step must be longer than zero", key="h", value=h, allowed="h > 0")
         self._check_states(state_in, state_out)
+        self._step(state_in, state_out, t, h)
+
+    def _step(self, state_in: wp.array, state_out: wp.array, t: float, h: float) -> None:
+        """``step`` of checked arguments (``advance`` checks its own once, not every substep)."""
         self.resolve(state_in, t + 0.5 * h)
         if self.segments.settle(state_in, t):
             self.graph_cache.clear()
@@ -170,7 +174,7 @@ class Simulator:
             while pending and t >= pending[0] - 1e-12 * max(1.0, abs(pending[0])):
                 assert on_stop is not None  # checked above
                 on_stop(pending.pop(0), state)
-            self.step(state, scratch, t, h)
+            self._step(state, scratch, t, h)
             state, scratch = scratch, state
         for s in pending:
             assert on_stop is not None  # checked above
